@@ -1,0 +1,4 @@
+//! placeholder: filled in below
+pub mod error;
+pub mod lot;
+pub use error::{Error, Result};
