@@ -1,4 +1,22 @@
-//! placeholder: filled in below
+//! placeholder
 pub mod error;
 pub mod lot;
+mod atomic;
+mod index;
+mod io;
+mod json;
+pub mod paths;
+pub mod scene;
+pub mod token;
+pub mod types;
+pub mod geometry;
+pub mod resample;
+mod query;
+pub use query::{FRAME_TIME_TOL_S, LOCATION_EXCLUDED_TYPES, STATIC_THRESHOLD_MPS};
 pub use error::{Error, Result};
+pub use paths::ScenePaths;
+pub use scene::{Scene, SceneParts};
+pub mod cache;
+pub mod dataset;
+pub use dataset::{Dataset, LoadOptions, LoadReport};
+pub use cache::{CacheOutcome, CachePolicy};

@@ -1,0 +1,127 @@
+//! A set of loaded scenes, as the toolkit's `Dataset`.
+
+use std::path::Path;
+
+use crate::cache::{read_cache, write_cache, CacheOutcome, CachePolicy};
+use crate::paths::ScenePaths;
+use crate::scene::{Scene, SceneParts};
+use crate::token::{AgentToken, FrameToken, InstanceToken, ObstacleToken, SceneToken};
+use crate::types::{Agent, Frame, Instance, Obstacle};
+use crate::{Error, Result};
+
+/// How to load a scene.
+#[derive(Debug, Clone, Default)]
+pub struct LoadOptions {
+    /// Where to keep the binary cache.
+    pub cache: CachePolicy,
+}
+
+/// What a load did.
+#[derive(Debug, Clone)]
+pub struct LoadReport {
+    /// The loaded scene.
+    pub scene: SceneToken,
+    /// What happened to the cache.
+    pub cache: CacheOutcome,
+    /// Instance links pointing to missing instances (tolerated).
+    pub dangling_links: usize,
+}
+
+/// Scenes in load order, keyed by token. Loading a scene whose token is already present replaces it in place
+/// (the toolkit's `dict.update`).
+#[derive(Debug, Clone, Default)]
+pub struct Dataset {
+    scenes: Vec<Scene>,
+}
+
+impl Dataset {
+    /// An empty dataset.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// `Dataset.load(prefix)`: reads the five JSON files of `prefix`, without a cache.
+    pub fn load(&mut self, prefix: impl AsRef<Path>) -> Result<SceneToken> {
+        self.load_with(prefix, &LoadOptions::default()).map(|r| r.scene)
+    }
+
+    /// Loads `prefix` with `options` (e.g. through the binary cache).
+    pub fn load_with(&mut self, prefix: impl AsRef<Path>, options: &LoadOptions) -> Result<LoadReport> {
+        let (scene, cache) = load_scene(prefix.as_ref(), options)?;
+        let report = LoadReport { scene: scene.token(), cache, dangling_links: scene.dangling_links() };
+        self.insert(scene);
+        Ok(report)
+    }
+
+    /// Adds a scene (replacing one with the same token in place).
+    pub fn insert(&mut self, scene: Scene) {
+        match self.scenes.iter_mut().find(|s| s.token() == scene.token()) {
+            Some(slot) => *slot = scene,
+            None => self.scenes.push(scene),
+        }
+    }
+
+    /// `list_scenes`: scene tokens in load order.
+    pub fn list_scenes(&self) -> Vec<SceneToken> {
+        self.scenes.iter().map(Scene::token).collect()
+    }
+
+    /// The scenes in load order.
+    pub fn scenes(&self) -> &[Scene] {
+        &self.scenes
+    }
+
+    /// The scene with this token.
+    pub fn scene(&self, token: SceneToken) -> Result<&Scene> {
+        self.scenes
+            .iter()
+            .find(|s| s.token() == token)
+            .ok_or_else(|| Error::UnknownToken { kind: "scene", token: token.to_string() })
+    }
+
+    fn find<'a, T>(&'a self, kind: &'static str, token: String, f: impl Fn(&'a Scene) -> Option<T>) -> Result<T> {
+        self.scenes.iter().find_map(f).ok_or(Error::UnknownToken { kind, token })
+    }
+
+    /// The scene holding a frame, and the frame.
+    pub fn frame(&self, token: FrameToken) -> Result<(&Scene, &Frame)> {
+        self.find("frame", token.to_string(), |s| s.frame(token).ok().map(|f| (s, f)))
+    }
+
+    /// The scene holding an agent, and the agent.
+    pub fn agent(&self, token: AgentToken) -> Result<(&Scene, &Agent)> {
+        self.find("agent", token.to_string(), |s| s.agent(token).ok().map(|a| (s, a)))
+    }
+
+    /// The scene holding an instance, and the instance.
+    pub fn instance(&self, token: InstanceToken) -> Result<(&Scene, &Instance)> {
+        self.find("instance", token.to_string(), |s| s.instance(token).ok().map(|i| (s, i)))
+    }
+
+    /// The scene holding an obstacle, and the obstacle.
+    pub fn obstacle(&self, token: ObstacleToken) -> Result<(&Scene, &Obstacle)> {
+        self.find("obstacle", token.to_string(), |s| s.obstacle(token).ok().map(|o| (s, o)))
+    }
+}
+
+/// Loads one scene, through the cache when `options` asks for one.
+pub fn load_scene(prefix: &Path, options: &LoadOptions) -> Result<(Scene, CacheOutcome)> {
+    let paths = ScenePaths::from_prefix(prefix);
+    let Some(cache_path) = options.cache.cache_path(prefix) else {
+        let parts = SceneParts::read_json(&paths)?;
+        return Ok((Scene::from_parts(parts, paths)?, CacheOutcome::Off));
+    };
+    let stale = match read_cache(&cache_path, &paths) {
+        Ok(parts) => match Scene::from_parts(parts, paths.clone()) {
+            Ok(scene) => return Ok((scene, CacheOutcome::Hit)),
+            Err(e) => format!("cached scene is invalid: {e}"),
+        },
+        Err(reason) => reason,
+    };
+    let parts = SceneParts::read_json(&paths)?;
+    let outcome = match write_cache(&cache_path, &paths, &parts) {
+        Ok(()) => CacheOutcome::Rebuilt(stale),
+        Err(e) => CacheOutcome::WriteFailed(e.to_string()),
+    };
+    Ok((Scene::from_parts(parts, paths)?, outcome))
+}

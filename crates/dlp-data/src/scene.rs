@@ -1,0 +1,273 @@
+//! One scene's graph: its records, the token indices and the validated frame chain.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::index::TokenMap;
+use crate::paths::ScenePaths;
+use crate::token::{AgentToken, FrameToken, InstanceToken, ObstacleToken};
+use crate::types::{Agent, Frame, Instance, Obstacle, SceneRecord};
+use crate::{Error, Result};
+
+/// The records of one scene in file order, before validation. This is what the loader parses, what the binary
+/// cache stores and what a simulator builds; [`Scene::from_parts`] validates it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SceneParts {
+    /// The `_scene.json` record.
+    pub record: SceneRecord,
+    /// Frames in file order.
+    pub frames: Vec<Frame>,
+    /// Agents in file order.
+    pub agents: Vec<Agent>,
+    /// Instances in file order (grouped by agent, then frame).
+    pub instances: Vec<Instance>,
+    /// Obstacles in file order.
+    pub obstacles: Vec<Obstacle>,
+}
+
+/// A validated scene: every structural link resolves, frames form one chain with strictly increasing timestamps,
+/// every agent's instance chain is acyclic and consistent (`a.next = b` ⇔ `b.prev = a`).
+///
+/// Instance `prev`/`next` links that point to a missing instance are tolerated, as the official toolkit's data may
+/// have them (pointers are built as frame ± 1): the chain simply ends there, and [`Scene::dangling_links`] counts them.
+#[derive(Debug, Clone)]
+pub struct Scene {
+    pub(crate) parts: SceneParts,
+    pub(crate) paths: ScenePaths,
+    pub(crate) frame_ix: TokenMap<FrameToken>,
+    pub(crate) agent_ix: TokenMap<AgentToken>,
+    pub(crate) instance_ix: TokenMap<InstanceToken>,
+    pub(crate) obstacle_ix: TokenMap<ObstacleToken>,
+    /// Frame positions (into `parts.frames`) in chain order.
+    pub(crate) chain: Vec<u32>,
+    /// Chain position of every frame, by `parts.frames` position.
+    pub(crate) chain_pos: Vec<u32>,
+    pub(crate) dangling_links: usize,
+}
+
+fn build_index<K: Copy + Eq + std::hash::Hash + std::fmt::Display>(
+    keys: impl ExactSizeIterator<Item = K>,
+    path: &Path,
+) -> Result<TokenMap<K>> {
+    let mut map = TokenMap::with_capacity_and_hasher(keys.len(), Default::default());
+    for (i, k) in keys.enumerate() {
+        // Record counts are bounded by file size; u32 holds 4 billion records.
+        let pos = u32::try_from(i).map_err(|_| Error::InvalidField {
+            token: k.to_string(),
+            field: "(record count)".into(),
+            reason: "more than 2^32 records".into(),
+            path: path.to_path_buf(),
+        })?;
+        if map.insert(k, pos).is_some() {
+            return Err(Error::DuplicateToken { token: k.to_string(), path: path.to_path_buf() });
+        }
+    }
+    Ok(map)
+}
+
+fn dangling(token: impl ToString, field: &str, target_kind: &'static str, target: impl ToString, path: &Path) -> Error {
+    Error::DanglingToken {
+        token: token.to_string(),
+        field: field.to_owned(),
+        target_kind,
+        target: target.to_string(),
+        path: path.to_path_buf(),
+    }
+}
+
+impl Scene {
+    /// Validates `parts`; `paths` are named in errors (use [`ScenePaths::from_prefix`] with any label for in-memory
+    /// scenes).
+    pub fn from_parts(parts: SceneParts, paths: ScenePaths) -> Result<Scene> {
+        let frame_ix = build_index(parts.frames.iter().map(|f| f.token), &paths.frames)?;
+        let agent_ix = build_index(parts.agents.iter().map(|a| a.token), &paths.agents)?;
+        let instance_ix = build_index(parts.instances.iter().map(|i| i.token), &paths.instances)?;
+        let obstacle_ix = build_index(parts.obstacles.iter().map(|o| o.token), &paths.obstacles)?;
+        let mut scene = Scene {
+            parts,
+            paths,
+            frame_ix,
+            agent_ix,
+            instance_ix,
+            obstacle_ix,
+            chain: Vec::new(),
+            chain_pos: Vec::new(),
+            dangling_links: 0,
+        };
+        scene.check_record()?;
+        scene.build_chain()?;
+        scene.check_frames_and_agents()?;
+        scene.check_instances()?;
+        Ok(scene)
+    }
+
+    fn check_record(&self) -> Result<()> {
+        let r = &self.parts.record;
+        let path = &self.paths.scene;
+        for (field, f) in [("first_frame", r.first_frame), ("last_frame", r.last_frame)] {
+            if !self.frame_ix.contains_key(&f) {
+                return Err(dangling(r.token, field, "frame", f, path));
+            }
+        }
+        if let Some(a) = r.agents.iter().find(|a| !self.agent_ix.contains_key(a)) {
+            return Err(dangling(r.token, "agents", "agent", a, path));
+        }
+        if let Some(o) = r.obstacles.iter().find(|o| !self.obstacle_ix.contains_key(o)) {
+            return Err(dangling(r.token, "obstacles", "obstacle", o, path));
+        }
+        Ok(())
+    }
+
+    fn build_chain(&mut self) -> Result<()> {
+        let frames = &self.parts.frames;
+        let path = &self.paths.frames;
+        let order_err = |token: FrameToken, reason: String| Error::FrameOrder {
+            token: token.to_string(),
+            reason,
+            path: path.to_path_buf(),
+        };
+        let mut chain = Vec::with_capacity(frames.len());
+        let mut chain_pos = vec![u32::MAX; frames.len()];
+        let mut cur = Some(self.parts.record.first_frame);
+        let mut prev: Option<&Frame> = None;
+        while let Some(tok) = cur {
+            let Some(&pos) = self.frame_ix.get(&tok) else {
+                let from = prev.map_or_else(|| self.parts.record.token.to_string(), |p| p.token.to_string());
+                return Err(dangling(from, "next", "frame", tok, path));
+            };
+            let frame = &frames[pos as usize];
+            if chain_pos[pos as usize] != u32::MAX {
+                return Err(order_err(tok, "frame chain loops back to this frame".into()));
+            }
+            if frame.prev != prev.map(|p| p.token) {
+                return Err(order_err(
+                    tok,
+                    format!(
+                        "`prev` is {:?} but the chain arrives from {:?}",
+                        frame.prev.map(|t| t.to_string()),
+                        prev.map(|p| p.token.to_string())
+                    ),
+                ));
+            }
+            if let Some(p) = prev {
+                if frame.timestamp_s <= p.timestamp_s {
+                    return Err(order_err(
+                        tok,
+                        format!("timestamp {} s does not follow {} s of the previous frame", frame.timestamp_s, p.timestamp_s),
+                    ));
+                }
+            }
+            chain_pos[pos as usize] = chain.len() as u32;
+            chain.push(pos);
+            prev = Some(frame);
+            cur = frame.next;
+        }
+        if let Some(last) = prev {
+            if last.token != self.parts.record.last_frame {
+                return Err(order_err(last.token, "the chain ends here, not at the scene's last_frame".into()));
+            }
+        }
+        if let Some(orphan) = frames.iter().zip(&chain_pos).find(|(_, &p)| p == u32::MAX) {
+            return Err(order_err(orphan.0.token, "frame is not reachable from the scene's first_frame".into()));
+        }
+        self.chain = chain;
+        self.chain_pos = chain_pos;
+        Ok(())
+    }
+
+    fn check_frames_and_agents(&self) -> Result<()> {
+        let scene_token = self.parts.record.token;
+        for f in &self.parts.frames {
+            if f.scene != scene_token {
+                return Err(Error::InvalidField {
+                    token: f.token.to_string(),
+                    field: "scene_token".into(),
+                    reason: format!("belongs to scene {}, not {}", f.scene, scene_token),
+                    path: self.paths.frames.clone(),
+                });
+            }
+            if let Some(i) = f.instances.iter().find(|i| !self.instance_ix.contains_key(i)) {
+                return Err(dangling(f.token, "instances", "instance", i, &self.paths.frames));
+            }
+        }
+        for a in &self.parts.agents {
+            for (field, i) in [("first_instance", a.first_instance), ("last_instance", a.last_instance)] {
+                if !self.instance_ix.contains_key(&i) {
+                    return Err(dangling(a.token, field, "instance", i, &self.paths.agents));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn check_instances(&mut self) -> Result<()> {
+        let path = &self.paths.instances;
+        let mut dangling_links = 0;
+        for inst in &self.parts.instances {
+            if !self.agent_ix.contains_key(&inst.agent) {
+                return Err(dangling(inst.token, "agent_token", "agent", inst.agent, path));
+            }
+            if !self.frame_ix.contains_key(&inst.frame) {
+                return Err(dangling(inst.token, "frame_token", "frame", inst.frame, path));
+            }
+            for (field, link, back) in [("next", inst.next, true), ("prev", inst.prev, false)] {
+                let Some(t) = link else { continue };
+                let Some(&j) = self.instance_ix.get(&t) else {
+                    dangling_links += 1;
+                    continue;
+                };
+                let other = &self.parts.instances[j as usize];
+                let points_back = if back { other.prev } else { other.next };
+                if points_back != Some(inst.token) || other.agent != inst.agent {
+                    return Err(Error::InvalidField {
+                        token: inst.token.to_string(),
+                        field: field.into(),
+                        reason: format!("links to {t}, which does not link back or belongs to another agent"),
+                        path: path.to_path_buf(),
+                    });
+                }
+            }
+        }
+        // With links mutually inverse, a chain can only loop as a ring; walk each agent's chain to rule that out.
+        for a in &self.parts.agents {
+            let mut steps = 0usize;
+            let mut cur = Some(a.first_instance);
+            while let Some(t) = cur {
+                let Some(&j) = self.instance_ix.get(&t) else { break };
+                steps += 1;
+                if steps > self.parts.instances.len() {
+                    return Err(Error::InvalidField {
+                        token: a.token.to_string(),
+                        field: "first_instance".into(),
+                        reason: "the agent's instance chain is a cycle".into(),
+                        path: self.paths.agents.clone(),
+                    });
+                }
+                cur = self.parts.instances[j as usize].next;
+            }
+        }
+        self.dangling_links = dangling_links;
+        Ok(())
+    }
+
+    /// The parts this scene was built from, in file order.
+    pub fn parts(&self) -> &SceneParts {
+        &self.parts
+    }
+
+    /// Gives the records back.
+    pub fn into_parts(self) -> SceneParts {
+        self.parts
+    }
+
+    /// The files this scene was loaded from (or the label it was built with).
+    pub fn paths(&self) -> &ScenePaths {
+        &self.paths
+    }
+
+    /// Number of instance `prev`/`next` links that point to a missing instance (tolerated, see the type docs).
+    pub fn dangling_links(&self) -> usize {
+        self.dangling_links
+    }
+}
