@@ -1,1 +1,41 @@
-fn main(){}
+//! `cargo xtask`: the project's pipelines (demo, inspect, ci). Only this binary uses `anyhow`.
+
+mod ci;
+mod demo;
+mod inspect;
+
+use std::path::PathBuf;
+
+use clap::{Parser, Subcommand};
+
+/// The project's pipelines.
+#[derive(Parser)]
+#[command(name = "xtask", about = "ParkPredict+ toolkit pipelines")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// The main job on embedded defaults: loads the bundled fixture scene and the DLP lot and prints a summary.
+    Demo,
+    /// Summarises a DLP scene given by its prefix (e.g. data/DJI_0012), or one instance of it.
+    Inspect(inspect::Args),
+    /// What CI runs: fmt check, clippy -D warnings on all targets, tests, docs with warnings denied.
+    Ci,
+}
+
+/// The workspace root (the parent of this crate's directory).
+pub(crate) fn workspace_root() -> PathBuf {
+    let here = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    here.parent().map(PathBuf::from).unwrap_or(here)
+}
+
+fn main() -> anyhow::Result<()> {
+    match Cli::parse().command {
+        Command::Demo => demo::run(),
+        Command::Inspect(args) => inspect::run(&args),
+        Command::Ci => ci::run(),
+    }
+}

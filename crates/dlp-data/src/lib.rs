@@ -20,3 +20,4 @@ pub mod cache;
 pub mod dataset;
 pub use dataset::{Dataset, LoadOptions, LoadReport};
 pub use cache::{CacheOutcome, CachePolicy};
+pub mod synthetic;
