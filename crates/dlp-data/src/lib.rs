@@ -2,3 +2,4 @@
 pub mod error;
 pub mod lot;
 pub use error::{Error, Result};
+pub use lot::Lot;
