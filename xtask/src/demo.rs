@@ -18,7 +18,8 @@ pub(crate) fn run() -> anyhow::Result<()> {
     let lot = Lot::dlp();
     println!("lot: {} spots, {} waypoints", lot.spots().len(), lot.waypoints().len());
     println!("scene {}:\n{}", prefix.display(), serde_json::to_string_pretty(&scene_report(&scene, &lot)?)?);
-    let entrance = lot.entrance().center();
+    let area = lot.entrance_area();
+    let entrance = (area.min_m + area.max_m) / 2.0;
     for agent in scene.agents() {
         let modes = scene.agent_modes(agent.token, &lot, STATIC_THRESHOLD_MPS)?;
         let chain = scene.agent_instances(agent.token)?;
