@@ -17,13 +17,19 @@ pub(crate) fn run() -> anyhow::Result<()> {
     let scene = Scene::load_json(&prefix).with_context(|| format!("loading {}", prefix.display()))?;
     let lot = Lot::dlp();
     println!("lot: {} spots, {} waypoints", lot.spots().len(), lot.waypoints().len());
-    println!("scene {}:\n{}", prefix.display(), serde_json::to_string_pretty(&scene_report(&scene, &lot)?)?);
+    println!(
+        "scene {}:\n{}",
+        prefix.display(),
+        serde_json::to_string_pretty(&scene_report(&scene, &lot)?)?
+    );
     let area = lot.entrance_area();
     let entrance = (area.min_m + area.max_m) / 2.0;
     for agent in scene.agents() {
         let modes = scene.agent_modes(agent.token, &lot, STATIC_THRESHOLD_MPS)?;
         let chain = scene.agent_instances(agent.token)?;
-        let (Some(first), Some(last)) = (chain.first(), chain.last()) else { continue };
+        let (Some(first), Some(last)) = (chain.first(), chain.last()) else {
+            continue;
+        };
         let mut runs: Vec<(&str, usize)> = Vec::new();
         for (_, m) in &modes {
             match runs.last_mut() {

@@ -18,7 +18,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         return Ok(());
     }
     let prefix = args.first().ok_or("usage: load_scene PREFIX [--cache]")?;
-    let cache = if args.iter().any(|a| a == "--cache") { CachePolicy::Beside } else { CachePolicy::Off };
+    let cache = if args.iter().any(|a| a == "--cache") {
+        CachePolicy::Beside
+    } else {
+        CachePolicy::Off
+    };
     let t = Instant::now();
     let (scene, outcome) = load_scene(prefix.as_ref(), &LoadOptions { cache })?;
     println!(

@@ -64,7 +64,11 @@ fn fingerprint(paths: &ScenePaths) -> Result<Vec<u8>> {
     let mut out = Vec::with_capacity(5 * FILE_PRINT_LEN);
     for p in paths.all() {
         let meta = fs::metadata(p).map_err(|e| Error::io(e, p))?;
-        let mtime = meta.modified().ok().and_then(|t| t.duration_since(UNIX_EPOCH).ok()).unwrap_or_default();
+        let mtime = meta
+            .modified()
+            .ok()
+            .and_then(|t| t.duration_since(UNIX_EPOCH).ok())
+            .unwrap_or_default();
         out.extend_from_slice(&meta.len().to_le_bytes());
         out.extend_from_slice(&mtime.as_secs().to_le_bytes());
         out.extend_from_slice(&mtime.subsec_nanos().to_le_bytes());
@@ -104,7 +108,11 @@ pub(crate) fn read_cache(cache: &Path, paths: &ScenePaths) -> std::result::Resul
         return Err("source files changed".into());
     }
     let len = u64::from_le_bytes(bytes[print_end..print_end + 8].try_into().map_err(|_| "short header")?);
-    let sum = u64::from_le_bytes(bytes[print_end + 8..HEADER_LEN].try_into().map_err(|_| "short header")?);
+    let sum = u64::from_le_bytes(
+        bytes[print_end + 8..HEADER_LEN]
+            .try_into()
+            .map_err(|_| "short header")?,
+    );
     let payload = &bytes[HEADER_LEN..];
     if payload.len() as u64 != len {
         return Err(format!("payload is {} bytes, header says {len}", payload.len()));

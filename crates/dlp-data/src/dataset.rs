@@ -48,7 +48,11 @@ impl Dataset {
     /// Loads `prefix` with `options` (e.g. through the binary cache).
     pub fn load_with(&mut self, prefix: impl AsRef<Path>, options: &LoadOptions) -> Result<LoadReport> {
         let (scene, cache) = load_scene(prefix.as_ref(), options)?;
-        let report = LoadReport { scene: scene.token(), cache, dangling_links: scene.dangling_links() };
+        let report = LoadReport {
+            scene: scene.token(),
+            cache,
+            dangling_links: scene.dangling_links(),
+        };
         self.insert(scene);
         Ok(report)
     }
@@ -76,11 +80,17 @@ impl Dataset {
         self.scenes
             .iter()
             .find(|s| s.token() == token)
-            .ok_or_else(|| Error::UnknownToken { kind: "scene", token: token.to_string() })
+            .ok_or_else(|| Error::UnknownToken {
+                kind: "scene",
+                token: token.to_string(),
+            })
     }
 
     fn find<'a, T>(&'a self, kind: &'static str, token: String, f: impl Fn(&'a Scene) -> Option<T>) -> Result<T> {
-        self.scenes.iter().find_map(f).ok_or(Error::UnknownToken { kind, token })
+        self.scenes
+            .iter()
+            .find_map(f)
+            .ok_or(Error::UnknownToken { kind, token })
     }
 
     /// The scene holding a frame, and the frame.
@@ -95,12 +105,16 @@ impl Dataset {
 
     /// The scene holding an instance, and the instance.
     pub fn instance(&self, token: InstanceToken) -> Result<(&Scene, &Instance)> {
-        self.find("instance", token.to_string(), |s| s.instance(token).ok().map(|i| (s, i)))
+        self.find("instance", token.to_string(), |s| {
+            s.instance(token).ok().map(|i| (s, i))
+        })
     }
 
     /// The scene holding an obstacle, and the obstacle.
     pub fn obstacle(&self, token: ObstacleToken) -> Result<(&Scene, &Obstacle)> {
-        self.find("obstacle", token.to_string(), |s| s.obstacle(token).ok().map(|o| (s, o)))
+        self.find("obstacle", token.to_string(), |s| {
+            s.obstacle(token).ok().map(|o| (s, o))
+        })
     }
 }
 

@@ -124,6 +124,9 @@ pub enum Error {
 impl Error {
     /// Builds an [`Error::Io`] for `path`.
     pub fn io(source: std::io::Error, path: impl Into<PathBuf>) -> Self {
-        Error::Io { source, path: path.into() }
+        Error::Io {
+            source,
+            path: path.into(),
+        }
     }
 }

@@ -26,7 +26,10 @@ pub struct Pose {
 impl Pose {
     /// A pose from its parts.
     pub fn new(position_m: DVec2, heading_rad: f64) -> Self {
-        Pose { position_m, heading_rad }
+        Pose {
+            position_m,
+            heading_rad,
+        }
     }
 
     /// The transform from the world (DLP local) frame into this pose's body frame: +x forward, +y to the left,
@@ -60,9 +63,20 @@ mod tests {
 
     #[test]
     fn wrap_angle_range() {
-        for (a, w) in [(0.0, 0.0), (PI, PI), (-PI, PI), (3.0 * PI, PI), (-0.5, -0.5), (TAU + 0.25, 0.25), (-TAU - 0.25, -0.25)]
-        {
-            assert!((wrap_angle(a) - w).abs() < 1e-12, "wrap({a}) = {} want {w}", wrap_angle(a));
+        for (a, w) in [
+            (0.0, 0.0),
+            (PI, PI),
+            (-PI, PI),
+            (3.0 * PI, PI),
+            (-0.5, -0.5),
+            (TAU + 0.25, 0.25),
+            (-TAU - 0.25, -0.25),
+        ] {
+            assert!(
+                (wrap_angle(a) - w).abs() < 1e-12,
+                "wrap({a}) = {} want {w}",
+                wrap_angle(a)
+            );
         }
         for i in -1000..1000 {
             let w = wrap_angle(f64::from(i) * 0.037);

@@ -23,13 +23,23 @@ impl SceneParts {
         let agents = read::read_keyed(&paths.agents, &read_bytes(&paths.agents)?, |k, r: raw::RawAgent| {
             r.validate(k, &paths.agents)
         })?;
-        let instances = read::read_keyed(&paths.instances, &read_bytes(&paths.instances)?, |k, r: raw::RawInstance| {
-            r.validate(k, &paths.instances)
-        })?;
-        let obstacles = read::read_keyed(&paths.obstacles, &read_bytes(&paths.obstacles)?, |k, r: raw::RawObstacle| {
-            r.validate(k, &paths.obstacles)
-        })?;
-        Ok(SceneParts { record, frames, agents, instances, obstacles })
+        let instances = read::read_keyed(
+            &paths.instances,
+            &read_bytes(&paths.instances)?,
+            |k, r: raw::RawInstance| r.validate(k, &paths.instances),
+        )?;
+        let obstacles = read::read_keyed(
+            &paths.obstacles,
+            &read_bytes(&paths.obstacles)?,
+            |k, r: raw::RawObstacle| r.validate(k, &paths.obstacles),
+        )?;
+        Ok(SceneParts {
+            record,
+            frames,
+            agents,
+            instances,
+            obstacles,
+        })
     }
 }
 

@@ -66,9 +66,7 @@ fn decide(parked_now: bool, past_area: bool, future_area: bool, entered: bool, w
         InstanceMode::Parked
     } else if past_area {
         InstanceMode::Outgoing
-    } else if future_area {
-        InstanceMode::Incoming
-    } else if entered {
+    } else if future_area || entered {
         InstanceMode::Incoming
     } else if will_leave {
         InstanceMode::Outgoing
@@ -126,7 +124,10 @@ impl Scene {
             past_area |= f[k].in_area;
             entered |= f[k].entering;
             let parked_now = f[k].in_area && inst.speed_mps < static_threshold_mps;
-            out.push((inst.token, decide(parked_now, past_area, future_area[k], entered, will_leave[k])));
+            out.push((
+                inst.token,
+                decide(parked_now, past_area, future_area[k], entered, will_leave[k]),
+            ));
         }
         Ok(out)
     }

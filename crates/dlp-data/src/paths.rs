@@ -37,6 +37,12 @@ impl ScenePaths {
 
     /// The five paths, in the order scene, frames, agents, instances, obstacles.
     pub fn all(&self) -> [&Path; 5] {
-        [&self.scene, &self.frames, &self.agents, &self.instances, &self.obstacles]
+        [
+            &self.scene,
+            &self.frames,
+            &self.agents,
+            &self.instances,
+            &self.obstacles,
+        ]
     }
 }

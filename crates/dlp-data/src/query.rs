@@ -16,7 +16,10 @@ pub const STATIC_THRESHOLD_MPS: f64 = 0.02;
 pub const LOCATION_EXCLUDED_TYPES: &[AgentType] = &[AgentType::Pedestrian, AgentType::Undefined];
 
 fn unknown(kind: &'static str, token: impl ToString) -> Error {
-    Error::UnknownToken { kind, token: token.to_string() }
+    Error::UnknownToken {
+        kind,
+        token: token.to_string(),
+    }
 }
 
 impl Scene {
@@ -42,7 +45,10 @@ impl Scene {
 
     /// Duration from the first to the last frame, s.
     pub fn duration_s(&self) -> f64 {
-        match (self.frame_by_index(0), self.frame_by_index(self.chain.len().saturating_sub(1))) {
+        match (
+            self.frame_by_index(0),
+            self.frame_by_index(self.chain.len().saturating_sub(1)),
+        ) {
             (Some(a), Some(b)) => b.timestamp_s - a.timestamp_s,
             _ => 0.0,
         }
@@ -65,12 +71,18 @@ impl Scene {
 
     /// The frame with this token (`get('frame', token)`).
     pub fn frame(&self, token: FrameToken) -> Result<&Frame> {
-        self.frame_ix.get(&token).map(|&i| &self.parts.frames[i as usize]).ok_or_else(|| unknown("frame", token))
+        self.frame_ix
+            .get(&token)
+            .map(|&i| &self.parts.frames[i as usize])
+            .ok_or_else(|| unknown("frame", token))
     }
 
     /// The agent with this token.
     pub fn agent(&self, token: AgentToken) -> Result<&Agent> {
-        self.agent_ix.get(&token).map(|&i| &self.parts.agents[i as usize]).ok_or_else(|| unknown("agent", token))
+        self.agent_ix
+            .get(&token)
+            .map(|&i| &self.parts.agents[i as usize])
+            .ok_or_else(|| unknown("agent", token))
     }
 
     /// The instance with this token.
@@ -96,7 +108,10 @@ impl Scene {
 
     /// The chain position of a frame (0 = first frame).
     pub fn frame_index(&self, token: FrameToken) -> Result<usize> {
-        self.frame_ix.get(&token).map(|&i| self.chain_pos[i as usize] as usize).ok_or_else(|| unknown("frame", token))
+        self.frame_ix
+            .get(&token)
+            .map(|&i| self.chain_pos[i as usize] as usize)
+            .ok_or_else(|| unknown("frame", token))
     }
 
     /// `get_frame_at_time`: the first frame in time order with |timestamp − t| < tol. The toolkit walks the whole
@@ -106,7 +121,11 @@ impl Scene {
         let n = self.chain.len();
         let ts = |k: usize| self.parts.frames[self.chain[k] as usize].timestamp_s;
         let hit = |k: usize| (ts(k) - time_s).abs() < tol_s;
-        let none = || Error::NoFrameAtTime { scene: self.token().to_string(), time_s, tol_s };
+        let none = || Error::NoFrameAtTime {
+            scene: self.token().to_string(),
+            time_s,
+            tol_s,
+        };
         if n == 0 || !time_s.is_finite() || tol_s.is_nan() {
             return Err(none());
         }
@@ -117,11 +136,15 @@ impl Scene {
         } else {
             0
         };
-        let found = (guess.saturating_sub(2)..=(guess + 2).min(n - 1)).find(|&k| hit(k)).or_else(|| {
-            // Non-uniform spacing: the first frame not earlier than t − tol, and its neighbours.
-            let first = self.chain.partition_point(|&p| self.parts.frames[p as usize].timestamp_s <= time_s - tol_s);
-            (first.saturating_sub(1)..=(first + 1).min(n - 1)).find(|&k| hit(k))
-        });
+        let found = (guess.saturating_sub(2)..=(guess + 2).min(n - 1))
+            .find(|&k| hit(k))
+            .or_else(|| {
+                // Non-uniform spacing: the first frame not earlier than t − tol, and its neighbours.
+                let first = self
+                    .chain
+                    .partition_point(|&p| self.parts.frames[p as usize].timestamp_s <= time_s - tol_s);
+                (first.saturating_sub(1)..=(first + 1).min(n - 1)).find(|&k| hit(k))
+            });
         let mut k = found.ok_or_else(none)?;
         while k > 0 && hit(k - 1) {
             k -= 1;
@@ -130,7 +153,9 @@ impl Scene {
     }
 
     fn resolve(&self, token: Option<InstanceToken>) -> Option<&Instance> {
-        token.and_then(|t| self.instance_ix.get(&t)).map(|&i| &self.parts.instances[i as usize])
+        token
+            .and_then(|t| self.instance_ix.get(&t))
+            .map(|&i| &self.parts.instances[i as usize])
     }
 
     /// The agent's next instance, if it exists (a dangling link ends the chain).
@@ -159,7 +184,11 @@ impl Scene {
         let mut cur = self.instance(token)?;
         let mut out = vec![cur];
         for _ in 0..steps {
-            let next = if forward { self.next_instance(cur) } else { self.prev_instance(cur) };
+            let next = if forward {
+                self.next_instance(cur)
+            } else {
+                self.prev_instance(cur)
+            };
             let Some(n) = next else { break };
             out.push(n);
             cur = n;
@@ -190,7 +219,9 @@ impl Scene {
     /// `get_past_frames`: `[−steps, ..., current]` (oldest first), clipped at the first frame.
     pub fn past_frames(&self, frame: FrameToken, steps: usize) -> Result<Vec<&Frame>> {
         let k = self.frame_index(frame)?;
-        Ok((k.saturating_sub(steps)..=k).filter_map(|j| self.frame_by_index(j)).collect())
+        Ok((k.saturating_sub(steps)..=k)
+            .filter_map(|j| self.frame_by_index(j))
+            .collect())
     }
 
     /// `signed_speed`: +speed when the heading points along the motion from the previous to the next instance

@@ -87,7 +87,11 @@ impl Scene {
             for step in 1..=steps {
                 let mut ok = true;
                 for _ in 0..stride {
-                    match if forward { self.next_instance(cur) } else { self.prev_instance(cur) } {
+                    match if forward {
+                        self.next_instance(cur)
+                    } else {
+                        self.prev_instance(cur)
+                    } {
                         Some(n) => cur = n,
                         None => {
                             ok = false;
@@ -99,7 +103,11 @@ impl Scene {
                     break;
                 }
                 let state = self.state_of(cur)?;
-                let expected = if forward { k0.checked_add(step * stride) } else { k0.checked_sub(step * stride) };
+                let expected = if forward {
+                    k0.checked_add(step * stride)
+                } else {
+                    k0.checked_sub(step * stride)
+                };
                 let slot = if forward { past_steps + step } else { past_steps - step };
                 if Some(state.frame_index) == expected {
                     states[slot] = Some(state);
@@ -107,6 +115,10 @@ impl Scene {
             }
         }
         states[past_steps] = Some(self.state_of(current)?);
-        Ok(StateGrid { stride_frames: stride, past_steps, states })
+        Ok(StateGrid {
+            stride_frames: stride,
+            past_steps,
+            states,
+        })
     }
 }

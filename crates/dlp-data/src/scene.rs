@@ -60,7 +60,10 @@ fn build_index<K: Copy + Eq + std::hash::Hash + std::fmt::Display>(
             path: path.to_path_buf(),
         })?;
         if map.insert(k, pos).is_some() {
-            return Err(Error::DuplicateToken { token: k.to_string(), path: path.to_path_buf() });
+            return Err(Error::DuplicateToken {
+                token: k.to_string(),
+                path: path.to_path_buf(),
+            });
         }
     }
     Ok(map)
@@ -154,7 +157,10 @@ impl Scene {
                 if frame.timestamp_s <= p.timestamp_s {
                     return Err(order_err(
                         tok,
-                        format!("timestamp {} s does not follow {} s of the previous frame", frame.timestamp_s, p.timestamp_s),
+                        format!(
+                            "timestamp {} s does not follow {} s of the previous frame",
+                            frame.timestamp_s, p.timestamp_s
+                        ),
                     ));
                 }
             }
@@ -165,11 +171,17 @@ impl Scene {
         }
         if let Some(last) = prev {
             if last.token != self.parts.record.last_frame {
-                return Err(order_err(last.token, "the chain ends here, not at the scene's last_frame".into()));
+                return Err(order_err(
+                    last.token,
+                    "the chain ends here, not at the scene's last_frame".into(),
+                ));
             }
         }
         if let Some(orphan) = frames.iter().zip(&chain_pos).find(|(_, &p)| p == u32::MAX) {
-            return Err(order_err(orphan.0.token, "frame is not reachable from the scene's first_frame".into()));
+            return Err(order_err(
+                orphan.0.token,
+                "frame is not reachable from the scene's first_frame".into(),
+            ));
         }
         self.chain = chain;
         self.chain_pos = chain_pos;

@@ -49,11 +49,11 @@ pub fn random_walk_scene(name: &str, frames: usize, agents: usize, obstacles: us
         let mut heading = (rng.unit() * 2.0 - 1.0) * std::f64::consts::PI;
         let speed = 0.5 + rng.unit() * 4.0;
         let tok = scheme.agent(id);
-        for k in start..start + len {
+        for (k, frame_list) in per_frame.iter_mut().enumerate().skip(start).take(len) {
             heading += (rng.unit() - 0.5) * 0.05;
             p += DVec2::from_angle(heading) * speed * 0.04;
             let it = scheme.instance(k as u64, id);
-            per_frame[k].push(it);
+            frame_list.push(it);
             instances.push(Instance {
                 token: it,
                 agent: tok,
@@ -74,7 +74,10 @@ pub fn random_walk_scene(name: &str, frames: usize, agents: usize, obstacles: us
             token: tok,
             scene: scheme.scene(),
             agent_type: AgentType::Car,
-            size: Size { length_m: 4.7048, width_m: 1.8778 },
+            size: Size {
+                length_m: 4.7048,
+                width_m: 1.8778,
+            },
             first_instance: scheme.instance(start as u64, id),
             last_instance: scheme.instance((start + len - 1) as u64, id),
         });
@@ -94,7 +97,10 @@ pub fn random_walk_scene(name: &str, frames: usize, agents: usize, obstacles: us
             token: scheme.obstacle(agents as u64 + 1 + i),
             scene: scheme.scene(),
             obstacle_type: AgentType::Car,
-            size: Size { length_m: 4.5, width_m: 1.8 },
+            size: Size {
+                length_m: 4.5,
+                width_m: 1.8,
+            },
             coords_m: DVec2::new(round_to(rng.unit() * 140.0, 0.01), round_to(rng.unit() * 80.0, 0.01)),
             heading_rad: round_to(rng.unit() * 3.0, 1e-4),
         })
@@ -108,7 +114,13 @@ pub fn random_walk_scene(name: &str, frames: usize, agents: usize, obstacles: us
         agents: agent_recs.iter().map(|a| a.token).collect(),
         obstacles: obstacle_recs.iter().map(|o| o.token).collect(),
     };
-    let parts = SceneParts { record, frames: frame_recs, agents: agent_recs, instances, obstacles: obstacle_recs };
+    let parts = SceneParts {
+        record,
+        frames: frame_recs,
+        agents: agent_recs,
+        instances,
+        obstacles: obstacle_recs,
+    };
     Scene::from_parts(parts, ScenePaths::from_prefix(format!("<synthetic>/{name}")))
 }
 

@@ -158,7 +158,9 @@ impl TokenScheme {
     /// The scheme of the scene recorded as `filename` (e.g. `DJI_0012`) starting at `timestamp`
     /// (e.g. `2020-08-08 10:08:03`).
     pub fn new(filename: &str, timestamp: &str) -> Self {
-        TokenScheme { hash_base: format!("{filename}_{timestamp}") }
+        TokenScheme {
+            hash_base: format!("{filename}_{timestamp}"),
+        }
     }
 
     /// `"{filename}_{timestamp}"`.

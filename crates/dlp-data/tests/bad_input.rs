@@ -19,7 +19,10 @@ fn load_edited(suffix: &str, edit: impl FnOnce(String) -> String) -> (tempfile::
 
 fn names_file(err: &Error, suffix: &str) {
     let msg = err.to_string();
-    assert!(msg.contains(&format!("FIX_0002{suffix}")), "error does not name the file: {msg}");
+    assert!(
+        msg.contains(&format!("FIX_0002{suffix}")),
+        "error does not name the file: {msg}"
+    );
 }
 
 fn first_instance_token(text: &str) -> String {
@@ -69,7 +72,9 @@ fn missing_field_names_token() {
 #[test]
 fn nan_and_infinity_are_rejected() {
     for bad in ["NaN", "Infinity", "1e999"] {
-        let (_d, err) = load_edited("_instances.json", |t| t.replacen("\"heading\": ", &format!("\"heading\": {bad}, \"h\": "), 1));
+        let (_d, err) = load_edited("_instances.json", |t| {
+            t.replacen("\"heading\": ", &format!("\"heading\": {bad}, \"h\": "), 1)
+        });
         names_file(&err, "_instances.json");
     }
 }
@@ -96,7 +101,9 @@ fn negative_size_and_speed() {
 
 #[test]
 fn bad_token_string() {
-    let (_d, err) = load_edited("_instances.json", |t| t.replacen("\"agent_token\": \"", "\"agent_token\": \"zz", 1));
+    let (_d, err) = load_edited("_instances.json", |t| {
+        t.replacen("\"agent_token\": \"", "\"agent_token\": \"zz", 1)
+    });
     match &err {
         Error::InvalidField { field, .. } => assert_eq!(field, "agent_token"),
         other => panic!("{other:?}"),
@@ -110,7 +117,9 @@ fn dangling_agent_token() {
         format!("{}{}{}", &t[..i], "0".repeat(40), &t[i + 40..])
     });
     match &err {
-        Error::DanglingToken { field, target_kind, .. } => assert_eq!((field.as_str(), *target_kind), ("agent_token", "agent")),
+        Error::DanglingToken { field, target_kind, .. } => {
+            assert_eq!((field.as_str(), *target_kind), ("agent_token", "agent"))
+        }
         other => panic!("{other:?}"),
     }
     names_file(&err, "_instances.json");
@@ -122,7 +131,16 @@ fn dangling_frame_instance() {
         let i = t.find("\"instances\": [\"").expect("instances") + 15;
         format!("{}{}{}", &t[..i], "f".repeat(40), &t[i + 40..])
     });
-    assert!(matches!(err, Error::DanglingToken { target_kind: "instance", .. }), "{err:?}");
+    assert!(
+        matches!(
+            err,
+            Error::DanglingToken {
+                target_kind: "instance",
+                ..
+            }
+        ),
+        "{err:?}"
+    );
 }
 
 #[test]
@@ -144,7 +162,9 @@ fn key_differs_from_record_token() {
 #[test]
 fn frames_out_of_order() {
     // Swap the timestamps of two consecutive frames.
-    let (_d, err) = load_edited("_frames.json", |t| t.replacen("\"timestamp\": 0.04", "\"timestamp\": 9.99", 1));
+    let (_d, err) = load_edited("_frames.json", |t| {
+        t.replacen("\"timestamp\": 0.04", "\"timestamp\": 9.99", 1)
+    });
     assert!(matches!(err, Error::FrameOrder { .. }), "{err:?}");
     names_file(&err, "_frames.json");
 }

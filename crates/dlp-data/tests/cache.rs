@@ -30,7 +30,10 @@ fn cache_lifecycle() {
     bytes[n - 100] ^= 0x55;
     std::fs::write(&cache, &bytes).expect("write");
     let (c, o) = load(&prefix, &policy);
-    assert!(matches!(&o, CacheOutcome::Rebuilt(r) if r.contains("checksum")), "{o:?}");
+    assert!(
+        matches!(&o, CacheOutcome::Rebuilt(r) if r.contains("checksum")),
+        "{o:?}"
+    );
     assert_eq!(c.parts(), json.parts());
 
     // Truncate it.
@@ -71,8 +74,19 @@ fn unwritable_cache_dir_still_loads() {
     let blocker = dir.path().join("blocker");
     std::fs::write(&blocker, b"x").expect("write");
     let mut ds = Dataset::new();
-    let report = ds.load_with(&prefix, &LoadOptions { cache: CachePolicy::Dir(blocker.join("sub")) }).expect("load");
-    assert!(matches!(report.cache, CacheOutcome::WriteFailed(_)), "{:?}", report.cache);
+    let report = ds
+        .load_with(
+            &prefix,
+            &LoadOptions {
+                cache: CachePolicy::Dir(blocker.join("sub")),
+            },
+        )
+        .expect("load");
+    assert!(
+        matches!(report.cache, CacheOutcome::WriteFailed(_)),
+        "{:?}",
+        report.cache
+    );
     assert_eq!(ds.list_scenes(), vec![report.scene]);
 }
 

@@ -15,7 +15,13 @@ pub fn scene_prefix(name: &str) -> PathBuf {
 
 /// Copies a fixture scene's five files into `dir` and returns the new prefix.
 pub fn copy_scene(name: &str, dir: &Path) -> PathBuf {
-    for suffix in ["_scene.json", "_frames.json", "_agents.json", "_instances.json", "_obstacles.json"] {
+    for suffix in [
+        "_scene.json",
+        "_frames.json",
+        "_agents.json",
+        "_instances.json",
+        "_obstacles.json",
+    ] {
         let from = fixtures().join("scenes").join(format!("{name}{suffix}"));
         std::fs::copy(&from, dir.join(format!("{name}{suffix}"))).expect("copy fixture");
     }

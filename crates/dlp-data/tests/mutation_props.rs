@@ -6,7 +6,13 @@ use dlp_data::lot::Lot;
 use dlp_data::Scene;
 use proptest::prelude::*;
 
-const SUFFIXES: [&str; 5] = ["_scene.json", "_frames.json", "_agents.json", "_instances.json", "_obstacles.json"];
+const SUFFIXES: [&str; 5] = [
+    "_scene.json",
+    "_frames.json",
+    "_agents.json",
+    "_instances.json",
+    "_obstacles.json",
+];
 
 /// One edit of a byte string.
 #[derive(Debug, Clone)]
@@ -19,7 +25,16 @@ enum Mutation {
 
 fn mutation() -> impl Strategy<Value = Mutation> {
     let junk = prop::collection::vec(
-        prop_oneof![Just(b'"'), Just(b','), Just(b'{'), Just(b']'), Just(b'-'), Just(b'e'), Just(b'9'), any::<u8>()],
+        prop_oneof![
+            Just(b'"'),
+            Just(b','),
+            Just(b'{'),
+            Just(b']'),
+            Just(b'-'),
+            Just(b'e'),
+            Just(b'9'),
+            any::<u8>()
+        ],
         1..6,
     );
     prop_oneof![

@@ -17,8 +17,19 @@ fn load_save_load_is_identical() {
         // Saving the reloaded scene gives the same bytes again (a fixed point).
         let prefix2 = dir.path().join(format!("{name}_again"));
         b.save_json(&prefix2).expect("save again");
-        for (x, y) in a.save_json(&prefix).expect("save").all().iter().zip(b.save_json(&prefix2).expect("save").all()) {
-            assert_eq!(std::fs::read(x).expect("read"), std::fs::read(y).expect("read"), "{}", x.display());
+        for (x, y) in a
+            .save_json(&prefix)
+            .expect("save")
+            .all()
+            .iter()
+            .zip(b.save_json(&prefix2).expect("save").all())
+        {
+            assert_eq!(
+                std::fs::read(x).expect("read"),
+                std::fs::read(y).expect("read"),
+                "{}",
+                x.display()
+            );
         }
     }
 }
@@ -34,9 +45,19 @@ fn written_files_match_the_python_layout_byte_for_byte() {
     for (ours, theirs) in out.all().iter().zip(src.all()) {
         let a = std::fs::read(ours).expect("read");
         let b = std::fs::read(theirs).expect("read");
-        if let Some(i) = a.iter().zip(&b).position(|(x, y)| x != y).or((a.len() != b.len()).then(|| a.len().min(b.len()))) {
+        if let Some(i) = a
+            .iter()
+            .zip(&b)
+            .position(|(x, y)| x != y)
+            .or((a.len() != b.len()).then(|| a.len().min(b.len())))
+        {
             let ctx = |v: &[u8]| String::from_utf8_lossy(&v[i.saturating_sub(60)..(i + 60).min(v.len())]).into_owned();
-            panic!("{} differs from the Python-written file at byte {i}:\n ours: {}\n theirs: {}", theirs.display(), ctx(&a), ctx(&b));
+            panic!(
+                "{} differs from the Python-written file at byte {i}:\n ours: {}\n theirs: {}",
+                theirs.display(),
+                ctx(&a),
+                ctx(&b)
+            );
         }
     }
 }

@@ -18,7 +18,8 @@ fn golden() -> Value {
 fn dataset(g: &Value) -> Dataset {
     let mut ds = Dataset::new();
     for name in g["load_order"].as_array().expect("load_order") {
-        ds.load(common::scene_prefix(name.as_str().expect("name"))).expect("fixture loads");
+        ds.load(common::scene_prefix(name.as_str().expect("name")))
+            .expect("fixture loads");
     }
     ds
 }
@@ -31,7 +32,11 @@ where
 }
 
 fn toks(v: &Value) -> Vec<String> {
-    v.as_array().expect("array").iter().map(|t| t.as_str().expect("str").to_owned()).collect()
+    v.as_array()
+        .expect("array")
+        .iter()
+        .map(|t| t.as_str().expect("str").to_owned())
+        .collect()
 }
 
 fn cases<'a>(g: &'a Value, key: &str) -> &'a Vec<Value> {
@@ -47,7 +52,9 @@ fn list_scenes_and_counts() {
     let listed: Vec<String> = ds.list_scenes().iter().map(|t| t.to_string()).collect();
     assert_eq!(listed, toks(&g["list_scenes"]));
     for (scene_tok, c) in g["counts"].as_object().expect("counts") {
-        let s = ds.scene(scene_tok.parse::<SceneToken>().expect("token")).expect("scene");
+        let s = ds
+            .scene(scene_tok.parse::<SceneToken>().expect("token"))
+            .expect("scene");
         assert_eq!(s.frame_count() as u64, c["frames"].as_u64().expect("n"));
         assert_eq!(s.agents().len() as u64, c["agents"].as_u64().expect("n"));
         assert_eq!(s.instances().len() as u64, c["instances"].as_u64().expect("n"));
@@ -74,7 +81,12 @@ fn agent_instances() {
     let ds = dataset(&g);
     for (agent, expected) in g["agent_instances"].as_object().expect("object") {
         let (s, a) = ds.agent(agent.parse().expect("token")).expect("agent");
-        let got: Vec<String> = s.agent_instances(a.token).expect("chain").iter().map(|i| i.token.to_string()).collect();
+        let got: Vec<String> = s
+            .agent_instances(a.token)
+            .expect("chain")
+            .iter()
+            .map(|i| i.token.to_string())
+            .collect();
         assert_eq!(got, toks(expected), "agent {agent}");
     }
 }
@@ -88,7 +100,11 @@ fn agent_and_frame_timelines() {
             let t: InstanceToken = tok(&c["instance"]);
             let k = c["timesteps"].as_u64().expect("k") as usize;
             let (s, _) = ds.instance(t).expect("instance");
-            let got = if key == "agent_future" { s.agent_future(t, k) } else { s.agent_past(t, k) };
+            let got = if key == "agent_future" {
+                s.agent_future(t, k)
+            } else {
+                s.agent_past(t, k)
+            };
             let got: Vec<String> = got.expect("timeline").iter().map(|i| i.token.to_string()).collect();
             assert_eq!(got, toks(&c["result"]), "{key} {t} k={k}");
         }
@@ -98,7 +114,11 @@ fn agent_and_frame_timelines() {
             let t: FrameToken = tok(&c["frame"]);
             let k = c["timesteps"].as_u64().expect("k") as usize;
             let (s, _) = ds.frame(t).expect("frame");
-            let got = if key == "future_frames" { s.future_frames(t, k) } else { s.past_frames(t, k) };
+            let got = if key == "future_frames" {
+                s.future_frames(t, k)
+            } else {
+                s.past_frames(t, k)
+            };
             let got: Vec<String> = got.expect("timeline").iter().map(|f| f.token.to_string()).collect();
             assert_eq!(got, toks(&c["result"]), "{key} {t} k={k}");
         }
@@ -157,7 +177,11 @@ fn inst_mode_single_and_per_agent() {
     for s in ds.scenes() {
         for a in s.agents() {
             for (t, m) in s.agent_modes(a.token, &lot, STATIC_THRESHOLD_MPS).expect("modes") {
-                assert_eq!(m.as_str(), modes[&t.to_string()].as_str().expect("str"), "agent_modes {t}");
+                assert_eq!(
+                    m.as_str(),
+                    modes[&t.to_string()].as_str().expect("str"),
+                    "agent_modes {t}"
+                );
             }
         }
     }
@@ -172,10 +196,22 @@ fn inst_at_location() {
         let p: [f64; 2] = serde_json::from_value(c["coords"].clone()).expect("coords");
         let exclude: Vec<AgentType> = match &c["exclude_types"] {
             Value::Null => LOCATION_EXCLUDED_TYPES.to_vec(),
-            v => v.as_array().expect("list").iter().map(|s| AgentType::parse(s.as_str().expect("str"))).collect(),
+            v => v
+                .as_array()
+                .expect("list")
+                .iter()
+                .map(|s| AgentType::parse(s.as_str().expect("str")))
+                .collect(),
         };
         let (s, _) = ds.frame(f).expect("frame");
-        let got = s.inst_at_location(f, DVec2::from(p), &exclude).expect("query").map(|i| i.token.to_string());
-        assert_eq!(got.as_deref(), c["result"].as_str(), "frame {f} at {p:?} excluding {exclude:?}");
+        let got = s
+            .inst_at_location(f, DVec2::from(p), &exclude)
+            .expect("query")
+            .map(|i| i.token.to_string());
+        assert_eq!(
+            got.as_deref(),
+            c["result"].as_str(),
+            "frame {f} at {p:?} excluding {exclude:?}"
+        );
     }
 }

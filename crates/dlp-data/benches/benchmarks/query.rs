@@ -11,8 +11,12 @@ fn queries(c: &mut Criterion) {
         });
     }
     let inst = scene.instances()[scene.instances().len() / 2].token;
-    g.bench_function("future_traj", |b| b.iter(|| scene.future_traj(inst, STATIC_THRESHOLD_MPS).expect("traj")));
-    g.bench_function("states_on_grid_10x10", |b| b.iter(|| scene.states_on_grid(inst, 10, 10, 10).expect("grid")));
+    g.bench_function("future_traj", |b| {
+        b.iter(|| scene.future_traj(inst, STATIC_THRESHOLD_MPS).expect("traj"))
+    });
+    g.bench_function("states_on_grid_10x10", |b| {
+        b.iter(|| scene.states_on_grid(inst, 10, 10, 10).expect("grid"))
+    });
     g.finish();
     let _ = Scene::pose_of;
 }

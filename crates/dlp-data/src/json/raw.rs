@@ -102,7 +102,10 @@ impl Check<'_> {
     }
 
     fn size(&self, v: [f64; 2]) -> Result<Size> {
-        Ok(Size { length_m: self.non_negative("size", v[0])?, width_m: self.non_negative("size", v[1])? })
+        Ok(Size {
+            length_m: self.non_negative("size", v[0])?,
+            width_m: self.non_negative("size", v[1])?,
+        })
     }
 
     /// The record's own token, which must equal its key.
@@ -110,7 +113,11 @@ impl Check<'_> {
         let token = self.token(field, raw)?;
         match key {
             RawToken::Valid(k) if *k == token => Ok(token),
-            _ => Err(Error::KeyMismatch { key: key.display(), token: token.to_string(), path: self.path.to_path_buf() }),
+            _ => Err(Error::KeyMismatch {
+                key: key.display(),
+                token: token.to_string(),
+                path: self.path.to_path_buf(),
+            }),
         }
     }
 }
@@ -128,14 +135,21 @@ pub(crate) struct RawScene {
 
 impl RawScene {
     pub(crate) fn validate(self, path: &Path) -> Result<SceneRecord> {
-        let c = Check { path, record: self.scene_token.display() };
+        let c = Check {
+            path,
+            record: self.scene_token.display(),
+        };
         Ok(SceneRecord {
             token: SceneToken(c.token("scene_token", self.scene_token)?),
             filename: self.filename,
             timestamp: self.timestamp,
             first_frame: FrameToken(c.token("first_frame", self.first_frame)?),
             last_frame: FrameToken(c.token("last_frame", self.last_frame)?),
-            agents: self.agents.into_iter().map(|t| c.token("agents", t).map(AgentToken)).collect::<Result<_>>()?,
+            agents: self
+                .agents
+                .into_iter()
+                .map(|t| c.token("agents", t).map(AgentToken))
+                .collect::<Result<_>>()?,
             obstacles: self
                 .obstacles
                 .into_iter()
@@ -157,7 +171,10 @@ pub(crate) struct RawFrame {
 
 impl RawFrame {
     pub(crate) fn validate(self, key: RawToken, path: &Path) -> Result<Frame> {
-        let c = Check { path, record: key.display() };
+        let c = Check {
+            path,
+            record: key.display(),
+        };
         Ok(Frame {
             token: FrameToken(c.own_token("frame_token", &key, self.frame_token)?),
             scene: SceneToken(c.token("scene_token", self.scene_token)?),
@@ -186,7 +203,10 @@ pub(crate) struct RawAgent {
 
 impl RawAgent {
     pub(crate) fn validate(self, key: RawToken, path: &Path) -> Result<Agent> {
-        let c = Check { path, record: key.display() };
+        let c = Check {
+            path,
+            record: key.display(),
+        };
         Ok(Agent {
             token: AgentToken(c.own_token("agent_token", &key, self.agent_token)?),
             scene: SceneToken(c.token("scene_token", self.scene_token)?),
@@ -214,7 +234,10 @@ pub(crate) struct RawInstance {
 
 impl RawInstance {
     pub(crate) fn validate(self, key: RawToken, path: &Path) -> Result<Instance> {
-        let c = Check { path, record: key.display() };
+        let c = Check {
+            path,
+            record: key.display(),
+        };
         Ok(Instance {
             token: InstanceToken(c.own_token("instance_token", &key, self.instance_token)?),
             agent: AgentToken(c.token("agent_token", self.agent_token)?),
@@ -246,7 +269,10 @@ pub(crate) struct RawObstacle {
 
 impl RawObstacle {
     pub(crate) fn validate(self, key: RawToken, path: &Path) -> Result<Obstacle> {
-        let c = Check { path, record: key.display() };
+        let c = Check {
+            path,
+            record: key.display(),
+        };
         Ok(Obstacle {
             token: ObstacleToken(c.own_token("obstacle_token", &key, self.obstacle_token)?),
             scene: SceneToken(c.token("scene_token", self.scene_token)?),

@@ -22,7 +22,12 @@ where
 {
     let mut out = Vec::new();
     let mut failure = None;
-    let seed = KeyedSeed { validate, out: &mut out, failure: &mut failure, raw: PhantomData };
+    let seed = KeyedSeed {
+        validate,
+        out: &mut out,
+        failure: &mut failure,
+        raw: PhantomData,
+    };
     let mut de = serde_json::Deserializer::from_slice(bytes);
     let parsed = seed.deserialize(&mut de).and_then(|()| de.end());
     match (parsed, failure) {
@@ -47,7 +52,11 @@ pub(crate) fn read_scene(path: &Path, bytes: &[u8]) -> Result<RawScene> {
                 Err(e) if !e.path().to_string().is_empty() && e.path().to_string() != "." => e.path().to_string(),
                 _ => format!("line {} column {}", err.line(), err.column()),
             };
-            Err(Error::Json { at, message: err.to_string(), path: path.to_path_buf() })
+            Err(Error::Json {
+                at,
+                message: err.to_string(),
+                path: path.to_path_buf(),
+            })
         }
     }
 }
@@ -73,7 +82,11 @@ where
     } else {
         format!("{tracked} (line {} column {})", err.line(), err.column())
     };
-    Error::Json { at, message: err.to_string(), path: path.to_path_buf() }
+    Error::Json {
+        at,
+        message: err.to_string(),
+        path: path.to_path_buf(),
+    }
 }
 
 struct KeyedSeed<'o, R, T, F> {

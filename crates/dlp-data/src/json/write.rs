@@ -116,7 +116,13 @@ impl serde_json::ser::Formatter for PythonFormatter {
 /// is in [−4, 16), else as `d.ddde±XX` (at least two exponent digits); integral values keep a trailing `.0`.
 pub(crate) fn python_float_repr(v: f64) -> String {
     if !v.is_finite() {
-        return if v.is_nan() { "NaN".into() } else if v > 0.0 { "Infinity".into() } else { "-Infinity".into() };
+        return if v.is_nan() {
+            "NaN".into()
+        } else if v > 0.0 {
+            "Infinity".into()
+        } else {
+            "-Infinity".into()
+        };
     }
     let sci = format!("{v:e}");
     let (mantissa, exp) = sci.split_once('e').unwrap_or((&sci, "0"));
@@ -136,39 +142,16 @@ pub(crate) fn python_float_repr(v: f64) -> String {
         format!("{sign}{body}")
     } else {
         let (first, rest) = digits.split_at(1);
-        let frac = if rest.is_empty() { String::new() } else { format!(".{rest}") };
+        let frac = if rest.is_empty() {
+            String::new()
+        } else {
+            format!(".{rest}")
+        };
         let esign = if exp < 0 { '-' } else { '+' };
         format!("{sign}{first}{frac}e{esign}{:02}", exp.abs())
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::python_float_repr;
-
-    #[test]
-    fn matches_python_repr() {
-        for (v, s) in [
-            (0.0, "0.0"),
-            (-0.0, "-0.0"),
-            (4.0, "4.0"),
-            (0.04, "0.04"),
-            (88.55000000004657, "88.55000000004657"),
-            (-9.265358979293481e-05, "-9.265358979293481e-05"),
-            (0.0001, "0.0001"),
-            (1e-05, "1e-05"),
-            (123.0, "123.0"),
-            (1e16, "1e+16"),
-            (1234567890123456.0, "1234567890123456.0"),
-            (1.2345678901234568e+17, "1.2345678901234568e+17"),
-            (-3.141592653589793, "-3.141592653589793"),
-            (5e-324, "5e-324"),
-            (1.7976931348623157e308, "1.7976931348623157e+308"),
-        ] {
-            assert_eq!(python_float_repr(v), s, "{v:e}");
-        }
-    }
-}
 
 fn to_writer<W: Write, T: Serialize + ?Sized>(w: W, value: &T) -> io::Result<()> {
     let mut ser = serde_json::Serializer::with_formatter(w, PythonFormatter);
@@ -215,49 +198,97 @@ pub(crate) fn write_scene_record<W: Write>(w: W, s: &SceneRecord) -> io::Result<
 }
 
 pub(crate) fn write_frames<W: Write>(w: W, frames: &[Frame]) -> io::Result<()> {
-    write_keyed(w, frames, |f| f.token.0, |f| OutFrame {
-        frame_token: f.token.0,
-        scene_token: f.scene.0,
-        timestamp: f.timestamp_s,
-        prev: Link(f.prev.map(|t| t.0)),
-        next: Link(f.next.map(|t| t.0)),
-        instances: TokenList(&f.instances),
-    })
+    write_keyed(
+        w,
+        frames,
+        |f| f.token.0,
+        |f| OutFrame {
+            frame_token: f.token.0,
+            scene_token: f.scene.0,
+            timestamp: f.timestamp_s,
+            prev: Link(f.prev.map(|t| t.0)),
+            next: Link(f.next.map(|t| t.0)),
+            instances: TokenList(&f.instances),
+        },
+    )
 }
 
 pub(crate) fn write_agents<W: Write>(w: W, agents: &[Agent]) -> io::Result<()> {
-    write_keyed(w, agents, |a| a.token.0, |a| OutAgent {
-        agent_token: a.token.0,
-        scene_token: a.scene.0,
-        agent_type: a.agent_type.as_str(),
-        size: [a.size.length_m, a.size.width_m],
-        first_instance: a.first_instance.0,
-        last_instance: a.last_instance.0,
-    })
+    write_keyed(
+        w,
+        agents,
+        |a| a.token.0,
+        |a| OutAgent {
+            agent_token: a.token.0,
+            scene_token: a.scene.0,
+            agent_type: a.agent_type.as_str(),
+            size: [a.size.length_m, a.size.width_m],
+            first_instance: a.first_instance.0,
+            last_instance: a.last_instance.0,
+        },
+    )
 }
 
 pub(crate) fn write_instances<W: Write>(w: W, instances: &[Instance]) -> io::Result<()> {
-    write_keyed(w, instances, |i| i.token.0, |i| OutInstance {
-        instance_token: i.token.0,
-        agent_token: i.agent.0,
-        frame_token: i.frame.0,
-        coords: i.coords_m.to_array(),
-        heading: i.heading_rad,
-        speed: i.speed_mps,
-        acceleration: [i.acceleration.lateral_mps2, i.acceleration.tangential_mps2],
-        mode: &i.mode,
-        prev: Link(i.prev.map(|t| t.0)),
-        next: Link(i.next.map(|t| t.0)),
-    })
+    write_keyed(
+        w,
+        instances,
+        |i| i.token.0,
+        |i| OutInstance {
+            instance_token: i.token.0,
+            agent_token: i.agent.0,
+            frame_token: i.frame.0,
+            coords: i.coords_m.to_array(),
+            heading: i.heading_rad,
+            speed: i.speed_mps,
+            acceleration: [i.acceleration.lateral_mps2, i.acceleration.tangential_mps2],
+            mode: &i.mode,
+            prev: Link(i.prev.map(|t| t.0)),
+            next: Link(i.next.map(|t| t.0)),
+        },
+    )
 }
 
 pub(crate) fn write_obstacles<W: Write>(w: W, obstacles: &[Obstacle]) -> io::Result<()> {
-    write_keyed(w, obstacles, |o| o.token.0, |o| OutObstacle {
-        obstacle_token: o.token.0,
-        scene_token: o.scene.0,
-        obstacle_type: o.obstacle_type.as_str(),
-        size: [o.size.length_m, o.size.width_m],
-        coords: o.coords_m.to_array(),
-        heading: o.heading_rad,
-    })
+    write_keyed(
+        w,
+        obstacles,
+        |o| o.token.0,
+        |o| OutObstacle {
+            obstacle_token: o.token.0,
+            scene_token: o.scene.0,
+            obstacle_type: o.obstacle_type.as_str(),
+            size: [o.size.length_m, o.size.width_m],
+            coords: o.coords_m.to_array(),
+            heading: o.heading_rad,
+        },
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::python_float_repr;
+
+    #[test]
+    fn matches_python_repr() {
+        for (v, s) in [
+            (0.0, "0.0"),
+            (-0.0, "-0.0"),
+            (4.0, "4.0"),
+            (0.04, "0.04"),
+            (88.55000000004657, "88.55000000004657"),
+            (-9.265358979293481e-05, "-9.265358979293481e-05"),
+            (0.0001, "0.0001"),
+            (1e-05, "1e-05"),
+            (123.0, "123.0"),
+            (1e16, "1e+16"),
+            (1234567890123456.0, "1234567890123456.0"),
+            (1.2345678901234568e+17, "1.2345678901234568e+17"),
+            (-std::f64::consts::PI, "-3.141592653589793"),
+            (5e-324, "5e-324"),
+            (1.7976931348623157e308, "1.7976931348623157e+308"),
+        ] {
+            assert_eq!(python_float_repr(v), s, "{v:e}");
+        }
+    }
 }

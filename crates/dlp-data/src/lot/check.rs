@@ -54,12 +54,8 @@ impl Check<'_> {
     /// Exactly four finite corners.
     pub fn corners4(&self, field: &str, ps: &[[f64; 2]]) -> Result<[DVec2; 4]> {
         let pts = self.points(field, ps)?;
-        <[DVec2; 4]>::try_from(pts).map_err(|v| {
-            self.invalid(
-                field,
-                format!("expected 4 corners [TL, TR, BR, BL], found {}", v.len()),
-            )
-        })
+        <[DVec2; 4]>::try_from(pts)
+            .map_err(|v| self.invalid(field, format!("expected 4 corners [TL, TR, BR, BL], found {}", v.len())))
     }
 
     /// A count in `1..=MAX_COUNT`.

@@ -100,10 +100,7 @@ pub(crate) fn from_raw(ck: Check<'_>, raw: &OrderedMap<RawShape>) -> Result<Driv
             (None, None, Some(poly)) => {
                 let v = ck.points(&format!("{field}.polygon"), poly)?;
                 if v.len() < 3 {
-                    return Err(ck.invalid(
-                        format!("{field}.polygon"),
-                        format!("{} vertices, need 3", v.len()),
-                    ));
+                    return Err(ck.invalid(format!("{field}.polygon"), format!("{} vertices, need 3", v.len())));
                 }
                 DrivableShape::Polygon(v)
             }

@@ -17,10 +17,7 @@ pub(crate) fn linspace2(start: DVec2, stop: DVec2, num: usize) -> Vec<DVec2> {
     let any_zero = (stop.x - start.x) / div == 0.0 || (stop.y - start.y) / div == 0.0;
     let xs = linspace_with(start.x, stop.x, num, any_zero);
     let ys = linspace_with(start.y, stop.y, num, any_zero);
-    xs.into_iter()
-        .zip(ys)
-        .map(|(x, y)| DVec2::new(x, y))
-        .collect()
+    xs.into_iter().zip(ys).map(|(x, y)| DVec2::new(x, y)).collect()
 }
 
 fn div_of(num: usize) -> f64 {

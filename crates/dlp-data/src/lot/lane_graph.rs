@@ -179,9 +179,9 @@ impl LaneGraph {
         }
         nodes.reverse();
         let points_m: Vec<DVec2> = nodes.iter().map(|&i| self.positions_m[i]).collect();
-        let length_m = nodes.windows(2).fold(0.0, |acc, w| {
-            acc + self.edge_length(w[0], w[1]).unwrap_or(f64::NAN)
-        });
+        let length_m = nodes
+            .windows(2)
+            .fold(0.0, |acc, w| acc + self.edge_length(w[0], w[1]).unwrap_or(f64::NAN));
         Route {
             nodes,
             points_m,
@@ -194,10 +194,7 @@ impl LaneGraph {
     /// The length of the edge `a`–`b`, metres; `None` when there is no such edge.
     pub fn edge_length(&self, a: usize, b: usize) -> Option<f64> {
         let edges = self.neighbors(a);
-        edges
-            .binary_search_by(|e| e.to.cmp(&b))
-            .ok()
-            .map(|k| edges[k].length_m)
+        edges.binary_search_by(|e| e.to.cmp(&b)).ok().map(|k| edges[k].length_m)
     }
 
     fn add_edge(&mut self, a: usize, b: usize) {
@@ -221,10 +218,7 @@ impl Eq for Open {}
 
 impl Ord for Open {
     fn cmp(&self, other: &Self) -> Ordering {
-        other
-            .f
-            .total_cmp(&self.f)
-            .then_with(|| other.node.cmp(&self.node))
+        other.f.total_cmp(&self.f).then_with(|| other.node.cmp(&self.node))
     }
 }
 
@@ -260,11 +254,7 @@ pub(crate) fn build(
     let mut graph = LaneGraph {
         adjacency: vec![Vec::new(); positions_m.len()],
         positions_m,
-        links: if links.is_some() {
-            Links::FromFile
-        } else {
-            Links::Auto
-        },
+        links: if links.is_some() { Links::FromFile } else { Links::Auto },
     };
     for seg in segments {
         for i in seg.indices.clone().skip(1) {
@@ -275,13 +265,12 @@ pub(crate) fn build(
         Some(links) => {
             for (k, link) in links.iter().enumerate() {
                 let field = format!("LANE_LINKS[{k}]");
-                let [a, b] =
-                    <[&String; 2]>::try_from(link.iter().collect::<Vec<_>>()).map_err(|v| {
-                        ck.invalid(
-                            &field,
-                            format!("expected a pair of segment names, found {} names", v.len()),
-                        )
-                    })?;
+                let [a, b] = <[&String; 2]>::try_from(link.iter().collect::<Vec<_>>()).map_err(|v| {
+                    ck.invalid(
+                        &field,
+                        format!("expected a pair of segment names, found {} names", v.len()),
+                    )
+                })?;
                 let find = |name: &str| {
                     segments
                         .iter()
@@ -308,19 +297,12 @@ pub(crate) fn build(
 fn auto_link(graph: &mut LaneGraph, segments: &[Segment]) {
     for seg in segments {
         let ends = [seg.indices.start, seg.indices.end.saturating_sub(1)];
-        let ends = if ends[0] == ends[1] {
-            &ends[..1]
-        } else {
-            &ends[..]
-        };
+        let ends = if ends[0] == ends[1] { &ends[..1] } else { &ends[..] };
         for &end in ends {
             let p = graph.positions_m[end];
             for other in segments.iter().filter(|o| o.name != seg.name) {
                 let nearest = other.indices.clone().min_by(|&i, &j| {
-                    let (di, dj) = (
-                        graph.positions_m[i].distance(p),
-                        graph.positions_m[j].distance(p),
-                    );
+                    let (di, dj) = (graph.positions_m[i].distance(p), graph.positions_m[j].distance(p));
                     di.total_cmp(&dj).then(i.cmp(&j))
                 });
                 if let Some(j) = nearest {

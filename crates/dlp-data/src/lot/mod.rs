@@ -32,9 +32,7 @@ use std::path::{Path, PathBuf};
 
 use glam::DVec2;
 
-pub use drivable::{
-    DrivableArea, DrivableShape, DrivableSource, NamedShape, FALLBACK_CORRIDOR_HALF_WIDTH_M,
-};
+pub use drivable::{DrivableArea, DrivableShape, DrivableSource, NamedShape, FALLBACK_CORRIDOR_HALF_WIDTH_M};
 pub use geom::Aabb;
 pub use lane_graph::{Edge, LaneGraph, Links, Route, AUTO_LINK_RADIUS_M};
 pub use spots::{ParkingArea, Spot, SubArea};
@@ -74,8 +72,7 @@ impl Lot {
     #[allow(clippy::expect_used)]
     pub fn dlp() -> Lot {
         // The built-in file is a compile-time constant; a test guarantees that it parses.
-        Lot::from_yaml_str(DLP_YML, Path::new(DLP_MAP_PATH))
-            .expect("the built-in fixtures/maps/dlp.yml is valid")
+        Lot::from_yaml_str(DLP_YML, Path::new(DLP_MAP_PATH)).expect("the built-in fixtures/maps/dlp.yml is valid")
     }
 
     /// Reads and validates the lot file at `path`. Errors name the file.
@@ -109,9 +106,7 @@ impl Lot {
                 let min_m = ck.point("ENTRANCE_AREA.min", b.min)?;
                 let max_m = ck.point("ENTRANCE_AREA.max", b.max)?;
                 if !(min_m.x < max_m.x && min_m.y < max_m.y) {
-                    return Err(
-                        ck.invalid("ENTRANCE_AREA", "`min` must be below `max` on both axes")
-                    );
+                    return Err(ck.invalid("ENTRANCE_AREA", "`min` must be below `max` on both axes"));
                 }
                 Aabb { min_m, max_m }
             }

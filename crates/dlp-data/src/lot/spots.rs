@@ -99,13 +99,7 @@ impl Spot {
 
 /// Cuts `corners` (`[TL, TR, BR, BL]`) into `rows × cols` spots with ids `start + 1 ..`, as `_divide_rect`: linspace
 /// along the left (TL→BL) and right (TR→BR) edges, then linspace between matching left and right points.
-pub(crate) fn divide_rect(
-    corners: [DVec2; 4],
-    rows: usize,
-    cols: usize,
-    start: u32,
-    area: &str,
-) -> Vec<Spot> {
+pub(crate) fn divide_rect(corners: [DVec2; 4], rows: usize, cols: usize, start: u32, area: &str) -> Vec<Spot> {
     let [c0, c1, c2, c3] = corners;
     let left_x = linspace(c0.x, c3.x, rows + 1);
     let left_y = linspace(c0.y, c3.y, rows + 1);
@@ -115,10 +109,7 @@ pub(crate) fn divide_rect(
         .map(|i| {
             let xs = linspace(left_x[i], right_x[i], cols + 1);
             let ys = linspace(left_y[i], right_y[i], cols + 1);
-            xs.into_iter()
-                .zip(ys)
-                .map(|(x, y)| DVec2::new(x, y))
-                .collect()
+            xs.into_iter().zip(ys).map(|(x, y)| DVec2::new(x, y)).collect()
         })
         .collect();
     let mut spots = Vec::with_capacity(rows * cols);
@@ -129,12 +120,7 @@ pub(crate) fn divide_rect(
             spots.push(Spot {
                 id,
                 area: area.to_owned(),
-                corners_m: [
-                    grid[r][c],
-                    grid[r][c + 1],
-                    grid[r + 1][c + 1],
-                    grid[r + 1][c],
-                ],
+                corners_m: [grid[r][c], grid[r][c + 1], grid[r + 1][c + 1], grid[r + 1][c]],
             });
         }
     }
@@ -142,10 +128,7 @@ pub(crate) fn divide_rect(
 }
 
 /// Validates `PARKING_AREAS` and cuts every area into spots.
-pub(crate) fn build(
-    ck: Check<'_>,
-    raw: &OrderedMap<RawArea>,
-) -> Result<(Vec<ParkingArea>, Vec<Spot>)> {
+pub(crate) fn build(ck: Check<'_>, raw: &OrderedMap<RawArea>) -> Result<(Vec<ParkingArea>, Vec<Spot>)> {
     ck.unique("PARKING_AREAS", raw.0.iter().map(|(k, _)| k.as_str()))?;
     let mut areas = Vec::with_capacity(raw.0.len());
     let mut spots = Vec::new();
@@ -154,10 +137,7 @@ pub(crate) fn build(
         let bounds_m = ck.corners4(&format!("{field}.bounds"), &area.bounds)?;
         let bbox = Aabb::from_points(&bounds_m).ok_or_else(|| ck.invalid(&field, "no bounds"))?;
         if area.areas.is_empty() {
-            return Err(ck.invalid(
-                format!("{field}.areas"),
-                "an area needs at least one sub-area",
-            ));
+            return Err(ck.invalid(format!("{field}.areas"), "an area needs at least one sub-area"));
         }
         let first_id = spots.len() as u32 + 1;
         let mut sub_areas = Vec::with_capacity(area.areas.len());
@@ -177,17 +157,10 @@ pub(crate) fn build(
                 None => bounds_m,
             };
             if spots.len() + rows * cols > MAX_COUNT * 10 {
-                return Err(ck.invalid(
-                    &shape_field,
-                    format!("more than {} spots in the lot", MAX_COUNT * 10),
-                ));
+                return Err(ck.invalid(&shape_field, format!("more than {} spots in the lot", MAX_COUNT * 10)));
             }
             spots.extend(divide_rect(corners_m, rows, cols, spots.len() as u32, name));
-            sub_areas.push(SubArea {
-                rows,
-                cols,
-                corners_m,
-            });
+            sub_areas.push(SubArea { rows, cols, corners_m });
         }
         let spot_ids = first_id..spots.len() as u32 + 1;
         areas.push(ParkingArea {
@@ -217,10 +190,7 @@ mod tests {
     #[test]
     fn divide_rect_numbers_top_row_first() {
         let spots = divide_rect(unit_square(), 2, 2, 10, "Z");
-        assert_eq!(
-            spots.iter().map(|s| s.id).collect::<Vec<_>>(),
-            vec![11, 12, 13, 14]
-        );
+        assert_eq!(spots.iter().map(|s| s.id).collect::<Vec<_>>(), vec![11, 12, 13, 14]);
         assert_eq!(
             spots[0].corners_m,
             [

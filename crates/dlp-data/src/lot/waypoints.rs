@@ -36,10 +36,7 @@ pub struct Waypoint {
 }
 
 /// Validates `WAYPOINTS` and expands every segment, in file order.
-pub(crate) fn build(
-    ck: Check<'_>,
-    raw: &OrderedMap<RawSegment>,
-) -> Result<(Vec<Segment>, Vec<Waypoint>)> {
+pub(crate) fn build(ck: Check<'_>, raw: &OrderedMap<RawSegment>) -> Result<(Vec<Segment>, Vec<Waypoint>)> {
     ck.unique("WAYPOINTS", raw.0.iter().map(|(k, _)| k.as_str()))?;
     let mut segments = Vec::with_capacity(raw.0.len());
     let mut waypoints = Vec::new();
@@ -55,13 +52,16 @@ pub(crate) fn build(
         })?;
         let nums = ck.count(&format!("{field}.nums"), seg.nums)?;
         let first = waypoints.len();
-        waypoints.extend(linspace2(start_m, end_m, nums).into_iter().enumerate().map(
-            |(k, position_m)| Waypoint {
-                index: first + k,
-                segment: name.clone(),
-                position_m,
-            },
-        ));
+        waypoints.extend(
+            linspace2(start_m, end_m, nums)
+                .into_iter()
+                .enumerate()
+                .map(|(k, position_m)| Waypoint {
+                    index: first + k,
+                    segment: name.clone(),
+                    position_m,
+                }),
+        );
         segments.push(Segment {
             name: name.clone(),
             start_m,
