@@ -176,7 +176,7 @@ pub(crate) fn build(
                 Some(c) => ck.corners4(&format!("{sub_field}.coords"), c)?,
                 None => bounds_m,
             };
-            if spots.len() + rows * cols > MAX_COUNT * 10 {
+            if spots.len().saturating_add(rows.saturating_mul(cols)) > MAX_COUNT * 10 {
                 return Err(ck.invalid(
                     &shape_field,
                     format!("more than {} spots in the lot", MAX_COUNT * 10),
