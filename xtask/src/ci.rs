@@ -7,7 +7,11 @@ use anyhow::{bail, Context};
 use crate::workspace_root;
 
 /// One check: its name, cargo's arguments and extra environment variables.
-type Step = (&'static str, &'static [&'static str], &'static [(&'static str, &'static str)]);
+type Step = (
+    &'static str,
+    &'static [&'static str],
+    &'static [(&'static str, &'static str)],
+);
 
 pub(crate) fn run() -> anyhow::Result<()> {
     let steps: [Step; 4] = [

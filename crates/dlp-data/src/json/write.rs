@@ -152,7 +152,6 @@ pub(crate) fn python_float_repr(v: f64) -> String {
     }
 }
 
-
 fn to_writer<W: Write, T: Serialize + ?Sized>(w: W, value: &T) -> io::Result<()> {
     let mut ser = serde_json::Serializer::with_formatter(w, PythonFormatter);
     value.serialize(&mut ser).map_err(io::Error::other)

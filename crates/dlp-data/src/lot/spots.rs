@@ -156,7 +156,7 @@ pub(crate) fn build(ck: Check<'_>, raw: &OrderedMap<RawArea>) -> Result<(Vec<Par
                 Some(c) => ck.corners4(&format!("{sub_field}.coords"), c)?,
                 None => bounds_m,
             };
-            if spots.len() + rows * cols > MAX_COUNT * 10 {
+            if spots.len().saturating_add(rows.saturating_mul(cols)) > MAX_COUNT * 10 {
                 return Err(ck.invalid(&shape_field, format!("more than {} spots in the lot", MAX_COUNT * 10)));
             }
             spots.extend(divide_rect(corners_m, rows, cols, spots.len() as u32, name));
