@@ -2,7 +2,8 @@
 //!
 //! Layout: magic `DLPCACHE`, format version (u32 LE), for each of the five source files its length (u64) and
 //! modification time (seconds u64 + nanoseconds u32), payload length (u64), payload checksum (u64), then the payload:
-//! the bincode of [`SceneParts`]. A cache whose header, fingerprint, checksum or payload does not match is rebuilt.
+//! the bincode of the validated scene (records, frame chain, dangling-link count), so a valid cache is not
+//! validated again, only indexed. A cache whose header, fingerprint, checksum or payload does not match is rebuilt.
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -10,7 +11,7 @@ use std::time::UNIX_EPOCH;
 
 use crate::atomic::write_atomic;
 use crate::paths::ScenePaths;
-use crate::scene::SceneParts;
+use crate::scene::{CachedScene, Scene};
 use crate::{Error, Result};
 
 const MAGIC: &[u8; 8] = b"DLPCACHE";
@@ -93,7 +94,7 @@ fn checksum(bytes: &[u8]) -> u64 {
 }
 
 /// Reads a cache if it is valid for the current source files; `Err(reason)` otherwise.
-pub(crate) fn read_cache(cache: &Path, paths: &ScenePaths) -> std::result::Result<SceneParts, String> {
+pub(crate) fn read_cache(cache: &Path, paths: &ScenePaths) -> std::result::Result<Scene, String> {
     let bytes = fs::read(cache).map_err(|e| format!("cannot read {}: {e}", cache.display()))?;
     if bytes.len() < HEADER_LEN || &bytes[..8] != MAGIC {
         return Err("not a scene cache".into());
@@ -120,12 +121,13 @@ pub(crate) fn read_cache(cache: &Path, paths: &ScenePaths) -> std::result::Resul
     if checksum(payload) != sum {
         return Err("checksum mismatch".into());
     }
-    bincode::deserialize(payload).map_err(|e| format!("corrupt payload: {e}"))
+    let cached: CachedScene = bincode::deserialize(payload).map_err(|e| format!("corrupt payload: {e}"))?;
+    Scene::from_cached(cached, paths.clone()).map_err(|e| format!("corrupt payload: {e}"))
 }
 
-/// Writes the cache of `parts` atomically.
-pub(crate) fn write_cache(cache: &Path, paths: &ScenePaths, parts: &SceneParts) -> Result<()> {
-    let payload = bincode::serialize(parts).map_err(|e| Error::io(std::io::Error::other(e), cache))?;
+/// Writes the cache of a validated scene atomically.
+pub(crate) fn write_cache(cache: &Path, paths: &ScenePaths, scene: &Scene) -> Result<()> {
+    let payload = bincode::serialize(&scene.cached()).map_err(|e| Error::io(std::io::Error::other(e), cache))?;
     let print = fingerprint(paths)?;
     if let Some(dir) = cache.parent().filter(|d| !d.as_os_str().is_empty()) {
         fs::create_dir_all(dir).map_err(|e| Error::io(e, dir))?;

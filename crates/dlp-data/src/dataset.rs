@@ -126,16 +126,13 @@ pub fn load_scene(prefix: &Path, options: &LoadOptions) -> Result<(Scene, CacheO
         return Ok((Scene::from_parts(parts, paths)?, CacheOutcome::Off));
     };
     let stale = match read_cache(&cache_path, &paths) {
-        Ok(parts) => match Scene::from_parts(parts, paths.clone()) {
-            Ok(scene) => return Ok((scene, CacheOutcome::Hit)),
-            Err(e) => format!("cached scene is invalid: {e}"),
-        },
+        Ok(scene) => return Ok((scene, CacheOutcome::Hit)),
         Err(reason) => reason,
     };
-    let parts = SceneParts::read_json(&paths)?;
-    let outcome = match write_cache(&cache_path, &paths, &parts) {
+    let scene = Scene::from_parts(SceneParts::read_json(&paths)?, paths.clone())?;
+    let outcome = match write_cache(&cache_path, &paths, &scene) {
         Ok(()) => CacheOutcome::Rebuilt(stale),
         Err(e) => CacheOutcome::WriteFailed(e.to_string()),
     };
-    Ok((Scene::from_parts(parts, paths)?, outcome))
+    Ok((scene, outcome))
 }

@@ -79,7 +79,69 @@ fn dangling(token: impl ToString, field: &str, target_kind: &'static str, target
     }
 }
 
+/// What the binary cache stores: a scene that was validated when the cache was written (the checksum and format
+/// version guard it), so loading it only rebuilds the token indices.
+#[derive(Serialize)]
+pub(crate) struct CachedSceneRef<'a> {
+    parts: &'a SceneParts,
+    chain: &'a [u32],
+    dangling_links: usize,
+}
+
+/// The owned form of [`CachedSceneRef`].
+#[derive(Deserialize)]
+pub(crate) struct CachedScene {
+    parts: SceneParts,
+    chain: Vec<u32>,
+    dangling_links: usize,
+}
+
 impl Scene {
+    /// The cache form of this scene.
+    pub(crate) fn cached(&self) -> CachedSceneRef<'_> {
+        CachedSceneRef {
+            parts: &self.parts,
+            chain: &self.chain,
+            dangling_links: self.dangling_links,
+        }
+    }
+
+    /// Rebuilds a scene from its cache form: indices only, plus a check that the chain is a permutation of the frames
+    /// (the links themselves were validated before the cache was written).
+    pub(crate) fn from_cached(cached: CachedScene, paths: ScenePaths) -> Result<Scene> {
+        let CachedScene {
+            parts,
+            chain,
+            dangling_links,
+        } = cached;
+        let mut chain_pos = vec![u32::MAX; parts.frames.len()];
+        let corrupt = || Error::FrameOrder {
+            token: parts.record.first_frame.to_string(),
+            reason: "cached frame chain does not match the frames".into(),
+            path: paths.frames.clone(),
+        };
+        if chain.len() != parts.frames.len() {
+            return Err(corrupt());
+        }
+        for (k, &p) in chain.iter().enumerate() {
+            match chain_pos.get_mut(p as usize) {
+                Some(slot) if *slot == u32::MAX => *slot = k as u32,
+                _ => return Err(corrupt()),
+            }
+        }
+        Ok(Scene {
+            frame_ix: build_index(parts.frames.iter().map(|f| f.token), &paths.frames)?,
+            agent_ix: build_index(parts.agents.iter().map(|a| a.token), &paths.agents)?,
+            instance_ix: build_index(parts.instances.iter().map(|i| i.token), &paths.instances)?,
+            obstacle_ix: build_index(parts.obstacles.iter().map(|o| o.token), &paths.obstacles)?,
+            parts,
+            paths,
+            chain,
+            chain_pos,
+            dangling_links,
+        })
+    }
+
     /// Validates `parts`; `paths` are named in errors (use [`ScenePaths::from_prefix`] with any label for in-memory
     /// scenes).
     pub fn from_parts(parts: SceneParts, paths: ScenePaths) -> Result<Scene> {
@@ -190,20 +252,27 @@ impl Scene {
 
     fn check_frames_and_agents(&self) -> Result<()> {
         let scene_token = self.parts.record.token;
+        let foreign = |token: String, owner: crate::token::SceneToken, path: &Path| Error::InvalidField {
+            token,
+            field: "scene_token".into(),
+            reason: format!("belongs to scene {owner}, not {scene_token}"),
+            path: path.to_path_buf(),
+        };
         for f in &self.parts.frames {
             if f.scene != scene_token {
-                return Err(Error::InvalidField {
-                    token: f.token.to_string(),
-                    field: "scene_token".into(),
-                    reason: format!("belongs to scene {}, not {}", f.scene, scene_token),
-                    path: self.paths.frames.clone(),
-                });
+                return Err(foreign(f.token.to_string(), f.scene, &self.paths.frames));
             }
             if let Some(i) = f.instances.iter().find(|i| !self.instance_ix.contains_key(i)) {
                 return Err(dangling(f.token, "instances", "instance", i, &self.paths.frames));
             }
         }
+        if let Some(o) = self.parts.obstacles.iter().find(|o| o.scene != scene_token) {
+            return Err(foreign(o.token.to_string(), o.scene, &self.paths.obstacles));
+        }
         for a in &self.parts.agents {
+            if a.scene != scene_token {
+                return Err(foreign(a.token.to_string(), a.scene, &self.paths.agents));
+            }
             for (field, i) in [("first_instance", a.first_instance), ("last_instance", a.last_instance)] {
                 if !self.instance_ix.contains_key(&i) {
                     return Err(dangling(a.token, field, "instance", i, &self.paths.agents));

@@ -47,7 +47,7 @@ impl Serialize for Token {
             let mut buf = [0u8; 40];
             serializer.serialize_str(self.write_hex(&mut buf))
         } else {
-            self.0.serialize(serializer)
+            serializer.serialize_bytes(&self.0)
         }
     }
 }
@@ -67,7 +67,19 @@ impl<'de> Deserialize<'de> for Token {
             }
             deserializer.deserialize_str(HexVisitor)
         } else {
-            <[u8; 20]>::deserialize(deserializer).map(Token)
+            struct BytesVisitor;
+            impl de::Visitor<'_> for BytesVisitor {
+                type Value = Token;
+                fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                    f.write_str("20 token bytes")
+                }
+                fn visit_bytes<E: de::Error>(self, v: &[u8]) -> Result<Token, E> {
+                    <[u8; 20]>::try_from(v)
+                        .map(Token)
+                        .map_err(|_| E::invalid_length(v.len(), &self))
+                }
+            }
+            deserializer.deserialize_bytes(BytesVisitor)
         }
     }
 }

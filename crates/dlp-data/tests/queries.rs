@@ -1,0 +1,120 @@
+//! Query behaviour beyond the golden cases: non-uniform frame times, grid resampling, validation of foreign records.
+
+use dlp_data::synthetic::random_walk_scene;
+use dlp_data::{Error, Scene, ScenePaths, FRAME_TIME_TOL_S};
+
+fn paths() -> ScenePaths {
+    ScenePaths::from_prefix("<test>/SYN")
+}
+
+#[test]
+fn frame_at_time_matches_a_linear_walk_on_non_uniform_times() {
+    let mut parts = random_walk_scene("SYN", 200, 5, 1, 3).expect("valid").into_parts();
+    // Irregular spacing: every third interval is 0.1 s instead of 0.04 s.
+    let mut t = 0.0;
+    for (k, f) in parts.frames.iter_mut().enumerate() {
+        f.timestamp_s = t;
+        t += if k % 3 == 0 { 0.1 } else { 0.04 };
+    }
+    let scene = Scene::from_parts(parts, paths()).expect("valid");
+    let linear = |time: f64, tol: f64| {
+        scene
+            .frames()
+            .find(|f| (f.timestamp_s - time).abs() < tol)
+            .map(|f| f.token)
+    };
+    for i in -20..1300 {
+        let time = f64::from(i) * 0.0137;
+        for tol in [FRAME_TIME_TOL_S, 0.02, 0.2, 1.0] {
+            assert_eq!(
+                scene.frame_at_time(time, tol).ok().map(|f| f.token),
+                linear(time, tol),
+                "t {time} tol {tol}"
+            );
+        }
+    }
+    assert!(matches!(
+        scene.frame_at_time(f64::NAN, 0.1),
+        Err(Error::NoFrameAtTime { .. })
+    ));
+    assert!(scene.frame_at_time(1e300, f64::INFINITY).is_ok());
+}
+
+#[test]
+fn states_on_grid_offsets_and_validity() {
+    let scene = random_walk_scene("SYN", 300, 8, 0, 4).expect("valid");
+    for agent in scene.agents() {
+        let chain = scene.agent_instances(agent.token).expect("chain");
+        let k_first = scene.frame_index(chain[0].frame).expect("frame");
+        for inst in chain.iter().step_by(7) {
+            let grid = scene.states_on_grid(inst.token, 10, 10, 10).expect("grid");
+            assert_eq!(grid.states.len(), 21);
+            let k0 = scene.frame_index(inst.frame).expect("frame");
+            assert_eq!(grid.current().expect("current").instance, inst.token);
+            for (slot, state) in grid.states.iter().enumerate() {
+                let k = k0 as i64 + (slot as i64 - 10) * 10;
+                let exists = k >= k_first as i64 && k < (k_first + chain.len()) as i64;
+                assert_eq!(state.is_some(), exists, "slot {slot} frame {k}");
+                if let Some(s) = state {
+                    assert_eq!(s.frame_index as i64, k);
+                    let expected = chain[(k - k_first as i64) as usize];
+                    assert_eq!(s.instance, expected.token);
+                    assert_eq!(s.pose.position_m, expected.coords_m);
+                    assert_eq!(s.signed_speed_mps, scene.signed_speed_of(expected));
+                }
+            }
+            assert_eq!(grid.past().len(), 11);
+            assert_eq!(grid.future().len(), 10);
+        }
+    }
+}
+
+#[test]
+fn records_of_another_scene_are_rejected() {
+    let mut parts = random_walk_scene("SYN", 20, 2, 1, 5).expect("valid").into_parts();
+    let other = random_walk_scene("OTHER", 20, 2, 1, 5).expect("valid").into_parts();
+    parts.obstacles[0].scene = other.record.token;
+    match Scene::from_parts(parts.clone(), paths()) {
+        Err(Error::InvalidField { field, .. }) => assert_eq!(field, "scene_token"),
+        other => panic!("{other:?}"),
+    }
+    parts.obstacles[0].scene = parts.record.token;
+    parts.agents[1].scene = other.record.token;
+    assert!(matches!(
+        Scene::from_parts(parts, paths()),
+        Err(Error::InvalidField { .. })
+    ));
+}
+
+#[test]
+fn inconsistent_or_cyclic_instance_links_are_rejected() {
+    let parts = random_walk_scene("SYN", 30, 1, 0, 6).expect("valid").into_parts();
+    // prev that does not point back.
+    let mut bad = parts.clone();
+    bad.instances[3].prev = Some(bad.instances[0].token);
+    assert!(matches!(
+        Scene::from_parts(bad, paths()),
+        Err(Error::InvalidField { .. })
+    ));
+    // A ring: last.next = first, first.prev = last.
+    let mut ring = parts.clone();
+    let n = ring.instances.len();
+    let (first, last) = (ring.instances[0].token, ring.instances[n - 1].token);
+    ring.instances[n - 1].next = Some(first);
+    ring.instances[0].prev = Some(last);
+    match Scene::from_parts(ring, paths()) {
+        Err(Error::InvalidField { reason, .. }) => assert!(reason.contains("cycle"), "{reason}"),
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn frame_chain_must_cover_every_frame() {
+    let mut parts = random_walk_scene("SYN", 10, 1, 0, 7).expect("valid").into_parts();
+    // Cut the chain after frame 4: frames 5..9 become unreachable.
+    parts.frames[4].next = None;
+    assert!(matches!(
+        Scene::from_parts(parts, paths()),
+        Err(Error::FrameOrder { .. })
+    ));
+}
