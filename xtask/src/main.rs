@@ -1,5 +1,6 @@
 //! `cargo xtask`: the project's pipelines (demo, inspect, ci). Only this binary uses `anyhow`.
 
+mod bench_models;
 mod ci;
 mod demo;
 mod inspect;
@@ -22,6 +23,8 @@ enum Command {
     Demo,
     /// Summarises a DLP scene given by its prefix (e.g. data/DJI_0012), or one instance of it.
     Inspect(inspect::Args),
+    /// Throughput of the paper architectures with candle's stock ops and with ours (`RESULT candle ...` lines).
+    BenchModels(bench_models::Args),
     /// What CI runs: fmt check, clippy -D warnings on all targets, tests, docs with warnings denied.
     Ci,
 }
@@ -37,5 +40,6 @@ fn main() -> anyhow::Result<()> {
         Command::Demo => demo::run(),
         Command::Inspect(args) => inspect::run(&args),
         Command::Ci => ci::run(),
+        Command::BenchModels(args) => bench_models::run(&args),
     }
 }

@@ -1,0 +1,270 @@
+//! 2-D convolution, stride 1, no padding, f32 NCHW on the CPU: im2col of output-row tiles + gemm, for the forward
+//! pass and both gradients (the weight gradient accumulates per thread; the input gradient is W^T × grad then
+//! col2im, and is skipped when the input does not need a gradient, e.g. the first layer's image).
+
+use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
+use rayon::prelude::*;
+
+use crate::gemm::{matmul, View};
+
+/// Shapes of one convolution.
+#[derive(Clone, Copy, Debug)]
+struct Geom {
+    b: usize,
+    c: usize,
+    h: usize,
+    w: usize,
+    o: usize,
+    k: usize,
+    ho: usize,
+    wo: usize,
+}
+
+impl Geom {
+    fn new(x: &Shape, w: &Shape) -> Result<Geom> {
+        let (b, c, h, wd) = x.dims4()?;
+        let (o, c2, kh, kw) = w.dims4()?;
+        if c != c2 || kh != kw || kh > h || kw > wd || kh == 0 {
+            candle_core::bail!("conv2d: input {x:?} and kernel {w:?} do not fit (square kernels, stride 1, no padding)");
+        }
+        Ok(Geom { b, c, h, w: wd, o, k: kh, ho: h - kh + 1, wo: wd - kw + 1 })
+    }
+
+    /// Rows of the im2col matrix (C·K·K).
+    fn ckk(&self) -> usize {
+        self.c * self.k * self.k
+    }
+
+    /// Output rows per tile: keeps a tile's im2col buffer around 1 MiB.
+    fn tile_rows(&self) -> usize {
+        let per_row = self.ckk() * self.wo * 4;
+        ((1 << 20) / per_row.max(1)).clamp(1, self.ho)
+    }
+
+    fn in_item(&self) -> usize {
+        self.c * self.h * self.w
+    }
+
+    fn out_item(&self) -> usize {
+        self.o * self.ho * self.wo
+    }
+}
+
+/// im2col of output rows `r0..r1` of one item: `cols[(ci·K + ky)·K + kx][(r − r0)·Wo + xo] = x[ci][r + ky][xo + kx]`.
+fn im2col(g: &Geom, x: &[f32], r0: usize, r1: usize, cols: &mut Vec<f32>) {
+    let n = (r1 - r0) * g.wo;
+    cols.resize(g.ckk() * n, 0.0);
+    let mut row = 0;
+    for ci in 0..g.c {
+        for ky in 0..g.k {
+            for kx in 0..g.k {
+                let dst = &mut cols[row * n..(row + 1) * n];
+                for r in r0..r1 {
+                    let src = (ci * g.h + r + ky) * g.w + kx;
+                    dst[(r - r0) * g.wo..(r - r0 + 1) * g.wo].copy_from_slice(&x[src..src + g.wo]);
+                }
+                row += 1;
+            }
+        }
+    }
+}
+
+/// col2im: adds a tile's column gradients back into the item's input gradient.
+fn col2im(g: &Geom, gcols: &[f32], r0: usize, r1: usize, gx: &mut [f32]) {
+    let n = (r1 - r0) * g.wo;
+    let mut row = 0;
+    for ci in 0..g.c {
+        for ky in 0..g.k {
+            for kx in 0..g.k {
+                let src = &gcols[row * n..(row + 1) * n];
+                for r in r0..r1 {
+                    let dst = (ci * g.h + r + ky) * g.w + kx;
+                    for (d, s) in gx[dst..dst + g.wo].iter_mut().zip(&src[(r - r0) * g.wo..(r - r0 + 1) * g.wo]) {
+                        *d += *s;
+                    }
+                }
+                row += 1;
+            }
+        }
+    }
+}
+
+fn tiles(g: &Geom) -> impl Iterator<Item = (usize, usize)> + '_ {
+    let t = g.tile_rows();
+    (0..g.ho).step_by(t).map(move |r0| (r0, (r0 + t).min(g.ho)))
+}
+
+fn threads() -> usize {
+    rayon::current_num_threads()
+}
+
+fn contiguous<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]> {
+    let data = s.as_slice::<f32>()?;
+    match l.contiguous_offsets() {
+        Some((a, b)) => Ok(&data[a..b]),
+        None => candle_core::bail!("conv2d: {what} must be contiguous"),
+    }
+}
+
+/// Runs `f(item, out_item)` for every batch item: in parallel over items when there are enough of them, else
+/// sequentially with `inner_threads` for gemm.
+fn for_items(out: &mut [f32], item_len: usize, b: usize, f: impl Fn(usize, &mut [f32], usize) + Sync) {
+    if b >= threads() {
+        out.par_chunks_mut(item_len).enumerate().for_each(|(i, o)| f(i, o, 1));
+    } else {
+        out.chunks_mut(item_len).enumerate().for_each(|(i, o)| f(i, o, threads()));
+    }
+}
+
+/// Forward: `(x [B,C,H,W], w [O,C,K,K], bias [O]) → [B,O,H−K+1,W−K+1]`.
+struct Conv2dFwd;
+
+impl CustomOp3 for Conv2dFwd {
+    fn name(&self) -> &'static str {
+        "pp-conv2d"
+    }
+
+    fn cpu_fwd(
+        &self,
+        sx: &CpuStorage,
+        lx: &Layout,
+        sw: &CpuStorage,
+        lw: &Layout,
+        sb: &CpuStorage,
+        lb: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let g = Geom::new(lx.shape(), lw.shape())?;
+        let (x, w, bias) = (contiguous(sx, lx, "input")?, contiguous(sw, lw, "weight")?, contiguous(sb, lb, "bias")?);
+        if bias.len() != g.o {
+            candle_core::bail!("conv2d: bias has {} values for {} output channels", bias.len(), g.o);
+        }
+        let mut out = vec![0f32; g.b * g.out_item()];
+        let plane = g.ho * g.wo;
+        for_items(&mut out, g.out_item(), g.b, |i, out_b, inner| {
+            let xb = &x[i * g.in_item()..(i + 1) * g.in_item()];
+            let mut cols = Vec::new();
+            for (o, chunk) in out_b.chunks_mut(plane).enumerate() {
+                chunk.fill(bias[o]);
+            }
+            for (r0, r1) in tiles(&g) {
+                im2col(&g, xb, r0, r1, &mut cols);
+                let n = (r1 - r0) * g.wo;
+                let d = View { offset: r0 * g.wo, rows: g.o, cols: n, rs: plane, cs: 1 };
+                matmul(out_b, d, true, w, View::row_major(0, g.o, g.ckk()), &cols, View::row_major(0, g.ckk(), n), inner);
+            }
+        });
+        Ok((CpuStorage::F32(out), Shape::from((g.b, g.o, g.ho, g.wo))))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        _bias: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let grad = grad.contiguous()?;
+        let gw = x.apply_op2_no_bwd(&grad, &Conv2dGradWeight { k: w.dim(2)? })?;
+        let gb = grad.sum((0, 2, 3))?;
+        let gx = if x.track_op() { Some(w.apply_op2_no_bwd(&grad, &Conv2dGradInput { h: x.dim(2)?, w: x.dim(3)? })?) } else { None };
+        Ok((gx, Some(gw), Some(gb)))
+    }
+}
+
+/// `(x, grad_out) → grad_w [O, C, K, K]`.
+struct Conv2dGradWeight {
+    k: usize,
+}
+
+impl CustomOp2 for Conv2dGradWeight {
+    fn name(&self) -> &'static str {
+        "pp-conv2d-grad-weight"
+    }
+
+    fn cpu_fwd(&self, sx: &CpuStorage, lx: &Layout, sg: &CpuStorage, lg: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (b, c, h, wd) = lx.shape().dims4()?;
+        let (_, o, _, _) = lg.shape().dims4()?;
+        let g = Geom { b, c, h, w: wd, o, k: self.k, ho: h + 1 - self.k, wo: wd + 1 - self.k };
+        let (x, gout) = (contiguous(sx, lx, "input")?, contiguous(sg, lg, "gradient")?);
+        let plane = g.ho * g.wo;
+        let item = |i: usize, acc: &mut Vec<f32>, cols: &mut Vec<f32>, inner: usize| {
+            let xb = &x[i * g.in_item()..(i + 1) * g.in_item()];
+            let gb = &gout[i * g.out_item()..(i + 1) * g.out_item()];
+            for (r0, r1) in tiles(&g) {
+                im2col(&g, xb, r0, r1, cols);
+                let n = (r1 - r0) * g.wo;
+                let a = View { offset: r0 * g.wo, rows: g.o, cols: n, rs: plane, cs: 1 };
+                matmul(acc, View::row_major(0, g.o, g.ckk()), true, gb, a, cols, View::row_major(0, g.ckk(), n).t(), inner);
+            }
+        };
+        let total = if g.b >= threads() {
+            (0..g.b)
+                .into_par_iter()
+                .fold(
+                    || (vec![0f32; g.o * g.ckk()], Vec::new()),
+                    |(mut acc, mut cols), i| {
+                        item(i, &mut acc, &mut cols, 1);
+                        (acc, cols)
+                    },
+                )
+                .map(|(acc, _)| acc)
+                .reduce(
+                    || vec![0f32; g.o * g.ckk()],
+                    |mut a, b| {
+                        a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
+                        a
+                    },
+                )
+        } else {
+            let (mut acc, mut cols) = (vec![0f32; g.o * g.ckk()], Vec::new());
+            (0..g.b).for_each(|i| item(i, &mut acc, &mut cols, threads()));
+            acc
+        };
+        Ok((CpuStorage::F32(total), Shape::from((g.o, g.c, g.k, g.k))))
+    }
+}
+
+/// `(w, grad_out) → grad_x [B, C, H, W]`.
+struct Conv2dGradInput {
+    h: usize,
+    w: usize,
+}
+
+impl CustomOp2 for Conv2dGradInput {
+    fn name(&self) -> &'static str {
+        "pp-conv2d-grad-input"
+    }
+
+    fn cpu_fwd(&self, sw: &CpuStorage, lw: &Layout, sg: &CpuStorage, lg: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (o, c, k, _) = lw.shape().dims4()?;
+        let (b, _, ho, wo) = lg.shape().dims4()?;
+        let g = Geom { b, c, h: self.h, w: self.w, o, k, ho, wo };
+        let (w, gout) = (contiguous(sw, lw, "weight")?, contiguous(sg, lg, "gradient")?);
+        let plane = ho * wo;
+        let mut gx = vec![0f32; b * g.in_item()];
+        for_items(&mut gx, g.in_item(), b, |i, gx_b, inner| {
+            let gb = &gout[i * g.out_item()..(i + 1) * g.out_item()];
+            let mut gcols = Vec::new();
+            for (r0, r1) in tiles(&g) {
+                let n = (r1 - r0) * g.wo;
+                gcols.resize(g.ckk() * n, 0.0);
+                let a = View::row_major(0, g.o, g.ckk()).t();
+                let bv = View { offset: r0 * g.wo, rows: g.o, cols: n, rs: plane, cs: 1 };
+                matmul(&mut gcols, View::row_major(0, g.ckk(), n), false, w, a, gb, bv, inner);
+                col2im(&g, &gcols, r0, r1, gx_b);
+            }
+        });
+        Ok((CpuStorage::F32(gx), Shape::from((b, c, self.h, self.w))))
+    }
+}
+
+/// Convolution with bias, stride 1, no padding: `x [B,C,H,W]`, `w [O,C,K,K]`, `bias [O]` → `[B,O,H−K+1,W−K+1]`.
+/// f32 on the CPU runs the custom op; any other device or dtype uses candle's own conv2d.
+pub fn conv2d(x: &Tensor, w: &Tensor, bias: &Tensor) -> Result<Tensor> {
+    if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
+        x.contiguous()?.apply_op3(&w.contiguous()?, &bias.contiguous()?, Conv2dFwd)
+    } else {
+        x.conv2d(w, 0, 1, 1, 1)?.broadcast_add(&bias.reshape((1, (), 1, 1))?)
+    }
+}

@@ -1,0 +1,162 @@
+//! The custom ops against candle's own ops (forward and gradients, f32) and against central finite differences
+//! of the candle reference in f64, on odd sizes, batch 1, batches larger than the thread count and non-contiguous
+//! inputs. Error measure: max |ours − reference| / max |reference| over the tensor (normwise relative error).
+
+use candle_core::{DType, Device, Tensor, Var};
+use layers::ops::{batch_norm, channel_stats, conv2d, max_pool2x2};
+
+const TOL: f64 = 1e-4;
+
+fn rel_err(a: &Tensor, b: &Tensor) -> f64 {
+    let a: Vec<f64> = a.to_dtype(DType::F64).and_then(|t| t.flatten_all()?.to_vec1()).expect("a");
+    let b: Vec<f64> = b.to_dtype(DType::F64).and_then(|t| t.flatten_all()?.to_vec1()).expect("b");
+    assert_eq!(a.len(), b.len());
+    let scale = b.iter().fold(0f64, |m, v| m.max(v.abs())).max(1e-12);
+    a.iter().zip(&b).fold(0f64, |m, (x, y)| m.max((x - y).abs())) / scale
+}
+
+fn randn(shape: &[usize], seed: u64) -> Tensor {
+    // Deterministic pseudo-random values (SplitMix64 → uniform → roughly normal by summing 4).
+    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    let mut next = || {
+        s = s.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = s;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let n: usize = shape.iter().product();
+    let v: Vec<f32> = (0..n).map(|_| ((next() + next() + next() + next()) - 2.0) as f32).collect();
+    Tensor::from_vec(v, shape, &Device::Cpu).expect("tensor")
+}
+
+/// Gradients of `sum(f(inputs) * r)` with respect to every input.
+fn grads(inputs: &[Tensor], r: &Tensor, f: &dyn Fn(&[Tensor]) -> Tensor) -> Vec<Tensor> {
+    let vars: Vec<Var> = inputs.iter().map(|t| Var::from_tensor(t).expect("var")).collect();
+    let ts: Vec<Tensor> = vars.iter().map(|v| v.as_tensor().clone()).collect();
+    let y = f(&ts);
+    let loss = (y * r.to_dtype(ts[0].dtype()).expect("r")).expect("mul").sum_all().expect("sum");
+    let g = loss.backward().expect("backward");
+    ts.iter().map(|t| g.get(t).expect("gradient present").clone()).collect()
+}
+
+/// Central finite differences of `sum(f(inputs) * r)` in f64 with respect to input `which`.
+fn fd(inputs: &[Tensor], r: &Tensor, which: usize, f: &dyn Fn(&[Tensor]) -> Tensor) -> Tensor {
+    let ins: Vec<Tensor> = inputs.iter().map(|t| t.to_dtype(DType::F64).expect("f64")).collect();
+    let r = r.to_dtype(DType::F64).expect("r");
+    let loss = |ins: &[Tensor]| -> f64 { (f(ins) * &r).and_then(|t| t.sum_all()?.to_scalar::<f64>()).expect("loss") };
+    let base: Vec<f64> = ins[which].flatten_all().and_then(|t| t.to_vec1()).expect("vec");
+    let eps = 1e-4;
+    let mut out = Vec::with_capacity(base.len());
+    for i in 0..base.len() {
+        let probe = |d: f64| {
+            let mut v = base.clone();
+            v[i] += d;
+            let mut ins2 = ins.clone();
+            ins2[which] = Tensor::from_vec(v, ins[which].shape(), &Device::Cpu).expect("t");
+            loss(&ins2)
+        };
+        out.push((probe(eps) - probe(-eps)) / (2.0 * eps));
+    }
+    Tensor::from_vec(out, ins[which].shape(), &Device::Cpu).expect("t")
+}
+
+fn check(name: &str, got: &Tensor, want: &Tensor) {
+    let e = rel_err(got, want);
+    assert!(e <= TOL, "{name}: relative error {e:e} > {TOL:e}");
+}
+
+#[test]
+fn conv2d_matches_candle_and_finite_differences() {
+    for (seed, (b, c, h, w, o, k)) in
+        [(1, 3, 9, 11, 4, 3), (3, 2, 8, 7, 5, 5), (2, 1, 7, 7, 1, 7), (4, 3, 12, 10, 8, 7), (1, 8, 6, 5, 3, 1)]
+            .into_iter()
+            .enumerate()
+    {
+        let x = randn(&[b, c, h, w], seed as u64 * 3 + 1);
+        let wt = (randn(&[o, c, k, k], seed as u64 * 3 + 2) * 0.3).expect("w");
+        let bias = randn(&[o], seed as u64 * 3 + 3);
+        let ours = |t: &[Tensor]| conv2d(&t[0], &t[1], &t[2]).expect("ours");
+        let stock = |t: &[Tensor]| {
+            t[0].conv2d(&t[1], 0, 1, 1, 1).and_then(|y| y.broadcast_add(&t[2].reshape((1, (), 1, 1))?)).expect("stock")
+        };
+        let inputs = [x, wt, bias];
+        let y = ours(&inputs);
+        check("conv2d forward", &y, &stock(&inputs));
+        let r = randn(y.dims(), 99 + seed as u64);
+        let g_ours = grads(&inputs, &r, &ours);
+        let g_stock = grads(&inputs, &r, &stock);
+        for (i, name) in ["input", "weight", "bias"].iter().enumerate() {
+            check(&format!("conv2d grad {name} vs candle (case {seed})"), &g_ours[i], &g_stock[i]);
+            if inputs[i].elem_count() <= 400 {
+                check(&format!("conv2d grad {name} vs finite differences (case {seed})"), &g_ours[i], &fd(&inputs, &r, i, &ours));
+            }
+        }
+    }
+}
+
+#[test]
+fn conv2d_non_contiguous_input() {
+    let x = randn(&[2, 3, 11, 9], 5).transpose(2, 3).expect("t"); // [2, 3, 9, 11], strided
+    assert!(!x.is_contiguous());
+    let w = randn(&[4, 3, 3, 3], 6);
+    let b = randn(&[4], 7);
+    let y = conv2d(&x, &w, &b).expect("ours");
+    let want = x.contiguous().expect("c").conv2d(&w, 0, 1, 1, 1).expect("c").broadcast_add(&b.reshape((1, 4, 1, 1)).expect("r")).expect("b");
+    check("conv2d non-contiguous", &y, &want);
+}
+
+#[test]
+fn conv2d_skips_the_gradient_of_an_untracked_input() {
+    let x = randn(&[2, 3, 8, 8], 8); // plain tensor: no gradient wanted
+    let w = Var::from_tensor(&randn(&[4, 3, 3, 3], 9)).expect("var");
+    let b = Var::from_tensor(&randn(&[4], 10)).expect("var");
+    let g = conv2d(&x, w.as_tensor(), b.as_tensor()).and_then(|y| y.sum_all()?.backward()).expect("backward");
+    assert!(g.get(&x).is_none());
+    assert!(g.get(w.as_tensor()).is_some() && g.get(b.as_tensor()).is_some());
+}
+
+#[test]
+fn max_pool_matches_candle_and_finite_differences() {
+    for (seed, dims) in [[1, 1, 7, 9], [3, 2, 8, 6], [4, 3, 5, 5]].into_iter().enumerate() {
+        let x = randn(&dims, 20 + seed as u64);
+        let ours = |t: &[Tensor]| max_pool2x2(&t[0]).expect("ours");
+        let stock = |t: &[Tensor]| t[0].max_pool2d(2).expect("stock");
+        let y = ours(&[x.clone()]);
+        check("max_pool forward", &y, &stock(&[x.clone()]));
+        let r = randn(y.dims(), 30 + seed as u64);
+        check(&format!("max_pool grad vs finite differences {dims:?}"), &grads(&[x.clone()], &r, &ours)[0], &fd(&[x.clone()], &r, 0, &ours));
+        if dims[2] % 2 == 0 && dims[3] % 2 == 0 {
+            // candle 0.11.1's own max_pool2d backward (upsample, compare, average-pool the mask) scales every
+            // gradient by 1/(k·k): it is 4x too small for 2x2 windows, as the finite differences above show.
+            // Its upsampling only covers even sizes.
+            let candle_scaled = (grads(&[x.clone()], &r, &stock)[0].clone() * 4.0).expect("scale");
+            check("max_pool grad vs 4 x candle's", &grads(&[x], &r, &ours)[0], &candle_scaled);
+        }
+    }
+}
+
+#[test]
+fn batch_norm_train_and_eval_match_finite_differences() {
+    for (seed, dims) in [[2, 3, 5, 4], [1, 2, 3, 7], [5, 4, 2, 2]].into_iter().enumerate() {
+        let x = randn(&dims, 40 + seed as u64).affine(2.0, 3.0).expect("x");
+        let c = dims[1];
+        let affine = Tensor::stack(&[randn(&[c], 50).affine(0.5, 1.0).expect("g"), randn(&[c], 51)], 0).expect("affine");
+        for train in [true, false] {
+            let running = Tensor::stack(&[randn(&[c], 52), randn(&[c], 53).abs().and_then(|t| t.affine(1.0, 0.5)).expect("v")], 0).expect("s");
+            let f = move |t: &[Tensor]| {
+                let stats = if train { channel_stats(&t[0]).expect("stats") } else { running.to_dtype(t[0].dtype()).expect("dt") };
+                batch_norm(&t[0], &stats, &t[1], 1e-5, train).expect("bn")
+            };
+            let inputs = [x.clone(), affine.clone()];
+            let y = f(&inputs);
+            let r = randn(y.dims(), 60 + seed as u64);
+            // The f64 run takes the candle fallback path: an independent reference for the forward pass too.
+            let y64 = f(&[x.to_dtype(DType::F64).expect("f64"), affine.to_dtype(DType::F64).expect("f64")]);
+            check(&format!("batch_norm forward (train {train})"), &y, &y64);
+            let g = grads(&inputs, &r, &f);
+            check(&format!("batch_norm grad input (train {train})"), &g[0], &fd(&inputs, &r, 0, &f));
+            check(&format!("batch_norm grad affine (train {train})"), &g[1], &fd(&inputs, &r, 1, &f));
+        }
+    }
+}
