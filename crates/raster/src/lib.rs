@@ -17,7 +17,8 @@
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! let prefix = concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/scenes/FIX_0001");
 //! let mut ds = Dataset::new();
-//! let scene = ds.scene(ds.load(prefix)?)?;
+//! let token = ds.load(prefix)?;
+//! let scene = ds.scene(token)?;
 //! let lot = Lot::dlp();
 //! let renderer = Renderer::new(&lot, RasterConfig::intent())?;
 //! let frame = scene.frame_by_index(50).ok_or("no frame 50")?;
