@@ -1,8 +1,9 @@
-//! `cargo xtask`: the project's pipelines (demo, inspect, ci). Only this binary uses `anyhow`.
+//! `cargo xtask`: the project's pipelines (demo, inspect, render, ci). Only this binary uses `anyhow`.
 
 mod ci;
 mod demo;
 mod inspect;
+mod render;
 
 use std::path::PathBuf;
 
@@ -22,6 +23,8 @@ enum Command {
     Demo,
     /// Summarises a DLP scene given by its prefix (e.g. data/DJI_0012), or one instance of it.
     Inspect(inspect::Args),
+    /// Renders a global semantic frame or an agent's crop as PNG (north up unless --raw).
+    Render(render::Args),
     /// What CI runs: fmt check, clippy -D warnings on all targets, tests, docs with warnings denied.
     Ci,
 }
@@ -36,6 +39,7 @@ fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Demo => demo::run(),
         Command::Inspect(args) => inspect::run(&args),
+        Command::Render(args) => render::run(&args),
         Command::Ci => ci::run(),
     }
 }
