@@ -202,6 +202,12 @@ fn fill_rgb(buf: &mut [u8], color: Rgb) {
         buf.fill(color[0]);
         return;
     }
+    if buf.len() <= 32 * 3 {
+        for px in buf.chunks_exact_mut(3) {
+            px.copy_from_slice(&color);
+        }
+        return;
+    }
     buf[..3].copy_from_slice(&color);
     let mut filled = 3;
     while filled < buf.len() {
@@ -326,8 +332,10 @@ mod tests {
 
     #[test]
     fn fill_rgb_patterns() {
-        let mut b = vec![0u8; 3 * 37];
-        fill_rgb(&mut b, [1, 2, 3]);
-        assert!(b.chunks_exact(3).all(|p| p == [1, 2, 3]));
+        for n in [1, 5, 32, 33, 37, 400] {
+            let mut b = vec![0u8; 3 * n];
+            fill_rgb(&mut b, [1, 2, 3]);
+            assert!(b.chunks_exact(3).all(|p| p == [1, 2, 3]));
+        }
     }
 }

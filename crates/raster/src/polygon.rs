@@ -42,23 +42,45 @@ impl Edge {
     }
 }
 
-/// Pillow's `ROUND_UP`: halves away from zero.
+/// `floor(t)` for |t| < 2^30 without a libm call (baseline x86-64 has no SSE4.1 rounding instruction).
 #[inline]
-fn round_up(f: f32) -> i32 {
-    if f >= 0.0 {
-        (f + 0.5).floor() as i32
+fn floor_i(t: f32) -> i32 {
+    let i = t as i32;
+    if (i as f32) > t {
+        i - 1
     } else {
-        -((f.abs() + 0.5).floor() as i32)
+        i
     }
 }
 
-/// Pillow's `ROUND_DOWN`: halves toward zero.
+/// `ceil(t)` for |t| < 2^30 without a libm call.
+#[inline]
+fn ceil_i(t: f32) -> i32 {
+    let i = t as i32;
+    if (i as f32) < t {
+        i + 1
+    } else {
+        i
+    }
+}
+
+/// Pillow's `ROUND_UP`: halves away from zero (`floor(f + 0.5)`, mirrored for negatives, in `f32`).
+#[inline]
+fn round_up(f: f32) -> i32 {
+    if f >= 0.0 {
+        floor_i(f + 0.5)
+    } else {
+        -floor_i(f.abs() + 0.5)
+    }
+}
+
+/// Pillow's `ROUND_DOWN`: halves toward zero (`ceil(f − 0.5)`, mirrored for negatives, in `f32`).
 #[inline]
 fn round_down(f: f32) -> i32 {
     if f >= 0.0 {
-        (f - 0.5).ceil() as i32
+        ceil_i(f - 0.5)
     } else {
-        -((f.abs() - 0.5).ceil() as i32)
+        -ceil_i(f.abs() - 0.5)
     }
 }
 
@@ -323,5 +345,11 @@ mod tests {
         assert_eq!((round_up(2.5), round_down(2.5)), (3, 2));
         assert_eq!((round_up(-2.5), round_down(-2.5)), (-3, -2));
         assert_eq!((round_up(2.4), round_down(2.6)), (2, 3));
+        assert_eq!((round_up(-0.4), round_down(-0.4), round_down(0.4)), (0, 0, 0));
+        for k in -4000..4000 {
+            let f = k as f32 * 0.013;
+            assert_eq!(floor_i(f), f.floor() as i32);
+            assert_eq!(ceil_i(f), f.ceil() as i32);
+        }
     }
 }
