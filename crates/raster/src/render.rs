@@ -387,6 +387,13 @@ impl<'a> Renderer<'a> {
         Ok(out)
     }
 
+    /// [`Renderer::paint_spot`] into an existing image (its buffer is reused: no allocation, no page faults when
+    /// painting many candidates in a loop).
+    pub fn paint_spot_into(&self, crop: &BevImage, spot_id: u32, out: &mut BevImage) -> Result<()> {
+        out.clone_from(crop);
+        self.paint_spot_in_place(out, spot_id)
+    }
+
     /// [`Renderer::paint_spot`] for several spots: one image per id, all copies of the same base crop.
     pub fn candidate_images(&self, crop: &BevImage, spot_ids: &[u32]) -> Result<Vec<BevImage>> {
         spot_ids.iter().map(|&id| self.paint_spot(crop, id)).collect()

@@ -66,6 +66,14 @@ fn bench_render(c: &mut Criterion) {
     g.bench_function("candidate_images_10", |b| {
         b.iter(|| fast.candidate_images(&crop, &spots).expect("candidates"));
     });
+    let mut bufs: Vec<raster::BevImage> = vec![crop.clone(); spots.len()];
+    g.bench_function("candidate_images_10_reused_buffers", |b| {
+        b.iter(|| {
+            for (id, out) in spots.iter().zip(bufs.iter_mut()) {
+                fast.paint_spot_into(&crop, *id, out).expect("paint");
+            }
+        });
+    });
     g.throughput(Throughput::Elements(1));
     g.bench_function("global_frame_1400x800", |b| {
         b.iter(|| fast.global_frame(&scene, tok).expect("frame"));
