@@ -42,7 +42,10 @@ struct IntentCnn {
 
 impl IntentCnn {
     fn new(size: usize, backend: Backend, vb: VarBuilder<'_>) -> anyhow::Result<Self> {
-        let cfg = ConvStackConfig { backend, ..ConvStackConfig::table_i() };
+        let cfg = ConvStackConfig {
+            backend,
+            ..ConvStackConfig::table_i()
+        };
         let flat = cfg.flat_dim(size, size).context("image too small for the conv stack")?;
         Ok(IntentCnn {
             stack: ConvStack::new(&cfg, vb.pp("stack"))?,
@@ -103,7 +106,14 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
                         r
                     }
                     "cnn-train" => {
-                        let mut opt = AdamW::new(varmap.all_vars(), ParamsAdamW { lr: 1e-3, weight_decay: 0.0, ..Default::default() })?;
+                        let mut opt = AdamW::new(
+                            varmap.all_vars(),
+                            ParamsAdamW {
+                                lr: 1e-3,
+                                weight_decay: 0.0,
+                                ..Default::default()
+                            },
+                        )?;
                         let y = Tensor::rand(0f32, 1.0, (bs, 1), &dev)?.ge(0.5)?.to_dtype(DType::F32)?;
                         let (mut tf, mut tb, mut to) = (0.0, 0.0, 0.0);
                         for it in 0..=args.iters {

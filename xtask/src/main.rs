@@ -1,9 +1,10 @@
-//! `cargo xtask`: the project's pipelines (demo, inspect, ci). Only this binary uses `anyhow`.
+//! `cargo xtask`: the project's pipelines (demo, inspect, render, ci). Only this binary uses `anyhow`.
 
 mod bench_models;
 mod ci;
 mod demo;
 mod inspect;
+mod render;
 
 use std::path::PathBuf;
 
@@ -25,6 +26,8 @@ enum Command {
     Inspect(inspect::Args),
     /// Throughput of the paper architectures with candle's stock ops and with ours (`RESULT candle ...` lines).
     BenchModels(bench_models::Args),
+    /// Renders a global semantic frame or an agent's crop as PNG (north up unless --raw).
+    Render(render::Args),
     /// What CI runs: fmt check, clippy -D warnings on all targets, tests, docs with warnings denied.
     Ci,
 }
@@ -39,6 +42,7 @@ fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Demo => demo::run(),
         Command::Inspect(args) => inspect::run(&args),
+        Command::Render(args) => render::run(&args),
         Command::Ci => ci::run(),
         Command::BenchModels(args) => bench_models::run(&args),
     }

@@ -50,7 +50,11 @@ pub struct ConvStackConfig {
 impl ConvStackConfig {
     /// Table I: Conv 3→8 7×7, 8→8 5×5, 8→3 3×3; dropout 0.2; LeakyReLU 0.01; PyTorch's BN defaults.
     pub fn table_i() -> Self {
-        let b = |i, o, k| BlockConfig { in_channels: i, out_channels: o, kernel: k };
+        let b = |i, o, k| BlockConfig {
+            in_channels: i,
+            out_channels: o,
+            kernel: k,
+        };
         ConvStackConfig {
             blocks: vec![b(3, 8, 7), b(8, 8, 5), b(8, 3, 3)],
             dropout: 0.2,
@@ -104,11 +108,24 @@ impl BatchNorm2d {
             Backend::Fast => None,
             Backend::Stock => Some(candle_nn::batch_norm(
                 c,
-                candle_nn::BatchNormConfig { eps: cfg.bn_eps, remove_mean: true, affine: true, momentum: cfg.bn_momentum },
+                candle_nn::BatchNormConfig {
+                    eps: cfg.bn_eps,
+                    remove_mean: true,
+                    affine: true,
+                    momentum: cfg.bn_momentum,
+                },
                 vb,
             )?),
         };
-        Ok(BatchNorm2d { weight, bias, running_mean, running_var, eps: cfg.bn_eps, momentum: cfg.bn_momentum, stock })
+        Ok(BatchNorm2d {
+            weight,
+            bias,
+            running_mean,
+            running_var,
+            eps: cfg.bn_eps,
+            momentum: cfg.bn_momentum,
+            stock,
+        })
     }
 
     fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
@@ -122,8 +139,10 @@ impl BatchNorm2d {
             let m = self.momentum;
             let mean = stats.get(0)?;
             let unbiased = (stats.get(1)? * (n / (n - 1.0).max(1.0)))?;
-            self.running_mean.set(&((self.running_mean.as_tensor() * (1.0 - m))? + (mean * m)?)?)?;
-            self.running_var.set(&((self.running_var.as_tensor() * (1.0 - m))? + (unbiased * m)?)?)?;
+            self.running_mean
+                .set(&((self.running_mean.as_tensor() * (1.0 - m))? + (mean * m)?)?)?;
+            self.running_var
+                .set(&((self.running_var.as_tensor() * (1.0 - m))? + (unbiased * m)?)?)?;
             ops::batch_norm(x, &stats, &affine, self.eps, true)
         } else {
             let stats = Tensor::stack(&[self.running_mean.as_tensor(), self.running_var.as_tensor()], 0)?;
@@ -159,10 +178,20 @@ impl ConvStack {
                 "weight",
                 Init::Uniform { lo: -bound, up: bound },
             )?;
-            let bias = vb.pp("conv").get_with_hints(b.out_channels, "bias", Init::Uniform { lo: -bound, up: bound })?;
-            blocks.push(Block { weight, bias, bn: BatchNorm2d::new(b.out_channels, cfg, vb.pp("bn"))? });
+            let bias = vb
+                .pp("conv")
+                .get_with_hints(b.out_channels, "bias", Init::Uniform { lo: -bound, up: bound })?;
+            blocks.push(Block {
+                weight,
+                bias,
+                bn: BatchNorm2d::new(b.out_channels, cfg, vb.pp("bn"))?,
+            });
         }
-        Ok(ConvStack { blocks, cfg: cfg.clone(), dropout: candle_nn::Dropout::new(cfg.dropout) })
+        Ok(ConvStack {
+            blocks,
+            cfg: cfg.clone(),
+            dropout: candle_nn::Dropout::new(cfg.dropout),
+        })
     }
 
     /// The configuration.
@@ -180,7 +209,9 @@ impl ConvStack {
         for block in &self.blocks {
             h = match self.cfg.backend {
                 Backend::Fast => ops::conv2d(&h, &block.weight, &block.bias)?,
-                Backend::Stock => h.conv2d(&block.weight, 0, 1, 1, 1)?.broadcast_add(&block.bias.reshape((1, (), 1, 1))?)?,
+                Backend::Stock => h
+                    .conv2d(&block.weight, 0, 1, 1, 1)?
+                    .broadcast_add(&block.bias.reshape((1, (), 1, 1))?)?,
             };
             h = block.bn.forward_t(&h, train)?;
             h = self.dropout.forward_t(&h, train)?;

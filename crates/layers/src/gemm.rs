@@ -15,12 +15,24 @@ pub(crate) struct View {
 impl View {
     /// A contiguous row-major `rows × cols` matrix at `offset`.
     pub fn row_major(offset: usize, rows: usize, cols: usize) -> Self {
-        View { offset, rows, cols, rs: cols, cs: 1 }
+        View {
+            offset,
+            rows,
+            cols,
+            rs: cols,
+            cs: 1,
+        }
     }
 
     /// The transpose of this view (no data moves).
     pub fn t(self) -> Self {
-        View { offset: self.offset, rows: self.cols, cols: self.rows, rs: self.cs, cs: self.rs }
+        View {
+            offset: self.offset,
+            rows: self.cols,
+            cols: self.rows,
+            rs: self.cs,
+            cs: self.rs,
+        }
     }
 
     /// One past the largest index the view touches.
@@ -37,13 +49,32 @@ impl View {
 ///
 /// Panics if a view does not fit in its slice or the shapes disagree: callers derive every view from validated
 /// tensor shapes, so a panic here is a bug in this crate, never a reaction to user data.
-pub(crate) fn matmul(dst: &mut [f32], d: View, accumulate: bool, a: &[f32], av: View, b: &[f32], bv: View, threads: usize) {
-    assert!(av.rows == d.rows && bv.cols == d.cols && av.cols == bv.rows, "matmul shapes");
-    assert!(d.end() <= dst.len() && av.end() <= a.len() && bv.end() <= b.len(), "matmul view out of bounds");
+pub(crate) fn matmul(
+    dst: &mut [f32],
+    d: View,
+    accumulate: bool,
+    a: &[f32],
+    av: View,
+    b: &[f32],
+    bv: View,
+    threads: usize,
+) {
+    assert!(
+        av.rows == d.rows && bv.cols == d.cols && av.cols == bv.rows,
+        "matmul shapes"
+    );
+    assert!(
+        d.end() <= dst.len() && av.end() <= a.len() && bv.end() <= b.len(),
+        "matmul view out of bounds"
+    );
     if d.rows == 0 || d.cols == 0 {
         return;
     }
-    let parallelism = if threads > 1 { Parallelism::Rayon(threads) } else { Parallelism::None };
+    let parallelism = if threads > 1 {
+        Parallelism::Rayon(threads)
+    } else {
+        Parallelism::None
+    };
     let k = av.cols;
     let dst_ptr = dst[d.offset..].as_mut_ptr();
     let a_ptr = if k == 0 { a.as_ptr() } else { a[av.offset..].as_ptr() };
@@ -86,7 +117,16 @@ mod tests {
         let a: Vec<f32> = (0..m * k).map(|i| (i as f32 * 0.37).sin()).collect();
         let b: Vec<f32> = (0..n * k).map(|i| (i as f32 * 0.11).cos()).collect(); // stored as n × k, used transposed
         let mut d = vec![1.0f32; m * n];
-        matmul(&mut d, View::row_major(0, m, n), true, &a, View::row_major(0, m, k), &b, View::row_major(0, n, k).t(), 1);
+        matmul(
+            &mut d,
+            View::row_major(0, m, n),
+            true,
+            &a,
+            View::row_major(0, m, k),
+            &b,
+            View::row_major(0, n, k).t(),
+            1,
+        );
         for i in 0..m {
             for j in 0..n {
                 let want: f32 = 1.0 + (0..k).map(|p| a[i * k + p] * b[j * k + p]).sum::<f32>();

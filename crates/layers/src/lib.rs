@@ -16,8 +16,8 @@
 //! # }
 //! ```
 
-mod gemm;
 pub mod conv_stack;
+mod gemm;
 pub mod ops;
 
 pub use conv_stack::{Backend, BlockConfig, ConvStack, ConvStackConfig};

@@ -22,7 +22,13 @@ fn dims(l: &Layout) -> Result<(usize, usize, usize)> {
 }
 
 /// Per-channel sums over all items: `f(channel, plane slices)`.
-fn per_channel<T: Send>(x: &[f32], b: usize, c: usize, plane: usize, f: impl Fn(usize, &mut dyn Iterator<Item = &[f32]>) -> T + Sync) -> Vec<T> {
+fn per_channel<T: Send>(
+    x: &[f32],
+    b: usize,
+    c: usize,
+    plane: usize,
+    f: impl Fn(usize, &mut dyn Iterator<Item = &[f32]>) -> T + Sync,
+) -> Vec<T> {
     (0..c)
         .into_par_iter()
         .map(|ch| {
@@ -48,7 +54,11 @@ impl CustomOp1 for ChannelStats {
             // Two passes (mean, then squared deviations) in f64 partial sums: no cancellation for large means.
             let planes: Vec<&[f32]> = planes.collect();
             let sum = |f: &dyn Fn(f32) -> f32| -> f64 {
-                planes.iter().flat_map(|p| p.chunks(1024)).map(|v| f64::from(v.iter().map(|&x| f(x)).sum::<f32>())).sum()
+                planes
+                    .iter()
+                    .flat_map(|p| p.chunks(1024))
+                    .map(|v| f64::from(v.iter().map(|&x| f(x)).sum::<f32>()))
+                    .sum()
             };
             let mean = sum(&|x| x) / n;
             let m = mean as f32;
@@ -85,9 +95,17 @@ impl CustomOp3 for BatchNormApply {
         la: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let (b, c, plane) = dims(lx)?;
-        let (x, st, af) = (contiguous(sx, lx, "input")?, contiguous(ss, ls, "stats")?, contiguous(sa, la, "affine")?);
+        let (x, st, af) = (
+            contiguous(sx, lx, "input")?,
+            contiguous(ss, ls, "stats")?,
+            contiguous(sa, la, "affine")?,
+        );
         if st.len() != 2 * c || af.len() != 2 * c {
-            candle_core::bail!("batch_norm: stats {:?} / affine {:?} do not match {c} channels", ls.shape(), la.shape());
+            candle_core::bail!(
+                "batch_norm: stats {:?} / affine {:?} do not match {c} channels",
+                ls.shape(),
+                la.shape()
+            );
         }
         let mut y = vec![0f32; x.len()];
         y.par_chunks_mut(plane).enumerate().for_each(|(p, yp)| {
@@ -111,7 +129,10 @@ impl CustomOp3 for BatchNormApply {
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let grad = grad.contiguous()?;
-        let op = BatchNormGrad { eps: self.eps, train: self.train };
+        let op = BatchNormGrad {
+            eps: self.eps,
+            train: self.train,
+        };
         let packed = Tensor::cat(&[stats, affine], 0)?;
         let gx_and_affine = x.apply_op3_no_bwd(&grad, &packed, &op)?;
         let n = x.elem_count();
@@ -143,7 +164,11 @@ impl CustomOp3 for BatchNormGrad {
         lp: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let (b, c, plane) = dims(lx)?;
-        let (x, g, p) = (contiguous(sx, lx, "input")?, contiguous(sg, lg, "gradient")?, contiguous(sp, lp, "params")?);
+        let (x, g, p) = (
+            contiguous(sx, lx, "input")?,
+            contiguous(sg, lg, "gradient")?,
+            contiguous(sp, lp, "params")?,
+        );
         let (mean, var, gamma) = (&p[..c], &p[c..2 * c], &p[2 * c..3 * c]);
         let n = (b * plane) as f64;
         // Per channel: Σ dy and Σ dy·x̂.
@@ -179,7 +204,16 @@ impl CustomOp3 for BatchNormGrad {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn per_channel_pairs(x: &[f32], g: &[f32], b: usize, c: usize, plane: usize, mean: &[f32], var: &[f32], eps: f64) -> Vec<(f64, f64)> {
+fn per_channel_pairs(
+    x: &[f32],
+    g: &[f32],
+    b: usize,
+    c: usize,
+    plane: usize,
+    mean: &[f32],
+    var: &[f32],
+    eps: f64,
+) -> Vec<(f64, f64)> {
     (0..c)
         .into_par_iter()
         .map(|ch| {
@@ -220,7 +254,11 @@ pub fn channel_stats(x: &Tensor) -> Result<Tensor> {
 /// batch statistics of `x` in the backward when `train`, as constants otherwise) and `affine = [gamma; beta]`.
 pub fn batch_norm(x: &Tensor, stats: &Tensor, affine: &Tensor, eps: f64, train: bool) -> Result<Tensor> {
     if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
-        x.contiguous()?.apply_op3(&stats.contiguous()?, &affine.contiguous()?, BatchNormApply { eps, train })
+        x.contiguous()?.apply_op3(
+            &stats.contiguous()?,
+            &affine.contiguous()?,
+            BatchNormApply { eps, train },
+        )
     } else {
         let c = x.dim(1)?;
         let shape: Vec<usize> = (0..x.rank()).map(|d| if d == 1 { c } else { 1 }).collect();
@@ -235,6 +273,7 @@ pub fn batch_norm(x: &Tensor, stats: &Tensor, affine: &Tensor, eps: f64, train: 
         };
         let scale = (affine.get(0)? / (var + eps)?.sqrt()?)?;
         let xn = x.broadcast_sub(&mean.reshape(shape.as_slice())?)?;
-        xn.broadcast_mul(&scale.reshape(shape.as_slice())?)?.broadcast_add(&affine.get(1)?.reshape(shape.as_slice())?)
+        xn.broadcast_mul(&scale.reshape(shape.as_slice())?)?
+            .broadcast_add(&affine.get(1)?.reshape(shape.as_slice())?)
     }
 }

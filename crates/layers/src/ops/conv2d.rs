@@ -25,9 +25,20 @@ impl Geom {
         let (b, c, h, wd) = x.dims4()?;
         let (o, c2, kh, kw) = w.dims4()?;
         if c != c2 || kh != kw || kh > h || kw > wd || kh == 0 {
-            candle_core::bail!("conv2d: input {x:?} and kernel {w:?} do not fit (square kernels, stride 1, no padding)");
+            candle_core::bail!(
+                "conv2d: input {x:?} and kernel {w:?} do not fit (square kernels, stride 1, no padding)"
+            );
         }
-        Ok(Geom { b, c, h, w: wd, o, k: kh, ho: h - kh + 1, wo: wd - kw + 1 })
+        Ok(Geom {
+            b,
+            c,
+            h,
+            w: wd,
+            o,
+            k: kh,
+            ho: h - kh + 1,
+            wo: wd - kw + 1,
+        })
     }
 
     /// Rows of the im2col matrix (C·K·K).
@@ -79,7 +90,10 @@ fn col2im(g: &Geom, gcols: &[f32], r0: usize, r1: usize, gx: &mut [f32]) {
                 let src = &gcols[row * n..(row + 1) * n];
                 for r in r0..r1 {
                     let dst = (ci * g.h + r + ky) * g.w + kx;
-                    for (d, s) in gx[dst..dst + g.wo].iter_mut().zip(&src[(r - r0) * g.wo..(r - r0 + 1) * g.wo]) {
+                    for (d, s) in gx[dst..dst + g.wo]
+                        .iter_mut()
+                        .zip(&src[(r - r0) * g.wo..(r - r0 + 1) * g.wo])
+                    {
                         *d += *s;
                     }
                 }
@@ -112,7 +126,9 @@ fn for_items(out: &mut [f32], item_len: usize, b: usize, f: impl Fn(usize, &mut 
     if b >= threads() {
         out.par_chunks_mut(item_len).enumerate().for_each(|(i, o)| f(i, o, 1));
     } else {
-        out.chunks_mut(item_len).enumerate().for_each(|(i, o)| f(i, o, threads()));
+        out.chunks_mut(item_len)
+            .enumerate()
+            .for_each(|(i, o)| f(i, o, threads()));
     }
 }
 
@@ -134,7 +150,11 @@ impl CustomOp3 for Conv2dFwd {
         lb: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let g = Geom::new(lx.shape(), lw.shape())?;
-        let (x, w, bias) = (contiguous(sx, lx, "input")?, contiguous(sw, lw, "weight")?, contiguous(sb, lb, "bias")?);
+        let (x, w, bias) = (
+            contiguous(sx, lx, "input")?,
+            contiguous(sw, lw, "weight")?,
+            contiguous(sb, lb, "bias")?,
+        );
         if bias.len() != g.o {
             candle_core::bail!("conv2d: bias has {} values for {} output channels", bias.len(), g.o);
         }
@@ -149,8 +169,23 @@ impl CustomOp3 for Conv2dFwd {
             for (r0, r1) in tiles(&g) {
                 im2col(&g, xb, r0, r1, &mut cols);
                 let n = (r1 - r0) * g.wo;
-                let d = View { offset: r0 * g.wo, rows: g.o, cols: n, rs: plane, cs: 1 };
-                matmul(out_b, d, true, w, View::row_major(0, g.o, g.ckk()), &cols, View::row_major(0, g.ckk(), n), inner);
+                let d = View {
+                    offset: r0 * g.wo,
+                    rows: g.o,
+                    cols: n,
+                    rs: plane,
+                    cs: 1,
+                };
+                matmul(
+                    out_b,
+                    d,
+                    true,
+                    w,
+                    View::row_major(0, g.o, g.ckk()),
+                    &cols,
+                    View::row_major(0, g.ckk(), n),
+                    inner,
+                );
             }
         });
         Ok((CpuStorage::F32(out), Shape::from((g.b, g.o, g.ho, g.wo))))
@@ -167,7 +202,17 @@ impl CustomOp3 for Conv2dFwd {
         let grad = grad.contiguous()?;
         let gw = x.apply_op2_no_bwd(&grad, &Conv2dGradWeight { k: w.dim(2)? })?;
         let gb = grad.sum((0, 2, 3))?;
-        let gx = if x.track_op() { Some(w.apply_op2_no_bwd(&grad, &Conv2dGradInput { h: x.dim(2)?, w: x.dim(3)? })?) } else { None };
+        let gx = if x.track_op() {
+            Some(w.apply_op2_no_bwd(
+                &grad,
+                &Conv2dGradInput {
+                    h: x.dim(2)?,
+                    w: x.dim(3)?,
+                },
+            )?)
+        } else {
+            None
+        };
         Ok((gx, Some(gw), Some(gb)))
     }
 }
@@ -185,7 +230,16 @@ impl CustomOp2 for Conv2dGradWeight {
     fn cpu_fwd(&self, sx: &CpuStorage, lx: &Layout, sg: &CpuStorage, lg: &Layout) -> Result<(CpuStorage, Shape)> {
         let (b, c, h, wd) = lx.shape().dims4()?;
         let (_, o, _, _) = lg.shape().dims4()?;
-        let g = Geom { b, c, h, w: wd, o, k: self.k, ho: h + 1 - self.k, wo: wd + 1 - self.k };
+        let g = Geom {
+            b,
+            c,
+            h,
+            w: wd,
+            o,
+            k: self.k,
+            ho: h + 1 - self.k,
+            wo: wd + 1 - self.k,
+        };
         let (x, gout) = (contiguous(sx, lx, "input")?, contiguous(sg, lg, "gradient")?);
         let plane = g.ho * g.wo;
         let item = |i: usize, acc: &mut Vec<f32>, cols: &mut Vec<f32>, inner: usize| {
@@ -194,8 +248,23 @@ impl CustomOp2 for Conv2dGradWeight {
             for (r0, r1) in tiles(&g) {
                 im2col(&g, xb, r0, r1, cols);
                 let n = (r1 - r0) * g.wo;
-                let a = View { offset: r0 * g.wo, rows: g.o, cols: n, rs: plane, cs: 1 };
-                matmul(acc, View::row_major(0, g.o, g.ckk()), true, gb, a, cols, View::row_major(0, g.ckk(), n).t(), inner);
+                let a = View {
+                    offset: r0 * g.wo,
+                    rows: g.o,
+                    cols: n,
+                    rs: plane,
+                    cs: 1,
+                };
+                matmul(
+                    acc,
+                    View::row_major(0, g.o, g.ckk()),
+                    true,
+                    gb,
+                    a,
+                    cols,
+                    View::row_major(0, g.ckk(), n).t(),
+                    inner,
+                );
             }
         };
         let total = if g.b >= threads() {
@@ -239,7 +308,16 @@ impl CustomOp2 for Conv2dGradInput {
     fn cpu_fwd(&self, sw: &CpuStorage, lw: &Layout, sg: &CpuStorage, lg: &Layout) -> Result<(CpuStorage, Shape)> {
         let (o, c, k, _) = lw.shape().dims4()?;
         let (b, _, ho, wo) = lg.shape().dims4()?;
-        let g = Geom { b, c, h: self.h, w: self.w, o, k, ho, wo };
+        let g = Geom {
+            b,
+            c,
+            h: self.h,
+            w: self.w,
+            o,
+            k,
+            ho,
+            wo,
+        };
         let (w, gout) = (contiguous(sw, lw, "weight")?, contiguous(sg, lg, "gradient")?);
         let plane = ho * wo;
         let mut gx = vec![0f32; b * g.in_item()];
@@ -250,7 +328,13 @@ impl CustomOp2 for Conv2dGradInput {
                 let n = (r1 - r0) * g.wo;
                 gcols.resize(g.ckk() * n, 0.0);
                 let a = View::row_major(0, g.o, g.ckk()).t();
-                let bv = View { offset: r0 * g.wo, rows: g.o, cols: n, rs: plane, cs: 1 };
+                let bv = View {
+                    offset: r0 * g.wo,
+                    rows: g.o,
+                    cols: n,
+                    rs: plane,
+                    cs: 1,
+                };
                 matmul(&mut gcols, View::row_major(0, g.ckk(), n), false, w, a, gb, bv, inner);
                 col2im(&g, &gcols, r0, r1, gx_b);
             }
@@ -263,7 +347,8 @@ impl CustomOp2 for Conv2dGradInput {
 /// f32 on the CPU runs the custom op; any other device or dtype uses candle's own conv2d.
 pub fn conv2d(x: &Tensor, w: &Tensor, bias: &Tensor) -> Result<Tensor> {
     if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
-        x.contiguous()?.apply_op3(&w.contiguous()?, &bias.contiguous()?, Conv2dFwd)
+        x.contiguous()?
+            .apply_op3(&w.contiguous()?, &bias.contiguous()?, Conv2dFwd)
     } else {
         x.conv2d(w, 0, 1, 1, 1)?.broadcast_add(&bias.reshape((1, (), 1, 1))?)
     }

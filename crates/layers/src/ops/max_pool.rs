@@ -73,7 +73,11 @@ impl CustomOp2 for MaxPoolBwd {
         let (x, g) = (contiguous(sx, lx)?, contiguous(sg, lg)?);
         let (ho, wo) = (h / 2, w / 2);
         if g.len() != b * c * ho * wo {
-            candle_core::bail!("max_pool2x2 backward: gradient {:?} does not match input {:?}", lg.shape(), lx.shape());
+            candle_core::bail!(
+                "max_pool2x2 backward: gradient {:?} does not match input {:?}",
+                lg.shape(),
+                lx.shape()
+            );
         }
         let mut gx = vec![0f32; b * c * h * w];
         gx.par_chunks_mut(h * w).enumerate().for_each(|(plane, gp)| {
@@ -81,7 +85,12 @@ impl CustomOp2 for MaxPoolBwd {
             let gop = &g[plane * ho * wo..(plane + 1) * ho * wo];
             for i in 0..ho {
                 for j in 0..wo {
-                    let idx = [2 * i * w + 2 * j, 2 * i * w + 2 * j + 1, (2 * i + 1) * w + 2 * j, (2 * i + 1) * w + 2 * j + 1];
+                    let idx = [
+                        2 * i * w + 2 * j,
+                        2 * i * w + 2 * j + 1,
+                        (2 * i + 1) * w + 2 * j,
+                        (2 * i + 1) * w + 2 * j + 1,
+                    ];
                     let k = argmax4([xp[idx[0]], xp[idx[1]], xp[idx[2]], xp[idx[3]]]);
                     gp[idx[k]] = gop[i * wo + j];
                 }
