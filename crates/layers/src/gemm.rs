@@ -50,13 +50,10 @@ impl View {
 /// Panics if a view does not fit in its slice or the shapes disagree: callers derive every view from validated
 /// tensor shapes, so a panic here is a bug in this crate, never a reaction to user data.
 pub(crate) fn matmul(
-    dst: &mut [f32],
-    d: View,
+    (dst, d): (&mut [f32], View),
     accumulate: bool,
-    a: &[f32],
-    av: View,
-    b: &[f32],
-    bv: View,
+    (a, av): (&[f32], View),
+    (b, bv): (&[f32], View),
     threads: usize,
 ) {
     assert!(
@@ -118,13 +115,10 @@ mod tests {
         let b: Vec<f32> = (0..n * k).map(|i| (i as f32 * 0.11).cos()).collect(); // stored as n × k, used transposed
         let mut d = vec![1.0f32; m * n];
         matmul(
-            &mut d,
-            View::row_major(0, m, n),
+            (&mut d, View::row_major(0, m, n)),
             true,
-            &a,
-            View::row_major(0, m, k),
-            &b,
-            View::row_major(0, n, k).t(),
+            (&a, View::row_major(0, m, k)),
+            (&b, View::row_major(0, n, k).t()),
             1,
         );
         for i in 0..m {

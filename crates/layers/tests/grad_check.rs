@@ -160,19 +160,19 @@ fn max_pool_matches_candle_and_finite_differences() {
         let x = randn(&dims, 20 + seed as u64);
         let ours = |t: &[Tensor]| max_pool2x2(&t[0]).expect("ours");
         let stock = |t: &[Tensor]| t[0].max_pool2d(2).expect("stock");
-        let y = ours(&[x.clone()]);
-        check("max_pool forward", &y, &stock(&[x.clone()]));
+        let y = ours(std::slice::from_ref(&x));
+        check("max_pool forward", &y, &stock(std::slice::from_ref(&x)));
         let r = randn(y.dims(), 30 + seed as u64);
         check(
             &format!("max_pool grad vs finite differences {dims:?}"),
-            &grads(&[x.clone()], &r, &ours)[0],
-            &fd(&[x.clone()], &r, 0, &ours),
+            &grads(std::slice::from_ref(&x), &r, &ours)[0],
+            &fd(std::slice::from_ref(&x), &r, 0, &ours),
         );
         if dims[2] % 2 == 0 && dims[3] % 2 == 0 {
             // candle 0.11.1's own max_pool2d backward (upsample, compare, average-pool the mask) scales every
             // gradient by 1/(k·k): it is 4x too small for 2x2 windows, as the finite differences above show.
             // Its upsampling only covers even sizes.
-            let candle_scaled = (grads(&[x.clone()], &r, &stock)[0].clone() * 4.0).expect("scale");
+            let candle_scaled = (grads(std::slice::from_ref(&x), &r, &stock)[0].clone() * 4.0).expect("scale");
             check(
                 "max_pool grad vs 4 x candle's",
                 &grads(&[x], &r, &ours)[0],

@@ -177,13 +177,10 @@ impl CustomOp3 for Conv2dFwd {
                     cs: 1,
                 };
                 matmul(
-                    out_b,
-                    d,
+                    (out_b, d),
                     true,
-                    w,
-                    View::row_major(0, g.o, g.ckk()),
-                    &cols,
-                    View::row_major(0, g.ckk(), n),
+                    (w, View::row_major(0, g.o, g.ckk())),
+                    (&cols, View::row_major(0, g.ckk(), n)),
                     inner,
                 );
             }
@@ -256,13 +253,10 @@ impl CustomOp2 for Conv2dGradWeight {
                     cs: 1,
                 };
                 matmul(
-                    acc,
-                    View::row_major(0, g.o, g.ckk()),
+                    (acc, View::row_major(0, g.o, g.ckk())),
                     true,
-                    gb,
-                    a,
-                    cols,
-                    View::row_major(0, g.ckk(), n).t(),
+                    (gb, a),
+                    (cols, View::row_major(0, g.ckk(), n).t()),
                     inner,
                 );
             }
@@ -335,7 +329,13 @@ impl CustomOp2 for Conv2dGradInput {
                     rs: plane,
                     cs: 1,
                 };
-                matmul(&mut gcols, View::row_major(0, g.ckk(), n), false, w, a, gb, bv, inner);
+                matmul(
+                    (&mut gcols, View::row_major(0, g.ckk(), n)),
+                    false,
+                    (w, a),
+                    (gb, bv),
+                    inner,
+                );
                 col2im(&g, &gcols, r0, r1, gx_b);
             }
         });
