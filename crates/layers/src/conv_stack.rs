@@ -6,7 +6,9 @@ use candle_core::{Module, ModuleT, Result, Tensor, Var};
 use candle_nn::{Init, VarBuilder};
 use serde::{Deserialize, Serialize};
 
-use crate::ops;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use crate::ops::{self, PostConvParams};
 
 /// Which implementation runs the layers.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -45,6 +47,9 @@ pub struct ConvStackConfig {
     pub bn_momentum: f64,
     /// Implementation.
     pub backend: Backend,
+    /// Seed of the dropout masks of the fast backend (call `k` of block `i` uses a seed derived from it, `k`, `i`).
+    #[serde(default)]
+    pub dropout_seed: u64,
 }
 
 impl ConvStackConfig {
@@ -62,6 +67,7 @@ impl ConvStackConfig {
             bn_eps: 1e-5,
             bn_momentum: 0.1,
             backend: Backend::Fast,
+            dropout_seed: 0,
         }
     }
 
@@ -93,7 +99,6 @@ struct BatchNorm2d {
     bias: Tensor,
     running_mean: Var,
     running_var: Var,
-    eps: f64,
     momentum: f64,
     stock: Option<candle_nn::BatchNorm>,
 }
@@ -122,33 +127,38 @@ impl BatchNorm2d {
             bias,
             running_mean,
             running_var,
-            eps: cfg.bn_eps,
             momentum: cfg.bn_momentum,
             stock,
         })
     }
 
-    fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        if let Some(bn) = &self.stock {
-            return bn.forward_t(x, train);
-        }
+    /// `([mean; var], [gamma; beta])` for the fast ops: batch statistics (updating the running ones) in training,
+    /// running statistics otherwise.
+    fn stats_and_affine(&self, x: &Tensor, train: bool) -> Result<(Tensor, Tensor)> {
         let affine = Tensor::stack(&[&self.weight, &self.bias], 0)?;
-        if train {
-            let stats = ops::channel_stats(x)?;
-            let n = (x.elem_count() / x.dim(1)?) as f64;
-            let m = self.momentum;
-            let mean = stats.get(0)?;
-            let unbiased = (stats.get(1)? * (n / (n - 1.0).max(1.0)))?;
-            self.running_mean
-                .set(&((self.running_mean.as_tensor() * (1.0 - m))? + (mean * m)?)?)?;
-            self.running_var
-                .set(&((self.running_var.as_tensor() * (1.0 - m))? + (unbiased * m)?)?)?;
-            ops::batch_norm(x, &stats, &affine, self.eps, true)
-        } else {
-            let stats = Tensor::stack(&[self.running_mean.as_tensor(), self.running_var.as_tensor()], 0)?;
-            ops::batch_norm(x, &stats, &affine, self.eps, false)
+        if !train {
+            return Ok((
+                Tensor::stack(&[self.running_mean.as_tensor(), self.running_var.as_tensor()], 0)?,
+                affine,
+            ));
         }
+        let stats = ops::channel_stats(x)?;
+        let n = (x.elem_count() / x.dim(1)?) as f64;
+        let m = self.momentum;
+        let unbiased = (stats.get(1)? * (n / (n - 1.0).max(1.0)))?;
+        self.running_mean
+            .set(&((self.running_mean.as_tensor() * (1.0 - m))? + (stats.get(0)? * m)?)?)?;
+        self.running_var
+            .set(&((self.running_var.as_tensor() * (1.0 - m))? + (unbiased * m)?)?)?;
+        Ok((stats, affine))
     }
+}
+
+/// A per-call, per-block dropout seed.
+fn mix_seed(seed: u64, call: u64, block: u64) -> u64 {
+    let mut z = seed ^ call.wrapping_mul(0xD6E8_FEB8_6659_FD93) ^ block.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 32)).wrapping_mul(0xD6E8_FEB8_6659_FD93);
+    z ^ (z >> 32)
 }
 
 struct Block {
@@ -163,6 +173,7 @@ pub struct ConvStack {
     blocks: Vec<Block>,
     cfg: ConvStackConfig,
     dropout: candle_nn::Dropout,
+    calls: AtomicU64,
 }
 
 impl ConvStack {
@@ -191,6 +202,7 @@ impl ConvStack {
             blocks,
             cfg: cfg.clone(),
             dropout: candle_nn::Dropout::new(cfg.dropout),
+            calls: AtomicU64::new(0),
         })
     }
 
@@ -205,20 +217,38 @@ impl ConvStack {
     /// `x: [B, C_in, H, W]` → `[B, flat_dim(H, W)]`.
     pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
         let (b, _, _, _) = x.dims4()?;
+        let call = if train {
+            self.calls.fetch_add(1, Ordering::Relaxed)
+        } else {
+            0
+        };
         let mut h = x.clone();
-        for block in &self.blocks {
+        for (i, block) in self.blocks.iter().enumerate() {
             h = match self.cfg.backend {
-                Backend::Fast => ops::conv2d(&h, &block.weight, &block.bias)?,
-                Backend::Stock => h
-                    .conv2d(&block.weight, 0, 1, 1, 1)?
-                    .broadcast_add(&block.bias.reshape((1, (), 1, 1))?)?,
-            };
-            h = block.bn.forward_t(&h, train)?;
-            h = self.dropout.forward_t(&h, train)?;
-            h = candle_nn::ops::leaky_relu(&h, self.cfg.leaky_slope)?;
-            h = match self.cfg.backend {
-                Backend::Fast => ops::max_pool2x2(&h)?,
-                Backend::Stock => h.max_pool2d(2)?,
+                Backend::Fast => {
+                    let z = ops::conv2d(&h, &block.weight, &block.bias)?;
+                    let (stats, affine) = block.bn.stats_and_affine(&z, train)?;
+                    let params = PostConvParams {
+                        eps: self.cfg.bn_eps,
+                        dropout: self.cfg.dropout,
+                        slope: self.cfg.leaky_slope as f32,
+                        train,
+                        seed: mix_seed(self.cfg.dropout_seed, call, i as u64),
+                    };
+                    ops::bn_dropout_leaky_pool(&z, &stats, &affine, &params)?
+                }
+                Backend::Stock => {
+                    let z = h
+                        .conv2d(&block.weight, 0, 1, 1, 1)?
+                        .broadcast_add(&block.bias.reshape((1, (), 1, 1))?)?;
+                    let z = block
+                        .bn
+                        .stock
+                        .as_ref()
+                        .map_or(Ok(z.clone()), |bn| bn.forward_t(&z, train))?;
+                    let z = self.dropout.forward_t(&z, train)?;
+                    candle_nn::ops::leaky_relu(&z, self.cfg.leaky_slope)?.max_pool2d(2)?
+                }
             };
         }
         h.reshape((b, ()))

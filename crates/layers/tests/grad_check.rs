@@ -229,3 +229,90 @@ fn batch_norm_train_and_eval_match_finite_differences() {
         }
     }
 }
+
+#[test]
+fn fused_post_conv_matches_the_composition_and_finite_differences() {
+    use layers::ops::{bn_dropout_leaky_pool, dropout_multipliers, PostConvParams};
+    for (seed, dims) in [[2, 3, 6, 8], [1, 2, 7, 5], [5, 2, 4, 4]].into_iter().enumerate() {
+        let x = randn(&dims, 70 + seed as u64).affine(1.5, 0.5).expect("x");
+        let c = dims[1];
+        let affine = Tensor::stack(&[randn(&[c], 71).affine(0.5, 1.0).expect("g"), randn(&[c], 72)], 0).expect("a");
+        let running = Tensor::stack(
+            &[
+                randn(&[c], 73),
+                randn(&[c], 74).abs().and_then(|t| t.affine(1.0, 0.5)).expect("v"),
+            ],
+            0,
+        )
+        .expect("s");
+        for (train, dropout) in [(true, 0.0), (true, 0.3), (false, 0.3)] {
+            let params = PostConvParams {
+                eps: 1e-5,
+                dropout,
+                slope: 0.01,
+                train,
+                seed: 1234 + seed as u64,
+            };
+            let stats_of = |t: &Tensor| {
+                if train {
+                    channel_stats(t).expect("stats")
+                } else {
+                    running.to_dtype(t.dtype()).expect("dt")
+                }
+            };
+            let fused = |t: &[Tensor]| bn_dropout_leaky_pool(&t[0], &stats_of(&t[0]), &t[1], &params).expect("fused");
+            let mask = dropout_multipliers(x.shape(), &params).expect("mask");
+            let composed = |t: &[Tensor]| {
+                let h = batch_norm(&t[0], &stats_of(&t[0]), &t[1], 1e-5, train).expect("bn");
+                let h = if train { (h * &mask).expect("mask") } else { h };
+                max_pool2x2(&candle_nn::ops::leaky_relu(&h, 0.01).expect("leaky")).expect("pool")
+            };
+            let inputs = [x.clone(), affine.clone()];
+            let y = fused(&inputs);
+            let what = format!("{dims:?} train {train} dropout {dropout}");
+            check(&format!("post_conv forward {what}"), &y, &composed(&inputs));
+            let r = randn(y.dims(), 80 + seed as u64);
+            let g = grads(&inputs, &r, &fused);
+            let gc = grads(&inputs, &r, &composed);
+            check(&format!("post_conv grad input vs composition {what}"), &g[0], &gc[0]);
+            check(&format!("post_conv grad affine vs composition {what}"), &g[1], &gc[1]);
+            check(
+                &format!("post_conv grad input vs finite differences {what}"),
+                &g[0],
+                &fd(&inputs, &r, 0, &fused),
+            );
+            check(
+                &format!("post_conv grad affine vs finite differences {what}"),
+                &g[1],
+                &fd(&inputs, &r, 1, &fused),
+            );
+        }
+    }
+}
+
+#[test]
+fn dropout_mask_is_seeded_and_has_the_right_rate() {
+    use layers::ops::{dropout_multipliers, PostConvParams};
+    let shape = candle_core::Shape::from((4, 8, 50, 50));
+    let p = PostConvParams {
+        eps: 1e-5,
+        dropout: 0.2,
+        slope: 0.01,
+        train: true,
+        seed: 7,
+    };
+    let a: Vec<f32> = dropout_multipliers(&shape, &p)
+        .and_then(|t| t.flatten_all()?.to_vec1())
+        .expect("mask");
+    let b: Vec<f32> = dropout_multipliers(&shape, &p)
+        .and_then(|t| t.flatten_all()?.to_vec1())
+        .expect("mask");
+    let c: Vec<f32> = dropout_multipliers(&shape, &PostConvParams { seed: 8, ..p })
+        .and_then(|t| t.flatten_all()?.to_vec1())
+        .expect("m");
+    assert_eq!(a, b);
+    assert_ne!(a, c);
+    let dropped = a.iter().filter(|&&v| v == 0.0).count() as f64 / a.len() as f64;
+    assert!((dropped - 0.2).abs() < 0.01, "dropped {dropped}");
+    assert!(a.iter().all(|&v| v == 0.0 || (v - 1.25).abs() < 1e-6));
+}

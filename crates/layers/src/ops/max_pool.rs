@@ -100,12 +100,19 @@ impl CustomOp2 for MaxPoolBwd {
     }
 }
 
-/// 2×2 max pooling with stride 2: `[B,C,H,W] → [B,C,H/2,W/2]` (floor). f32 on the CPU runs the custom op; else
-/// candle's `max_pool2d(2)`.
+/// 2×2 max pooling with stride 2: `[B,C,H,W] → [B,C,H/2,W/2]` (floor). f32 on the CPU runs the custom op; any
+/// other device or dtype reshapes into windows and takes `max` twice (candle's reduce-max backward routes the
+/// gradient correctly, unlike its `max_pool2d` backward, which scales it by 1/4).
 pub fn max_pool2x2(x: &Tensor) -> Result<Tensor> {
     if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
         x.contiguous()?.apply_op1(MaxPoolFwd)
     } else {
-        x.max_pool2d(2)
+        let (b, c, h, w) = x.dims4()?;
+        let (ho, wo) = (h / 2, w / 2);
+        x.narrow(2, 0, 2 * ho)?
+            .narrow(3, 0, 2 * wo)?
+            .reshape((b, c, ho, 2, wo, 2))?
+            .max(5)?
+            .max(3)
     }
 }

@@ -4,7 +4,9 @@
 mod batch_norm;
 mod conv2d;
 mod max_pool;
+mod post_conv;
 
 pub use batch_norm::{batch_norm, channel_stats};
 pub use conv2d::conv2d;
 pub use max_pool::max_pool2x2;
+pub use post_conv::{bn_dropout_leaky_pool, dropout_multipliers, PostConvParams};

@@ -1,0 +1,386 @@
+//! The fused tail of a conv block, `MaxPool2×2(LeakyReLU(Dropout(BatchNorm(x))))`, as one custom op: the forward
+//! reads the convolution output once and writes only the pooled quarter; the backward recomputes the window
+//! maxima and the dropout mask instead of storing four full-size intermediates.
+//!
+//! Dropout is deterministic: element `i` of a call with seed `s` is kept iff `hash(s, i) ≥ p` (SplitMix64), so the
+//! backward regenerates the forward's mask, and a run is reproducible from its seed.
+
+use std::sync::Mutex;
+
+use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
+use rayon::prelude::*;
+
+/// Parameters of one fused call.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PostConvParams {
+    /// Batch-norm epsilon.
+    pub eps: f64,
+    /// Dropout probability (ignored unless `train`).
+    pub dropout: f32,
+    /// LeakyReLU negative slope.
+    pub slope: f32,
+    /// Training mode: batch statistics (their gradient included) and dropout; else running statistics, no dropout.
+    pub train: bool,
+    /// Seed of this call's dropout mask.
+    pub seed: u64,
+}
+
+/// Uniform in [0, 1) from `(seed, index)`.
+#[inline]
+fn uniform(seed: u64, index: u64) -> f32 {
+    let mut z = seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    ((z ^ (z >> 31)) >> 40) as f32 / (1u32 << 24) as f32
+}
+
+/// The dropout multiplier of element `index`: `0` or `1 / (1 − p)`.
+#[inline]
+fn keep_scale(p: &PostConvParams, index: u64) -> f32 {
+    if !p.train || p.dropout <= 0.0 {
+        1.0
+    } else if uniform(p.seed, index) < p.dropout {
+        0.0
+    } else {
+        1.0 / (1.0 - p.dropout)
+    }
+}
+
+/// The `[B, C, H, W]` dropout multipliers of a call (for the fallback path and for tests).
+pub fn dropout_multipliers(shape: &Shape, params: &PostConvParams) -> Result<Tensor> {
+    let n = shape.elem_count();
+    let v: Vec<f32> = (0..n as u64).map(|i| keep_scale(params, i)).collect();
+    Tensor::from_vec(v, shape, &candle_core::Device::Cpu)
+}
+
+struct Dims {
+    c: usize,
+    h: usize,
+    w: usize,
+    ho: usize,
+    wo: usize,
+}
+
+fn dims(l: &Layout) -> Result<(usize, Dims)> {
+    let (b, c, h, w) = l.shape().dims4()?;
+    if h < 2 || w < 2 {
+        candle_core::bail!(
+            "post_conv: input {:?} is smaller than the 2×2 pooling window",
+            l.shape()
+        );
+    }
+    Ok((
+        b,
+        Dims {
+            c,
+            h,
+            w,
+            ho: h / 2,
+            wo: w / 2,
+        },
+    ))
+}
+
+fn contiguous<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]> {
+    match l.contiguous_offsets() {
+        Some((a, b)) => Ok(&s.as_slice::<f32>()?[a..b]),
+        None => candle_core::bail!("post_conv: {what} must be contiguous"),
+    }
+}
+
+/// Per-channel `(scale, shift, mean, inv_std)` of the batch norm.
+fn channel_coefs(st: &[f32], af: &[f32], c: usize, eps: f64) -> Vec<(f32, f32, f32, f32)> {
+    (0..c)
+        .map(|ch| {
+            let inv = (1.0 / (f64::from(st[c + ch]) + eps).sqrt()) as f32;
+            let scale = af[ch] * inv;
+            (scale, af[c + ch] - st[ch] * scale, st[ch], inv)
+        })
+        .collect()
+}
+
+/// For one 2×2 window at pooled position (i, j) of a plane: the winner's position in the window (0..4) and in the
+/// plane, its pre-activation value (after dropout), its dropout multiplier, and the pooled output.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+fn window(
+    xp: &[f32],
+    d: &Dims,
+    plane_base: u64,
+    i: usize,
+    j: usize,
+    scale: f32,
+    shift: f32,
+    p: &PostConvParams,
+) -> (usize, usize, f32, f32, f32) {
+    let idx = [
+        2 * i * d.w + 2 * j,
+        2 * i * d.w + 2 * j + 1,
+        (2 * i + 1) * d.w + 2 * j,
+        (2 * i + 1) * d.w + 2 * j + 1,
+    ];
+    let mut best = (0, idx[0], 0f32, 0f32, f32::NEG_INFINITY);
+    for (w, &k) in idx.iter().enumerate() {
+        let m = keep_scale(p, plane_base + k as u64);
+        let z = (xp[k] * scale + shift) * m;
+        let a = if z >= 0.0 { z } else { z * p.slope };
+        if a > best.4 {
+            best = (w, k, z, m, a);
+        }
+    }
+    best
+}
+
+/// The forward op. It keeps, per pooled output, a code of the window's winner for its backward: bits 0–1 the
+/// position in the window, bit 2 set when the winner's pre-activation is negative, bit 3 set when it was dropped.
+struct PostConvFwd {
+    params: PostConvParams,
+    winners: Mutex<Vec<u8>>,
+}
+
+/// Encodes a window result.
+#[inline]
+fn code(k_in_window: usize, z: f32, m: f32) -> u8 {
+    (k_in_window as u8) | (u8::from(z < 0.0) << 2) | (u8::from(m == 0.0) << 3)
+}
+
+impl CustomOp3 for PostConvFwd {
+    fn name(&self) -> &'static str {
+        "pp-post-conv"
+    }
+
+    fn cpu_fwd(
+        &self,
+        sx: &CpuStorage,
+        lx: &Layout,
+        ss: &CpuStorage,
+        ls: &Layout,
+        sa: &CpuStorage,
+        la: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (b, d) = dims(lx)?;
+        let (x, st, af) = (
+            contiguous(sx, lx, "input")?,
+            contiguous(ss, ls, "stats")?,
+            contiguous(sa, la, "affine")?,
+        );
+        if st.len() != 2 * d.c || af.len() != 2 * d.c {
+            candle_core::bail!(
+                "post_conv: stats {:?} / affine {:?} do not match {} channels",
+                ls.shape(),
+                la.shape(),
+                d.c
+            );
+        }
+        let p = &self.params;
+        let coefs = channel_coefs(st, af, d.c, p.eps);
+        let (plane, oplane) = (d.h * d.w, d.ho * d.wo);
+        let mut y = vec![0f32; b * d.c * oplane];
+        let mut codes = vec![0u8; y.len()];
+        y.par_chunks_mut(oplane)
+            .zip(codes.par_chunks_mut(oplane))
+            .enumerate()
+            .for_each(|(pi, (yp, cp))| {
+                let (scale, shift, _, _) = coefs[pi % d.c];
+                let xp = &x[pi * plane..(pi + 1) * plane];
+                let base = (pi * plane) as u64;
+                for i in 0..d.ho {
+                    for j in 0..d.wo {
+                        let (w, _, z, m, a) = window(xp, &d, base, i, j, scale, shift, p);
+                        yp[i * d.wo + j] = a;
+                        cp[i * d.wo + j] = code(w, z, m);
+                    }
+                }
+            });
+        if let Ok(mut slot) = self.winners.lock() {
+            *slot = codes;
+        }
+        Ok((CpuStorage::F32(y), Shape::from((b, d.c, d.ho, d.wo))))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        stats: &Tensor,
+        affine: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let packed = Tensor::cat(&[stats, affine], 0)?;
+        let winners = self.winners.lock().map(|w| w.clone()).unwrap_or_default();
+        if winners.len() != grad.elem_count() {
+            candle_core::bail!("post_conv backward: no forward record of this call");
+        }
+        let out = x.apply_op3_no_bwd(
+            &grad.contiguous()?,
+            &packed,
+            &PostConvBwd {
+                params: self.params,
+                winners,
+            },
+        )?;
+        let n = x.elem_count();
+        let c = affine.dim(1)?;
+        let gx = out.narrow(0, 0, n)?.reshape(x.shape())?;
+        let g_affine = out.narrow(0, n, 2 * c)?.reshape((2, c))?;
+        Ok((Some(gx), None, Some(g_affine)))
+    }
+}
+
+/// `(x, grad_y, [mean; var; gamma; beta]) → [grad_x (flattened) ++ grad_gamma ++ grad_beta]`.
+struct PostConvBwd {
+    params: PostConvParams,
+    winners: Vec<u8>,
+}
+
+impl PostConvBwd {
+    /// For the pooled output at (i, j) of a plane with code `c`: the winner's index in the plane and the gradient
+    /// with respect to the batch-norm output there.
+    #[inline]
+    fn winner(&self, d: &Dims, i: usize, j: usize, c: u8, gy: f32) -> (usize, f32) {
+        let w = usize::from(c & 3);
+        let k = (2 * i + (w >> 1)) * d.w + 2 * j + (w & 1);
+        let slope = if c & 4 == 0 { 1.0 } else { self.params.slope };
+        let m = if c & 8 != 0 {
+            0.0
+        } else if self.params.train && self.params.dropout > 0.0 {
+            1.0 / (1.0 - self.params.dropout)
+        } else {
+            1.0
+        };
+        (k, gy * slope * m)
+    }
+}
+
+impl CustomOp3 for PostConvBwd {
+    fn name(&self) -> &'static str {
+        "pp-post-conv-bwd"
+    }
+
+    fn cpu_fwd(
+        &self,
+        sx: &CpuStorage,
+        lx: &Layout,
+        sg: &CpuStorage,
+        lg: &Layout,
+        sp: &CpuStorage,
+        lp: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (b, d) = dims(lx)?;
+        let (x, g, pk) = (
+            contiguous(sx, lx, "input")?,
+            contiguous(sg, lg, "gradient")?,
+            contiguous(sp, lp, "params")?,
+        );
+        let c = d.c;
+        if g.len() != b * c * d.ho * d.wo || pk.len() != 4 * c {
+            candle_core::bail!(
+                "post_conv backward: gradient {:?} / params {:?} do not fit {:?}",
+                lg.shape(),
+                lp.shape(),
+                lx.shape()
+            );
+        }
+        let p = &self.params;
+        if self.winners.len() != g.len() {
+            candle_core::bail!(
+                "post_conv backward: {} winner codes for {} gradients",
+                self.winners.len(),
+                g.len()
+            );
+        }
+        let coefs = channel_coefs(&pk[..2 * c], &pk[2 * c..], c, p.eps);
+        let gamma = &pk[2 * c..3 * c];
+        let (plane, oplane) = (d.h * d.w, d.ho * d.wo);
+        // Pass 1: per channel Σ dbn and Σ dbn·x̂ (dbn is non-zero only at window winners).
+        let sums: Vec<(f64, f64)> = (0..c)
+            .into_par_iter()
+            .map(|ch| {
+                let (_, _, mean, inv) = coefs[ch];
+                let (mut s1, mut s2) = (0f64, 0f64);
+                for item in 0..b {
+                    let pi = item * c + ch;
+                    let xp = &x[pi * plane..(pi + 1) * plane];
+                    let gp = &g[pi * oplane..(pi + 1) * oplane];
+                    let cp = &self.winners[pi * oplane..(pi + 1) * oplane];
+                    let (mut a1, mut a2) = (0f32, 0f32);
+                    for i in 0..d.ho {
+                        for j in 0..d.wo {
+                            let o = i * d.wo + j;
+                            let (k, dbn) = self.winner(&d, i, j, cp[o], gp[o]);
+                            a1 += dbn;
+                            a2 += dbn * (xp[k] - mean) * inv;
+                        }
+                        s1 += f64::from(a1);
+                        s2 += f64::from(a2);
+                        (a1, a2) = (0.0, 0.0);
+                    }
+                }
+                (s1, s2)
+            })
+            .collect();
+        let n = (b * plane) as f64;
+        let mut out = vec![0f32; x.len() + 2 * c];
+        let (gx, gaff) = out.split_at_mut(x.len());
+        for ch in 0..c {
+            gaff[ch] = sums[ch].1 as f32;
+            gaff[c + ch] = sums[ch].0 as f32;
+        }
+        // Pass 2: grad_x = γ·inv·(dbn − mean(dbn) − x̂·mean(dbn·x̂)) in training, γ·inv·dbn otherwise.
+        gx.par_chunks_mut(plane).enumerate().for_each(|(pi, gxp)| {
+            let ch = pi % c;
+            let (_, _, mean, inv) = coefs[ch];
+            let k_ch = gamma[ch] * inv;
+            let xp = &x[pi * plane..(pi + 1) * plane];
+            let gp = &g[pi * oplane..(pi + 1) * oplane];
+            let cp = &self.winners[pi * oplane..(pi + 1) * oplane];
+            let (a, bb) = if p.train {
+                ((sums[ch].0 / n) as f32, (sums[ch].1 / n) as f32)
+            } else {
+                (0.0, 0.0)
+            };
+            if p.train {
+                for (o, &xv) in gxp.iter_mut().zip(xp) {
+                    *o = -k_ch * (a + (xv - mean) * inv * bb);
+                }
+            }
+            for i in 0..d.ho {
+                for j in 0..d.wo {
+                    let o = i * d.wo + j;
+                    let (k, dbn) = self.winner(&d, i, j, cp[o], gp[o]);
+                    gxp[k] += k_ch * dbn;
+                }
+            }
+        });
+        Ok((CpuStorage::F32(out), Shape::from(x.len() + 2 * c)))
+    }
+}
+
+/// `MaxPool2×2(LeakyReLU(Dropout(BatchNorm(x))))` with `stats = [mean; var]` (`[2, C]`, batch statistics when
+/// `params.train`, running statistics otherwise) and `affine = [gamma; beta]`.
+///
+/// # Shapes
+/// `x: [B, C, H, W]` → `[B, C, H/2, W/2]` (floor).
+pub fn bn_dropout_leaky_pool(x: &Tensor, stats: &Tensor, affine: &Tensor, params: &PostConvParams) -> Result<Tensor> {
+    if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
+        x.contiguous()?.apply_op3(
+            &stats.contiguous()?,
+            &affine.contiguous()?,
+            PostConvFwd {
+                params: *params,
+                winners: Mutex::new(Vec::new()),
+            },
+        )
+    } else {
+        let h = super::batch_norm(x, stats, affine, params.eps, params.train)?;
+        let h = if params.train && params.dropout > 0.0 {
+            let m = dropout_multipliers(x.shape(), params)?
+                .to_device(x.device())?
+                .to_dtype(x.dtype())?;
+            (h * m)?
+        } else {
+            h
+        };
+        super::max_pool2x2(&candle_nn::ops::leaky_relu(&h, f64::from(params.slope))?)
+    }
+}
