@@ -197,8 +197,10 @@ impl CustomOp3 for Conv2dFwd {
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let grad = grad.contiguous()?;
-        let gw = x.apply_op2_no_bwd(&grad, &Conv2dGradWeight { k: w.dim(2)? })?;
-        let gb = grad.sum((0, 2, 3))?;
+        let packed = x.apply_op2_no_bwd(&grad, &Conv2dGradWeight { k: w.dim(2)? })?;
+        let n_w = w.elem_count();
+        let gw = packed.narrow(0, 0, n_w)?.reshape(w.shape())?;
+        let gb = packed.narrow(0, n_w, w.dim(0)?)?;
         let gx = if x.track_op() {
             Some(w.apply_op2_no_bwd(
                 &grad,
@@ -214,7 +216,7 @@ impl CustomOp3 for Conv2dFwd {
     }
 }
 
-/// `(x, grad_out) → grad_w [O, C, K, K]`.
+/// `(x, grad_out) → [grad_w (O·C·K·K, flattened) ++ grad_bias (O)]`.
 struct Conv2dGradWeight {
     k: usize,
 }
@@ -284,7 +286,24 @@ impl CustomOp2 for Conv2dGradWeight {
             (0..g.b).for_each(|i| item(i, &mut acc, &mut cols, threads()));
             acc
         };
-        Ok((CpuStorage::F32(total), Shape::from((g.o, g.c, g.k, g.k))))
+        // The bias gradient: per output channel, the sum of the output gradient.
+        let mut total = total;
+        let gb: Vec<f32> = (0..g.o)
+            .into_par_iter()
+            .map(|o| {
+                (0..g.b)
+                    .map(|i| {
+                        let start = i * g.out_item() + o * plane;
+                        gout[start..start + plane]
+                            .chunks(1024)
+                            .map(|c| f64::from(c.iter().sum::<f32>()))
+                            .sum::<f64>()
+                    })
+                    .sum::<f64>() as f32
+            })
+            .collect();
+        total.extend_from_slice(&gb);
+        Ok((CpuStorage::F32(total), Shape::from(g.o * g.ckk() + g.o)))
     }
 }
 
