@@ -19,5 +19,6 @@
 pub mod conv_stack;
 mod gemm;
 pub mod ops;
+pub mod transformer;
 
 pub use conv_stack::{Backend, BlockConfig, ConvStack, ConvStackConfig};
