@@ -7,6 +7,7 @@ use std::time::Instant;
 use anyhow::Context;
 use candle_core::{DType, Device, Module, Tensor};
 use candle_nn::{linear, AdamW, Linear, Optimizer, ParamsAdamW, VarBuilder, VarMap};
+use layers::transformer::{causal_mask, sinusoidal_encoding, DecoderLayer, EncoderLayer, LayerConfig, LayerNorm};
 use layers::{Backend, ConvStack, ConvStackConfig};
 use serde_json::json;
 
@@ -60,6 +61,92 @@ impl IntentCnn {
     }
 }
 
+/// The trajectory model at the peer's sizes: the conv stack per history image, concat with (x, y, psi), Linear to
+/// D = 52, positional encoding, 16 encoder and 8 decoder layers (4 heads, FF 2048, dropout 0.14), intent
+/// embedding Linear(2, D) as the intent-attention token, output Linear(D, 3).
+struct TrajTf {
+    cnn: ConvStack,
+    enc_in: Linear,
+    dec_in: Linear,
+    intent_in: Linear,
+    enc: Vec<EncoderLayer>,
+    enc_norm: LayerNorm,
+    dec: Vec<DecoderLayer>,
+    dec_norm: LayerNorm,
+    out: Linear,
+    pe: Tensor,
+}
+
+const DM: usize = 52;
+
+impl TrajTf {
+    fn new(size: usize, backend: Backend, vb: VarBuilder<'_>) -> anyhow::Result<Self> {
+        let cfg = ConvStackConfig {
+            backend,
+            ..ConvStackConfig::table_i()
+        };
+        let flat = cfg.flat_dim(size, size).context("image too small for the conv stack")?;
+        let lc = LayerConfig {
+            d_model: DM,
+            heads: 4,
+            d_ff: 2048,
+            dropout: 0.14,
+        };
+        Ok(TrajTf {
+            cnn: ConvStack::new(&cfg, vb.pp("cnn"))?,
+            enc_in: linear(flat + 3, DM, vb.pp("enc_in"))?,
+            dec_in: linear(3, DM, vb.pp("dec_in"))?,
+            intent_in: linear(2, DM, vb.pp("intent_in"))?,
+            enc: (0..16)
+                .map(|i| EncoderLayer::new(&lc, vb.pp(format!("enc.{i}"))))
+                .collect::<candle_core::Result<_>>()?,
+            enc_norm: LayerNorm::new(DM, vb.pp("enc_norm"))?,
+            dec: (0..8)
+                .map(|i| DecoderLayer::new(&lc, vb.pp(format!("dec.{i}"))))
+                .collect::<candle_core::Result<_>>()?,
+            dec_norm: LayerNorm::new(DM, vb.pp("dec_norm"))?,
+            out: linear(DM, 3, vb.pp("out"))?,
+            pe: sinusoidal_encoding(64, DM, vb.device())?,
+        })
+    }
+
+    fn encode(
+        &self,
+        imgs: &Tensor,
+        traj: &Tensor,
+        intent: &Tensor,
+        train: bool,
+    ) -> candle_core::Result<(Tensor, Tensor)> {
+        let (b, t, c, h, w) = imgs.dims5()?;
+        let f = self
+            .cnn
+            .forward_t(&imgs.reshape((b * t, c, h, w))?, train)?
+            .reshape((b, t, ()))?;
+        let x = self
+            .enc_in
+            .forward(&Tensor::cat(&[&f, traj], 2)?)?
+            .broadcast_add(&self.pe.narrow(0, 0, t)?)?;
+        let mut x = x;
+        for l in &self.enc {
+            x = l.forward_t(&x, train)?;
+        }
+        Ok((
+            self.enc_norm.forward(&x)?,
+            self.intent_in.forward(intent)?.unsqueeze(1)?,
+        ))
+    }
+
+    fn decode(&self, tgt: &Tensor, mem: &Tensor, ie: &Tensor, train: bool) -> candle_core::Result<Tensor> {
+        let t2 = tgt.dim(1)?;
+        let mask = causal_mask(t2, tgt.device())?;
+        let mut y = self.dec_in.forward(tgt)?.broadcast_add(&self.pe.narrow(0, 0, t2)?)?;
+        for l in &self.dec {
+            y = l.forward_t(&y, mem, ie, &mask, train)?;
+        }
+        self.out.forward(&self.dec_norm.forward(&y)?)
+    }
+}
+
 /// Numerically stable BCE with logits: mean(relu(x) − x·y + log(1 + exp(−|x|))).
 fn bce_with_logits(x: &Tensor, y: &Tensor) -> candle_core::Result<Tensor> {
     let soft = x.abs()?.neg()?.exp()?.affine(1.0, 1.0)?.log()?;
@@ -82,10 +169,14 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
                     "stock" => Backend::Stock,
                     other => anyhow::bail!("unknown backend {other:?} (fast, stock)"),
                 };
+                let bs = args.batch;
+                if mode.starts_with("tf-") {
+                    all.push(run_tf(mode, size, bs, backend, backend_name, args.iters, threads)?);
+                    continue;
+                }
                 let varmap = VarMap::new();
                 let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
                 let model = IntentCnn::new(size, backend, vb)?;
-                let bs = args.batch;
                 let img = Tensor::rand(0f32, 1.0, (bs, 3, size, size), &dev)?;
                 let feat = Tensor::rand(0f32, 1.0, (bs, 2), &dev)?;
                 let line = match mode.as_str() {
@@ -145,7 +236,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
                             "fwd_ms": tf / n * 1e3, "bwd_ms": tb / n * 1e3, "opt_ms": to / n * 1e3, "step_ms": per * 1e3,
                             "samples_per_s": bs as f64 / per})
                     }
-                    other => anyhow::bail!("unknown mode {other:?} (cnn-fwd, cnn-train)"),
+                    other => anyhow::bail!("unknown mode {other:?} (cnn-fwd, cnn-train, tf-fwd, tf-train, tf-infer)"),
                 };
                 all.push(line);
             }
@@ -155,4 +246,101 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string(&all)?);
     }
     Ok(())
+}
+
+/// One trajectory-model figure, as the peer's `tf-fwd`, `tf-train` (teacher forcing, L1, SGD) or `tf-infer`
+/// (encode once, then 10 autoregressive decoder re-runs; `--batch 1` for the latency figure).
+fn run_tf(
+    mode: &str,
+    size: usize,
+    bs: usize,
+    backend: Backend,
+    backend_name: &str,
+    iters: usize,
+    threads: usize,
+) -> anyhow::Result<serde_json::Value> {
+    let dev = Device::Cpu;
+    let varmap = VarMap::new();
+    let m = TrajTf::new(size, backend, VarBuilder::from_varmap(&varmap, DType::F32, &dev))?;
+    let imgs = Tensor::rand(0f32, 1.0, (bs, 10, 3, size, size), &dev)?;
+    let traj = Tensor::rand(0f32, 1.0, (bs, 10, 3), &dev)?;
+    let intent = Tensor::rand(0f32, 1.0, (bs, 2), &dev)?;
+    let fut = Tensor::rand(0f32, 1.0, (bs, 10, 3), &dev)?;
+    let tgt_in = Tensor::cat(&[&traj.narrow(1, 9, 1)?, &fut.narrow(1, 0, 9)?], 1)?;
+    if mode == "tf-infer" {
+        let predict = || -> candle_core::Result<Tensor> {
+            let (mem, ie) = m.encode(&imgs, &traj, &intent, false)?;
+            let mut seq = traj.narrow(1, 9, 1)?;
+            for _ in 0..10 {
+                let y = m.decode(&seq, &mem, &ie, false)?;
+                let last = y.narrow(1, y.dim(1)? - 1, 1)?;
+                seq = Tensor::cat(&[&seq, &last], 1)?;
+            }
+            seq.narrow(1, 1, 10)
+        };
+        sync(&predict()?)?;
+        let t = Instant::now();
+        for _ in 0..iters {
+            sync(&predict()?)?;
+        }
+        let per = t.elapsed().as_secs_f64() / iters as f64;
+        let t = Instant::now();
+        for _ in 0..iters {
+            sync(&m.encode(&imgs, &traj, &intent, false)?.0)?;
+        }
+        let de = t.elapsed().as_secs_f64() / iters as f64;
+        println!(
+            "RESULT candle tf-infer size={size} batch={bs} threads={threads} backend={backend_name} latency_ms={:.1} encode_ms={:.1} ar_decode_ms={:.1} samples_per_s={:.1}",
+            per * 1e3,
+            de * 1e3,
+            (per - de) * 1e3,
+            bs as f64 / per
+        );
+        return Ok(
+            json!({"mode": mode, "backend": backend_name, "size": size, "batch": bs, "threads": threads,
+            "latency_ms": per * 1e3, "encode_ms": de * 1e3, "samples_per_s": bs as f64 / per}),
+        );
+    }
+    let train = mode == "tf-train";
+    let mut opt = candle_nn::SGD::new(varmap.all_vars(), 0.0025)?;
+    let (mut te, mut td, mut tb, mut to) = (0.0, 0.0, 0.0, 0.0);
+    for it in 0..=iters {
+        let t0 = Instant::now();
+        let (mem, ie) = m.encode(&imgs, &traj, &intent, train)?;
+        sync(&mem)?;
+        let t1 = Instant::now();
+        let loss = (m.decode(&tgt_in, &mem, &ie, train)? - &fut)?.abs()?.mean_all()?;
+        sync(&loss)?;
+        let t2 = Instant::now();
+        let (t3, t4) = if train {
+            let grads = loss.backward()?;
+            let t3 = Instant::now();
+            opt.step(&grads)?;
+            (t3, Instant::now())
+        } else {
+            (t2, t2)
+        };
+        if it > 0 {
+            te += (t1 - t0).as_secs_f64();
+            td += (t2 - t1).as_secs_f64();
+            tb += (t3 - t2).as_secs_f64();
+            to += (t4 - t3).as_secs_f64();
+        }
+    }
+    let n = iters as f64;
+    let per = (te + td + tb + to) / n;
+    println!(
+        "RESULT candle {mode} size={size} batch={bs} enc=16 dec=8 threads={threads} backend={backend_name} enc_ms={:.1} dec_ms={:.1} bwd_ms={:.1} opt_ms={:.1} step_ms={:.1} samples_per_s={:.2}",
+        te / n * 1e3,
+        td / n * 1e3,
+        tb / n * 1e3,
+        to / n * 1e3,
+        per * 1e3,
+        bs as f64 / per
+    );
+    Ok(
+        json!({"mode": mode, "backend": backend_name, "size": size, "batch": bs, "threads": threads,
+        "enc_ms": te / n * 1e3, "dec_ms": td / n * 1e3, "bwd_ms": tb / n * 1e3, "step_ms": per * 1e3,
+        "samples_per_s": bs as f64 / per}),
+    )
 }
