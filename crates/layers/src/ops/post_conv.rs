@@ -25,24 +25,44 @@ pub struct PostConvParams {
     pub seed: u64,
 }
 
-/// Uniform in [0, 1) from `(seed, index)`.
+/// A 16-bit uniform draw for element `index`: one SplitMix64 hash of `(seed, index / 4)` feeds four elements.
 #[inline]
-fn uniform(seed: u64, index: u64) -> f32 {
-    let mut z = seed ^ index.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+fn draw16(seed: u64, index: u64) -> u32 {
+    let mut z = seed ^ (index >> 2).wrapping_mul(0x9E37_79B9_7F4A_7C15);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    ((z ^ (z >> 31)) >> 40) as f32 / (1u32 << 24) as f32
+    z ^= z >> 31;
+    ((z >> (16 * (index & 3))) & 0xFFFF) as u32
+}
+
+/// The dropout threshold on 16-bit draws: element dropped iff `draw16 < threshold` (probability `p` to 1/65536).
+#[inline]
+fn drop_threshold(p: &PostConvParams) -> u32 {
+    if !p.train || p.dropout <= 0.0 {
+        0
+    } else {
+        (f64::from(p.dropout.min(1.0)) * 65536.0).round() as u32
+    }
+}
+
+/// The dropout multiplier of a kept element, `1 / (1 − p)` (1 when there is no dropout).
+#[inline]
+fn kept_scale(p: &PostConvParams) -> f32 {
+    if drop_threshold(p) == 0 {
+        1.0
+    } else {
+        1.0 / (1.0 - p.dropout)
+    }
 }
 
 /// The dropout multiplier of element `index`: `0` or `1 / (1 − p)`.
 #[inline]
 fn keep_scale(p: &PostConvParams, index: u64) -> f32 {
-    if !p.train || p.dropout <= 0.0 {
-        1.0
-    } else if uniform(p.seed, index) < p.dropout {
+    let t = drop_threshold(p);
+    if t > 0 && draw16(p.seed, index) < t {
         0.0
     } else {
-        1.0 / (1.0 - p.dropout)
+        kept_scale(p)
     }
 }
 
@@ -99,49 +119,11 @@ fn channel_coefs(st: &[f32], af: &[f32], c: usize, eps: f64) -> Vec<(f32, f32, f
         .collect()
 }
 
-/// For one 2×2 window at pooled position (i, j) of a plane: the winner's position in the window (0..4) and in the
-/// plane, its pre-activation value (after dropout), its dropout multiplier, and the pooled output.
-#[inline]
-#[allow(clippy::too_many_arguments)]
-fn window(
-    xp: &[f32],
-    d: &Dims,
-    plane_base: u64,
-    i: usize,
-    j: usize,
-    scale: f32,
-    shift: f32,
-    p: &PostConvParams,
-) -> (usize, usize, f32, f32, f32) {
-    let idx = [
-        2 * i * d.w + 2 * j,
-        2 * i * d.w + 2 * j + 1,
-        (2 * i + 1) * d.w + 2 * j,
-        (2 * i + 1) * d.w + 2 * j + 1,
-    ];
-    let mut best = (0, idx[0], 0f32, 0f32, f32::NEG_INFINITY);
-    for (w, &k) in idx.iter().enumerate() {
-        let m = keep_scale(p, plane_base + k as u64);
-        let z = (xp[k] * scale + shift) * m;
-        let a = if z >= 0.0 { z } else { z * p.slope };
-        if a > best.4 {
-            best = (w, k, z, m, a);
-        }
-    }
-    best
-}
-
 /// The forward op. It keeps, per pooled output, a code of the window's winner for its backward: bits 0–1 the
 /// position in the window, bit 2 set when the winner's pre-activation is negative, bit 3 set when it was dropped.
 struct PostConvFwd {
     params: PostConvParams,
     winners: Mutex<Vec<u8>>,
-}
-
-/// Encodes a window result.
-#[inline]
-fn code(k_in_window: usize, z: f32, m: f32) -> u8 {
-    (k_in_window as u8) | (u8::from(z < 0.0) << 2) | (u8::from(m == 0.0) << 3)
 }
 
 impl CustomOp3 for PostConvFwd {
@@ -177,6 +159,7 @@ impl CustomOp3 for PostConvFwd {
         let (plane, oplane) = (d.h * d.w, d.ho * d.wo);
         let mut y = vec![0f32; b * d.c * oplane];
         let mut codes = vec![0u8; y.len()];
+        let (threshold, kept) = (drop_threshold(p), kept_scale(p));
         y.par_chunks_mut(oplane)
             .zip(codes.par_chunks_mut(oplane))
             .enumerate()
@@ -184,11 +167,42 @@ impl CustomOp3 for PostConvFwd {
                 let (scale, shift, _, _) = coefs[pi % d.c];
                 let xp = &x[pi * plane..(pi + 1) * plane];
                 let base = (pi * plane) as u64;
+                // Pre-activations of the two input rows of a pooled row, after dropout.
+                let mut z = [vec![0f32; 2 * d.wo], vec![0f32; 2 * d.wo]];
                 for i in 0..d.ho {
+                    for (r, zr) in z.iter_mut().enumerate() {
+                        let row = 2 * i + r;
+                        for (o, &v) in zr.iter_mut().zip(&xp[row * d.w..row * d.w + 2 * d.wo]) {
+                            *o = v * scale + shift;
+                        }
+                        if threshold > 0 {
+                            let row_base = base + (row * d.w) as u64;
+                            for (col, o) in zr.iter_mut().enumerate() {
+                                if draw16(p.seed, row_base + col as u64) < threshold {
+                                    *o = 0.0;
+                                } else {
+                                    *o *= kept;
+                                }
+                            }
+                        }
+                    }
+                    let (yr, cr) = (&mut yp[i * d.wo..(i + 1) * d.wo], &mut cp[i * d.wo..(i + 1) * d.wo]);
                     for j in 0..d.wo {
-                        let (w, _, z, m, a) = window(xp, &d, base, i, j, scale, shift, p);
-                        yp[i * d.wo + j] = a;
-                        cp[i * d.wo + j] = code(w, z, m);
+                        let cand = [z[0][2 * j], z[0][2 * j + 1], z[1][2 * j], z[1][2 * j + 1]];
+                        let (mut w, mut best) = (0usize, f32::NEG_INFINITY);
+                        for (k, &zv) in cand.iter().enumerate() {
+                            let a = if zv >= 0.0 { zv } else { zv * p.slope };
+                            if a > best {
+                                (w, best) = (k, a);
+                            }
+                        }
+                        let zw = cand[w];
+                        let dropped = threshold > 0 && zw == 0.0 && {
+                            let row = 2 * i + (w >> 1);
+                            draw16(p.seed, base + (row * d.w + 2 * j + (w & 1)) as u64) < threshold
+                        };
+                        yr[j] = best;
+                        cr[j] = (w as u8) | (u8::from(zw < 0.0) << 2) | (u8::from(dropped) << 3);
                     }
                 }
             });
@@ -241,13 +255,7 @@ impl PostConvBwd {
         let w = usize::from(c & 3);
         let k = (2 * i + (w >> 1)) * d.w + 2 * j + (w & 1);
         let slope = if c & 4 == 0 { 1.0 } else { self.params.slope };
-        let m = if c & 8 != 0 {
-            0.0
-        } else if self.params.train && self.params.dropout > 0.0 {
-            1.0 / (1.0 - self.params.dropout)
-        } else {
-            1.0
-        };
+        let m = if c & 8 != 0 { 0.0 } else { kept_scale(&self.params) };
         (k, gy * slope * m)
     }
 }
