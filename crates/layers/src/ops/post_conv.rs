@@ -28,11 +28,16 @@ pub struct PostConvParams {
 /// A 16-bit uniform draw for element `index`: one SplitMix64 hash of `(seed, index / 4)` feeds four elements.
 #[inline]
 fn draw16(seed: u64, index: u64) -> u32 {
-    let mut z = seed ^ (index >> 2).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    ((hash64(seed, index >> 2) >> (16 * (index & 3))) & 0xFFFF) as u32
+}
+
+/// SplitMix64 of `(seed, group)`.
+#[inline]
+fn hash64(seed: u64, group: u64) -> u64 {
+    let mut z = seed ^ group.wrapping_mul(0x9E37_79B9_7F4A_7C15);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^= z >> 31;
-    ((z >> (16 * (index & 3))) & 0xFFFF) as u32
+    z ^ (z >> 31)
 }
 
 /// The dropout threshold on 16-bit draws: element dropped iff `draw16 < threshold` (probability `p` to 1/65536).
@@ -177,8 +182,14 @@ impl CustomOp3 for PostConvFwd {
                         }
                         if threshold > 0 {
                             let row_base = base + (row * d.w) as u64;
+                            let (mut group, mut bits) = (u64::MAX, 0u64);
                             for (col, o) in zr.iter_mut().enumerate() {
-                                if draw16(p.seed, row_base + col as u64) < threshold {
+                                let index = row_base + col as u64;
+                                if index >> 2 != group {
+                                    group = index >> 2;
+                                    bits = hash64(p.seed, group);
+                                }
+                                if ((bits >> (16 * (index & 3))) & 0xFFFF) < u64::from(threshold) {
                                     *o = 0.0;
                                 } else {
                                     *o *= kept;
