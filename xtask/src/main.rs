@@ -3,6 +3,7 @@
 mod bench_models;
 mod ci;
 mod demo;
+mod fsio;
 mod inspect;
 mod render;
 
