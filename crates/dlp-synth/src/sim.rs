@@ -1,0 +1,1060 @@
+//! The traffic simulation: static obstacles, Poisson arrivals, cruising with progressive stochastic spot choice,
+//! car following and reservations, parking and unparking maneuvers, leaving through the gate.
+
+use dlp_data::types::AgentType;
+use dlp_data::Lot;
+use glam::DVec2;
+
+use crate::config::SynthConfig;
+use crate::geom::{Obb, Path};
+use crate::layout::{LanePath, Layout, SpotInfo};
+use crate::maneuver::{parked_pose, plan_park, plan_unpark, Checker, ParkStyle, Piece};
+use crate::rng::{hash_normal, SimRng};
+use crate::vehicle::{pursuit_steer, Body, Kin};
+
+/// Seconds per frame (25 fps).
+pub(crate) const DT_S: f64 = 0.04;
+/// Normal braking used for following and stopping, m/s².
+const COMFORT_DECEL: f64 = 1.8;
+/// How often (frames) drivers look for spots.
+const SEARCH_EVERY: usize = 5;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum SpotState {
+    Free,
+    Static,
+    Occupied,
+    Reserved,
+}
+
+/// A static vehicle (a DLP obstacle).
+#[derive(Debug, Clone)]
+pub(crate) struct StaticVehicle {
+    pub(crate) id: u64,
+    pub(crate) body: Body,
+    pub(crate) obb: Obb,
+    pub(crate) heading: f64,
+}
+
+/// One recorded frame of a vehicle (noise-free).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Sample {
+    pub(crate) center: DVec2,
+    pub(crate) heading: f64,
+    pub(crate) speed: f64,
+    pub(crate) accel_lat: f64,
+    pub(crate) accel_tan: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Goal {
+    Park,
+    Exit,
+}
+
+#[derive(Debug, Clone)]
+enum Mode {
+    Cruise,
+    Maneuver {
+        pieces: Vec<Piece>,
+        idx: usize,
+        s: f64,
+        pause: f64,
+        /// The spot and style when parking; `None` when leaving.
+        park: Option<(u32, ParkStyle)>,
+    },
+    Parked {
+        leave_at: Option<f64>,
+        next_try: f64,
+    },
+    Gone,
+}
+
+/// What happened to a vehicle, for statistics and tests.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Outcome {
+    pub(crate) spot: Option<u32>,
+    pub(crate) style: Option<ParkStyle>,
+    pub(crate) parked: bool,
+    pub(crate) passed_free: bool,
+    pub(crate) left: bool,
+    pub(crate) mind_changes: u32,
+}
+
+/// A simulated vehicle with its driver.
+#[derive(Debug, Clone)]
+pub(crate) struct Vehicle {
+    pub(crate) id: u64,
+    pub(crate) body: Body,
+    kin: Kin,
+    mode: Mode,
+    goal: Goal,
+    lane: Option<LanePath>,
+    lane_s: f64,
+    lane_last_node: usize,
+    route_aisle: Option<usize>,
+    route_dead: bool,
+    cruise_v: f64,
+    prefer: ParkStyle,
+    pickiness: f64,
+    dest: DVec2,
+    aisle_pref: Vec<f64>,
+    visits: Vec<u32>,
+    search_t0: f64,
+    target: Option<u32>,
+    rejected: Vec<u32>,
+    will_leave: bool,
+    dwell_s: f64,
+    pub(crate) outcome: Outcome,
+    reservation: Vec<(usize, f64, Obb)>,
+    pub(crate) first_frame: usize,
+    pub(crate) track: Vec<Sample>,
+}
+
+impl Vehicle {
+    fn active(&self) -> bool {
+        matches!(self.mode, Mode::Cruise | Mode::Maneuver { .. })
+    }
+
+    fn obb(&self) -> Obb {
+        self.body.obb(self.kin.rear_axle, self.kin.heading)
+    }
+
+    fn center(&self) -> DVec2 {
+        self.obb().center_m
+    }
+
+    /// The path being followed, arc length, gear.
+    fn current_path(&self) -> Option<(&Path, f64, bool)> {
+        match &self.mode {
+            Mode::Cruise => self.lane.as_ref().map(|l| (&l.path, self.lane_s, false)),
+            Mode::Maneuver { pieces, idx, s, .. } => pieces.get(*idx).map(|p| (&p.path, *s, p.reverse)),
+            _ => None,
+        }
+    }
+
+    /// Reservation boxes not yet passed.
+    fn live_reservation(&self) -> impl Iterator<Item = &Obb> + '_ {
+        let (pi, ps) = match &self.mode {
+            Mode::Maneuver { idx, s, .. } => (*idx, *s),
+            _ => (usize::MAX, 0.0),
+        };
+        self.reservation
+            .iter()
+            .filter(move |(k, s, _)| *k > pi || (*k == pi && *s >= ps - 1.0))
+            .map(|(_, _, o)| o)
+    }
+}
+
+/// The result of a run.
+pub(crate) struct SimOutput {
+    pub(crate) frames: usize,
+    pub(crate) statics: Vec<StaticVehicle>,
+    pub(crate) vehicles: Vec<Vehicle>,
+}
+
+struct World<'a> {
+    cfg: &'a SynthConfig,
+    lot: &'a Lot,
+    layout: Layout,
+    rng: SimRng,
+    scene_seed: u64,
+    t: f64,
+    spots: Vec<SpotState>,
+    statics: Vec<StaticVehicle>,
+    vehicles: Vec<Vehicle>,
+    next_id: u64,
+    next_arrival: f64,
+    pending: u32,
+    dests: Vec<DVec2>,
+}
+
+enum Control {
+    None,
+    Drive { accel: f64, steer: f64, reverse: bool },
+}
+
+/// Runs one scene.
+pub(crate) fn simulate(cfg: &SynthConfig, lot: &Lot, layout: Layout, scene_index: u64) -> SimOutput {
+    let frames = ((cfg.duration_s / DT_S).round() as usize).max(1);
+    let map = lot.map_size_m();
+    let mut w = World {
+        cfg,
+        lot,
+        layout,
+        rng: SimRng::new(cfg.seed, scene_index),
+        scene_seed: crate::rng::mix(cfg.seed, scene_index, 77),
+        t: 0.0,
+        spots: vec![SpotState::Free; lot.spots().len()],
+        statics: Vec::new(),
+        vehicles: Vec::new(),
+        next_id: 1,
+        next_arrival: 0.0,
+        pending: 0,
+        dests: vec![
+            DVec2::new(map.x * 0.15, map.y),
+            DVec2::new(map.x * 0.55, map.y),
+            DVec2::new(map.x, map.y * 0.6),
+            DVec2::new(map.x * 0.5, 0.0),
+        ],
+    };
+    w.populate();
+    w.next_arrival = w.rng.exponential(60.0 / cfg.arrivals_per_min.max(1e-9));
+    for k in 0..frames {
+        w.t = k as f64 * DT_S;
+        w.arrivals(k);
+        w.record(k);
+        w.decide(k);
+        w.advance();
+    }
+    SimOutput {
+        frames,
+        statics: w.statics,
+        vehicles: w.vehicles,
+    }
+}
+
+impl<'a> World<'a> {
+    fn kind(&mut self) -> AgentType {
+        if self.rng.chance(self.cfg.medium_vehicle_share) {
+            AgentType::MediumVehicle
+        } else {
+            AgentType::Car
+        }
+    }
+
+    fn new_id(&mut self) -> u64 {
+        let id = self.next_id;
+        self.next_id += 1;
+        id
+    }
+
+    /// Static vehicles, buses and the parked vehicles that will leave.
+    fn populate(&mut self) {
+        let share = self.rng.range(self.cfg.obstacle_share.min, self.cfg.obstacle_share.max);
+        let buses = if self.cfg.max_buses > 0 {
+            self.rng.index(self.cfg.max_buses as usize + 1)
+        } else {
+            0
+        };
+        // Buses cover 2×2 blocks of two-row areas.
+        let mut blocks = Vec::new();
+        for area in self.lot.parking_areas() {
+            for sub in &area.sub_areas {
+                if sub.rows == 2 && sub.cols >= 2 {
+                    let base = area.spot_ids.start;
+                    for c in 0..sub.cols - 1 {
+                        let c = c as u32;
+                        let cols = sub.cols as u32;
+                        blocks.push([base + c, base + c + 1, base + cols + c, base + cols + c + 1]);
+                    }
+                }
+            }
+        }
+        for _ in 0..buses {
+            if blocks.is_empty() {
+                break;
+            }
+            let b = blocks[self.rng.index(blocks.len())];
+            if b.iter()
+                .any(|&id| self.spots.get(id as usize - 1) != Some(&SpotState::Free))
+            {
+                continue;
+            }
+            let spots: Vec<_> = b.iter().filter_map(|&id| self.lot.spot(id)).collect();
+            if spots.len() != 4 {
+                continue;
+            }
+            let center = spots.iter().map(|s| s.center()).sum::<DVec2>() / 4.0;
+            let axis = spots[0].heading_rad()
+                + if self.rng.chance(0.5) {
+                    std::f64::consts::PI
+                } else {
+                    0.0
+                };
+            let body = Body::sample(AgentType::Bus, &mut self.rng);
+            let heading = dlp_data::wrap_angle(axis + 0.01 * self.rng.normal());
+            let id = self.new_id();
+            let obb = Obb::new(center, heading, body.length, body.width);
+            for &s in &b {
+                self.spots[s as usize - 1] = SpotState::Static;
+            }
+            self.statics.push(StaticVehicle { id, body, obb, heading });
+        }
+        for k in 0..self.spots.len() {
+            if self.spots[k] != SpotState::Free {
+                continue;
+            }
+            let id = k as u32 + 1;
+            let info = self.layout.spot(id).cloned();
+            if self.rng.chance(share) || info.is_none() {
+                let kind = self.kind();
+                let body = Body::sample(kind, &mut self.rng);
+                let Some(spot) = self.lot.spot(id) else { continue };
+                let (axis, across) = match &info {
+                    Some(i) => (i.n, i.t),
+                    None => (
+                        DVec2::from_angle(spot.heading_rad()),
+                        DVec2::from_angle(spot.heading_rad()).perp(),
+                    ),
+                };
+                let depth = info.as_ref().map_or(5.0, |i| i.depth);
+                let width = info.as_ref().map_or(2.5, |i| i.width);
+                let slack_l = ((depth - body.length) / 2.0 - 0.05).clamp(0.0, 0.3);
+                let slack_w = ((width - body.width) / 2.0 - 0.12).clamp(0.0, 0.15);
+                let center = spot.center()
+                    + axis * self.rng.range(-slack_l, slack_l)
+                    + across * self.rng.range(-slack_w, slack_w);
+                let flip = if self.rng.chance(0.6) { -1.0 } else { 1.0 };
+                let h = axis * flip;
+                let heading = dlp_data::wrap_angle(h.y.atan2(h.x) + 0.012 * self.rng.normal());
+                let sid = self.new_id();
+                self.spots[k] = SpotState::Static;
+                self.statics.push(StaticVehicle {
+                    id: sid,
+                    obb: Obb::new(center, heading, body.length, body.width),
+                    body,
+                    heading,
+                });
+            } else if self.rng.chance(self.cfg.initial_leaver_share) {
+                let Some(info) = info else { continue };
+                let kind = self.kind();
+                let body = Body::sample(kind, &mut self.rng);
+                let style = if self.rng.chance(0.4) {
+                    ParkStyle::ReverseIn
+                } else {
+                    ParkStyle::NoseIn
+                };
+                let (ra, heading) = parked_pose(&info, &body, style);
+                let leave_at = self.rng.range(3.0, (self.cfg.duration_s * 0.8).max(3.0));
+                let mut v = self.new_vehicle(body, ra, heading, Goal::Exit);
+                v.mode = Mode::Parked {
+                    leave_at: Some(leave_at),
+                    next_try: leave_at,
+                };
+                v.outcome.spot = Some(id);
+                v.outcome.style = Some(style);
+                v.first_frame = 0;
+                self.spots[k] = SpotState::Occupied;
+                self.vehicles.push(v);
+            }
+        }
+    }
+
+    fn new_vehicle(&mut self, body: Body, rear_axle: DVec2, heading: f64, goal: Goal) -> Vehicle {
+        let id = self.new_id();
+        let cfg = self.cfg;
+        let naisles = self.layout.aisles.len();
+        let aisle_pref = (0..naisles).map(|_| 0.5 * self.rng.normal()).collect();
+        let dest = self.dests[self.rng.index(self.dests.len())];
+        Vehicle {
+            id,
+            body,
+            kin: Kin {
+                rear_axle,
+                heading,
+                speed: 0.0,
+                reverse: false,
+                steer: 0.0,
+            },
+            mode: Mode::Cruise,
+            goal,
+            lane: None,
+            lane_s: 0.0,
+            lane_last_node: self.layout.gate_node,
+            route_aisle: None,
+            route_dead: false,
+            cruise_v: self.rng.range(cfg.cruise_speed_mps.min, cfg.cruise_speed_mps.max),
+            prefer: if self.rng.chance(cfg.reverse_in_share) {
+                ParkStyle::ReverseIn
+            } else {
+                ParkStyle::NoseIn
+            },
+            pickiness: self.rng.range(cfg.pickiness.min, cfg.pickiness.max),
+            dest,
+            aisle_pref,
+            visits: vec![0; naisles],
+            search_t0: self.t,
+            target: None,
+            rejected: Vec::new(),
+            will_leave: self.rng.chance(cfg.leave_share),
+            dwell_s: self.rng.range(cfg.dwell_s.min, cfg.dwell_s.max),
+            outcome: Outcome::default(),
+            reservation: Vec::new(),
+            first_frame: 0,
+            track: Vec::new(),
+        }
+    }
+
+    fn node_pos(&self, n: usize) -> DVec2 {
+        self.lot.lane_graph().position_m(n).unwrap_or(DVec2::ZERO)
+    }
+
+    fn free_in_aisle(&self, a: usize) -> usize {
+        self.layout.aisles[a]
+            .spots
+            .iter()
+            .filter(|&&id| self.spots[id as usize - 1] == SpotState::Free)
+            .count()
+    }
+
+    /// A route from `from_node` through aisle `a`, as centre-line points after `prefix`.
+    fn route_through_aisle(&self, prefix: Vec<DVec2>, from_node: usize, a: usize) -> Option<(LanePath, usize, bool)> {
+        let aisle = &self.layout.aisles[a];
+        let g = self.lot.lane_graph();
+        let first = aisle.nodes[0];
+        let last = *aisle.nodes.last()?;
+        let mut options = Vec::new();
+        if !aisle.dead_start {
+            if let Some(r) = g.route_nodes(from_node, first) {
+                options.push((r, false));
+            }
+        }
+        if !aisle.dead_end {
+            if let Some(r) = g.route_nodes(from_node, last) {
+                options.push((r, true));
+            }
+        }
+        let (route, from_end) = options
+            .into_iter()
+            .min_by(|a, b| a.0.length_m.total_cmp(&b.0.length_m))?;
+        let mut nodes = route.nodes;
+        let through: Vec<usize> = if from_end {
+            aisle.nodes.iter().rev().copied().collect()
+        } else {
+            aisle.nodes.clone()
+        };
+        nodes.extend(through.iter().skip(1));
+        let dead = if from_end { aisle.dead_start } else { aisle.dead_end };
+        let end_node = *nodes.last()?;
+        let mut raw = prefix;
+        let skip = usize::from(raw.last().is_some_and(|p| p.distance(self.node_pos(nodes[0])) < 1e-6));
+        raw.extend(nodes.iter().skip(skip).map(|&n| self.node_pos(n)));
+        let lane = LanePath::new(raw, self.cfg.lane_offset_m)?;
+        Some((lane, end_node, dead))
+    }
+
+    fn choose_aisle(&mut self, vi: usize) -> Option<usize> {
+        let v = &self.vehicles[vi];
+        let mut weights = Vec::with_capacity(self.layout.aisles.len());
+        for (k, a) in self.layout.aisles.iter().enumerate() {
+            let mut w = (v.aisle_pref[k] - a.mid().distance(v.dest) / 30.0 - 0.8 * f64::from(v.visits[k])).exp();
+            if Some(k) == v.route_aisle {
+                w = 0.0;
+            }
+            if (a.dead_start || a.dead_end) && self.free_in_aisle(k) < 4 {
+                w = 0.0;
+            }
+            weights.push(w);
+        }
+        let total: f64 = weights.iter().sum();
+        if total <= 0.0 {
+            return None;
+        }
+        let mut x = self.rng.unit() * total;
+        for (k, w) in weights.iter().enumerate() {
+            if x < *w {
+                return Some(k);
+            }
+            x -= w;
+        }
+        weights.iter().rposition(|w| *w > 0.0)
+    }
+
+    fn arrivals(&mut self, k: usize) {
+        while self.next_arrival <= self.t {
+            self.pending += 1;
+            self.next_arrival += self.rng.exponential(60.0 / self.cfg.arrivals_per_min.max(1e-9));
+        }
+        if self.pending == 0 {
+            return;
+        }
+        let moving = self.vehicles.iter().filter(|v| v.active()).count();
+        if moving >= self.cfg.max_moving as usize {
+            return;
+        }
+        let gate = self.node_pos(self.layout.gate_node);
+        let spawn_raw = gate + self.layout.gate_out * 2.6;
+        if self
+            .vehicles
+            .iter()
+            .any(|v| v.active() && v.center().distance(spawn_raw) < 10.0)
+        {
+            return;
+        }
+        let kind = self.kind();
+        let body = Body::sample(kind, &mut self.rng);
+        let mut v = self.new_vehicle(body, spawn_raw, 0.0, Goal::Park);
+        self.vehicles.push(v.clone());
+        let vi = self.vehicles.len() - 1;
+        let Some(a) = self.choose_aisle(vi) else {
+            self.vehicles.pop();
+            return;
+        };
+        let Some((lane, end_node, dead)) = self.route_through_aisle(vec![spawn_raw], self.layout.gate_node, a) else {
+            self.vehicles.pop();
+            return;
+        };
+        v = self.vehicles.pop().unwrap_or(v);
+        let p0 = lane.path.point(0.0);
+        let t0 = lane.path.tangent(0.0);
+        v.kin.rear_axle = p0;
+        v.kin.heading = t0.y.atan2(t0.x);
+        v.kin.speed = v.cruise_v.min(2.5);
+        v.lane = Some(lane);
+        v.lane_s = 0.0;
+        v.lane_last_node = end_node;
+        v.route_aisle = Some(a);
+        v.route_dead = dead;
+        v.visits[a] += 1;
+        v.first_frame = k;
+        v.search_t0 = self.t;
+        self.pending -= 1;
+        self.vehicles.push(v);
+    }
+
+    fn record(&mut self, _k: usize) {
+        for v in &mut self.vehicles {
+            if matches!(v.mode, Mode::Gone) {
+                continue;
+            }
+            let dir = DVec2::from_angle(v.kin.heading);
+            let omega = v.kin.yaw_rate(v.body.wheelbase);
+            let vel = dir * v.kin.signed_speed() + dir.perp() * (omega * v.body.rear_to_center);
+            let speed = vel.length();
+            let prev = v.track.last().map_or(speed, |s| s.speed);
+            v.track.push(Sample {
+                center: v.center(),
+                heading: v.kin.heading,
+                speed,
+                accel_lat: speed * omega,
+                accel_tan: if v.track.is_empty() { 0.0 } else { (speed - prev) / DT_S },
+            });
+        }
+    }
+
+    fn statics_for(&self, exclude: usize) -> Vec<Obb> {
+        let mut out: Vec<Obb> = self.statics.iter().map(|s| s.obb).collect();
+        out.extend(
+            self.vehicles
+                .iter()
+                .enumerate()
+                .filter(|(j, v)| *j != exclude && matches!(v.mode, Mode::Parked { .. }))
+                .map(|(_, v)| v.obb()),
+        );
+        out
+    }
+
+    /// True when no other vehicle, its stopping envelope or its reservation touches `region`.
+    fn region_free(&self, vi: usize, region: &[Obb]) -> bool {
+        if region.is_empty() {
+            return true;
+        }
+        let c = region.iter().map(|o| o.center_m).sum::<DVec2>() / region.len() as f64;
+        let reach = region
+            .iter()
+            .map(|o| o.center_m.distance(c) + o.radius_m())
+            .fold(0.0, f64::max);
+        for (j, o) in self.vehicles.iter().enumerate() {
+            if j == vi || !o.active() {
+                continue;
+            }
+            let ob = o.obb();
+            if ob.center_m.distance(c) > reach + 40.0 {
+                continue;
+            }
+            if region.iter().any(|r| r.overlaps(&ob)) {
+                return false;
+            }
+            if let Some((path, s, rev)) = o.current_path() {
+                let horizon = o.kin.speed * o.kin.speed / (2.0 * COMFORT_DECEL) + 2.0;
+                let mut d = 0.5;
+                while d <= horizon {
+                    let b = self.sample_box(o, path, s + d, rev);
+                    if region.iter().any(|r| r.overlaps(&b)) {
+                        return false;
+                    }
+                    d += 0.7;
+                }
+            }
+            for rb in o.live_reservation() {
+                if region.iter().any(|r| r.overlaps(rb)) {
+                    return false;
+                }
+            }
+        }
+        true
+    }
+
+    fn sample_box(&self, v: &Vehicle, path: &Path, s: f64, reverse: bool) -> Obb {
+        let p = path.point(s);
+        let mut h = path.tangent(s);
+        if reverse {
+            h = -h;
+        }
+        v.body.obb(p, h.y.atan2(h.x))
+    }
+
+    fn region_of(&self, v: &Vehicle, pieces: &[Piece], skip_first_m: f64) -> Vec<(usize, f64, Obb)> {
+        let mut out = Vec::new();
+        for (k, p) in pieces.iter().enumerate() {
+            let len = p.path.length();
+            let mut s = if k == 0 { skip_first_m.min(len) } else { 0.0 };
+            loop {
+                out.push((k, s, self.sample_box(v, &p.path, s, p.reverse).inflated(0.3, 0.25)));
+                if s >= len {
+                    break;
+                }
+                s = (s + 0.5).min(len);
+            }
+        }
+        out
+    }
+
+    fn utility(&self, v: &Vehicle, info: &SpotInfo) -> f64 {
+        1.5 - info.center.distance(v.dest) / 30.0
+            + v.aisle_pref[info.aisle]
+            + self.cfg.utility_noise * hash_normal(self.scene_seed, v.id, u64::from(info.id))
+    }
+
+    fn decide(&mut self, k: usize) {
+        for vi in 0..self.vehicles.len() {
+            let v = &self.vehicles[vi];
+            match v.mode {
+                Mode::Cruise if v.goal == Goal::Park => {
+                    if (k + v.id as usize) % SEARCH_EVERY == 0 {
+                        self.search(vi);
+                    }
+                    self.extend_route(vi);
+                }
+                Mode::Parked {
+                    leave_at: Some(at),
+                    next_try,
+                } if self.t >= at && self.t >= next_try => {
+                    self.try_unpark(vi);
+                }
+                _ => {}
+            }
+        }
+    }
+
+    fn extend_route(&mut self, vi: usize) {
+        let v = &self.vehicles[vi];
+        if !matches!(v.mode, Mode::Cruise) || v.route_dead {
+            return;
+        }
+        let Some(lane) = &v.lane else { return };
+        if lane.path.length() - v.lane_s > 14.0 {
+            return;
+        }
+        let prefix = lane.raw_from(v.lane_s);
+        let from = v.lane_last_node;
+        let Some(a) = self.choose_aisle(vi) else { return };
+        let Some((new_lane, end_node, dead)) = self.route_through_aisle(prefix, from, a) else {
+            return;
+        };
+        let v = &mut self.vehicles[vi];
+        v.lane_s = new_lane.path.project(v.kin.rear_axle, 0.0, 6.0);
+        v.lane = Some(new_lane);
+        v.lane_last_node = end_node;
+        v.route_aisle = Some(a);
+        v.route_dead = dead;
+        v.visits[a] += 1;
+    }
+
+    fn search(&mut self, vi: usize) {
+        let v = &self.vehicles[vi];
+        let dir = DVec2::from_angle(v.kin.heading);
+        let Some((a, sign, along)) = self.layout.aisle_at(v.center(), dir) else {
+            return;
+        };
+        let remaining = v.lane.as_ref().map_or(0.0, |l| l.path.length() - v.lane_s);
+        let forced = v.route_dead && v.goal == Goal::Park;
+        let _ = remaining;
+        let tau = v.pickiness - self.cfg.impatience_per_min * (self.t - v.search_t0) / 60.0;
+        let mut target = v.target;
+        let mut mind_change = false;
+        if let Some(tg) = target {
+            if self.spots[tg as usize - 1] != SpotState::Free {
+                target = None;
+                mind_change = true;
+            }
+        }
+        let mut passed = false;
+        let mut best: Option<(f64, u32)> = None;
+        for &id in &self.layout.aisles[a].spots {
+            let Some(info) = self.layout.spot(id) else { continue };
+            let rel = (info.along - along) * sign;
+            if !(-3.0..=self.cfg.sensing_range_m).contains(&rel) {
+                continue;
+            }
+            let free = self.spots[id as usize - 1] == SpotState::Free;
+            if !free {
+                continue;
+            }
+            if rel.abs() < 1.3 && Some(id) != target {
+                passed = true;
+            }
+            if target.is_none() && rel >= 9.0 && !v.rejected.contains(&id) {
+                let u = self.utility(v, info);
+                if (u >= tau || forced) && best.is_none_or(|(bu, _)| u > bu) {
+                    best = Some((u, id));
+                }
+            }
+        }
+        if target.is_none() {
+            target = best.map(|(_, id)| id);
+        }
+        {
+            let v = &mut self.vehicles[vi];
+            v.outcome.passed_free |= passed;
+            if mind_change {
+                v.outcome.mind_changes += 1;
+            }
+            v.target = target;
+        }
+        let Some(tg) = target else { return };
+        let Some(info) = self.layout.spot(tg).cloned() else {
+            return;
+        };
+        let rel = (info.along - along) * sign;
+        if rel > 17.0 {
+            return;
+        }
+        self.try_commit(vi, &info, dir, rel);
+    }
+
+    fn try_commit(&mut self, vi: usize, info: &SpotInfo, dir: DVec2, rel: f64) {
+        let statics = self.statics_for(vi);
+        let Some(spot) = self.lot.spot(info.id) else { return };
+        let checker = Checker {
+            lot: self.lot,
+            statics: &statics,
+        };
+        let v = &self.vehicles[vi];
+        let plan = plan_park(
+            &checker,
+            &v.body,
+            info,
+            spot,
+            v.kin.rear_axle,
+            dir,
+            self.cfg.lane_offset_m,
+            v.prefer,
+        );
+        let Some((pieces, style)) = plan else {
+            let v = &mut self.vehicles[vi];
+            v.rejected.push(info.id);
+            v.target = None;
+            return;
+        };
+        let lead = (rel - 12.0).max(0.0);
+        let region = self.region_of(v, &pieces, lead);
+        let boxes: Vec<Obb> = region.iter().map(|r| r.2).collect();
+        if !self.region_free(vi, &boxes) {
+            if rel < 9.0 {
+                let v = &mut self.vehicles[vi];
+                v.rejected.push(info.id);
+                v.target = None;
+            }
+            return;
+        }
+        self.spots[info.id as usize - 1] = SpotState::Reserved;
+        let v = &mut self.vehicles[vi];
+        v.reservation = region;
+        v.mode = Mode::Maneuver {
+            pieces,
+            idx: 0,
+            s: 0.0,
+            pause: 0.0,
+            park: Some((info.id, style)),
+        };
+    }
+
+    fn try_unpark(&mut self, vi: usize) {
+        let v = &self.vehicles[vi];
+        let (Some(id), Some(style)) = (v.outcome.spot, v.outcome.style) else {
+            return;
+        };
+        let Some(info) = self.layout.spot(id).cloned() else {
+            return;
+        };
+        let Some(spot) = self.lot.spot(id) else { return };
+        let aisle = &self.layout.aisles[info.aisle];
+        let g = self.lot.lane_graph();
+        let gate = self.layout.gate_node;
+        let first = aisle.nodes[0];
+        let last = aisle.nodes[aisle.nodes.len() - 1];
+        let cost = |node: usize, dead: bool| {
+            if dead {
+                f64::INFINITY
+            } else {
+                g.route_nodes(node, gate).map_or(f64::INFINITY, |r| r.length_m)
+                    + self.node_pos(node).distance(info.mouth)
+            }
+        };
+        let to_start = cost(first, aisle.dead_start);
+        let to_end = cost(last, aisle.dead_end);
+        let mut dirs = vec![];
+        if to_end <= to_start {
+            dirs.push(aisle.dir);
+            if to_start.is_finite() {
+                dirs.push(-aisle.dir);
+            }
+        } else {
+            dirs.push(-aisle.dir);
+            if to_end.is_finite() {
+                dirs.push(aisle.dir);
+            }
+        }
+        let statics = self.statics_for(vi);
+        let checker = Checker {
+            lot: self.lot,
+            statics: &statics,
+        };
+        for d in dirs {
+            let Some(pieces) = plan_unpark(&checker, &v.body, &info, spot, style, d, self.cfg.lane_offset_m) else {
+                continue;
+            };
+            let region = self.region_of(v, &pieces, 0.0);
+            let boxes: Vec<Obb> = region.iter().map(|r| r.2).collect();
+            if !self.region_free(vi, &boxes) {
+                continue;
+            }
+            let v = &mut self.vehicles[vi];
+            v.reservation = region;
+            v.goal = Goal::Exit;
+            v.mode = Mode::Maneuver {
+                pieces,
+                idx: 0,
+                s: 0.0,
+                pause: 0.6,
+                park: None,
+            };
+            return;
+        }
+        let t = self.t;
+        if let Mode::Parked { next_try, .. } = &mut self.vehicles[vi].mode {
+            *next_try = t + 1.0;
+        }
+    }
+
+    /// The distance along the path ahead to the first conflict (other vehicles, their reservations).
+    fn free_distance(&self, vi: usize, path: &Path, s: f64, reverse: bool, horizon: f64, cruise: bool) -> f64 {
+        let me = &self.vehicles[vi];
+        let my_c = me.center();
+        let mut motion = DVec2::from_angle(me.kin.heading);
+        if reverse {
+            motion = -motion;
+        }
+        let near: Vec<(Obb, bool)> = self
+            .vehicles
+            .iter()
+            .enumerate()
+            .filter(|(j, o)| *j != vi && o.active())
+            .map(|(_, o)| {
+                (
+                    o.obb(),
+                    !o.reservation.is_empty() && matches!(o.mode, Mode::Maneuver { .. }),
+                )
+            })
+            .filter(|(ob, _)| ob.center_m.distance(my_c) < horizon + 15.0)
+            .filter(|(ob, _)| (ob.center_m - my_c).dot(motion) > -1.5)
+            .collect();
+        let reserved: Vec<Obb> = if cruise {
+            self.vehicles
+                .iter()
+                .enumerate()
+                .filter(|(j, o)| *j != vi && matches!(o.mode, Mode::Maneuver { .. }))
+                .flat_map(|(_, o)| o.live_reservation().copied().collect::<Vec<_>>())
+                .filter(|ob| ob.center_m.distance(my_c) < horizon + 8.0)
+                .collect()
+        } else {
+            Vec::new()
+        };
+        if near.is_empty() && reserved.is_empty() {
+            return horizon;
+        }
+        let mut d = 0.5;
+        while d <= horizon {
+            let b = self.sample_box(me, path, s + d, reverse).inflated(0.35, 0.05);
+            if near.iter().any(|(o, _)| o.overlaps(&b)) || reserved.iter().any(|o| o.overlaps(&b)) {
+                return d - 0.5;
+            }
+            d += 0.5;
+        }
+        horizon
+    }
+
+    fn control(&self, vi: usize) -> Control {
+        let v = &self.vehicles[vi];
+        let cfg = self.cfg;
+        let (path, s, reverse, cap, pause, cruise) = match &v.mode {
+            Mode::Cruise => {
+                let Some(l) = &v.lane else { return Control::None };
+                let cap = if v.target.is_some() {
+                    v.cruise_v.min(2.5)
+                } else {
+                    v.cruise_v
+                };
+                (&l.path, v.lane_s, false, cap, 0.0, true)
+            }
+            Mode::Maneuver {
+                pieces, idx, s, pause, ..
+            } => {
+                let Some(p) = pieces.get(*idx) else {
+                    return Control::None;
+                };
+                let cap = if p.reverse {
+                    cfg.reverse_speed_mps
+                } else {
+                    cfg.maneuver_speed_mps
+                };
+                (&p.path, *s, p.reverse, cap, *pause, false)
+            }
+            _ => return Control::None,
+        };
+        let speed = v.kin.speed;
+        let rem = path.length() - s;
+        let mut v_des = cap;
+        let exiting = cruise && v.goal == Goal::Exit;
+        if !exiting {
+            let stop = (2.0 * 1.2 * (rem - 0.03).max(0.0)).sqrt();
+            v_des = v_des.min(if rem > 0.04 { stop.max(0.05) } else { 0.0 });
+        }
+        if cruise {
+            for (sc, ang) in path.corners_between(s, s + 25.0) {
+                if ang > 0.05 {
+                    let vc = (3.0 - 8.0 * ang).clamp(1.2, 5.0);
+                    v_des = v_des.min((vc * vc + 2.0 * 1.5 * (sc - s).max(0.0)).sqrt());
+                }
+            }
+        }
+        let horizon = speed * speed / (2.0 * COMFORT_DECEL) + 5.0;
+        let free = self.free_distance(vi, path, s, reverse, horizon, cruise);
+        if free < horizon {
+            v_des = v_des.min((2.0 * COMFORT_DECEL * (free - 0.8).max(0.0)).sqrt());
+        }
+        if pause > 0.0 || v.kin.reverse != reverse {
+            v_des = 0.0;
+        }
+        let mut accel = (2.5 * (v_des - speed)).clamp(-cfg.max_decel_mps2, cfg.max_accel_mps2);
+        if v_des < 0.05 && speed < 0.06 {
+            accel = -speed / DT_S;
+        }
+        let steer = pursuit_steer(&v.kin, &v.body, path, s, reverse);
+        Control::Drive { accel, steer, reverse }
+    }
+
+    fn advance(&mut self) {
+        let controls: Vec<Control> = (0..self.vehicles.len()).map(|i| self.control(i)).collect();
+        for (vi, c) in controls.into_iter().enumerate() {
+            let Control::Drive { accel, steer, reverse } = c else {
+                continue;
+            };
+            let body = self.vehicles[vi].body.clone();
+            let v = &mut self.vehicles[vi];
+            if v.kin.speed == 0.0 && v.kin.reverse != reverse {
+                v.kin.reverse = reverse;
+            }
+            v.kin.step(&body, accel, steer, DT_S);
+            self.after_step(vi);
+        }
+    }
+
+    fn after_step(&mut self, vi: usize) {
+        let t = self.t;
+        let v = &mut self.vehicles[vi];
+        let ra = v.kin.rear_axle;
+        let speed = v.kin.speed;
+        let mut finished = false;
+        match &mut v.mode {
+            Mode::Cruise => {
+                let Some(l) = &v.lane else { return };
+                v.lane_s = l.path.project(ra, v.lane_s, 3.0 + speed * DT_S);
+                if v.goal == Goal::Exit && l.path.length() - v.lane_s < 0.8 {
+                    v.mode = Mode::Gone;
+                    v.outcome.left = true;
+                }
+            }
+            Mode::Maneuver {
+                pieces, idx, s, pause, ..
+            } => {
+                if *pause > 0.0 {
+                    *pause -= DT_S;
+                    return;
+                }
+                let Some(p) = pieces.get(*idx) else { return };
+                *s = p.path.project(ra, *s, 2.0 + speed * DT_S);
+                if p.path.length() - *s < 0.06 && speed < 0.06 {
+                    v.kin.speed = 0.0;
+                    *idx += 1;
+                    *s = 0.0;
+                    *pause = 0.5;
+                    if *idx >= pieces.len() {
+                        finished = true;
+                    }
+                }
+            }
+            _ => {}
+        }
+        if finished {
+            self.finish_maneuver(vi, t);
+        }
+    }
+
+    fn finish_maneuver(&mut self, vi: usize, t: f64) {
+        let v = &mut self.vehicles[vi];
+        let Mode::Maneuver { park, .. } = &v.mode else { return };
+        v.reservation.clear();
+        match *park {
+            Some((id, style)) => {
+                v.outcome.spot = Some(id);
+                v.outcome.style = Some(style);
+                v.outcome.parked = true;
+                v.target = None;
+                v.mode = Mode::Parked {
+                    leave_at: v.will_leave.then_some(t + v.dwell_s),
+                    next_try: t + v.dwell_s,
+                };
+                self.spots[id as usize - 1] = SpotState::Occupied;
+            }
+            None => {
+                if let Some(id) = v.outcome.spot {
+                    self.spots[id as usize - 1] = SpotState::Free;
+                }
+                self.start_exit(vi);
+            }
+        }
+    }
+
+    fn start_exit(&mut self, vi: usize) {
+        let v = &self.vehicles[vi];
+        let dir = DVec2::from_angle(v.kin.heading);
+        let center_line = v.kin.rear_axle + dir.perp() * self.cfg.lane_offset_m;
+        let g = self.lot.lane_graph();
+        let ahead = (0..g.node_count())
+            .filter(|&n| (self.node_pos(n) - center_line).dot(dir) > 2.0)
+            .min_by(|&a, &b| {
+                let da = self.node_pos(a).distance(center_line);
+                let db = self.node_pos(b).distance(center_line);
+                da.total_cmp(&db).then(a.cmp(&b))
+            })
+            .or_else(|| g.nearest_node(center_line));
+        let gate = self.layout.gate_node;
+        let gate_pos = self.node_pos(gate);
+        let lane = ahead.and_then(|n| g.route_nodes(n, gate)).and_then(|r| {
+            let mut raw = vec![center_line];
+            raw.extend(r.points_m);
+            raw.push(gate_pos + self.layout.gate_out * 3.2);
+            LanePath::new(raw, self.cfg.lane_offset_m)
+        });
+        let v = &mut self.vehicles[vi];
+        v.goal = Goal::Exit;
+        v.mode = Mode::Cruise;
+        v.outcome.left = true;
+        v.lane_s = lane.as_ref().map_or(0.0, |l| l.path.project(v.kin.rear_axle, 0.0, 5.0));
+        v.lane = lane;
+        v.route_dead = true;
+    }
+}
