@@ -1,8 +1,9 @@
-//! `cargo xtask`: the project's pipelines (demo, inspect, ci). Only this binary uses `anyhow`.
+//! `cargo xtask`: the project's pipelines (demo, inspect, synth, ci). Only this binary uses `anyhow`.
 
 mod ci;
 mod demo;
 mod inspect;
+mod synth;
 
 use std::path::PathBuf;
 
@@ -22,6 +23,8 @@ enum Command {
     Demo,
     /// Summarises a DLP scene given by its prefix (e.g. data/DJI_0012), or one instance of it.
     Inspect(inspect::Args),
+    /// Simulates DLP-format parking scenes into a folder and prints their statistics.
+    Synth(synth::Args),
     /// What CI runs: fmt check, clippy -D warnings on all targets, tests, docs with warnings denied.
     Ci,
 }
@@ -36,6 +39,7 @@ fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Demo => demo::run(),
         Command::Inspect(args) => inspect::run(&args),
+        Command::Synth(args) => synth::run(&args),
         Command::Ci => ci::run(),
     }
 }
