@@ -222,9 +222,6 @@ pub(crate) struct LanePath {
 impl LanePath {
     pub(crate) fn new(mut raw: Vec<DVec2>, offset_m: f64) -> Option<LanePath> {
         remove_reversals(&mut raw, 2.2);
-        for _ in 0..3 {
-            raw = chaikin(&raw);
-        }
         let offs = offset_right(&raw, offset_m);
         let path = Path::new(offs.iter().copied())?;
         if path.points().len() != raw.len() {
@@ -240,19 +237,3 @@ impl LanePath {
     }
 }
 
-/// One round of Chaikin corner cutting (end points kept); short segments are left alone.
-fn chaikin(pts: &[DVec2]) -> Vec<DVec2> {
-    if pts.len() < 3 {
-        return pts.to_vec();
-    }
-    let mut out = Vec::with_capacity(pts.len() * 2);
-    out.push(pts[0]);
-    for w in pts.windows(2) {
-        let (a, b) = (w[0], w[1]);
-        out.push(a + (b - a) * 0.25);
-        out.push(a + (b - a) * 0.75);
-    }
-    out.push(pts[pts.len() - 1]);
-    out.dedup_by(|a, b| a.distance(*b) < 0.05);
-    out
-}

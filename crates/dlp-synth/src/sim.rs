@@ -924,8 +924,8 @@ impl<'a> World<'a> {
         }
         if cruise {
             for (sc, ang) in path.corners_between(s, s + 25.0) {
-                if ang > 0.05 {
-                    let vc = (3.0 - 8.0 * ang).clamp(1.2, 5.0);
+                if ang > 0.15 {
+                    let vc = (3.2 - 2.0 * ang).clamp(1.4, 5.0);
                     v_des = v_des.min((vc * vc + 2.0 * 1.5 * (sc - s).max(0.0)).sqrt());
                 }
             }
