@@ -236,4 +236,3 @@ impl LanePath {
         self.raw[k..].to_vec()
     }
 }
-
