@@ -1,9 +1,11 @@
-//! `cargo xtask`: the project's pipelines (demo, inspect, synth, ci). Only this binary uses `anyhow`.
+//! `cargo xtask`: the project's pipelines (demo, inspect, synth, render, bench-models, ci). Only this binary uses `anyhow`.
 
+mod bench_models;
 mod ci;
 mod demo;
 mod inspect;
 mod synth;
+mod render;
 
 use std::path::PathBuf;
 
@@ -25,6 +27,10 @@ enum Command {
     Inspect(inspect::Args),
     /// Simulates DLP-format parking scenes into a folder and prints their statistics.
     Synth(synth::Args),
+    /// Throughput of the paper architectures with candle's stock ops and with ours (`RESULT candle ...` lines).
+    BenchModels(bench_models::Args),
+    /// Renders a global semantic frame or an agent's crop as PNG (north up unless --raw).
+    Render(render::Args),
     /// What CI runs: fmt check, clippy -D warnings on all targets, tests, docs with warnings denied.
     Ci,
 }
@@ -40,6 +46,8 @@ fn main() -> anyhow::Result<()> {
         Command::Demo => demo::run(),
         Command::Inspect(args) => inspect::run(&args),
         Command::Synth(args) => synth::run(&args),
+        Command::Render(args) => render::run(&args),
         Command::Ci => ci::run(),
+        Command::BenchModels(args) => bench_models::run(&args),
     }
 }
