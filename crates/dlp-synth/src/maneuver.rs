@@ -349,3 +349,139 @@ pub(crate) fn parked_pose(spot: &SpotInfo, body: &Body, style: ParkStyle) -> (DV
     };
     (p, h.y.atan2(h.x))
 }
+
+/// True when `obb` stands on drivable ground (centre drivable; corners drivable or over a parking area) and
+/// clear of `statics`.
+fn pose_clear(lot: &Lot, statics: &[&Obb], obb: &Obb) -> bool {
+    // The painted parking areas stop up to 0.6 m short of the grey aisle bands; the strip between is paved.
+    let over_area = |c: DVec2| {
+        lot.parking_areas().iter().any(|a| {
+            c.x > a.bbox.min_m.x - 0.7
+                && c.x < a.bbox.max_m.x + 0.7
+                && c.y > a.bbox.min_m.y - 0.7
+                && c.y < a.bbox.max_m.y + 0.7
+        })
+    };
+    lot.is_drivable(obb.center_m)
+        && obb.corners().iter().all(|&c| lot.is_drivable(c) || over_area(c))
+        && !statics.iter().any(|o| o.overlaps(obb))
+}
+
+/// Plans a multi-point turn (forward arcs turning left, reverse arcs steering right, alternately) that turns a
+/// vehicle with its rear axle at `rear_axle`, heading `heading`, by half a turn, for leaving a dead end. Each piece
+/// runs until the swept body would leave the drivable ground or touch a static box, or the turn is complete.
+/// Returns the pieces (at most 9), or `None` when a piece cannot make progress.
+pub(crate) fn plan_turnaround(
+    lot: &Lot,
+    statics: &[Obb],
+    body: &Body,
+    rear_axle: DVec2,
+    heading: f64,
+) -> Option<Vec<Piece>> {
+    if let Some(p) = plan_turn_from(lot, statics, body, rear_axle, heading) {
+        return Some(p);
+    }
+    // No room here: back up straight (up to 15 m) to where there is.
+    let near: Vec<&Obb> = statics
+        .iter()
+        .filter(|o| o.center_m.distance(rear_axle) < 30.0)
+        .collect();
+    let back = -DVec2::from_angle(heading);
+    let mut d = 0.0;
+    while d < 15.0 {
+        d += 0.25;
+        let q = rear_axle + back * d;
+        if !pose_clear(lot, &near, &body.obb(q + back * 0.15, heading).inflated(0.1, 0.15)) {
+            return None;
+        }
+        if d >= 2.0 && (d * 4.0).round() as i64 % 4 == 0 {
+            if let Some(mut rest) = plan_turn_from(lot, statics, body, q, heading) {
+                let mut pieces = vec![Piece {
+                    path: Path::new([rear_axle, q])?,
+                    reverse: true,
+                }];
+                pieces.append(&mut rest);
+                return Some(pieces);
+            }
+        }
+    }
+    None
+}
+
+fn plan_turn_from(lot: &Lot, statics: &[Obb], body: &Body, rear_axle: DVec2, heading: f64) -> Option<Vec<Piece>> {
+    const R: f64 = MIN_PLAN_RADIUS_M;
+    const DS: f64 = 0.1;
+    let near: Vec<&Obb> = statics
+        .iter()
+        .filter(|o| o.center_m.distance(rear_axle) < 20.0)
+        .collect();
+    let mut p = rear_axle;
+    let mut h = heading;
+    let mut turned = 0.0;
+    let goal = std::f64::consts::PI;
+    let mut pieces = Vec::new();
+    for k in 0..9 {
+        let reverse = k % 2 == 1;
+        let mut pts = vec![p];
+        let (mut q, mut hq) = (p, h);
+        let mut len = 0.0;
+        while turned + len / R < goal - 1e-9 {
+            let step = DS.min((goal - turned) * R - len);
+            let dh = step / R;
+            let mid = hq + dh / 2.0;
+            let dir = DVec2::from_angle(mid) * if reverse { -1.0 } else { 1.0 };
+            let nq = q + dir * step;
+            let nh = hq + dh;
+            // Check a little beyond the step so the vehicle stops with a margin.
+            let ahead = nq + DVec2::from_angle(nh + dh) * if reverse { -0.15 } else { 0.15 };
+            let obb = body.obb(ahead, nh).inflated(0.15, 0.15);
+            if !pose_clear(lot, &near, &obb) {
+                break;
+            }
+            q = nq;
+            hq = nh;
+            len += step;
+            pts.push(q);
+        }
+        if len < 0.4 {
+            return None;
+        }
+        turned += len / R;
+        pieces.push(Piece {
+            path: Path::new(pts)?,
+            reverse,
+        });
+        p = q;
+        h = hq;
+        if turned >= goal - 1e-6 {
+            return Some(pieces);
+        }
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use dlp_data::types::AgentType;
+
+    #[test]
+    fn turnaround_at_an_east_dead_end() {
+        let lot = Lot::dlp();
+        let body = Body {
+            kind: AgentType::Car,
+            length: 4.6,
+            width: 1.85,
+            wheelbase: 2.76,
+            rear_to_center: 4.6 / 2.0 - 0.45 * (4.6 - 2.76),
+        };
+        for (y, expect) in [(63.55, true), (45.42, true), (26.9, true), (8.59, true)] {
+            let plan = plan_turnaround(&lot, &[], &body, DVec2::new(133.6, y), 0.0);
+            if let Some(p) = &plan {
+                let lens: Vec<f64> = p.iter().map(|x| x.path.length()).collect();
+                eprintln!("y {y}: {lens:?}");
+            }
+            assert_eq!(plan.is_some(), expect, "y {y}");
+        }
+    }
+}

@@ -44,6 +44,8 @@ pub struct SceneStats {
     pub passed_free_spot: usize,
     /// Times a driver dropped a target spot because someone else took it.
     pub mind_changes: usize,
+    /// The longest time any moving vehicle stood still while driving or maneuvering, s.
+    pub longest_wait_s: f64,
 }
 
 /// A vehicle parked when the scene ends: its agent token and spot.
@@ -103,6 +105,7 @@ pub(crate) fn build(out: SimOutput, name: &str, timestamp: &str, noise_m: f64, n
     let mut left = 0;
     let (mut nose_in, mut reverse_in, mut passed, mut mind) = (0, 0, 0, 0);
     let mut parked_at_end = Vec::new();
+    let mut longest_wait = 0.0f64;
     let size_of = |b: &crate::vehicle::Body| Size {
         length_m: b.length,
         width_m: b.width,
@@ -155,6 +158,7 @@ pub(crate) fn build(out: SimOutput, name: &str, timestamp: &str, noise_m: f64, n
             left += 1;
         }
         mind += o.mind_changes as usize;
+        longest_wait = longest_wait.max(o.longest_wait_s);
         let token = scheme.agent(v.id);
         let n = v.track.len();
         let k0 = v.first_frame;
@@ -250,6 +254,7 @@ pub(crate) fn build(out: SimOutput, name: &str, timestamp: &str, noise_m: f64, n
         p95_speed_mps: round_to(p95, 1e-3),
         passed_free_spot: passed,
         mind_changes: mind,
+        longest_wait_s: round_to(longest_wait, 0.01),
     };
     let parts = SceneParts {
         record,

@@ -8,7 +8,7 @@ use glam::DVec2;
 use crate::config::SynthConfig;
 use crate::geom::{Obb, Path};
 use crate::layout::{LanePath, Layout, SpotInfo};
-use crate::maneuver::{parked_pose, plan_park, plan_unpark, Checker, ParkStyle, Piece};
+use crate::maneuver::{parked_pose, plan_park, plan_turnaround, plan_unpark, Checker, ParkStyle, Piece};
 use crate::rng::{hash_normal, SimRng};
 use crate::vehicle::{pursuit_steer, Body, Kin};
 
@@ -16,6 +16,12 @@ use crate::vehicle::{pursuit_steer, Body, Kin};
 pub(crate) const DT_S: f64 = 0.04;
 /// Normal braking used for following and stopping, m/s².
 const COMFORT_DECEL: f64 = 1.8;
+/// How far before a dead end's last node the lane stops, m.
+const DEAD_END_PULLBACK_M: f64 = 3.5;
+/// Largest lateral acceleration the speed choice allows, m/s².
+const MAX_LATERAL_MPS2: f64 = 2.0;
+/// Largest total acceleration (tangential and lateral together) the controller commands, m/s².
+const MAX_TOTAL_ACCEL_MPS2: f64 = 3.0;
 /// How often (frames) drivers look for spots.
 const SEARCH_EVERY: usize = 5;
 
@@ -52,6 +58,18 @@ enum Goal {
     Exit,
 }
 
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Purpose {
+    /// Parking into a spot in a style.
+    Park(u32, ParkStyle),
+    /// Leaving a spot.
+    Unpark,
+    /// Turning round at the end of a dead-end aisle (the aisle's index).
+    Turn(usize),
+    /// Backing off to break a deadlock, then cruising on.
+    BackOff,
+}
+
 #[derive(Debug, Clone)]
 enum Mode {
     Cruise,
@@ -60,8 +78,8 @@ enum Mode {
         idx: usize,
         s: f64,
         pause: f64,
-        /// The spot and style when parking; `None` when leaving.
-        park: Option<(u32, ParkStyle)>,
+        /// What the maneuver is for.
+        purpose: Purpose,
     },
     Parked {
         leave_at: Option<f64>,
@@ -79,6 +97,10 @@ pub(crate) struct Outcome {
     pub(crate) passed_free: bool,
     pub(crate) left: bool,
     pub(crate) mind_changes: u32,
+    /// The longest time the vehicle stood still while driving or maneuvering (not counting planned pauses), s.
+    pub(crate) longest_wait_s: f64,
+    /// Where that wait happened (box centre).
+    pub(crate) longest_wait_at: DVec2,
 }
 
 /// A simulated vehicle with its driver.
@@ -107,6 +129,12 @@ pub(crate) struct Vehicle {
     dwell_s: f64,
     pub(crate) outcome: Outcome,
     reservation: Vec<(usize, f64, Obb)>,
+    /// The current run of standing still while active, s.
+    wait_s: f64,
+    /// Earliest time of the next turnaround attempt at a dead end, s.
+    next_turn_try: f64,
+    /// Cruising vehicles stand still until this time (after backing off from a deadlock), s.
+    hold_until: f64,
     pub(crate) first_frame: usize,
     pub(crate) track: Vec<Sample>,
 }
@@ -381,6 +409,9 @@ impl<'a> World<'a> {
             dwell_s: self.rng.range(cfg.dwell_s.min, cfg.dwell_s.max),
             outcome: Outcome::default(),
             reservation: Vec::new(),
+            wait_s: 0.0,
+            next_turn_try: 0.0,
+            hold_until: 0.0,
             first_frame: 0,
             track: Vec::new(),
         }
@@ -430,6 +461,14 @@ impl<'a> World<'a> {
         let mut raw = prefix;
         let skip = usize::from(raw.last().is_some_and(|p| p.distance(self.node_pos(nodes[0])) < 1e-6));
         raw.extend(nodes.iter().skip(skip).map(|&n| self.node_pos(n)));
+        if dead {
+            // Stop short of the dead end so that the body stays on the drivable area and has room to turn round.
+            let n = raw.len();
+            if n >= 2 {
+                let back = (raw[n - 2] - raw[n - 1]).normalize_or_zero();
+                raw[n - 1] += back * DEAD_END_PULLBACK_M;
+            }
+        }
         let lane = LanePath::new(raw, self.cfg.lane_offset_m)?;
         Some((lane, end_node, dead))
     }
@@ -617,7 +656,140 @@ impl<'a> World<'a> {
             + self.cfg.utility_noise * hash_normal(self.scene_seed, v.id, u64::from(info.id))
     }
 
+    /// The vehicle (or the owner of the reservation) first in the way along `vi`'s path within `reach` metres.
+    fn blocker(&self, vi: usize, reach: f64) -> Option<usize> {
+        let me = &self.vehicles[vi];
+        let (path, s, reverse) = me.current_path()?;
+        let my_c = me.center();
+        let cruise = matches!(me.mode, Mode::Cruise);
+        let near: Vec<(usize, Obb)> = self
+            .vehicles
+            .iter()
+            .enumerate()
+            .filter(|(j, o)| *j != vi && o.active() && o.center().distance(my_c) < reach + 12.0)
+            .flat_map(|(j, o)| {
+                let mut boxes = vec![(j, o.obb())];
+                if cruise && matches!(o.mode, Mode::Maneuver { .. }) {
+                    boxes.extend(o.live_reservation().map(|b| (j, *b)));
+                }
+                boxes
+            })
+            .collect();
+        let mut d = 0.5;
+        while d <= reach {
+            let b = self.sample_box(me, path, s + d, reverse).inflated(0.35, 0.05);
+            if let Some((j, _)) = near.iter().find(|(_, o)| o.overlaps(&b)) {
+                return Some(*j);
+            }
+            d += 0.5;
+        }
+        None
+    }
+
+    /// Finds cycles of vehicles waiting on each other and makes the latest arrival among the cruising members back
+    /// off a few metres (and hold), so that no two vehicles wait on each other forever.
+    fn break_deadlocks(&mut self) {
+        let n = self.vehicles.len();
+        let mut next = vec![None; n];
+        for (vi, slot) in next.iter_mut().enumerate() {
+            let v = &self.vehicles[vi];
+            if v.active() && v.wait_s > 4.0 {
+                *slot = self.blocker(vi, 8.0);
+            }
+        }
+        let mut handled = vec![false; n];
+        for start in 0..n {
+            if handled[start] || next[start].is_none() {
+                continue;
+            }
+            // Follow the chain; a cycle exists when it returns to a member.
+            let mut chain = vec![start];
+            let mut cur = start;
+            let mut cycle = None;
+            while let Some(j) = next[cur] {
+                if let Some(pos) = chain.iter().position(|&c| c == j) {
+                    cycle = Some(chain[pos..].to_vec());
+                    break;
+                }
+                if chain.len() > 8 || self.vehicles[j].wait_s <= 4.0 {
+                    break;
+                }
+                chain.push(j);
+                cur = j;
+            }
+            for &c in &chain {
+                handled[c] = true;
+            }
+            let cycle = match cycle {
+                Some(c) => c,
+                // Fallback when the chain is not seen to close: a long wait behind a vehicle that also waits,
+                // and the later arrival gives way.
+                None => match next[start] {
+                    Some(j)
+                        if self.vehicles[start].wait_s > 12.0
+                            && self.vehicles[j].wait_s > 4.0
+                            && self.vehicles[start].id > self.vehicles[j].id =>
+                    {
+                        vec![start]
+                    }
+                    _ => continue,
+                },
+            };
+            let mut members: Vec<usize> = cycle
+                .into_iter()
+                .filter(|&c| matches!(self.vehicles[c].mode, Mode::Cruise) && self.t >= self.vehicles[c].hold_until)
+                .collect();
+            members.sort_by_key(|&c| std::cmp::Reverse(self.vehicles[c].id));
+            for c in members {
+                if self.back_off(c) {
+                    break;
+                }
+            }
+        }
+    }
+
+    /// Reverses `vi` straight back up to 3 m when that is clear; true when it started.
+    fn back_off(&mut self, vi: usize) -> bool {
+        let v = &self.vehicles[vi];
+        let back = -DVec2::from_angle(v.kin.heading);
+        let p0 = v.kin.rear_axle;
+        let statics = self.statics_for(vi);
+        for len in [3.0, 2.0, 1.2] {
+            let Some(path) = Path::new([p0, p0 + back * len]) else {
+                continue;
+            };
+            let pieces = vec![Piece { path, reverse: true }];
+            let region = self.region_of(v, &pieces, 0.0);
+            let boxes: Vec<Obb> = region.iter().map(|r| r.2).collect();
+            let on_ground = boxes.iter().all(|b| {
+                self.lot.is_drivable(b.center_m)
+                    && b.corners()
+                        .iter()
+                        .all(|&c| self.lot.is_drivable(c) || self.lot.inside_parking_area(c))
+                    && !statics.iter().any(|o| o.overlaps(b))
+            });
+            if !on_ground || !self.region_free(vi, &boxes) {
+                continue;
+            }
+            let v = &mut self.vehicles[vi];
+            v.reservation = region;
+            v.wait_s = 0.0;
+            v.mode = Mode::Maneuver {
+                pieces,
+                idx: 0,
+                s: 0.0,
+                pause: 0.2,
+                purpose: Purpose::BackOff,
+            };
+            return true;
+        }
+        false
+    }
+
     fn decide(&mut self, k: usize) {
+        if k % 25 == 0 {
+            self.break_deadlocks();
+        }
         for vi in 0..self.vehicles.len() {
             let v = &self.vehicles[vi];
             match v.mode {
@@ -626,6 +798,7 @@ impl<'a> World<'a> {
                         self.search(vi);
                     }
                     self.extend_route(vi);
+                    self.maybe_turn(vi);
                 }
                 Mode::Parked {
                     leave_at: Some(at),
@@ -767,7 +940,7 @@ impl<'a> World<'a> {
             idx: 0,
             s: 0.0,
             pause: 0.0,
-            park: Some((info.id, style)),
+            purpose: Purpose::Park(info.id, style),
         };
     }
 
@@ -829,7 +1002,7 @@ impl<'a> World<'a> {
                 idx: 0,
                 s: 0.0,
                 pause: 0.6,
-                park: None,
+                purpose: Purpose::Unpark,
             };
             return;
         }
@@ -935,14 +1108,26 @@ impl<'a> World<'a> {
         if free < horizon {
             v_des = v_des.min((2.0 * COMFORT_DECEL * (free - 0.8).max(0.0)).sqrt());
         }
-        if pause > 0.0 || v.kin.reverse != reverse {
+        if pause > 0.0 || v.kin.reverse != reverse || (cruise && self.t < v.hold_until) {
             v_des = 0.0;
         }
-        let mut accel = (2.5 * (v_des - speed)).clamp(-cfg.max_decel_mps2, cfg.max_accel_mps2);
+        let steer = pursuit_steer(&v.kin, &v.body, path, s, reverse);
+        // Keep the lateral acceleration of the commanded curvature gentle.
+        let kappa = steer.abs().max(v.kin.steer.abs()).tan() / v.body.wheelbase;
+        if kappa > 1e-6 {
+            v_des = v_des.min((MAX_LATERAL_MPS2 / kappa).sqrt());
+        }
+        // The total (tangential and lateral) acceleration stays within MAX_TOTAL_ACCEL_MPS2.
+        let lat = speed * speed * v.kin.steer.tan().abs() / v.body.wheelbase;
+        let budget = (MAX_TOTAL_ACCEL_MPS2 * MAX_TOTAL_ACCEL_MPS2 - lat * lat)
+            .max(0.5)
+            .sqrt();
+        let mut accel = (2.5 * (v_des - speed))
+            .clamp(-cfg.max_decel_mps2, cfg.max_accel_mps2)
+            .clamp(-budget, budget);
         if v_des < 0.05 && speed < 0.06 {
             accel = -speed / DT_S;
         }
-        let steer = pursuit_steer(&v.kin, &v.body, path, s, reverse);
         Control::Drive { accel, steer, reverse }
     }
 
@@ -967,6 +1152,16 @@ impl<'a> World<'a> {
         let v = &mut self.vehicles[vi];
         let ra = v.kin.rear_axle;
         let speed = v.kin.speed;
+        let paused = matches!(v.mode, Mode::Maneuver { pause, .. } if pause > 0.0);
+        if speed < 0.05 && !paused {
+            v.wait_s += DT_S;
+            if v.wait_s > v.outcome.longest_wait_s {
+                v.outcome.longest_wait_s = v.wait_s;
+                v.outcome.longest_wait_at = v.body.obb(ra, v.kin.heading).center_m;
+            }
+        } else {
+            v.wait_s = 0.0;
+        }
         let mut finished = false;
         match &mut v.mode {
             Mode::Cruise => {
@@ -1005,10 +1200,21 @@ impl<'a> World<'a> {
 
     fn finish_maneuver(&mut self, vi: usize, t: f64) {
         let v = &mut self.vehicles[vi];
-        let Mode::Maneuver { park, .. } = &v.mode else { return };
+        let Mode::Maneuver { purpose, .. } = &v.mode else {
+            return;
+        };
+        let purpose = *purpose;
         v.reservation.clear();
-        match *park {
-            Some((id, style)) => {
+        match purpose {
+            Purpose::Turn(a) => self.after_turn(vi, a),
+            Purpose::BackOff => {
+                v.mode = Mode::Cruise;
+                v.hold_until = t + 3.0;
+                if let Some(l) = &v.lane {
+                    v.lane_s = l.path.project(v.kin.rear_axle, (v.lane_s - 6.0).max(0.0), 10.0);
+                }
+            }
+            Purpose::Park(id, style) => {
                 v.outcome.spot = Some(id);
                 v.outcome.style = Some(style);
                 v.outcome.parked = true;
@@ -1019,13 +1225,86 @@ impl<'a> World<'a> {
                 };
                 self.spots[id as usize - 1] = SpotState::Occupied;
             }
-            None => {
+            Purpose::Unpark => {
                 if let Some(id) = v.outcome.spot {
                     self.spots[id as usize - 1] = SpotState::Free;
                 }
                 self.start_exit(vi);
             }
         }
+    }
+
+    /// At the end of a dead-end aisle without a spot: plan a multi-point turn and take it when its region is free.
+    fn maybe_turn(&mut self, vi: usize) {
+        let v = &self.vehicles[vi];
+        if !matches!(v.mode, Mode::Cruise) || !v.route_dead || self.t < v.next_turn_try {
+            return;
+        }
+        let (Some(lane), Some(a)) = (&v.lane, v.route_aisle) else {
+            return;
+        };
+        let at_end = lane.path.length() - v.lane_s <= 1.0;
+        let queued = v.wait_s > 3.0
+            && self
+                .layout
+                .aisle_at(v.center(), DVec2::from_angle(v.kin.heading))
+                .is_some();
+        if !(at_end || queued) || v.kin.speed > 0.3 {
+            return;
+        }
+        let statics = self.statics_for(vi);
+        let plan = plan_turnaround(self.lot, &statics, &v.body, v.kin.rear_axle, v.kin.heading);
+        let t = self.t;
+        let Some(pieces) = plan else {
+            self.vehicles[vi].next_turn_try = t + 2.0;
+            return;
+        };
+        let region = self.region_of(v, &pieces, 0.0);
+        let boxes: Vec<Obb> = region.iter().map(|r| r.2).collect();
+        if !self.region_free(vi, &boxes) {
+            self.vehicles[vi].next_turn_try = t + 0.5;
+            return;
+        }
+        let v = &mut self.vehicles[vi];
+        v.reservation = region;
+        v.target = None;
+        v.mode = Mode::Maneuver {
+            pieces,
+            idx: 0,
+            s: 0.0,
+            pause: 0.3,
+            purpose: Purpose::Turn(a),
+        };
+    }
+
+    /// After a turnaround in aisle `a`: cruise back along it towards its open end and search on the way.
+    fn after_turn(&mut self, vi: usize, a: usize) {
+        let v = &self.vehicles[vi];
+        let dir = DVec2::from_angle(v.kin.heading);
+        let center_line = v.kin.rear_axle + dir.perp() * self.cfg.lane_offset_m;
+        let aisle = &self.layout.aisles[a];
+        let ordered: Vec<usize> = if aisle.dead_end {
+            aisle.nodes.iter().rev().copied().collect()
+        } else {
+            aisle.nodes.clone()
+        };
+        let open = *ordered.last().unwrap_or(&self.layout.gate_node);
+        let mut raw = vec![center_line];
+        raw.extend(
+            ordered
+                .iter()
+                .map(|&n| self.node_pos(n))
+                .filter(|p| (*p - center_line).dot(dir) > 2.0),
+        );
+        let lane = LanePath::new(raw, self.cfg.lane_offset_m);
+        let v = &mut self.vehicles[vi];
+        v.mode = Mode::Cruise;
+        v.lane_s = lane.as_ref().map_or(0.0, |l| l.path.project(v.kin.rear_axle, 0.0, 5.0));
+        v.lane = lane;
+        v.lane_last_node = open;
+        v.route_dead = false;
+        v.route_aisle = Some(a);
+        v.target = None;
     }
 
     fn start_exit(&mut self, vi: usize) {
@@ -1056,5 +1335,44 @@ impl<'a> World<'a> {
         v.lane_s = lane.as_ref().map_or(0.0, |l| l.path.project(v.kin.rear_axle, 0.0, 5.0));
         v.lane = lane;
         v.route_dead = true;
+    }
+}
+
+#[cfg(test)]
+mod diag {
+    use super::*;
+
+    /// Prints where vehicles wait longest in a 10-minute default scene (`cargo test --release -p dlp-synth
+    /// diag -- --ignored --nocapture`).
+    #[test]
+    #[ignore]
+    fn waits() {
+        let cfg = SynthConfig::default();
+        let lot = Lot::dlp();
+        let layout = Layout::new(&lot).expect("layout");
+        let out = simulate(&cfg, &lot, layout, 1);
+        let mut n = 0;
+        for v in &out.vehicles {
+            if v.track.iter().any(|s| s.speed > 0.02) {
+                n += 1;
+            }
+            let o = &v.outcome;
+            if o.longest_wait_s > 10.0 {
+                let last = v.track.last().map(|s| s.center).unwrap_or_default();
+                eprintln!(
+                    "id {} wait {:.1}s at {:.1},{:.1} parked {} left {} mode {:?} last {:.1},{:.1}",
+                    v.id,
+                    o.longest_wait_s,
+                    o.longest_wait_at.x,
+                    o.longest_wait_at.y,
+                    o.parked,
+                    o.left,
+                    std::mem::discriminant(&v.mode),
+                    last.x,
+                    last.y
+                );
+            }
+        }
+        eprintln!("moving {n}");
     }
 }
