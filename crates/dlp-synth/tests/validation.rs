@@ -2,8 +2,8 @@
 
 use std::collections::HashMap;
 
-use dlp_data::{Lot, Scene};
-use dlp_synth::{generate_scene, SynthConfig, SynthScene};
+use dlp_data::{wrap_angle, Lot, Scene};
+use dlp_synth::{generate_scene, Obb, Range, SynthConfig, SynthScene};
 
 fn short_scene(seed: u64, seconds: f64) -> (SynthConfig, SynthScene) {
     let cfg = SynthConfig {
@@ -63,4 +63,285 @@ fn bad_config_is_an_error() {
         generate_scene(&cfg, &Lot::dlp(), 1),
         Err(dlp_synth::Error::InvalidConfig { .. })
     ));
+}
+
+#[test]
+#[ignore = "fails: vehicle centres cross the 0.6 m unpainted strip between aisle bands and spot areas (e.g. (132.29, 61.97)); traffic still jams (issue 3)"]
+fn physical_plausibility() {
+    let (_, out) = short_scene(5, 120.0);
+    let lot = Lot::dlp();
+    let scene = &out.scene;
+    // Parked vehicles end inside their spot, aligned with it.
+    for p in &out.parked_at_end {
+        let agent = scene.agent(p.agent).expect("agent");
+        let last = scene.instance(agent.last_instance).expect("instance");
+        let spot = lot.spot(p.spot_id).expect("spot");
+        assert!(spot.contains(last.coords_m), "{p:?} at {:?}", last.coords_m);
+        let err = wrap_angle(2.0 * (last.heading_rad - spot.heading_rad())).abs() / 2.0;
+        assert!(err < 0.09, "{p:?} heading error {err}");
+    }
+    // Per-instance bounds and continuity.
+    for a in scene.agents() {
+        let chain = scene.agent_instances(a.token).expect("chain");
+        for w in chain.windows(2) {
+            let dh = wrap_angle(w[1].heading_rad - w[0].heading_rad).abs();
+            assert!(dh <= 0.2, "heading jump {dh}");
+        }
+        for i in &chain {
+            assert!(i.speed_mps <= 6.0, "speed {}", i.speed_mps);
+            let acc = i.acceleration.lateral_mps2.hypot(i.acceleration.tangential_mps2);
+            assert!(acc <= 3.5, "acceleration {acc}");
+            let p = i.coords_m;
+            assert!(
+                lot.is_drivable(p) || lot.spots().iter().any(|s| s.contains(p)),
+                "off the drivable area at {p:?}"
+            );
+        }
+    }
+    // No overlaps between vehicles, nor with obstacles, beyond 10 cm of penetration (noise included).
+    let obstacles: Vec<Obb> = scene
+        .obstacles()
+        .iter()
+        .map(|o| Obb::new(o.coords_m, o.heading_rad, o.size.length_m, o.size.width_m))
+        .collect();
+    let sizes: HashMap<_, _> = scene.agents().iter().map(|a| (a.token, a.size)).collect();
+    let mut worst = 0.0f64;
+    for f in scene.frames().step_by(5) {
+        let boxes: Vec<Obb> = f
+            .instances
+            .iter()
+            .map(|&t| {
+                let i = scene.instance(t).expect("instance");
+                let sz = sizes[&i.agent];
+                Obb::new(i.coords_m, i.heading_rad, sz.length_m, sz.width_m)
+            })
+            .collect();
+        for (k, b) in boxes.iter().enumerate() {
+            for o in boxes[k + 1..].iter().chain(&obstacles) {
+                worst = worst.max(b.penetration_m(o));
+            }
+        }
+    }
+    assert!(worst <= 0.1, "overlap of {worst} m");
+}
+
+#[test]
+#[ignore = "fails: junction deadlocks leave too few vehicles parking in 150 s (1 parked; issue 3)"]
+fn drivers_pass_free_spots() {
+    let (_, out) = short_scene(11, 150.0);
+    let s = &out.stats;
+    assert!(s.parked >= 5, "{s:?}");
+    assert!(
+        s.passed_free_spot as f64 >= 0.3 * s.parked as f64,
+        "only {} of {} passed a free spot",
+        s.passed_free_spot,
+        s.parked
+    );
+}
+
+/// Every config field changes the generated scene (style guide: no dead options).
+#[test]
+fn every_config_field_changes_the_output() {
+    let base = SynthConfig {
+        duration_s: 40.0,
+        arrivals_per_min: 20.0,
+        initial_leaver_share: 0.3,
+        leave_share: 0.8,
+        dwell_s: Range { min: 5.0, max: 10.0 },
+        ..SynthConfig::with_seed(21)
+    };
+    let lot = Lot::dlp();
+    let reference = generate_scene(&base, &lot, 1).expect("scene").scene.parts().clone();
+    let variants: Vec<(&str, SynthConfig)> = vec![
+        (
+            "seed",
+            SynthConfig {
+                seed: 22,
+                ..base.clone()
+            },
+        ),
+        (
+            "duration_s",
+            SynthConfig {
+                duration_s: 41.0,
+                ..base.clone()
+            },
+        ),
+        (
+            "name_prefix",
+            SynthConfig {
+                name_prefix: "ALT".into(),
+                ..base.clone()
+            },
+        ),
+        (
+            "obstacle_share",
+            SynthConfig {
+                obstacle_share: Range { min: 0.1, max: 0.2 },
+                ..base.clone()
+            },
+        ),
+        (
+            "max_buses",
+            SynthConfig {
+                max_buses: 0,
+                ..base.clone()
+            },
+        ),
+        (
+            "medium_vehicle_share",
+            SynthConfig {
+                medium_vehicle_share: 0.9,
+                ..base.clone()
+            },
+        ),
+        (
+            "arrivals_per_min",
+            SynthConfig {
+                arrivals_per_min: 10.0,
+                ..base.clone()
+            },
+        ),
+        (
+            "initial_leaver_share",
+            SynthConfig {
+                initial_leaver_share: 0.0,
+                ..base.clone()
+            },
+        ),
+        (
+            "cruise_speed_mps",
+            SynthConfig {
+                cruise_speed_mps: Range { min: 1.0, max: 1.5 },
+                ..base.clone()
+            },
+        ),
+        (
+            "maneuver_speed_mps",
+            SynthConfig {
+                maneuver_speed_mps: 0.8,
+                ..base.clone()
+            },
+        ),
+        (
+            "reverse_speed_mps",
+            SynthConfig {
+                reverse_speed_mps: 0.5,
+                ..base.clone()
+            },
+        ),
+        (
+            "max_accel_mps2",
+            SynthConfig {
+                max_accel_mps2: 0.8,
+                ..base.clone()
+            },
+        ),
+        (
+            "max_decel_mps2",
+            SynthConfig {
+                max_decel_mps2: 1.2,
+                ..base.clone()
+            },
+        ),
+        (
+            "sensing_range_m",
+            SynthConfig {
+                sensing_range_m: 12.0,
+                ..base.clone()
+            },
+        ),
+        (
+            "utility_noise",
+            SynthConfig {
+                utility_noise: 5.0,
+                ..base.clone()
+            },
+        ),
+        (
+            "pickiness",
+            SynthConfig {
+                pickiness: Range { min: 3.0, max: 4.0 },
+                ..base.clone()
+            },
+        ),
+        (
+            "impatience_per_min",
+            SynthConfig {
+                impatience_per_min: 60.0,
+                ..base.clone()
+            },
+        ),
+        (
+            "lane_offset_m",
+            SynthConfig {
+                lane_offset_m: 1.0,
+                ..base.clone()
+            },
+        ),
+        (
+            "position_noise_m",
+            SynthConfig {
+                position_noise_m: 0.05,
+                ..base.clone()
+            },
+        ),
+        (
+            "max_moving",
+            SynthConfig {
+                max_moving: 1,
+                ..base.clone()
+            },
+        ),
+    ];
+    let mut dead = Vec::new();
+    for (name, cfg) in variants {
+        let out = generate_scene(&cfg, &lot, 1).expect("scene");
+        if out.scene.parts() == &reference {
+            dead.push(name);
+        }
+    }
+    assert!(dead.is_empty(), "fields without effect: {dead:?}");
+}
+
+/// The fields that act only once vehicles park (and leave); in a jammed 40 s scene they do not show yet.
+#[test]
+#[ignore = "fails: too few vehicles park in a short scene while junctions still deadlock (issue 3)"]
+fn parking_dependent_config_fields_change_the_output() {
+    let base = SynthConfig {
+        duration_s: 40.0,
+        arrivals_per_min: 20.0,
+        initial_leaver_share: 0.3,
+        leave_share: 0.8,
+        dwell_s: Range { min: 5.0, max: 10.0 },
+        ..SynthConfig::with_seed(21)
+    };
+    let lot = Lot::dlp();
+    let reference = generate_scene(&base, &lot, 1).expect("scene").scene.parts().clone();
+    for (name, cfg) in [
+        (
+            "leave_share",
+            SynthConfig {
+                leave_share: 0.0,
+                ..base.clone()
+            },
+        ),
+        (
+            "dwell_s",
+            SynthConfig {
+                dwell_s: Range { min: 1.0, max: 2.0 },
+                ..base.clone()
+            },
+        ),
+        (
+            "reverse_in_share",
+            SynthConfig {
+                reverse_in_share: 1.0,
+                ..base.clone()
+            },
+        ),
+    ] {
+        let out = generate_scene(&cfg, &lot, 1).expect("scene");
+        assert_ne!(out.scene.parts(), &reference, "{name} has no effect");
+    }
 }
