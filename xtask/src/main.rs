@@ -1,10 +1,11 @@
-//! `cargo xtask`: the project's pipelines (demo, inspect, render, ci). Only this binary uses `anyhow`.
+//! `cargo xtask`: the project's pipelines (demo, inspect, synth, render, bench-models, ci). Only this binary uses `anyhow`.
 
 mod bench_models;
 mod ci;
 mod demo;
 mod fsio;
 mod inspect;
+mod synth;
 mod render;
 
 use std::path::PathBuf;
@@ -25,6 +26,8 @@ enum Command {
     Demo,
     /// Summarises a DLP scene given by its prefix (e.g. data/DJI_0012), or one instance of it.
     Inspect(inspect::Args),
+    /// Simulates DLP-format parking scenes into a folder and prints their statistics.
+    Synth(synth::Args),
     /// Throughput of the paper architectures with candle's stock ops and with ours (`RESULT candle ...` lines).
     BenchModels(bench_models::Args),
     /// Renders a global semantic frame or an agent's crop as PNG (north up unless --raw).
@@ -43,6 +46,7 @@ fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Demo => demo::run(),
         Command::Inspect(args) => inspect::run(&args),
+        Command::Synth(args) => synth::run(&args),
         Command::Render(args) => render::run(&args),
         Command::Ci => ci::run(),
         Command::BenchModels(args) => bench_models::run(&args),
