@@ -5,8 +5,8 @@ mod ci;
 mod demo;
 mod fsio;
 mod inspect;
-mod synth;
 mod render;
+mod synth;
 
 use std::path::PathBuf;
 
