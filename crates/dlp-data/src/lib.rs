@@ -44,6 +44,7 @@ pub mod scene;
 pub mod synthetic;
 pub mod token;
 pub mod types;
+pub mod walk;
 
 pub use cache::{CacheOutcome, CachePolicy};
 pub use dataset::{Dataset, LoadOptions, LoadReport};

@@ -118,3 +118,48 @@ fn frame_chain_must_cover_every_frame() {
         Err(Error::FrameOrder { .. })
     ));
 }
+
+#[test]
+fn chain_walks_equal_agent_past_and_future_on_the_fixture_scenes() {
+    for name in ["FIX_0001", "FIX_0002"] {
+        let prefix = format!("{}/../../fixtures/scenes/{name}", env!("CARGO_MANIFEST_DIR"));
+        let mut ds = dlp_data::Dataset::new();
+        let token = ds.load(prefix).expect("fixture loads");
+        let scene = ds.scene(token).expect("scene");
+        for inst in scene.instances() {
+            assert_eq!(
+                scene.instance_position(inst.token).map(|p| &scene.instances()[p].token),
+                Some(&inst.token)
+            );
+            for steps in [0, 4, 50] {
+                let want: Vec<_> = scene
+                    .agent_past(inst.token, steps)
+                    .expect("past")
+                    .iter()
+                    .map(|i| i.token)
+                    .collect();
+                let mut got: Vec<_> = scene
+                    .walk_past(inst.token)
+                    .expect("walk")
+                    .take(steps + 1)
+                    .map(|(_, i)| i.token)
+                    .collect();
+                got.reverse();
+                assert_eq!(got, want, "{name} {} past {steps}", inst.token);
+                let want: Vec<_> = scene
+                    .agent_future(inst.token, steps)
+                    .expect("future")
+                    .iter()
+                    .map(|i| i.token)
+                    .collect();
+                let got: Vec<_> = scene
+                    .walk_future(inst.token)
+                    .expect("walk")
+                    .take(steps + 1)
+                    .map(|(_, i)| i.token)
+                    .collect();
+                assert_eq!(got, want, "{name} {} future {steps}", inst.token);
+            }
+        }
+    }
+}
