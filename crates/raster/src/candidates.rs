@@ -94,20 +94,18 @@ impl Renderer<'_> {
         let pose = Pose::new(i.coords_m, i.heading_rad);
         let limit = self.config().sensing_limit_m();
         let lot = self.lot();
-        let prep = self.prepare(scene, i.frame)?;
+        // Only the shapes near the window are collected: a candidate spot lies inside it.
+        let prep = self.prepare_near(scene, i.frame, pose.position_m)?;
         let ego_from_world = pose.ego_from_world();
 
         let mut spots = Vec::new();
-        for id in self.free_spots_prepared(&prep) {
-            let Some(spot) = lot.spot(id) else { continue };
-            let inset = spot.inset(self.config().spot_margin_m);
-            if !inset.iter().all(|&p| inside(&pose, limit, p)) {
-                continue;
-            }
+        let inside_all = |q: &[DVec2; 4]| q.iter().all(|&p| inside(&pose, limit, p));
+        for index in self.free_spots_near(&prep, pose.position_m, inside_all) {
+            let spot = &lot.spots()[index];
             let center = spot.center();
             let e = ego_from_world.transform_point2(center);
             spots.push(SpotCandidate {
-                spot_id: id,
+                spot_id: spot.id,
                 position_m: center,
                 ego_position_m: e,
                 heading_rad: spot.heading_rad(),

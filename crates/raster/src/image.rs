@@ -18,7 +18,11 @@ use crate::error::{Error, Result};
 /// coordinates and [`BevImage::pixel_from_ego`] maps the image's ego frame (metres, +x forward, +y left, origin at
 /// the crop centre) to them. For a crop the ego sits at pixel coordinates `(size/2, size/2)` and faces +col
 /// ("east"). For the global frame the ego frame is the world frame.
-#[derive(Debug, Clone, PartialEq)]
+///
+/// # Reusing buffers
+/// [`BevImage::default`] is an empty image; the renderer's `*_into` methods (e.g. [`crate::Renderer::crop_into`])
+/// overwrite an image in place, keeping its allocation, so a loop over many crops allocates nothing.
+#[derive(Debug, PartialEq, Default)]
 pub struct BevImage {
     width: u32,
     height: u32,
@@ -27,19 +31,35 @@ pub struct BevImage {
     pixel_from_ego: DAffine2,
 }
 
+impl Clone for BevImage {
+    fn clone(&self) -> BevImage {
+        BevImage {
+            width: self.width,
+            height: self.height,
+            data: self.data.clone(),
+            pixel_from_world: self.pixel_from_world,
+            pixel_from_ego: self.pixel_from_ego,
+        }
+    }
+
+    /// Copies `source` into `self`, reusing `self`'s buffer.
+    fn clone_from(&mut self, source: &BevImage) {
+        self.width = source.width;
+        self.height = source.height;
+        self.data.clone_from(&source.data);
+        self.pixel_from_world = source.pixel_from_world;
+        self.pixel_from_ego = source.pixel_from_ego;
+    }
+}
+
 impl BevImage {
     /// A `width × height` image filled with `color`, with both transforms set to `pixel_from_world`.
     pub fn filled(width: u32, height: u32, color: Rgb, pixel_from_world: DAffine2) -> BevImage {
         let n = width as usize * height as usize;
-        let data = if color == [0, 0, 0] {
-            vec![0u8; n * 3]
-        } else {
-            let mut d = Vec::with_capacity(n * 3);
-            for _ in 0..n {
-                d.extend_from_slice(&color);
-            }
-            d
-        };
+        let mut data = vec![0u8; n * 3];
+        if color != [0, 0, 0] {
+            fill_span(&mut data, &Pen::new(color));
+        }
         BevImage {
             width,
             height,
@@ -47,6 +67,33 @@ impl BevImage {
             pixel_from_world,
             pixel_from_ego: pixel_from_world,
         }
+    }
+
+    /// Makes this a `width × height` image filled with `color` with the given transforms, reusing the buffer.
+    pub(crate) fn reset(
+        &mut self,
+        width: u32,
+        height: u32,
+        color: Rgb,
+        pixel_from_world: DAffine2,
+        pixel_from_ego: DAffine2,
+    ) {
+        let len = width as usize * height as usize * 3;
+        if self.data.capacity() < len {
+            // Fresh memory: let the allocator hand out zeroed pages instead of writing them.
+            self.data = Vec::new();
+            self.data = vec![0u8; len];
+            if color != [0, 0, 0] {
+                fill_span(&mut self.data, &Pen::new(color));
+            }
+        } else {
+            self.data.resize(len, 0);
+            fill_span(&mut self.data, &Pen::new(color));
+        }
+        self.width = width;
+        self.height = height;
+        self.pixel_from_world = pixel_from_world;
+        self.pixel_from_ego = pixel_from_ego;
     }
 
     /// Wraps raw row-major RGB bytes; errors when `data.len() != width·height·3`.
@@ -123,11 +170,11 @@ impl BevImage {
 
     /// Fills columns `x0..=x1` of row `y` (the caller has clipped them to the image).
     #[inline]
-    pub(crate) fn hline(&mut self, y: i32, x0: i32, x1: i32, color: Rgb) {
+    pub(crate) fn hline(&mut self, y: i32, x0: i32, x1: i32, pen: &Pen) {
         let w = self.width as usize;
         let start = (y as usize * w + x0 as usize) * 3;
         let end = (y as usize * w + x1 as usize + 1) * 3;
-        fill_rgb(&mut self.data[start..end], color);
+        fill_span(&mut self.data[start..end], pen);
     }
 
     /// The number of pixels of exactly `color`.
@@ -192,28 +239,46 @@ impl BevImage {
     }
 }
 
-/// Fills `buf` (a multiple of 3 bytes) with `color`: one pixel written, then doubling copies.
-#[inline]
-fn fill_rgb(buf: &mut [u8], color: Rgb) {
-    if buf.len() < 3 {
-        return;
-    }
-    if color[0] == color[1] && color[1] == color[2] {
-        buf.fill(color[0]);
-        return;
-    }
-    if buf.len() <= 32 * 3 {
-        for px in buf.chunks_exact_mut(3) {
+/// A colour prepared for span fills: 16 pixels of it (48 bytes: whole pixels and whole 16-byte vectors).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Pen {
+    pattern: [u8; 48],
+    gray: bool,
+}
+
+impl Pen {
+    /// The pen of `color`.
+    pub(crate) fn new(color: Rgb) -> Pen {
+        let mut pattern = [0u8; 48];
+        for px in pattern.chunks_exact_mut(3) {
             px.copy_from_slice(&color);
         }
-        return;
+        Pen {
+            pattern,
+            gray: color[0] == color[1] && color[1] == color[2],
+        }
     }
-    buf[..3].copy_from_slice(&color);
-    let mut filled = 3;
-    while filled < buf.len() {
-        let n = filled.min(buf.len() - filled);
-        buf.copy_within(0..n, filled);
-        filled += n;
+}
+
+/// Fills `buf` (whole pixels, starting at a pixel) with the pen's colour: a byte fill for grey colours, else
+/// 48-byte pattern stores (the last one overlapping the previous, still pixel-aligned as 48 is a multiple of 3).
+#[inline]
+pub(crate) fn fill_span(buf: &mut [u8], pen: &Pen) {
+    let n = buf.len();
+    if pen.gray {
+        buf.fill(pen.pattern[0]);
+    } else if n >= 48 {
+        let mut chunks = buf.chunks_exact_mut(48);
+        for c in &mut chunks {
+            c.copy_from_slice(&pen.pattern);
+        }
+        if !chunks.into_remainder().is_empty() {
+            buf[n - 48..].copy_from_slice(&pen.pattern);
+        }
+    } else {
+        for px in buf.chunks_exact_mut(3) {
+            px.copy_from_slice(&pen.pattern[..3]);
+        }
     }
 }
 
@@ -331,11 +396,22 @@ mod tests {
     }
 
     #[test]
-    fn fill_rgb_patterns() {
-        for n in [1, 5, 32, 33, 37, 400] {
-            let mut b = vec![0u8; 3 * n];
-            fill_rgb(&mut b, [1, 2, 3]);
-            assert!(b.chunks_exact(3).all(|p| p == [1, 2, 3]));
+    fn span_fill_patterns() {
+        for color in [[1, 2, 3], [7, 7, 7], [0, 0, 0]] {
+            for n in [0, 1, 5, 15, 16, 17, 32, 33, 37, 400] {
+                let mut b = vec![9u8; 3 * n + 6];
+                fill_span(&mut b[3..3 + 3 * n], &Pen::new(color));
+                assert!(b[3..3 + 3 * n].chunks_exact(3).all(|p| p == color), "{color:?} {n}");
+                assert_eq!((&b[..3], &b[3 + 3 * n..]), (&[9u8; 3][..], &[9u8; 3][..]), "{color:?} {n}");
+            }
         }
+        let mut im = BevImage::filled(3, 2, [1, 2, 3], DAffine2::IDENTITY);
+        im.reset(5, 4, [4, 5, 6], DAffine2::IDENTITY, DAffine2::IDENTITY);
+        assert_eq!((im.width(), im.height(), im.count([4, 5, 6])), (5, 4, 20));
+        im.reset(2, 2, [0, 0, 0], DAffine2::IDENTITY, DAffine2::IDENTITY);
+        assert_eq!(im, BevImage::filled(2, 2, [0, 0, 0], DAffine2::IDENTITY));
+        let mut fresh = BevImage::default();
+        fresh.reset(3, 3, [8, 0, 8], DAffine2::IDENTITY, DAffine2::IDENTITY);
+        assert_eq!(fresh, BevImage::filled(3, 3, [8, 0, 8], DAffine2::IDENTITY));
     }
 }

@@ -43,55 +43,138 @@ pub(crate) struct FrameShapes {
     pub occupants: Vec<[DVec2; 4]>,
 }
 
+/// A disc of the world outside which shapes cannot show on (or change) one picture: a crop window's
+/// circumscribed circle plus margins. A box is kept when its centre lies within `radius + half diagonal`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Region {
+    /// The disc's centre, world metres.
+    pub center_m: DVec2,
+    /// Boxes drawn on the picture: the radius, metres.
+    pub draw_radius_m: f64,
+    /// Spot occupants (which decide whether a spot near the picture is free): the radius, metres.
+    pub occupant_radius_m: f64,
+}
+
+impl Region {
+    #[inline]
+    fn keeps(center: DVec2, radius: f64, box_center: DVec2, half_diag: f64) -> bool {
+        let r = radius + half_diag;
+        box_center.distance_squared(center) <= r * r
+    }
+
+    /// Whether a box centred at `c` with half diagonal `hd` can show on the picture.
+    #[inline]
+    pub fn draws(&self, c: DVec2, hd: f64) -> bool {
+        Region::keeps(self.center_m, self.draw_radius_m, c, hd)
+    }
+
+    /// Whether a box centred at `c` with half diagonal `hd` can occupy a spot that matters to the picture.
+    #[inline]
+    pub fn occupies(&self, c: DVec2, hd: f64) -> bool {
+        Region::keeps(self.center_m, self.occupant_radius_m, c, hd)
+    }
+}
+
+/// Half the diagonal of a box, metres (with a relative margin for rounding).
+#[inline]
+fn half_diag(size: Size) -> f64 {
+    0.5 * size.length_m.hypot(size.width_m) * (1.0 + 1e-9) + 1e-9
+}
+
 fn skipped(cfg: &RasterConfig, type_str: &str) -> bool {
     cfg.skip_agent_types.iter().any(|t| t == type_str)
 }
 
 /// Appends `inst`'s timeline (`agent_past(inst, steps·stride)`, every `stride`-th pose, `band[-1-k]` for the pose
 /// `k` strides back, the current pose last) unless the agent's type is skipped. Returns the current box if drawn.
+/// The chain is walked by position ([`Scene::walk_past`]), not by a token lookup per step. With a `region`, only
+/// the boxes it draws are appended (the current box is returned all the same).
 pub(crate) fn push_timeline(
     scene: &Scene,
     inst: InstanceToken,
     band: &[Rgb],
     cfg: &RasterConfig,
+    region: Option<&Region>,
     out: &mut Vec<ColoredQuad>,
 ) -> Result<Option<[DVec2; 4]>> {
-    let cur = scene.instance(inst)?;
+    let mut walk = scene.walk_past(inst)?;
+    let Some((_, cur)) = walk.next() else {
+        return Ok(None);
+    };
     let agent = scene.agent(cur.agent)?;
     if skipped(cfg, agent.agent_type.as_str()) {
         return Ok(None);
     }
-    let timeline = scene.agent_past(inst, cfg.tail_steps.saturating_mul(cfg.tail_stride))?;
-    let n = timeline.len().saturating_sub(1);
     let stride = cfg.tail_stride.max(1);
-    let max_steps = (n / stride).min(band.len().saturating_sub(1));
-    for k in (1..=max_steps).rev() {
-        let i = &timeline[n - k * stride];
+    let max_steps = band.len().saturating_sub(1);
+    let hd = half_diag(agent.size);
+    let start = out.len();
+    let current = box_corners(cur.coords_m, agent.size, cur.heading_rad);
+    if region.is_none_or(|r| r.draws(cur.coords_m, hd)) {
         out.push(ColoredQuad {
-            corners_m: box_corners(i.coords_m, agent.size, i.heading_rad),
-            color: band[band.len() - 1 - k],
+            corners_m: current,
+            color: band[band.len() - 1],
         });
     }
-    let current = box_corners(cur.coords_m, agent.size, cur.heading_rad);
-    out.push(ColoredQuad {
-        corners_m: current,
-        color: band[band.len() - 1],
-    });
+    // Newest first: pose k strides back is the (k·stride)-th step of the walk.
+    let mut k = 0;
+    let mut skip = stride - 1;
+    if max_steps > 0 {
+        for (_, i) in walk {
+            if skip > 0 {
+                skip -= 1;
+                continue;
+            }
+            k += 1;
+            if region.is_none_or(|r| r.draws(i.coords_m, hd)) {
+                out.push(ColoredQuad {
+                    corners_m: box_corners(i.coords_m, agent.size, i.heading_rad),
+                    color: band[band.len() - 1 - k],
+                });
+            }
+            if k == max_steps {
+                break;
+            }
+            skip = stride - 1;
+        }
+    }
+    out[start..].reverse();
     Ok(Some(current))
 }
 
-/// Collects the obstacles, agent timelines and spot occupants of `frame`.
-pub(crate) fn frame_shapes(scene: &Scene, frame: &Frame, cfg: &RasterConfig) -> Result<FrameShapes> {
+/// Collects the obstacles, agent timelines and spot occupants of `frame`; with a `region`, only what can matter
+/// to a picture of it.
+pub(crate) fn frame_shapes(
+    scene: &Scene,
+    frame: &Frame,
+    cfg: &RasterConfig,
+    region: Option<&Region>,
+) -> Result<FrameShapes> {
     let mut s = FrameShapes::default();
     for o in scene.obstacles() {
+        let hd = half_diag(o.size);
+        let (draw, occ) = region.map_or((true, true), |r| (r.draws(o.coords_m, hd), r.occupies(o.coords_m, hd)));
+        if !(draw || occ) {
+            continue;
+        }
         let q = box_corners(o.coords_m, o.size, o.heading_rad);
-        s.obstacles.push(q);
-        s.occupants.push(q);
+        if draw {
+            s.obstacles.push(q);
+        }
+        if occ {
+            s.occupants.push(q);
+        }
     }
     let band = color_band(cfg.palette.agent, cfg.tail_steps);
     for &inst in &frame.instances {
-        if let Some(current) = push_timeline(scene, inst, &band, cfg, &mut s.agents)? {
-            s.occupants.push(current);
+        if let Some(current) = push_timeline(scene, inst, &band, cfg, region, &mut s.agents)? {
+            let keep = region.is_none_or(|r| {
+                let c = (current[0] + current[2]) * 0.5;
+                r.occupies(c, 0.5 * current[0].distance(current[2]) * (1.0 + 1e-9) + 1e-9)
+            });
+            if keep {
+                s.occupants.push(current);
+            }
         }
     }
     Ok(s)
@@ -100,8 +183,8 @@ pub(crate) fn frame_shapes(scene: &Scene, frame: &Frame, cfg: &RasterConfig) -> 
 /// The ego's timeline in the ego colour band.
 pub(crate) fn ego_shapes(scene: &Scene, inst: InstanceToken, cfg: &RasterConfig) -> Result<Vec<ColoredQuad>> {
     let band = color_band(cfg.palette.ego, cfg.tail_steps);
-    let mut out = Vec::new();
-    push_timeline(scene, inst, &band, cfg, &mut out)?;
+    let mut out = Vec::with_capacity(cfg.tail_steps.min(64) + 1);
+    push_timeline(scene, inst, &band, cfg, None, &mut out)?;
     Ok(out)
 }
 
