@@ -103,6 +103,22 @@ pub fn fill_polygon_rows(
     height: i32,
     row_lo: i32,
     row_hi: i32,
+    hline: impl FnMut(i32, i32, i32),
+) {
+    fill_rows(points, width, height, row_lo, row_hi, true, hline);
+}
+
+/// The scanline fill. With `fast_rows`, the rows strictly between two consecutive vertex rows (where no edge
+/// starts or ends, so Pillow's vertex rules cannot apply) take a shortcut: the active edges are found once per
+/// such band and, for the usual two, each row is one run between their x (the same values Pillow computes, in the
+/// same `f32` arithmetic). Without it every row runs Pillow's general loop (kept for the equality test).
+fn fill_rows(
+    points: &[[i32; 2]],
+    width: i32,
+    height: i32,
+    row_lo: i32,
+    row_hi: i32,
+    fast_rows: bool,
     mut hline: impl FnMut(i32, i32, i32),
 ) {
     let count = points.len();
@@ -201,6 +217,44 @@ pub fn fill_polygon_rows(
     let y_end = ymax.min(row_hi.saturating_sub(1));
     let mut y = y_start;
     while y <= y_end {
+        if fast_rows {
+            // The next row at or after y where an edge starts or ends.
+            let next_vertex_row = table
+                .iter()
+                .flat_map(|&ei| [edges[ei].ymin, edges[ei].ymax])
+                .filter(|&v| v >= y)
+                .min()
+                .unwrap_or(i32::MAX);
+            if next_vertex_row > y {
+                let band_end = y_end.min(next_vertex_row.saturating_sub(1));
+                let mut active = [0usize; 2];
+                let mut n_active = 0usize;
+                for &ei in table {
+                    let e = &edges[ei];
+                    if e.ymin < y && e.ymax > y {
+                        if n_active < 2 {
+                            active[n_active] = ei;
+                        }
+                        n_active += 1;
+                    }
+                }
+                if n_active == 2 {
+                    let (a, b) = (&edges[active[0]], &edges[active[1]]);
+                    for yy in y..=band_end {
+                        let (xa, xb) = (a.x_at(yy), b.x_at(yy));
+                        let (lo, hi) = if xb < xa { (xb, xa) } else { (xa, xb) };
+                        clipped_hline(yy, round_up(lo), round_down(hi));
+                    }
+                    y = band_end + 1;
+                    continue;
+                }
+                if n_active == 0 {
+                    y = band_end + 1;
+                    continue;
+                }
+                // More crossings (a non-convex or self-intersecting polygon): the general loop below, row by row.
+            }
+        }
         let mut j = 0usize;
         for (i, &ei) in table.iter().enumerate() {
             let cur = &edges[ei];
@@ -338,6 +392,28 @@ mod tests {
         fill_polygon_rows(&quad, 15, 15, 4, 9, |y, a, b| part.push((y, a, b)));
         let want: Vec<_> = full.into_iter().filter(|t| (4..9).contains(&t.0)).collect();
         assert_eq!(part, want);
+    }
+
+    #[test]
+    fn band_shortcut_equals_the_general_loop() {
+        // Random triangles, quads, pentagons and hexagons (some self-intersecting, many partly off the canvas).
+        let mut state = 0x1234_5678_9abc_def0u64;
+        let mut next = move |m: i32| {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state % (2 * m as u64 + 1)) as i32 - m
+        };
+        for case in 0..4000 {
+            let n = 3 + (case % 4);
+            let pts: Vec<[i32; 2]> = (0..n).map(|_| [next(40) + 20, next(40) + 20]).collect();
+            for (lo, hi) in [(0, 40), (7, 23)] {
+                let (mut fast, mut slow) = (Vec::new(), Vec::new());
+                fill_rows(&pts, 48, 40, lo, hi, true, |y, a, b| fast.push((y, a, b)));
+                fill_rows(&pts, 48, 40, lo, hi, false, |y, a, b| slow.push((y, a, b)));
+                assert_eq!(fast, slow, "{pts:?} rows {lo}..{hi}");
+            }
+        }
     }
 
     #[test]
