@@ -275,10 +275,18 @@ pub(crate) fn fill_span(buf: &mut [u8], pen: &Pen) {
         if !chunks.into_remainder().is_empty() {
             buf[n - 48..].copy_from_slice(&pen.pattern);
         }
-    } else {
-        for px in buf.chunks_exact_mut(3) {
-            px.copy_from_slice(&pen.pattern[..3]);
-        }
+    } else if n >= 24 {
+        // Two overlapping fixed-size stores (both offsets are multiples of 3).
+        buf[..24].copy_from_slice(&pen.pattern[..24]);
+        buf[n - 24..].copy_from_slice(&pen.pattern[..24]);
+    } else if n >= 12 {
+        buf[..12].copy_from_slice(&pen.pattern[..12]);
+        buf[n - 12..].copy_from_slice(&pen.pattern[..12]);
+    } else if n >= 6 {
+        buf[..6].copy_from_slice(&pen.pattern[..6]);
+        buf[n - 6..].copy_from_slice(&pen.pattern[..6]);
+    } else if n >= 3 {
+        buf[..3].copy_from_slice(&pen.pattern[..3]);
     }
 }
 
@@ -398,7 +406,7 @@ mod tests {
     #[test]
     fn span_fill_patterns() {
         for color in [[1, 2, 3], [7, 7, 7], [0, 0, 0]] {
-            for n in [0, 1, 5, 15, 16, 17, 32, 33, 37, 400] {
+            for n in (0..=40).chain([47, 48, 49, 400]) {
                 let mut b = vec![9u8; 3 * n + 6];
                 fill_span(&mut b[3..3 + 3 * n], &Pen::new(color));
                 assert!(b[3..3 + 3 * n].chunks_exact(3).all(|p| p == color), "{color:?} {n}");

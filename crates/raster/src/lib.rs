@@ -36,6 +36,26 @@
 //!
 //! Orientation: images are stored as the toolkit's arrays, rows y-up (see [`BevImage`]);
 //! [`BevImage::to_display`] flips them north-up for viewing.
+//!
+//! # Performance
+//! - **Fast crops draw only what can show.** [`Renderer::crop`], [`Renderer::crop_at`] and
+//!   [`Renderer::intent_candidates`] collect only the boxes within the crop window's circumscribed circle (plus
+//!   each box's half diagonal), tail pose by tail pose, and only the spot occupants that can reach the occupancy
+//!   window of a spot near the crop; nothing of the 1400 × 800 global frame is rendered. The culling is
+//!   conservative: the pictures equal those drawn from the whole frame ([`Renderer::crop_prepared`] with
+//!   [`Renderer::prepare`]), which a test checks on busy frames. The compatible mode still renders the whole
+//!   global frame first, as the toolkit does.
+//! - **Tails walk the chain by position** ([`dlp_data::Scene::walk_past`]): no token lookup per step.
+//! - **Spans are filled with 48-byte pattern stores** (16 pixels) or a byte fill for grey colours; polygon rows
+//!   between two vertex rows skip Pillow's vertex rules (same pixels).
+//! - **Buffers can be reused**: [`Renderer::crop_into`], [`Renderer::crop_at_into`],
+//!   [`Renderer::crop_prepared_into`], [`Renderer::global_frame_into`], [`Renderer::global_frame_prepared_into`],
+//!   [`Renderer::paint_spot_into`] and [`Renderer::candidate_images_into`] overwrite existing images (start from
+//!   [`BevImage::default`]), so a training loop allocates nothing per image. Fresh 400 × 400 images cost page
+//!   faults when the allocator maps each one anew; the `_into` forms avoid that.
+//!
+//! `cargo bench -p raster --bench bench_main` measures a synthetic frame at DLP's density (48 agent instances, 40
+//! obstacles) and a very busy one (217 agents), intent preset (400 × 400, 10-step tails of stride 10).
 
 pub mod basemap;
 mod candidates;
