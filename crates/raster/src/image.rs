@@ -410,7 +410,11 @@ mod tests {
                 let mut b = vec![9u8; 3 * n + 6];
                 fill_span(&mut b[3..3 + 3 * n], &Pen::new(color));
                 assert!(b[3..3 + 3 * n].chunks_exact(3).all(|p| p == color), "{color:?} {n}");
-                assert_eq!((&b[..3], &b[3 + 3 * n..]), (&[9u8; 3][..], &[9u8; 3][..]), "{color:?} {n}");
+                assert_eq!(
+                    (&b[..3], &b[3 + 3 * n..]),
+                    (&[9u8; 3][..], &[9u8; 3][..]),
+                    "{color:?} {n}"
+                );
             }
         }
         let mut im = BevImage::filled(3, 2, [1, 2, 3], DAffine2::IDENTITY);

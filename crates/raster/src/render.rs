@@ -106,9 +106,10 @@ impl<'a> Renderer<'a> {
         let spot_centers_px = spots_m
             .iter()
             .map(|q| {
-                let sum = q.iter().map(|&p| global_pixel(p, res)).fold([0f64; 2], |a, p| {
-                    [a[0] + f64::from(p[0]), a[1] + f64::from(p[1])]
-                });
+                let sum = q
+                    .iter()
+                    .map(|&p| global_pixel(p, res))
+                    .fold([0f64; 2], |a, p| [a[0] + f64::from(p[0]), a[1] + f64::from(p[1])]);
                 [(sum[0] / 4.0) as i32, (sum[1] / 4.0) as i32]
             })
             .collect();
@@ -446,7 +447,11 @@ impl<'a> Renderer<'a> {
     fn crop_compat(&self, mut global: BevImage, ego: &[ColoredQuad], center: Pose, out: &mut BevImage) {
         let res = self.cfg.resolution_m_per_px;
         for cq in ego {
-            fill(&mut global, &cq.corners_m.map(|p| global_pixel(p, res)), &Pen::new(cq.color));
+            fill(
+                &mut global,
+                &cq.corners_m.map(|p| global_pixel(p, res)),
+                &Pen::new(cq.color),
+            );
         }
         let c = global_pixel(center.position_m, res);
         let angle_deg = center.heading_rad / std::f64::consts::PI * 180.0;

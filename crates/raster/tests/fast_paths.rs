@@ -85,7 +85,11 @@ fn culled_crops_and_candidates_equal_the_full_frame_ones() {
                     .map(|s| s.spot_id)
                     .collect();
                 got.sort_unstable();
-                assert_eq!(got, reference_spots(&r, &scene, inst), "{name} frame {k} {inst} candidates");
+                assert_eq!(
+                    got,
+                    reference_spots(&r, &scene, inst),
+                    "{name} frame {k} {inst} candidates"
+                );
                 checked += 1;
             }
         }

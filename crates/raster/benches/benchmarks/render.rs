@@ -78,7 +78,10 @@ fn bench_frame(c: &mut Criterion, label: &str, scene: &Scene, k: usize) {
     });
     let mut bufs: Vec<BevImage> = Vec::new();
     g.bench_function("candidate_images_10_into", |b| {
-        b.iter(|| fast.candidate_images_into(&crop, &spots, &mut bufs).expect("candidates"));
+        b.iter(|| {
+            fast.candidate_images_into(&crop, &spots, &mut bufs)
+                .expect("candidates")
+        });
     });
     g.throughput(Throughput::Elements(1));
     g.bench_function("global_frame_1400x800", |b| {
