@@ -131,7 +131,7 @@ impl TrajTf {
             x = l.forward_t(&x, train)?;
         }
         Ok((
-            self.enc_norm.forward(&x)?,
+            self.enc_norm.forward_t(&x, train)?,
             self.intent_in.forward(intent)?.unsqueeze(1)?,
         ))
     }
@@ -143,7 +143,7 @@ impl TrajTf {
         for l in &self.dec {
             y = l.forward_t(&y, mem, ie, &mask, train)?;
         }
-        self.out.forward(&self.dec_norm.forward(&y)?)
+        self.out.forward(&self.dec_norm.forward_t(&y, train)?)
     }
 }
 
@@ -270,13 +270,16 @@ fn run_tf(
     if mode == "tf-infer" {
         let predict = || -> candle_core::Result<Tensor> {
             let (mem, ie) = m.encode(&imgs, &traj, &intent, false)?;
-            let mut seq = traj.narrow(1, 9, 1)?;
-            for _ in 0..10 {
-                let y = m.decode(&seq, &mem, &ie, false)?;
-                let last = y.narrow(1, y.dim(1)? - 1, 1)?;
-                seq = Tensor::cat(&[&seq, &last], 1)?;
-            }
-            seq.narrow(1, 1, 10)
+            // The decoder's tensors are tiny: run its steps on one thread (see `layers::threads`).
+            layers::threads::single_threaded(|| {
+                let mut seq = traj.narrow(1, 9, 1)?;
+                for _ in 0..10 {
+                    let y = m.decode(&seq, &mem, &ie, false)?;
+                    let last = y.narrow(1, y.dim(1)? - 1, 1)?;
+                    seq = Tensor::cat(&[&seq, &last], 1)?;
+                }
+                seq.narrow(1, 1, 10)
+            })
         };
         sync(&predict()?)?;
         let t = Instant::now();

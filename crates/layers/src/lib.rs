@@ -19,6 +19,7 @@
 pub mod conv_stack;
 mod gemm;
 pub mod ops;
+pub mod threads;
 pub mod transformer;
 
 pub use conv_stack::{Backend, BlockConfig, ConvStack, ConvStackConfig};

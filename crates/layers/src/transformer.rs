@@ -26,9 +26,15 @@ impl LayerNorm {
     }
 }
 
-impl Module for LayerNorm {
-    fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        candle_nn::ops::layer_norm_slow(x, &self.weight, &self.bias, self.eps)
+impl LayerNorm {
+    /// Normalises over the last dimension. Training uses differentiable ops; inference uses candle's fused
+    /// kernel, which has no backward but is much faster on the small tensors of autoregressive decoding.
+    pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        if train {
+            candle_nn::ops::layer_norm_slow(x, &self.weight, &self.bias, self.eps)
+        } else {
+            candle_nn::ops::layer_norm(&x.contiguous()?, &self.weight, &self.bias, self.eps)
+        }
     }
 }
 
@@ -152,10 +158,10 @@ impl EncoderLayer {
         let a = self
             .dropout
             .forward_t(&self.attn.forward_t(x, x, None, train)?, train)?;
-        let x = self.norm1.forward(&(x + a)?)?;
+        let x = self.norm1.forward_t(&(x + a)?, train)?;
         let h = self.dropout.forward_t(&self.ff1.forward(&x)?.relu()?, train)?;
         let f = self.dropout.forward_t(&self.ff2.forward(&h)?, train)?;
-        self.norm2.forward(&(x + f)?)
+        self.norm2.forward_t(&(x + f)?, train)
     }
 }
 
@@ -197,10 +203,10 @@ impl DecoderLayer {
         train: bool,
     ) -> Result<Tensor> {
         let d = |t: Tensor| self.dropout.forward_t(&t, train);
-        let x = self.norms[0].forward(&(x + d(self.self_attn.forward_t(x, x, Some(mask), train)?)?)?)?;
-        let x = self.norms[1].forward(&(&x + d(self.cross_attn.forward_t(&x, memory, None, train)?)?)?)?;
-        let x = self.norms[2].forward(&(&x + d(self.intent_attn.forward_t(&x, intent, None, train)?)?)?)?;
+        let x = self.norms[0].forward_t(&(x + d(self.self_attn.forward_t(x, x, Some(mask), train)?)?)?, train)?;
+        let x = self.norms[1].forward_t(&(&x + d(self.cross_attn.forward_t(&x, memory, None, train)?)?)?, train)?;
+        let x = self.norms[2].forward_t(&(&x + d(self.intent_attn.forward_t(&x, intent, None, train)?)?)?, train)?;
         let h = d(self.ff1.forward(&x)?.gelu_erf()?)?;
-        self.norms[3].forward(&(&x + d(self.ff2.forward(&h)?)?)?)
+        self.norms[3].forward_t(&(&x + d(self.ff2.forward(&h)?)?)?, train)
     }
 }

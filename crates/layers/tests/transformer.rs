@@ -91,3 +91,32 @@ fn single_intent_token_makes_query_and_key_inert() {
     assert_eq!(norm("dec.intent_attn.k.weight"), 0.0);
     assert!(norm("dec.intent_attn.v.weight") > 0.0);
 }
+
+#[test]
+fn inference_path_equals_the_training_path_without_dropout() {
+    // Inference uses candle's fused layer norm and softmax (no backward); with dropout 0 both paths compute the
+    // same function.
+    let dev = Device::Cpu;
+    let varmap = VarMap::new();
+    let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
+    let c = LayerConfig {
+        d_model: 12,
+        heads: 3,
+        d_ff: 20,
+        dropout: 0.0,
+    };
+    let enc = EncoderLayer::new(&c, vb.pp("enc")).expect("enc");
+    let dec = DecoderLayer::new(&c, vb.pp("dec")).expect("dec");
+    let x = Tensor::randn(0f32, 1.0, (2, 6, 12), &dev).expect("x");
+    let tgt = Tensor::randn(0f32, 1.0, (2, 5, 12), &dev).expect("t");
+    let intent = Tensor::randn(0f32, 1.0, (2, 1, 12), &dev).expect("i");
+    let mask = causal_mask(5, &dev).expect("mask");
+    let run = |train: bool| {
+        let mem = enc.forward_t(&x, train).expect("enc");
+        dec.forward_t(&tgt, &mem, &intent, &mask, train).expect("dec")
+    };
+    let diff = (run(true) - run(false))
+        .and_then(|d| d.abs()?.max_all()?.to_scalar::<f32>())
+        .expect("diff");
+    assert!(diff < 1e-5, "max difference {diff}");
+}
