@@ -299,6 +299,24 @@ pub struct Tensor {
     pub shape: Vec<usize>,
 }
 
+impl Tensor {
+    /// The same data as a candle tensor on `device` (`[B, 3, H, W]` or `[B, T, 3, H, W]`, f32 in [0, 1]).
+    pub fn to_candle(&self, device: &candle_core::Device) -> candle_core::Result<candle_core::Tensor> {
+        candle_core::Tensor::from_slice(&self.data, self.shape.as_slice(), device)
+    }
+}
+
+impl BevImage {
+    /// This image as a candle tensor `[3, H, W]`, f32 in [0, 1] (the layout of [`BevImage::to_chw_f32`]).
+    pub fn to_candle(&self, device: &candle_core::Device) -> candle_core::Result<candle_core::Tensor> {
+        candle_core::Tensor::from_vec(
+            self.to_chw_f32(),
+            (3, self.height as usize, self.width as usize),
+            device,
+        )
+    }
+}
+
 fn check_same(images: &[&BevImage]) -> Result<(u32, u32)> {
     let first = images.first().ok_or_else(|| Error::EmptyStack {
         reason: "no images".into(),
@@ -384,6 +402,14 @@ mod tests {
             Err(Error::ShapeMismatch { index: 1, .. })
         ));
         assert!(stack(&[]).is_err());
+        // The candle views hold the same numbers in the same shapes.
+        let dev = candle_core::Device::Cpu;
+        let c = im.to_candle(&dev).expect("tensor");
+        assert_eq!(c.dims(), &[3, 2, 3]);
+        assert_eq!(c.flatten_all().and_then(|t| t.to_vec1::<f32>()).expect("vec"), t);
+        let cs = s.to_candle(&dev).expect("tensor");
+        assert_eq!(cs.dims(), &[2, 3, 2, 3]);
+        assert_eq!(q.to_candle(&dev).expect("tensor").dims(), &[2, 2, 3, 2, 3]);
         assert!(stack_sequences(&[vec![im.clone()], vec![]]).is_err());
     }
 
