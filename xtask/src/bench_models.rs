@@ -7,7 +7,9 @@ use std::time::Instant;
 use anyhow::Context;
 use candle_core::{DType, Device, Module, Tensor};
 use candle_nn::{linear, AdamW, Linear, Optimizer, ParamsAdamW, VarBuilder, VarMap};
-use layers::transformer::{causal_mask, sinusoidal_encoding, DecoderLayer, EncoderLayer, LayerConfig, LayerNorm};
+use layers::transformer::{
+    causal_mask, sinusoidal_encoding, DecoderLayer, DecoderMemory, EncoderLayer, LayerConfig, LayerNorm,
+};
 use layers::{Backend, ConvStack, ConvStackConfig};
 use serde_json::json;
 
@@ -136,14 +138,23 @@ impl TrajTf {
         ))
     }
 
-    fn decode(&self, tgt: &Tensor, mem: &Tensor, ie: &Tensor, train: bool) -> candle_core::Result<Tensor> {
+    /// Per decoder layer, the keys and values of the encoder output and intent embedding (fixed over decoding).
+    fn precompute(&self, mem: &Tensor, ie: &Tensor) -> candle_core::Result<Vec<DecoderMemory>> {
+        self.dec.iter().map(|l| l.precompute(mem, ie)).collect()
+    }
+
+    fn decode_cached(&self, tgt: &Tensor, mems: &[DecoderMemory], train: bool) -> candle_core::Result<Tensor> {
         let t2 = tgt.dim(1)?;
         let mask = causal_mask(t2, tgt.device())?;
         let mut y = self.dec_in.forward(tgt)?.broadcast_add(&self.pe.narrow(0, 0, t2)?)?;
-        for l in &self.dec {
-            y = l.forward_t(&y, mem, ie, &mask, train)?;
+        for (l, m) in self.dec.iter().zip(mems) {
+            y = l.forward_cached(&y, m, &mask, train)?;
         }
         self.out.forward(&self.dec_norm.forward_t(&y, train)?)
+    }
+
+    fn decode(&self, tgt: &Tensor, mem: &Tensor, ie: &Tensor, train: bool) -> candle_core::Result<Tensor> {
+        self.decode_cached(tgt, &self.precompute(mem, ie)?, train)
     }
 }
 
@@ -272,9 +283,11 @@ fn run_tf(
             let (mem, ie) = m.encode(&imgs, &traj, &intent, false)?;
             // The decoder's tensors are tiny: run its steps on one thread (see `layers::threads`).
             layers::threads::single_threaded(|| {
+                // Encoder-side keys and values are fixed over the 10 steps: project them once.
+                let mems = m.precompute(&mem, &ie)?;
                 let mut seq = traj.narrow(1, 9, 1)?;
                 for _ in 0..10 {
-                    let y = m.decode(&seq, &mem, &ie, false)?;
+                    let y = m.decode_cached(&seq, &mems, false)?;
                     let last = y.narrow(1, y.dim(1)? - 1, 1)?;
                     seq = Tensor::cat(&[&seq, &last], 1)?;
                 }

@@ -71,25 +71,61 @@ impl MultiHeadAttention {
             .contiguous()
     }
 
-    /// Attention of `query` over `memory`, with an optional additive mask.
+    /// Projects `memory` to split-head keys and values `[B, H, Tk, D/H]`, for reuse over several queries.
+    pub fn project_memory(&self, memory: &Tensor) -> Result<(Tensor, Tensor)> {
+        Ok((
+            self.split(&self.k.forward(memory)?)?,
+            self.split(&self.v.forward(memory)?)?,
+        ))
+    }
+
+    /// Attention of `query` over keys and values from [`MultiHeadAttention::project_memory`].
     ///
     /// # Shapes
-    /// `query: [B, Tq, D]`, `memory: [B, Tk, D]`, `mask: [Tq, Tk]` → `[B, Tq, D]`.
-    pub fn forward_t(&self, query: &Tensor, memory: &Tensor, mask: Option<&Tensor>, train: bool) -> Result<Tensor> {
+    /// `query: [B, Tq, D]`, `k, v: [B, H, Tk, D/H]`, `mask: [Tq, Tk]` → `[B, Tq, D]`.
+    pub fn forward_kv(
+        &self,
+        query: &Tensor,
+        k: &Tensor,
+        v: &Tensor,
+        mask: Option<&Tensor>,
+        train: bool,
+    ) -> Result<Tensor> {
         let (b, tq, d) = query.dims3()?;
+        if !train && mask.is_none() && k.dim(2)? == 1 {
+            // One key: the softmax weight is exactly 1, so every query gets the value itself (the same numbers as
+            // the general path, without the query projection and the two products).
+            let ctx = v
+                .transpose(1, 2)?
+                .reshape((b, 1, d))?
+                .broadcast_as((b, tq, d))?
+                .contiguous()?;
+            return self.out.forward(&ctx);
+        }
         let q = self.split(&self.q.forward(query)?)?;
-        let k = self.split(&self.k.forward(memory)?)?;
-        let v = self.split(&self.v.forward(memory)?)?;
         let scale = 1.0 / ((d / self.heads) as f64).sqrt();
         let mut scores = (q.matmul(&k.t()?)? * scale)?;
         if let Some(m) = mask {
             scores = scores.broadcast_add(m)?;
         }
-        let weights = self
-            .dropout
-            .forward_t(&candle_nn::ops::softmax(&scores, D::Minus1)?, train)?;
-        let ctx = weights.matmul(&v)?.transpose(1, 2)?.reshape((b, tq, d))?;
+        // candle's fused last-dim softmax has no backward: only for inference.
+        let probs = if train {
+            candle_nn::ops::softmax(&scores, D::Minus1)?
+        } else {
+            candle_nn::ops::softmax_last_dim(&scores)?
+        };
+        let weights = self.dropout.forward_t(&probs, train)?;
+        let ctx = weights.matmul(v)?.transpose(1, 2)?.reshape((b, tq, d))?;
         self.out.forward(&ctx)
+    }
+
+    /// Attention of `query` over `memory`, with an optional additive mask.
+    ///
+    /// # Shapes
+    /// `query: [B, Tq, D]`, `memory: [B, Tk, D]`, `mask: [Tq, Tk]` → `[B, Tq, D]`.
+    pub fn forward_t(&self, query: &Tensor, memory: &Tensor, mask: Option<&Tensor>, train: bool) -> Result<Tensor> {
+        let (k, v) = self.project_memory(memory)?;
+        self.forward_kv(query, &k, &v, mask, train)
     }
 }
 
@@ -192,6 +228,38 @@ impl DecoderLayer {
         })
     }
 
+    /// Keys and values of the encoder output and the intent embedding for every decoding step of one prediction
+    /// (they do not depend on the decoder input, so autoregressive decoding computes them once).
+    pub fn precompute(&self, memory: &Tensor, intent: &Tensor) -> Result<DecoderMemory> {
+        let (cross_k, cross_v) = self.cross_attn.project_memory(memory)?;
+        let (intent_k, intent_v) = self.intent_attn.project_memory(intent)?;
+        Ok(DecoderMemory {
+            cross_k,
+            cross_v,
+            intent_k,
+            intent_v,
+        })
+    }
+
+    /// The layer with precomputed memory keys and values; equal to [`DecoderLayer::forward_t`].
+    ///
+    /// # Shapes
+    /// `x: [B, T, D]`, `mask: [T, T]` → `[B, T, D]`.
+    pub fn forward_cached(&self, x: &Tensor, mem: &DecoderMemory, mask: &Tensor, train: bool) -> Result<Tensor> {
+        let d = |t: Tensor| self.dropout.forward_t(&t, train);
+        let x = self.norms[0].forward_t(&(x + d(self.self_attn.forward_t(x, x, Some(mask), train)?)?)?, train)?;
+        let cross = self
+            .cross_attn
+            .forward_kv(&x, &mem.cross_k, &mem.cross_v, None, train)?;
+        let x = self.norms[1].forward_t(&(&x + d(cross)?)?, train)?;
+        let intent = self
+            .intent_attn
+            .forward_kv(&x, &mem.intent_k, &mem.intent_v, None, train)?;
+        let x = self.norms[2].forward_t(&(&x + d(intent)?)?, train)?;
+        let h = d(self.ff1.forward(&x)?.gelu_erf()?)?;
+        self.norms[3].forward_t(&(&x + d(self.ff2.forward(&h)?)?)?, train)
+    }
+
     /// # Shapes
     /// `x: [B, T, D]`, `memory: [B, Tm, D]`, `intent: [B, Ti, D]`, `mask: [T, T]` → `[B, T, D]`.
     pub fn forward_t(
@@ -202,11 +270,15 @@ impl DecoderLayer {
         mask: &Tensor,
         train: bool,
     ) -> Result<Tensor> {
-        let d = |t: Tensor| self.dropout.forward_t(&t, train);
-        let x = self.norms[0].forward_t(&(x + d(self.self_attn.forward_t(x, x, Some(mask), train)?)?)?, train)?;
-        let x = self.norms[1].forward_t(&(&x + d(self.cross_attn.forward_t(&x, memory, None, train)?)?)?, train)?;
-        let x = self.norms[2].forward_t(&(&x + d(self.intent_attn.forward_t(&x, intent, None, train)?)?)?, train)?;
-        let h = d(self.ff1.forward(&x)?.gelu_erf()?)?;
-        self.norms[3].forward_t(&(&x + d(self.ff2.forward(&h)?)?)?, train)
+        self.forward_cached(x, &self.precompute(memory, intent)?, mask, train)
     }
+}
+
+/// Split-head keys and values `[B, H, T, D/H]` of a decoder layer's cross-attention (encoder output) and intent
+/// attention (intent embedding), from [`DecoderLayer::precompute`].
+pub struct DecoderMemory {
+    cross_k: Tensor,
+    cross_v: Tensor,
+    intent_k: Tensor,
+    intent_v: Tensor,
 }

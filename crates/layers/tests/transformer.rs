@@ -120,3 +120,31 @@ fn inference_path_equals_the_training_path_without_dropout() {
         .expect("diff");
     assert!(diff < 1e-5, "max difference {diff}");
 }
+
+#[test]
+fn precomputed_memory_and_single_key_shortcut_give_the_same_outputs() {
+    let dev = Device::Cpu;
+    let varmap = VarMap::new();
+    let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
+    let c = LayerConfig {
+        d_model: 12,
+        heads: 3,
+        d_ff: 20,
+        dropout: 0.0,
+    };
+    let dec = DecoderLayer::new(&c, vb.pp("dec")).expect("dec");
+    let tgt = Tensor::randn(0f32, 1.0, (2, 4, 12), &dev).expect("t");
+    let mem = Tensor::randn(0f32, 1.0, (2, 6, 12), &dev).expect("m");
+    let intent = Tensor::randn(0f32, 1.0, (2, 1, 12), &dev).expect("i");
+    let mask = causal_mask(4, &dev).expect("mask");
+    // Inference (one intent key: shortcut) against training mode without dropout (general path).
+    let cached = dec
+        .precompute(&mem, &intent)
+        .and_then(|m| dec.forward_cached(&tgt, &m, &mask, false))
+        .expect("cached");
+    let general = dec.forward_t(&tgt, &mem, &intent, &mask, true).expect("general");
+    let diff = (cached - general)
+        .and_then(|d| d.abs()?.max_all()?.to_scalar::<f32>())
+        .expect("diff");
+    assert!(diff < 1e-5, "max difference {diff}");
+}
