@@ -5,13 +5,6 @@
 use candle_core::{CpuStorage, CustomOp1, CustomOp3, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
-fn contiguous<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]> {
-    match l.contiguous_offsets() {
-        Some((a, b)) => Ok(&s.as_slice::<f32>()?[a..b]),
-        None => candle_core::bail!("batch_norm: {what} must be contiguous"),
-    }
-}
-
 /// `(b, c, plane)` of an NCHW (or NC) tensor.
 fn dims(l: &Layout) -> Result<(usize, usize, usize)> {
     let d = l.dims();
@@ -48,7 +41,7 @@ impl CustomOp1 for ChannelStats {
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
         let (b, c, plane) = dims(l)?;
-        let x = contiguous(s, l, "input")?;
+        let x = super::f32_slice(s, l, "batch_norm", "input")?;
         let n = (b * plane).max(1) as f64;
         let stats = per_channel(x, b, c, plane, |_, planes| {
             // Two passes (mean, then squared deviations) in f64 partial sums: no cancellation for large means.
@@ -96,9 +89,9 @@ impl CustomOp3 for BatchNormApply {
     ) -> Result<(CpuStorage, Shape)> {
         let (b, c, plane) = dims(lx)?;
         let (x, st, af) = (
-            contiguous(sx, lx, "input")?,
-            contiguous(ss, ls, "stats")?,
-            contiguous(sa, la, "affine")?,
+            super::f32_slice(sx, lx, "batch_norm", "input")?,
+            super::f32_slice(ss, ls, "batch_norm", "stats")?,
+            super::f32_slice(sa, la, "batch_norm", "affine")?,
         );
         if st.len() != 2 * c || af.len() != 2 * c {
             candle_core::bail!(
@@ -134,11 +127,8 @@ impl CustomOp3 for BatchNormApply {
             train: self.train,
         };
         let packed = Tensor::cat(&[stats, affine], 0)?;
-        let gx_and_affine = x.apply_op3_no_bwd(&grad, &packed, &op)?;
-        let n = x.elem_count();
-        let gx = gx_and_affine.narrow(0, 0, n)?.reshape(x.shape())?;
-        let c = affine.dim(1)?;
-        let g_affine = gx_and_affine.narrow(0, n, 2 * c)?.reshape((2, c))?;
+        let out = x.apply_op3_no_bwd(&grad, &packed, &op)?;
+        let (gx, g_affine) = super::split_input_and_affine_grads(&out, x, affine.dim(1)?)?;
         Ok((Some(gx), None, Some(g_affine)))
     }
 }
@@ -165,9 +155,9 @@ impl CustomOp3 for BatchNormGrad {
     ) -> Result<(CpuStorage, Shape)> {
         let (b, c, plane) = dims(lx)?;
         let (x, g, p) = (
-            contiguous(sx, lx, "input")?,
-            contiguous(sg, lg, "gradient")?,
-            contiguous(sp, lp, "params")?,
+            super::f32_slice(sx, lx, "batch_norm", "input")?,
+            super::f32_slice(sg, lg, "batch_norm", "gradient")?,
+            super::f32_slice(sp, lp, "batch_norm", "params")?,
         );
         let (mean, var, gamma) = (&p[..c], &p[c..2 * c], &p[2 * c..3 * c]);
         let n = (b * plane) as f64;

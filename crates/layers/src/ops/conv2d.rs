@@ -112,14 +112,6 @@ fn threads() -> usize {
     rayon::current_num_threads()
 }
 
-fn contiguous<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]> {
-    let data = s.as_slice::<f32>()?;
-    match l.contiguous_offsets() {
-        Some((a, b)) => Ok(&data[a..b]),
-        None => candle_core::bail!("conv2d: {what} must be contiguous"),
-    }
-}
-
 /// Runs `f(item, out_item)` for every batch item: in parallel over items when there are enough of them, else
 /// sequentially with `inner_threads` for gemm.
 fn for_items(out: &mut [f32], item_len: usize, b: usize, f: impl Fn(usize, &mut [f32], usize) + Sync) {
@@ -151,9 +143,9 @@ impl CustomOp3 for Conv2dFwd {
     ) -> Result<(CpuStorage, Shape)> {
         let g = Geom::new(lx.shape(), lw.shape())?;
         let (x, w, bias) = (
-            contiguous(sx, lx, "input")?,
-            contiguous(sw, lw, "weight")?,
-            contiguous(sb, lb, "bias")?,
+            super::f32_slice(sx, lx, "conv2d", "input")?,
+            super::f32_slice(sw, lw, "conv2d", "weight")?,
+            super::f32_slice(sb, lb, "conv2d", "bias")?,
         );
         if bias.len() != g.o {
             candle_core::bail!("conv2d: bias has {} values for {} output channels", bias.len(), g.o);
@@ -239,7 +231,10 @@ impl CustomOp2 for Conv2dGradWeight {
             ho: h + 1 - self.k,
             wo: wd + 1 - self.k,
         };
-        let (x, gout) = (contiguous(sx, lx, "input")?, contiguous(sg, lg, "gradient")?);
+        let (x, gout) = (
+            super::f32_slice(sx, lx, "conv2d", "input")?,
+            super::f32_slice(sg, lg, "conv2d", "gradient")?,
+        );
         let plane = g.ho * g.wo;
         let item = |i: usize, acc: &mut Vec<f32>, cols: &mut Vec<f32>, inner: usize| {
             let xb = &x[i * g.in_item()..(i + 1) * g.in_item()];
@@ -331,7 +326,10 @@ impl CustomOp2 for Conv2dGradInput {
             ho,
             wo,
         };
-        let (w, gout) = (contiguous(sw, lw, "weight")?, contiguous(sg, lg, "gradient")?);
+        let (w, gout) = (
+            super::f32_slice(sw, lw, "conv2d", "weight")?,
+            super::f32_slice(sg, lg, "conv2d", "gradient")?,
+        );
         let plane = ho * wo;
         let mut gx = vec![0f32; b * g.in_item()];
         for_items(&mut gx, g.in_item(), b, |i, gx_b, inner| {

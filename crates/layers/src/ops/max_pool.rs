@@ -12,13 +12,6 @@ fn dims(l: &Layout) -> Result<(usize, usize, usize, usize)> {
     Ok((b, c, h, w))
 }
 
-fn contiguous<'a>(s: &'a CpuStorage, l: &Layout) -> Result<&'a [f32]> {
-    match l.contiguous_offsets() {
-        Some((a, b)) => Ok(&s.as_slice::<f32>()?[a..b]),
-        None => candle_core::bail!("max_pool2x2: input must be contiguous"),
-    }
-}
-
 /// Index (0..4) of the first maximum among the window's four values, in row-major order.
 #[inline]
 fn argmax4(v: [f32; 4]) -> usize {
@@ -40,7 +33,7 @@ impl CustomOp1 for MaxPoolFwd {
 
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
         let (b, c, h, w) = dims(l)?;
-        let x = contiguous(s, l)?;
+        let x = super::f32_slice(s, l, "max_pool2x2", "input")?;
         let (ho, wo) = (h / 2, w / 2);
         let mut out = vec![0f32; b * c * ho * wo];
         out.par_chunks_mut(ho * wo).enumerate().for_each(|(plane, o)| {
@@ -70,7 +63,10 @@ impl CustomOp2 for MaxPoolBwd {
 
     fn cpu_fwd(&self, sx: &CpuStorage, lx: &Layout, sg: &CpuStorage, lg: &Layout) -> Result<(CpuStorage, Shape)> {
         let (b, c, h, w) = dims(lx)?;
-        let (x, g) = (contiguous(sx, lx)?, contiguous(sg, lg)?);
+        let (x, g) = (
+            super::f32_slice(sx, lx, "max_pool2x2", "input")?,
+            super::f32_slice(sg, lg, "max_pool2x2", "gradient")?,
+        );
         let (ho, wo) = (h / 2, w / 2);
         if g.len() != b * c * ho * wo {
             candle_core::bail!(

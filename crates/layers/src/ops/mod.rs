@@ -1,6 +1,8 @@
 //! Fast CPU ops with forward and backward, as candle custom ops (f32, NCHW, multithreaded with rayon). Each public
 //! function dispatches to candle's own ops on any other device or dtype, so a CUDA build runs the same model code.
 
+use candle_core::{CpuStorage, Layout, Result, Tensor};
+
 mod batch_norm;
 mod conv2d;
 mod max_pool;
@@ -10,3 +12,21 @@ pub use batch_norm::{batch_norm, channel_stats};
 pub use conv2d::conv2d;
 pub use max_pool::max_pool2x2;
 pub use post_conv::{bn_dropout_leaky_pool, dropout_multipliers, PostConvParams};
+
+/// The f32 data of a contiguous CPU tensor (every op here makes its inputs contiguous first).
+pub(crate) fn f32_slice<'a>(s: &'a CpuStorage, l: &Layout, op: &str, what: &str) -> Result<&'a [f32]> {
+    match l.contiguous_offsets() {
+        Some((a, b)) => Ok(&s.as_slice::<f32>()?[a..b]),
+        None => candle_core::bail!("{op}: {what} must be contiguous"),
+    }
+}
+
+/// Splits the packed output of a normalisation backward, `[grad_x (flattened) ++ grad_gamma ++ grad_beta]`, into
+/// `grad_x` shaped like `x` and `grad_affine` `[2, C]`.
+pub(crate) fn split_input_and_affine_grads(packed: &Tensor, x: &Tensor, channels: usize) -> Result<(Tensor, Tensor)> {
+    let n = x.elem_count();
+    Ok((
+        packed.narrow(0, 0, n)?.reshape(x.shape())?,
+        packed.narrow(0, n, 2 * channels)?.reshape((2, channels))?,
+    ))
+}

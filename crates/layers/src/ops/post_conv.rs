@@ -106,13 +106,6 @@ fn dims(l: &Layout) -> Result<(usize, Dims)> {
     ))
 }
 
-fn contiguous<'a>(s: &'a CpuStorage, l: &Layout, what: &str) -> Result<&'a [f32]> {
-    match l.contiguous_offsets() {
-        Some((a, b)) => Ok(&s.as_slice::<f32>()?[a..b]),
-        None => candle_core::bail!("post_conv: {what} must be contiguous"),
-    }
-}
-
 /// Per-channel `(scale, shift, mean, inv_std)` of the batch norm.
 fn channel_coefs(st: &[f32], af: &[f32], c: usize, eps: f64) -> Vec<(f32, f32, f32, f32)> {
     (0..c)
@@ -147,9 +140,9 @@ impl CustomOp3 for PostConvFwd {
     ) -> Result<(CpuStorage, Shape)> {
         let (b, d) = dims(lx)?;
         let (x, st, af) = (
-            contiguous(sx, lx, "input")?,
-            contiguous(ss, ls, "stats")?,
-            contiguous(sa, la, "affine")?,
+            super::f32_slice(sx, lx, "post_conv", "input")?,
+            super::f32_slice(ss, ls, "post_conv", "stats")?,
+            super::f32_slice(sa, la, "post_conv", "affine")?,
         );
         if st.len() != 2 * d.c || af.len() != 2 * d.c {
             candle_core::bail!(
@@ -244,10 +237,7 @@ impl CustomOp3 for PostConvFwd {
                 winners,
             },
         )?;
-        let n = x.elem_count();
-        let c = affine.dim(1)?;
-        let gx = out.narrow(0, 0, n)?.reshape(x.shape())?;
-        let g_affine = out.narrow(0, n, 2 * c)?.reshape((2, c))?;
+        let (gx, g_affine) = super::split_input_and_affine_grads(&out, x, affine.dim(1)?)?;
         Ok((Some(gx), None, Some(g_affine)))
     }
 }
@@ -287,9 +277,9 @@ impl CustomOp3 for PostConvBwd {
     ) -> Result<(CpuStorage, Shape)> {
         let (b, d) = dims(lx)?;
         let (x, g, pk) = (
-            contiguous(sx, lx, "input")?,
-            contiguous(sg, lg, "gradient")?,
-            contiguous(sp, lp, "params")?,
+            super::f32_slice(sx, lx, "post_conv", "input")?,
+            super::f32_slice(sg, lg, "post_conv", "gradient")?,
+            super::f32_slice(sp, lp, "post_conv", "params")?,
         );
         let c = d.c;
         if g.len() != b * c * d.ho * d.wo || pk.len() != 4 * c {
