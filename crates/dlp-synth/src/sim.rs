@@ -24,6 +24,100 @@ const MAX_LATERAL_MPS2: f64 = 2.0;
 const MAX_TOTAL_ACCEL_MPS2: f64 = 3.0;
 /// How often (frames) drivers look for spots.
 const SEARCH_EVERY: usize = 5;
+/// A cruising vehicle chooses its next aisle when its lane has this much left, m (enough to see the junctions
+/// it will cross next).
+const ROUTE_EXTEND_M: f64 = 30.0;
+/// Radius of a junction area around each lane-graph node of degree three or more, m.
+const JUNCTION_RADIUS_M: f64 = 5.0;
+/// How far ahead along its lane a cruising vehicle looks for the next junction, m.
+const JUNCTION_LOOKAHEAD_M: f64 = 16.0;
+/// A cruising vehicle joins a junction's queue when its box is this close (along its lane) to the area, m.
+const JUNCTION_APPROACH_M: f64 = 10.0;
+/// A holder that has not entered its junction after this long, standing still, gives the grant up, s.
+const JUNCTION_GRANT_TIMEOUT_S: f64 = 8.0;
+
+/// A junction area (lane-graph nodes of degree three or more, merged when their discs nearly touch): a mutex that
+/// cruising vehicles reserve before entering, granted in arrival order.
+#[derive(Debug, Clone)]
+struct Junction {
+    nodes: Vec<DVec2>,
+    /// The vehicle (index) holding the area, and when it was granted.
+    holder: Option<(usize, f64)>,
+    /// Vehicles (indices) waiting, in arrival order.
+    queue: Vec<usize>,
+}
+
+impl Junction {
+    fn touches(&self, b: &Obb) -> bool {
+        self.nodes
+            .iter()
+            .any(|&c| obb_distance(b, c) <= JUNCTION_RADIUS_M + 1.0)
+    }
+
+    /// Distance from the box to the nearest node of the area, m.
+    fn distance(&self, b: &Obb) -> f64 {
+        self.nodes
+            .iter()
+            .map(|&c| obb_distance(b, c))
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// True when `b` reaches well into the area (more than a creep past its edge).
+    fn holds(&self, b: &Obb) -> bool {
+        self.nodes
+            .iter()
+            .any(|&c| obb_distance(b, c) <= JUNCTION_RADIUS_M - 0.5)
+    }
+}
+
+/// Distance from `p` to the box `b` (zero inside), m.
+fn obb_distance(b: &Obb, p: DVec2) -> f64 {
+    let d = p - b.center_m;
+    let x = (d.dot(b.axis).abs() - b.half_length_m).max(0.0);
+    let y = (d.dot(b.axis.perp()).abs() - b.half_width_m).max(0.0);
+    x.hypot(y)
+}
+
+/// The junction areas of the lane graph.
+fn junction_areas(lot: &Lot) -> Vec<Junction> {
+    let g = lot.lane_graph();
+    let centers: Vec<DVec2> = (0..g.node_count())
+        .filter(|&n| g.neighbors(n).len() >= 3)
+        .filter_map(|n| g.position_m(n))
+        .collect();
+    let mut group: Vec<usize> = (0..centers.len()).collect();
+    fn root(group: &mut [usize], mut k: usize) -> usize {
+        while group[k] != k {
+            group[k] = group[group[k]];
+            k = group[k];
+        }
+        k
+    }
+    for a in 0..centers.len() {
+        for b in a + 1..centers.len() {
+            if centers[a].distance(centers[b]) < 2.0 * JUNCTION_RADIUS_M + 1.0 {
+                let (ra, rb) = (root(&mut group, a), root(&mut group, b));
+                group[ra.max(rb)] = ra.min(rb);
+            }
+        }
+    }
+    let mut out: Vec<(usize, Junction)> = Vec::new();
+    for (k, &c) in centers.iter().enumerate() {
+        let r = root(&mut group, k);
+        match out.iter_mut().find(|(g, _)| *g == r) {
+            Some((_, j)) => j.nodes.push(c),
+            None => out.push((
+                r,
+                Junction {
+                    nodes: vec![c],
+                    holder: None,
+                    queue: Vec::new(),
+                },
+            )),
+        }
+    }
+    out.into_iter().map(|(_, j)| j).collect()
+}
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum SpotState {
@@ -135,6 +229,9 @@ pub(crate) struct Vehicle {
     next_turn_try: f64,
     /// Cruising vehicles stand still until this time (after backing off from a deadlock), s.
     hold_until: f64,
+    /// The junctions along the cruising lane, in order, with the distance (rear axle, along the lane) at which the
+    /// box first touches each (zero when it is already well inside).
+    junction_ahead: Vec<(usize, f64)>,
     pub(crate) first_frame: usize,
     pub(crate) track: Vec<Sample>,
 }
@@ -195,6 +292,7 @@ struct World<'a> {
     next_arrival: f64,
     pending: u32,
     dests: Vec<DVec2>,
+    junctions: Vec<Junction>,
 }
 
 enum Control {
@@ -225,6 +323,7 @@ pub(crate) fn simulate(cfg: &SynthConfig, lot: &Lot, layout: Layout, scene_index
             DVec2::new(map.x, map.y * 0.6),
             DVec2::new(map.x * 0.5, 0.0),
         ],
+        junctions: junction_areas(lot),
     };
     w.populate();
     w.next_arrival = w.rng.exponential(60.0 / cfg.arrivals_per_min.max(1e-9));
@@ -412,6 +511,7 @@ impl<'a> World<'a> {
             wait_s: 0.0,
             next_turn_try: 0.0,
             hold_until: 0.0,
+            junction_ahead: Vec::new(),
             first_frame: 0,
             track: Vec::new(),
         }
@@ -521,6 +621,26 @@ impl<'a> World<'a> {
         {
             return;
         }
+        // A spawn inside a junction area takes the area, so it waits until the area is free and nobody queues.
+        // (The box reaches as far into the lot as a new arrival needs to stop.)
+        let spawn_box = Obb::new(
+            spawn_raw - self.layout.gate_out * 3.0,
+            (-self.layout.gate_out).to_angle(),
+            12.0,
+            2.4,
+        );
+        let spawn_junction = (0..self.junctions.len()).find(|&j| self.junctions[j].touches(&spawn_box));
+        if let Some(j) = spawn_junction {
+            let busy = self.junctions[j].holder.is_some()
+                || !self.junctions[j].queue.is_empty()
+                || self
+                    .vehicles
+                    .iter()
+                    .any(|o| o.active() && self.junctions[j].touches(&o.obb()));
+            if busy {
+                return;
+            }
+        }
         let kind = self.kind();
         let body = Body::sample(kind, &mut self.rng);
         let mut v = self.new_vehicle(body, spawn_raw, 0.0, Goal::Park);
@@ -550,6 +670,9 @@ impl<'a> World<'a> {
         v.search_t0 = self.t;
         self.pending -= 1;
         self.vehicles.push(v);
+        if let Some(j) = spawn_junction {
+            self.junctions[j].holder = Some((self.vehicles.len() - 1, self.t));
+        }
     }
 
     fn record(&mut self, _k: usize) {
@@ -790,6 +913,7 @@ impl<'a> World<'a> {
         if k % 25 == 0 {
             self.break_deadlocks();
         }
+        self.update_junctions();
         for vi in 0..self.vehicles.len() {
             let v = &self.vehicles[vi];
             match v.mode {
@@ -811,13 +935,194 @@ impl<'a> World<'a> {
         }
     }
 
+    /// The junctions along `vi`'s cruising lane within the look-ahead, in order, each with the distance (rear axle,
+    /// along the lane) at which the box first touches it; zero for one the vehicle is already well inside. An area
+    /// the box touches while driving away from it is being left and is not listed.
+    fn junctions_ahead(&self, vi: usize) -> Vec<(usize, f64)> {
+        let v = &self.vehicles[vi];
+        let mut out = Vec::new();
+        let (Mode::Cruise, Some(l)) = (&v.mode, v.lane.as_ref()) else {
+            return out;
+        };
+        let len = l.path.length();
+        let near: Vec<usize> = (0..self.junctions.len())
+            .filter(|&j| {
+                self.junctions[j]
+                    .nodes
+                    .iter()
+                    .any(|c| c.distance(v.kin.rear_axle) < JUNCTION_LOOKAHEAD_M + JUNCTION_RADIUS_M + 8.0)
+            })
+            .collect();
+        if near.is_empty() {
+            return out;
+        }
+        let now = v.obb();
+        let later = self.sample_box(v, &l.path, v.lane_s + 1.5, false);
+        let leaving: Vec<usize> = near
+            .iter()
+            .copied()
+            .filter(|&j| {
+                let jn = &self.junctions[j];
+                jn.touches(&now) && !jn.holds(&now) && jn.distance(&later) > jn.distance(&now)
+            })
+            .collect();
+        let mut d = 0.0;
+        while d <= JUNCTION_LOOKAHEAD_M && v.lane_s + d <= len + 0.5 {
+            let b = self.sample_box(v, &l.path, v.lane_s + d, false);
+            for &j in &near {
+                if !leaving.contains(&j) && !out.iter().any(|(k, _)| *k == j) && self.junctions[j].touches(&b) {
+                    let inside = self.junctions[j].holds(&now);
+                    out.push((j, if inside { 0.0 } else { d.max(0.25) }));
+                }
+            }
+            d += 0.5;
+        }
+        out
+    }
+
+    /// The junctions `vi` must hold together to pass junction `j` without stopping in between (the next area
+    /// starts before there is room to stand between them), and whether the place just past them is free.
+    fn junction_chain(&self, vi: usize, j: usize) -> (Vec<usize>, bool) {
+        let v = &self.vehicles[vi];
+        let mut chain = vec![j];
+        let Some(l) = &v.lane else { return (chain, true) };
+        let len = l.path.length();
+        let mut seen = false;
+        let mut gap = 0.0;
+        let mut d = 0.0;
+        while d <= 3.0 * JUNCTION_LOOKAHEAD_M {
+            if v.lane_s + d > len {
+                // The lane ends inside the chain: clear only when it ends there for good.
+                return (chain, v.route_dead || !seen || gap > 0.0 || v.goal == Goal::Exit);
+            }
+            let b = self.sample_box(v, &l.path, v.lane_s + d, false);
+            let hit = (0..self.junctions.len()).find(|&k| self.junctions[k].touches(&b) && (seen || k == j));
+            match hit {
+                Some(k) => {
+                    seen = true;
+                    gap = 0.0;
+                    if !chain.contains(&k) {
+                        chain.push(k);
+                    }
+                }
+                None if seen => {
+                    gap += 0.5;
+                    if gap >= 1.5 {
+                        let probe = b.inflated(1.0, 0.1);
+                        let clear = !self
+                            .vehicles
+                            .iter()
+                            .enumerate()
+                            .any(|(k, o)| k != vi && o.active() && o.obb().overlaps(&probe));
+                        return (chain, clear);
+                    }
+                }
+                None => {}
+            }
+            d += 0.5;
+        }
+        (chain, true)
+    }
+
+    /// True when an active vehicle other than `except` touches junction `j`.
+    fn junction_occupied(&self, j: usize, except: &[usize]) -> bool {
+        self.vehicles
+            .iter()
+            .enumerate()
+            .any(|(k, o)| !except.contains(&k) && o.active() && self.junctions[j].touches(&o.obb()))
+    }
+
+    /// Junction right of way: releases areas their holders have left, queues approaching vehicles in arrival order
+    /// and grants each free area to the first queued vehicle whose way out is clear (together with the areas it
+    /// must cross right after, all or none, so that nobody waits holding one area for another).
+    fn update_junctions(&mut self) {
+        let t = self.t;
+        for vi in 0..self.vehicles.len() {
+            let ahead = self.junctions_ahead(vi);
+            self.vehicles[vi].junction_ahead = ahead;
+        }
+        let wants = |v: &Vehicle, j: usize| v.junction_ahead.iter().any(|(k, _)| *k == j);
+        // The first junction ahead a vehicle does not hold, with its distance.
+        let holders: Vec<Option<usize>> = self.junctions.iter().map(|jn| jn.holder.map(|h| h.0)).collect();
+        let next_unheld =
+            |vi: usize, v: &Vehicle| v.junction_ahead.iter().copied().find(|(k, _)| holders[*k] != Some(vi));
+        let first_is = |vi: usize, v: &Vehicle, j: usize| next_unheld(vi, v).is_some_and(|(k, _)| k == j);
+        for j in 0..self.junctions.len() {
+            if let Some((h, since)) = self.junctions[j].holder {
+                let v = &self.vehicles[h];
+                let touching = v.active() && self.junctions[j].touches(&v.obb());
+                let still_wanted = wants(v, j);
+                // A holder standing outside all the areas it holds, long after the grant, gives them up.
+                let inside_held = v.active()
+                    && (0..self.junctions.len()).any(|k| holders[k] == Some(h) && self.junctions[k].touches(&v.obb()));
+                let stale = !inside_held && t - since > JUNCTION_GRANT_TIMEOUT_S && v.wait_s > 3.0;
+                if !touching && (!still_wanted || stale) {
+                    self.junctions[j].holder = None;
+                }
+            }
+            let holder = self.junctions[j].holder.map(|h| h.0);
+            let vehicles = &self.vehicles;
+            self.junctions[j]
+                .queue
+                .retain(|&q| Some(q) != holder && first_is(q, &vehicles[q], j));
+            for vi in 0..self.vehicles.len() {
+                let v = &self.vehicles[vi];
+                if first_is(vi, v, j)
+                    && next_unheld(vi, v).is_some_and(|(_, d)| d < JUNCTION_APPROACH_M)
+                    && Some(vi) != holder
+                    && !self.junctions[j].queue.contains(&vi)
+                {
+                    self.junctions[j].queue.push(vi);
+                }
+            }
+        }
+        for j in 0..self.junctions.len() {
+            if self.junctions[j].holder.is_some() || self.junctions[j].queue.is_empty() {
+                continue;
+            }
+            let queue = self.junctions[j].queue.clone();
+            let insiders: Vec<usize> = queue
+                .iter()
+                .copied()
+                .filter(|&q| self.vehicles[q].junction_ahead.iter().any(|&(k, d)| k == j && d == 0.0))
+                .collect();
+            // None but queued vehicles already inside may occupy the area.
+            if self.junction_occupied(j, &insiders) {
+                continue;
+            }
+            let free = |w: &World<'_>, k: usize, q: usize| {
+                w.junctions[k].holder.is_none_or(|h| h.0 == q) && (k == j || !w.junction_occupied(k, &[q]))
+            };
+            let mut grant = None;
+            if let Some(&q) = insiders.first() {
+                let (chain, _) = self.junction_chain(q, j);
+                grant = Some((q, chain.into_iter().filter(|&k| k == j || free(self, k, q)).collect()));
+            } else {
+                for &q in &queue {
+                    let (chain, clear) = self.junction_chain(q, j);
+                    if clear && chain.iter().all(|&k| free(self, k, q)) {
+                        grant = Some((q, chain));
+                        break;
+                    }
+                }
+            }
+            if let Some((q, chain)) = grant {
+                let chain: Vec<usize> = chain;
+                for k in chain {
+                    self.junctions[k].holder = Some((q, t));
+                    self.junctions[k].queue.retain(|&x| x != q);
+                }
+            }
+        }
+    }
+
     fn extend_route(&mut self, vi: usize) {
         let v = &self.vehicles[vi];
         if !matches!(v.mode, Mode::Cruise) || v.route_dead {
             return;
         }
         let Some(lane) = &v.lane else { return };
-        if lane.path.length() - v.lane_s > 14.0 {
+        if lane.path.length() - v.lane_s > ROUTE_EXTEND_M {
             return;
         }
         let prefix = lane.raw_from(v.lane_s);
@@ -1108,6 +1413,15 @@ impl<'a> World<'a> {
         if free < horizon {
             v_des = v_des.min((2.0 * COMFORT_DECEL * (free - 0.8).max(0.0)).sqrt());
         }
+        if cruise {
+            let unreserved = v
+                .junction_ahead
+                .iter()
+                .find(|(j, d)| *d > 0.0 && self.junctions[*j].holder.map(|h| h.0) != Some(vi));
+            if let Some((_, d)) = unreserved {
+                v_des = v_des.min((2.0 * COMFORT_DECEL * (d - 1.0).max(0.0)).sqrt());
+            }
+        }
         if pause > 0.0 || v.kin.reverse != reverse || (cruise && self.t < v.hold_until) {
             v_des = 0.0;
         }
@@ -1248,7 +1562,7 @@ impl<'a> World<'a> {
             && self
                 .layout
                 .aisle_at(v.center(), DVec2::from_angle(v.kin.heading))
-                .is_some();
+                .is_some_and(|(k, _, _)| Some(k) == v.route_aisle);
         if !(at_end || queued) || v.kin.speed > 0.3 {
             return;
         }
@@ -1297,12 +1611,15 @@ impl<'a> World<'a> {
                 .filter(|p| (*p - center_line).dot(dir) > 2.0),
         );
         let lane = LanePath::new(raw, self.cfg.lane_offset_m);
+        // No aisle node ahead to drive to: roll on a little and turn round again.
+        let retry = lane.is_none();
+        let lane = lane.or_else(|| LanePath::new(vec![center_line, center_line + dir * 1.5], self.cfg.lane_offset_m));
         let v = &mut self.vehicles[vi];
         v.mode = Mode::Cruise;
         v.lane_s = lane.as_ref().map_or(0.0, |l| l.path.project(v.kin.rear_axle, 0.0, 5.0));
         v.lane = lane;
         v.lane_last_node = open;
-        v.route_dead = false;
+        v.route_dead = retry;
         v.route_aisle = Some(a);
         v.target = None;
     }
