@@ -27,7 +27,7 @@ const SEARCH_EVERY: usize = 5;
 /// A cruising vehicle chooses its next aisle when its lane has this much left, m (enough to see the junctions
 /// it will cross next).
 const ROUTE_EXTEND_M: f64 = 30.0;
-/// Radius of a junction area around each lane-graph node of degree three or more, m.
+/// Radius of a junction area around each lane-graph node of degree three or more (or sharp bend), m.
 const JUNCTION_RADIUS_M: f64 = 5.0;
 /// How far ahead along its lane a cruising vehicle looks for the next junction, m.
 const JUNCTION_LOOKAHEAD_M: f64 = 16.0;
@@ -42,7 +42,7 @@ const JUNCTION_GRANT_TIMEOUT_S: f64 = 8.0;
 struct Junction {
     nodes: Vec<DVec2>,
     /// The vehicle (index) holding the area, and when it was granted.
-    holder: Option<(usize, f64)>,
+    holders: Vec<(usize, f64)>,
     /// Vehicles (indices) waiting, in arrival order.
     queue: Vec<usize>,
 }
@@ -81,8 +81,19 @@ fn obb_distance(b: &Obb, p: DVec2) -> f64 {
 /// The junction areas of the lane graph.
 fn junction_areas(lot: &Lot) -> Vec<Junction> {
     let g = lot.lane_graph();
+    // Nodes of degree three or more, and sharp bends (where the two lanes of a bend cut into each other).
+    let sharp = |n: usize| {
+        let nb = g.neighbors(n);
+        let (Some(p), [a, b]) = (g.position_m(n), nb) else {
+            return false;
+        };
+        let (Some(pa), Some(pb)) = (g.position_m(a.to), g.position_m(b.to)) else {
+            return false;
+        };
+        (pa - p).normalize_or_zero().dot((pb - p).normalize_or_zero()) > -0.5
+    };
     let centers: Vec<DVec2> = (0..g.node_count())
-        .filter(|&n| g.neighbors(n).len() >= 3)
+        .filter(|&n| g.neighbors(n).len() >= 3 || sharp(n))
         .filter_map(|n| g.position_m(n))
         .collect();
     let mut group: Vec<usize> = (0..centers.len()).collect();
@@ -110,7 +121,7 @@ fn junction_areas(lot: &Lot) -> Vec<Junction> {
                 r,
                 Junction {
                     nodes: vec![c],
-                    holder: None,
+                    holders: Vec::new(),
                     queue: Vec::new(),
                 },
             )),
@@ -631,7 +642,7 @@ impl<'a> World<'a> {
         );
         let spawn_junction = (0..self.junctions.len()).find(|&j| self.junctions[j].touches(&spawn_box));
         if let Some(j) = spawn_junction {
-            let busy = self.junctions[j].holder.is_some()
+            let busy = !self.junctions[j].holders.is_empty()
                 || !self.junctions[j].queue.is_empty()
                 || self
                     .vehicles
@@ -671,7 +682,7 @@ impl<'a> World<'a> {
         self.pending -= 1;
         self.vehicles.push(v);
         if let Some(j) = spawn_junction {
-            self.junctions[j].holder = Some((self.vehicles.len() - 1, self.t));
+            self.junctions[j].holders.push((self.vehicles.len() - 1, self.t));
         }
     }
 
@@ -809,6 +820,33 @@ impl<'a> World<'a> {
         None
     }
 
+    /// The vehicle `vi` waits for at the junction ahead it has not been granted: a holder of an area it needs, or
+    /// one standing in an area or on the place just past them.
+    fn junction_blocker(&self, vi: usize) -> Option<usize> {
+        let v = &self.vehicles[vi];
+        let &(j, d) = v
+            .junction_ahead
+            .iter()
+            .find(|(k, _)| !self.junctions[*k].holders.iter().any(|h| h.0 == vi))?;
+        if d > 3.0 {
+            return None;
+        }
+        let (chain, _, swept) = self.junction_chain(vi, j);
+        for &k in &chain {
+            if let Some(h) = self.junctions[k].holders.iter().map(|h| h.0).find(|&h| h != vi) {
+                return Some(h);
+            }
+            if let Some(o) = (0..self.vehicles.len())
+                .find(|&o| o != vi && self.vehicles[o].active() && self.junctions[k].touches(&self.vehicles[o].obb()))
+            {
+                return Some(o);
+            }
+        }
+        let probe = swept.last()?.inflated(1.0, 0.1);
+        (0..self.vehicles.len())
+            .find(|&o| o != vi && self.vehicles[o].active() && self.vehicles[o].obb().overlaps(&probe))
+    }
+
     /// Finds cycles of vehicles waiting on each other and makes the latest arrival among the cruising members back
     /// off a few metres (and hold), so that no two vehicles wait on each other forever.
     fn break_deadlocks(&mut self) {
@@ -817,7 +855,7 @@ impl<'a> World<'a> {
         for (vi, slot) in next.iter_mut().enumerate() {
             let v = &self.vehicles[vi];
             if v.active() && v.wait_s > 4.0 {
-                *slot = self.blocker(vi, 8.0);
+                *slot = self.blocker(vi, 8.0).or_else(|| self.junction_blocker(vi));
             }
         }
         let mut handled = vec![false; n];
@@ -982,10 +1020,11 @@ impl<'a> World<'a> {
 
     /// The junctions `vi` must hold together to pass junction `j` without stopping in between (the next area
     /// starts before there is room to stand between them), and whether the place just past them is free.
-    fn junction_chain(&self, vi: usize, j: usize) -> (Vec<usize>, bool) {
+    fn junction_chain(&self, vi: usize, j: usize) -> (Vec<usize>, bool, Vec<Obb>) {
         let v = &self.vehicles[vi];
         let mut chain = vec![j];
-        let Some(l) = &v.lane else { return (chain, true) };
+        let mut swept = vec![v.obb()];
+        let Some(l) = &v.lane else { return (chain, true, swept) };
         let len = l.path.length();
         let mut seen = false;
         let mut gap = 0.0;
@@ -993,15 +1032,17 @@ impl<'a> World<'a> {
         while d <= 3.0 * JUNCTION_LOOKAHEAD_M {
             if v.lane_s + d > len {
                 // The lane ends inside the chain: clear only when it ends there for good.
-                return (chain, v.route_dead || !seen || gap > 0.0 || v.goal == Goal::Exit);
+                return (chain, v.route_dead || !seen || gap > 0.0 || v.goal == Goal::Exit, swept);
             }
             let b = self.sample_box(v, &l.path, v.lane_s + d, false);
+            swept.push(b);
             let hit = (0..self.junctions.len()).find(|&k| self.junctions[k].touches(&b) && (seen || k == j));
             match hit {
                 Some(k) => {
                     seen = true;
                     gap = 0.0;
-                    if !chain.contains(&k) {
+                    // (Areas it already holds are its own.)
+                    if !chain.contains(&k) && !self.junctions[k].holders.iter().any(|h| h.0 == vi) {
                         chain.push(k);
                     }
                 }
@@ -1014,14 +1055,43 @@ impl<'a> World<'a> {
                             .iter()
                             .enumerate()
                             .any(|(k, o)| k != vi && o.active() && o.obb().overlaps(&probe));
-                        return (chain, clear);
+                        return (chain, clear, swept);
                     }
                 }
                 None => {}
             }
             d += 0.5;
         }
-        (chain, true)
+        (chain, true, swept)
+    }
+
+    /// True when a vehicle whose way through is `q_swept` may cross junction areas together with their holder `h`:
+    /// the ways do not touch, or it follows `h` (`h` stands on its way, heading the same way, and both leave at the
+    /// same place).
+    fn junction_compatible(&self, h: usize, q_swept: &[Obb]) -> bool {
+        let hv = &self.vehicles[h];
+        if !hv.active() {
+            return true;
+        }
+        let Some(&hj) = hv.junction_ahead.first().map(|(k, _)| k) else {
+            // Leaving: only its own box matters.
+            let hb = hv.obb().inflated(0.3, 0.2);
+            return !q_swept.iter().any(|b| b.overlaps(&hb));
+        };
+        let (_, _, h_swept) = self.junction_chain(h, hj);
+        let touch = q_swept
+            .iter()
+            .any(|b| h_swept.iter().any(|o| o.inflated(0.3, 0.2).overlaps(b)));
+        if !touch {
+            return true;
+        }
+        let hb = hv.obb();
+        let on_way = q_swept.iter().any(|b| b.overlaps(&hb) && b.axis.dot(hb.axis) > 0.95);
+        let same_exit = match (q_swept.last(), h_swept.last()) {
+            (Some(a), Some(b)) => a.center_m.distance(b.center_m) < 2.0 && a.axis.dot(b.axis) > 0.95,
+            _ => false,
+        };
+        on_way && same_exit
     }
 
     /// True when an active vehicle other than `except` touches junction `j`.
@@ -1042,34 +1112,40 @@ impl<'a> World<'a> {
             self.vehicles[vi].junction_ahead = ahead;
         }
         let wants = |v: &Vehicle, j: usize| v.junction_ahead.iter().any(|(k, _)| *k == j);
+        let holds: Vec<Vec<usize>> = self
+            .junctions
+            .iter()
+            .map(|jn| jn.holders.iter().map(|h| h.0).collect())
+            .collect();
         // The first junction ahead a vehicle does not hold, with its distance.
-        let holders: Vec<Option<usize>> = self.junctions.iter().map(|jn| jn.holder.map(|h| h.0)).collect();
         let next_unheld =
-            |vi: usize, v: &Vehicle| v.junction_ahead.iter().copied().find(|(k, _)| holders[*k] != Some(vi));
+            |vi: usize, v: &Vehicle| v.junction_ahead.iter().copied().find(|(k, _)| !holds[*k].contains(&vi));
         let first_is = |vi: usize, v: &Vehicle, j: usize| next_unheld(vi, v).is_some_and(|(k, _)| k == j);
         for j in 0..self.junctions.len() {
-            if let Some((h, since)) = self.junctions[j].holder {
+            let mut kept = Vec::new();
+            for &(h, since) in &self.junctions[j].holders {
                 let v = &self.vehicles[h];
                 let touching = v.active() && self.junctions[j].touches(&v.obb());
                 let still_wanted = wants(v, j);
                 // A holder standing outside all the areas it holds, long after the grant, gives them up.
                 let inside_held = v.active()
-                    && (0..self.junctions.len()).any(|k| holders[k] == Some(h) && self.junctions[k].touches(&v.obb()));
+                    && (0..self.junctions.len()).any(|k| holds[k].contains(&h) && self.junctions[k].touches(&v.obb()));
                 let stale = !inside_held && t - since > JUNCTION_GRANT_TIMEOUT_S && v.wait_s > 3.0;
-                if !touching && (!still_wanted || stale) {
-                    self.junctions[j].holder = None;
+                if touching || (still_wanted && !stale) {
+                    kept.push((h, since));
                 }
             }
-            let holder = self.junctions[j].holder.map(|h| h.0);
+            self.junctions[j].holders = kept;
+            let holding: Vec<usize> = self.junctions[j].holders.iter().map(|h| h.0).collect();
             let vehicles = &self.vehicles;
             self.junctions[j]
                 .queue
-                .retain(|&q| Some(q) != holder && first_is(q, &vehicles[q], j));
+                .retain(|&q| !holding.contains(&q) && first_is(q, &vehicles[q], j));
             for vi in 0..self.vehicles.len() {
                 let v = &self.vehicles[vi];
                 if first_is(vi, v, j)
                     && next_unheld(vi, v).is_some_and(|(_, d)| d < JUNCTION_APPROACH_M)
-                    && Some(vi) != holder
+                    && !holding.contains(&vi)
                     && !self.junctions[j].queue.contains(&vi)
                 {
                     self.junctions[j].queue.push(vi);
@@ -1077,7 +1153,7 @@ impl<'a> World<'a> {
             }
         }
         for j in 0..self.junctions.len() {
-            if self.junctions[j].holder.is_some() || self.junctions[j].queue.is_empty() {
+            if self.junctions[j].queue.is_empty() {
                 continue;
             }
             let queue = self.junctions[j].queue.clone();
@@ -1086,21 +1162,39 @@ impl<'a> World<'a> {
                 .copied()
                 .filter(|&q| self.vehicles[q].junction_ahead.iter().any(|&(k, d)| k == j && d == 0.0))
                 .collect();
-            // None but queued vehicles already inside may occupy the area.
-            if self.junction_occupied(j, &insiders) {
-                continue;
-            }
-            let free = |w: &World<'_>, k: usize, q: usize| {
-                w.junctions[k].holder.is_none_or(|h| h.0 == q) && (k == j || !w.junction_occupied(k, &[q]))
+            // An area is free for `q` when nobody else is in it but its holders, all of whom `q` may cross with.
+            let free = |w: &World<'_>, k: usize, q: usize, swept: &[Obb]| {
+                let hs: Vec<usize> = w.junctions[k].holders.iter().map(|h| h.0).collect();
+                let mut except = hs.clone();
+                except.push(q);
+                if k == j {
+                    except.extend(insiders.iter().copied());
+                }
+                !w.junction_occupied(k, &except) && hs.iter().all(|&h| h == q || w.junction_compatible(h, swept))
             };
             let mut grant = None;
             if let Some(&q) = insiders.first() {
-                let (chain, _) = self.junction_chain(q, j);
-                grant = Some((q, chain.into_iter().filter(|&k| k == j || free(self, k, q)).collect()));
+                let (chain, _, swept) = self.junction_chain(q, j);
+                grant = Some((
+                    q,
+                    chain
+                        .into_iter()
+                        .filter(|&k| k == j || free(self, k, q, &swept))
+                        .collect(),
+                ));
             } else {
-                for &q in &queue {
-                    let (chain, clear) = self.junction_chain(q, j);
-                    if clear && chain.iter().all(|&k| free(self, k, q)) {
+                // In arrival order, those already holding an area first (they must get out): the first whose way
+                // out is clear.
+                let holding_any = |q: usize| self.junctions.iter().any(|jn| jn.holders.iter().any(|h| h.0 == q));
+                let order: Vec<usize> = queue
+                    .iter()
+                    .copied()
+                    .filter(|&q| holding_any(q))
+                    .chain(queue.iter().copied().filter(|&q| !holding_any(q)))
+                    .collect();
+                for q in order {
+                    let (chain, clear, swept) = self.junction_chain(q, j);
+                    if clear && chain.iter().all(|&k| free(self, k, q, &swept)) {
                         grant = Some((q, chain));
                         break;
                     }
@@ -1109,7 +1203,9 @@ impl<'a> World<'a> {
             if let Some((q, chain)) = grant {
                 let chain: Vec<usize> = chain;
                 for k in chain {
-                    self.junctions[k].holder = Some((q, t));
+                    if !self.junctions[k].holders.iter().any(|h| h.0 == q) {
+                        self.junctions[k].holders.push((q, t));
+                    }
                     self.junctions[k].queue.retain(|&x| x != q);
                 }
             }
@@ -1417,7 +1513,7 @@ impl<'a> World<'a> {
             let unreserved = v
                 .junction_ahead
                 .iter()
-                .find(|(j, d)| *d > 0.0 && self.junctions[*j].holder.map(|h| h.0) != Some(vi));
+                .find(|(j, d)| *d > 0.0 && !self.junctions[*j].holders.iter().any(|h| h.0 == vi));
             if let Some((_, d)) = unreserved {
                 v_des = v_des.min((2.0 * COMFORT_DECEL * (d - 1.0).max(0.0)).sqrt());
             }
