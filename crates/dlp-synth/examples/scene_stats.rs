@@ -1,4 +1,5 @@
-//! Prints the statistics of one default scene: `cargo run --release -p dlp-synth --example scene_stats -- [minutes] [seed]`.
+//! Prints the statistics of one default scene:
+//! `cargo run --release -p dlp-synth --example scene_stats -- [minutes] [seed] [arrivals_per_min]`.
 
 use dlp_data::Lot;
 use dlp_synth::{generate_scene, SynthConfig, MOVING_THRESHOLD_MPS};
@@ -10,9 +11,15 @@ fn main() {
         .next()
         .and_then(|a| a.parse().ok())
         .unwrap_or(SynthConfig::default().seed);
+    let base = SynthConfig::with_seed(seed);
+    let arrivals_per_min: f64 = args
+        .next()
+        .and_then(|a| a.parse().ok())
+        .unwrap_or(base.arrivals_per_min);
     let cfg = SynthConfig {
         duration_s: minutes * 60.0,
-        ..SynthConfig::with_seed(seed)
+        arrivals_per_min,
+        ..base
     };
     let t0 = std::time::Instant::now();
     let out = generate_scene(&cfg, &Lot::dlp(), 1).expect("scene generates");
