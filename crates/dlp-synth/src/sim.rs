@@ -29,6 +29,8 @@ const SEARCH_EVERY: usize = 5;
 const ROUTE_EXTEND_M: f64 = 30.0;
 /// Radius of a junction area around each lane-graph node of degree three or more (or sharp bend), m.
 const JUNCTION_RADIUS_M: f64 = 5.0;
+/// A queued vehicle that has stood this long at a junction is overtaken by no later arrival, s.
+const JUNCTION_STARVE_S: f64 = 15.0;
 /// How far ahead along its lane a cruising vehicle looks for the next junction, m.
 const JUNCTION_LOOKAHEAD_M: f64 = 16.0;
 /// A cruising vehicle joins a junction's queue when its box is this close (along its lane) to the area, m.
@@ -1196,6 +1198,10 @@ impl<'a> World<'a> {
                     let (chain, clear, swept) = self.junction_chain(q, j);
                     if clear && chain.iter().all(|&k| free(self, k, q, &swept)) {
                         grant = Some((q, chain));
+                        break;
+                    }
+                    // Nobody overtakes a vehicle that has waited long at the area: it drains for it.
+                    if self.vehicles[q].wait_s > JUNCTION_STARVE_S {
                         break;
                     }
                 }
