@@ -88,18 +88,7 @@ impl CustomOp3 for BatchNormApply {
         la: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let (b, c, plane) = dims(lx)?;
-        let (x, st, af) = (
-            super::f32_slice(sx, lx, "batch_norm", "input")?,
-            super::f32_slice(ss, ls, "batch_norm", "stats")?,
-            super::f32_slice(sa, la, "batch_norm", "affine")?,
-        );
-        if st.len() != 2 * c || af.len() != 2 * c {
-            candle_core::bail!(
-                "batch_norm: stats {:?} / affine {:?} do not match {c} channels",
-                ls.shape(),
-                la.shape()
-            );
-        }
+        let (x, st, af) = super::norm_inputs("batch_norm", (sx, lx), (ss, ls), (sa, la), c)?;
         let mut y = vec![0f32; x.len()];
         y.par_chunks_mut(plane).enumerate().for_each(|(p, yp)| {
             let ch = p % c;

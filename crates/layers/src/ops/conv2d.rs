@@ -189,18 +189,19 @@ impl CustomOp3 for Conv2dFwd {
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let grad = grad.contiguous()?;
-        let packed = x.apply_op2_no_bwd(&grad, &Conv2dGradWeight { k: w.dim(2)? })?;
+        let g = Geom::new(x.shape(), w.shape())?;
+        if grad.dims() != [g.b, g.o, g.ho, g.wo] {
+            candle_core::bail!(
+                "conv2d backward: gradient {:?} does not match the output of {g:?}",
+                grad.shape()
+            );
+        }
+        let packed = x.apply_op2_no_bwd(&grad, &Conv2dGradWeight { g })?;
         let n_w = w.elem_count();
         let gw = packed.narrow(0, 0, n_w)?.reshape(w.shape())?;
         let gb = packed.narrow(0, n_w, w.dim(0)?)?;
         let gx = if x.track_op() {
-            Some(w.apply_op2_no_bwd(
-                &grad,
-                &Conv2dGradInput {
-                    h: x.dim(2)?,
-                    w: x.dim(3)?,
-                },
-            )?)
+            Some(w.apply_op2_no_bwd(&grad, &Conv2dGradInput { g })?)
         } else {
             None
         };
@@ -210,7 +211,8 @@ impl CustomOp3 for Conv2dFwd {
 
 /// `(x, grad_out) → [grad_w (O·C·K·K, flattened) ++ grad_bias (O)]`.
 struct Conv2dGradWeight {
-    k: usize,
+    /// The forward's shapes.
+    g: Geom,
 }
 
 impl CustomOp2 for Conv2dGradWeight {
@@ -219,18 +221,7 @@ impl CustomOp2 for Conv2dGradWeight {
     }
 
     fn cpu_fwd(&self, sx: &CpuStorage, lx: &Layout, sg: &CpuStorage, lg: &Layout) -> Result<(CpuStorage, Shape)> {
-        let (b, c, h, wd) = lx.shape().dims4()?;
-        let (_, o, _, _) = lg.shape().dims4()?;
-        let g = Geom {
-            b,
-            c,
-            h,
-            w: wd,
-            o,
-            k: self.k,
-            ho: h + 1 - self.k,
-            wo: wd + 1 - self.k,
-        };
+        let g = self.g;
         let (x, gout) = (
             super::f32_slice(sx, lx, "conv2d", "input")?,
             super::f32_slice(sg, lg, "conv2d", "gradient")?,
@@ -304,8 +295,8 @@ impl CustomOp2 for Conv2dGradWeight {
 
 /// `(w, grad_out) → grad_x [B, C, H, W]`.
 struct Conv2dGradInput {
-    h: usize,
-    w: usize,
+    /// The forward's shapes.
+    g: Geom,
 }
 
 impl CustomOp2 for Conv2dGradInput {
@@ -314,25 +305,14 @@ impl CustomOp2 for Conv2dGradInput {
     }
 
     fn cpu_fwd(&self, sw: &CpuStorage, lw: &Layout, sg: &CpuStorage, lg: &Layout) -> Result<(CpuStorage, Shape)> {
-        let (o, c, k, _) = lw.shape().dims4()?;
-        let (b, _, ho, wo) = lg.shape().dims4()?;
-        let g = Geom {
-            b,
-            c,
-            h: self.h,
-            w: self.w,
-            o,
-            k,
-            ho,
-            wo,
-        };
+        let g = self.g;
         let (w, gout) = (
             super::f32_slice(sw, lw, "conv2d", "weight")?,
             super::f32_slice(sg, lg, "conv2d", "gradient")?,
         );
-        let plane = ho * wo;
-        let mut gx = vec![0f32; b * g.in_item()];
-        for_items(&mut gx, g.in_item(), b, |i, gx_b, inner| {
+        let plane = g.ho * g.wo;
+        let mut gx = vec![0f32; g.b * g.in_item()];
+        for_items(&mut gx, g.in_item(), g.b, |i, gx_b, inner| {
             let gb = &gout[i * g.out_item()..(i + 1) * g.out_item()];
             let mut gcols = Vec::new();
             for (r0, r1) in tiles(&g) {
@@ -356,7 +336,7 @@ impl CustomOp2 for Conv2dGradInput {
                 col2im(&g, &gcols, r0, r1, gx_b);
             }
         });
-        Ok((CpuStorage::F32(gx), Shape::from((b, c, self.h, self.w))))
+        Ok((CpuStorage::F32(gx), Shape::from((g.b, g.c, g.h, g.w))))
     }
 }
 

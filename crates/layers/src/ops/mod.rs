@@ -30,3 +30,27 @@ pub(crate) fn split_input_and_affine_grads(packed: &Tensor, x: &Tensor, channels
         packed.narrow(0, n, 2 * channels)?.reshape((2, channels))?,
     ))
 }
+
+/// The data of a normalisation op's inputs: `x`, `stats = [mean; var]` and `affine = [gamma; beta]`, the last two
+/// checked to hold `2 · channels` values.
+pub(crate) fn norm_inputs<'a>(
+    op: &str,
+    (sx, lx): (&'a CpuStorage, &Layout),
+    (ss, ls): (&'a CpuStorage, &Layout),
+    (sa, la): (&'a CpuStorage, &Layout),
+    channels: usize,
+) -> Result<(&'a [f32], &'a [f32], &'a [f32])> {
+    let (x, st, af) = (
+        f32_slice(sx, lx, op, "input")?,
+        f32_slice(ss, ls, op, "stats")?,
+        f32_slice(sa, la, op, "affine")?,
+    );
+    if st.len() != 2 * channels || af.len() != 2 * channels {
+        candle_core::bail!(
+            "{op}: stats {:?} / affine {:?} do not match {channels} channels",
+            ls.shape(),
+            la.shape()
+        );
+    }
+    Ok((x, st, af))
+}

@@ -139,19 +139,7 @@ impl CustomOp3 for PostConvFwd {
         la: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let (b, d) = dims(lx)?;
-        let (x, st, af) = (
-            super::f32_slice(sx, lx, "post_conv", "input")?,
-            super::f32_slice(ss, ls, "post_conv", "stats")?,
-            super::f32_slice(sa, la, "post_conv", "affine")?,
-        );
-        if st.len() != 2 * d.c || af.len() != 2 * d.c {
-            candle_core::bail!(
-                "post_conv: stats {:?} / affine {:?} do not match {} channels",
-                ls.shape(),
-                la.shape(),
-                d.c
-            );
-        }
+        let (x, st, af) = super::norm_inputs("post_conv", (sx, lx), (ss, ls), (sa, la), d.c)?;
         let p = &self.params;
         let coefs = channel_coefs(st, af, d.c, p.eps);
         let (plane, oplane) = (d.h * d.w, d.ho * d.wo);
