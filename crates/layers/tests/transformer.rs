@@ -5,19 +5,25 @@ use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use layers::transformer::{causal_mask, sinusoidal_encoding, DecoderLayer, EncoderLayer, LayerConfig};
 
-#[test]
-fn every_parameter_gets_a_gradient() {
-    let dev = Device::Cpu;
+/// A fresh encoder and decoder layer (dropout 0) with their variables.
+fn build(d_model: usize, heads: usize, d_ff: usize) -> (VarMap, EncoderLayer, DecoderLayer) {
     let varmap = VarMap::new();
-    let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
+    let vb = VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu);
     let c = LayerConfig {
-        d_model: 8,
-        heads: 2,
-        d_ff: 16,
+        d_model,
+        heads,
+        d_ff,
         dropout: 0.0,
     };
     let enc = EncoderLayer::new(&c, vb.pp("enc")).expect("enc");
     let dec = DecoderLayer::new(&c, vb.pp("dec")).expect("dec");
+    (varmap, enc, dec)
+}
+
+#[test]
+fn every_parameter_gets_a_gradient() {
+    let dev = Device::Cpu;
+    let (varmap, enc, dec) = build(8, 2, 16);
     let x = Tensor::randn(0f32, 1.0, (3, 5, 8), &dev).expect("x");
     let tgt = Tensor::randn(0f32, 1.0, (3, 4, 8), &dev).expect("t");
     // Two intent tokens: with a single one, softmax over one key is constant 1 and the intent attention's query and
@@ -65,15 +71,7 @@ fn causal_mask_and_positional_encoding() {
 #[test]
 fn single_intent_token_makes_query_and_key_inert() {
     let dev = Device::Cpu;
-    let varmap = VarMap::new();
-    let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
-    let c = LayerConfig {
-        d_model: 8,
-        heads: 2,
-        d_ff: 16,
-        dropout: 0.0,
-    };
-    let dec = DecoderLayer::new(&c, vb.pp("dec")).expect("dec");
+    let (varmap, _, dec) = build(8, 2, 16);
     let tgt = Tensor::randn(0f32, 1.0, (2, 3, 8), &dev).expect("t");
     let mem = Tensor::randn(0f32, 1.0, (2, 4, 8), &dev).expect("m");
     let intent = Tensor::randn(0f32, 1.0, (2, 1, 8), &dev).expect("i");
@@ -97,16 +95,7 @@ fn inference_path_equals_the_training_path_without_dropout() {
     // Inference uses candle's fused layer norm and softmax (no backward); with dropout 0 both paths compute the
     // same function.
     let dev = Device::Cpu;
-    let varmap = VarMap::new();
-    let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
-    let c = LayerConfig {
-        d_model: 12,
-        heads: 3,
-        d_ff: 20,
-        dropout: 0.0,
-    };
-    let enc = EncoderLayer::new(&c, vb.pp("enc")).expect("enc");
-    let dec = DecoderLayer::new(&c, vb.pp("dec")).expect("dec");
+    let (_, enc, dec) = build(12, 3, 20);
     let x = Tensor::randn(0f32, 1.0, (2, 6, 12), &dev).expect("x");
     let tgt = Tensor::randn(0f32, 1.0, (2, 5, 12), &dev).expect("t");
     let intent = Tensor::randn(0f32, 1.0, (2, 1, 12), &dev).expect("i");
@@ -124,15 +113,7 @@ fn inference_path_equals_the_training_path_without_dropout() {
 #[test]
 fn precomputed_memory_and_single_key_shortcut_give_the_same_outputs() {
     let dev = Device::Cpu;
-    let varmap = VarMap::new();
-    let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
-    let c = LayerConfig {
-        d_model: 12,
-        heads: 3,
-        d_ff: 20,
-        dropout: 0.0,
-    };
-    let dec = DecoderLayer::new(&c, vb.pp("dec")).expect("dec");
+    let (_, _, dec) = build(12, 3, 20);
     let tgt = Tensor::randn(0f32, 1.0, (2, 4, 12), &dev).expect("t");
     let mem = Tensor::randn(0f32, 1.0, (2, 6, 12), &dev).expect("m");
     let intent = Tensor::randn(0f32, 1.0, (2, 1, 12), &dev).expect("i");
