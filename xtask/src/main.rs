@@ -6,6 +6,9 @@ mod demo;
 mod fsio;
 mod inspect;
 mod render;
+// Used by the training pipelines (train-intent, train-trajectory).
+#[allow(dead_code)]
+mod runlog;
 mod synth;
 
 use std::path::PathBuf;

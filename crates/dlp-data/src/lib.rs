@@ -41,6 +41,7 @@ pub mod paths;
 mod query;
 pub mod resample;
 pub mod scene;
+pub mod split;
 pub mod synthetic;
 pub mod token;
 pub mod types;

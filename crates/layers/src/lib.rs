@@ -16,9 +16,12 @@
 //! # }
 //! ```
 
+pub mod checkpoint;
 pub mod conv_stack;
 mod gemm;
+pub mod loader;
 pub mod ops;
+pub mod optim;
 pub mod threads;
 pub mod transformer;
 

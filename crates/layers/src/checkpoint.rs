@@ -1,0 +1,345 @@
+//! Model checkpoints as safetensors files: atomic saves, and loads that check every tensor against the model.
+//!
+//! A checkpoint written for one config and loaded into a model of another fails with a [`CheckpointError`] naming
+//! the file, the tensor and both shapes, instead of candle's bare "shape mismatch". Saves go to a temporary file in
+//! the same folder and are renamed onto the target, so an interrupted write leaves the previous checkpoint intact.
+//!
+//! ```
+//! use candle_core::{DType, Device};
+//! use candle_nn::{VarBuilder, VarMap};
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let dir = std::env::temp_dir().join(format!("layers-ckpt-doc-{}", std::process::id()));
+//! let path = dir.join("model.safetensors");
+//! let saved = VarMap::new();
+//! VarBuilder::from_varmap(&saved, DType::F32, &Device::Cpu).get((4, 3), "fc.weight")?;
+//! layers::checkpoint::save_varmap(&saved, &path)?;
+//!
+//! let other = VarMap::new();
+//! VarBuilder::from_varmap(&other, DType::F32, &Device::Cpu).get((5, 3), "fc.weight")?;
+//! let err = layers::checkpoint::load_varmap(&other, &path).expect_err("must fail");
+//! assert!(err.to_string().contains("fc.weight"));
+//! # std::fs::remove_dir_all(&dir)?;
+//! # Ok(())
+//! # }
+//! ```
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::VarMap;
+
+/// Why a checkpoint could not be written or read.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    /// Reading, writing or renaming the file failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The file is not a valid safetensors file (truncated, corrupt, or another format).
+    #[error("{path}: not a valid safetensors checkpoint: {message}")]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What the parser said.
+        message: String,
+    },
+    /// A tensor of the model is missing from the file.
+    #[error("{path}: tensor `{name}` (shape {expected:?}) is missing from the checkpoint")]
+    Missing {
+        /// The file.
+        path: PathBuf,
+        /// The tensor's variable name.
+        name: String,
+        /// Its shape in the model.
+        expected: Vec<usize>,
+    },
+    /// The file holds a tensor that the model does not have.
+    #[error("{path}: tensor `{name}` (shape {found:?}) in the checkpoint is not a parameter of this model")]
+    Unexpected {
+        /// The file.
+        path: PathBuf,
+        /// The tensor's name in the file.
+        name: String,
+        /// Its shape in the file.
+        found: Vec<usize>,
+    },
+    /// A tensor has a different shape in the file than in the model (a checkpoint of another config).
+    #[error("{path}: tensor `{name}` has shape {found:?} in the checkpoint but {expected:?} in the model")]
+    ShapeMismatch {
+        /// The file.
+        path: PathBuf,
+        /// The tensor's name.
+        name: String,
+        /// Its shape in the model.
+        expected: Vec<usize>,
+        /// Its shape in the file.
+        found: Vec<usize>,
+    },
+    /// A tensor holds NaN or infinite values.
+    #[error("{path}: tensor `{name}` holds non-finite values")]
+    NonFinite {
+        /// The file.
+        path: PathBuf,
+        /// The tensor's name.
+        name: String,
+    },
+    /// A candle operation failed (dtype conversion, device copy).
+    #[error("{path}: {source}")]
+    Candle {
+        /// The file.
+        path: PathBuf,
+        /// The candle error.
+        source: candle_core::Error,
+    },
+}
+
+fn candle_err(path: &Path) -> impl Fn(candle_core::Error) -> CheckpointError + '_ {
+    move |source| CheckpointError::Candle {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Writes named tensors to `path` as safetensors, atomically (temporary file, then rename), creating the folder.
+/// Names are written in sorted order, so equal tensors give byte-identical files.
+pub fn save_tensors(tensors: &[(String, Tensor)], path: &Path) -> Result<(), CheckpointError> {
+    let mut sorted: Vec<(&str, &Tensor)> = tensors.iter().map(|(n, t)| (n.as_str(), t)).collect();
+    sorted.sort_by(|a, b| a.0.cmp(b.0));
+    // `View::data` on a non-contiguous or GPU tensor copies; make each contiguous on the CPU first so the copy
+    // cannot fail inside the serializer.
+    let mut owned = Vec::with_capacity(sorted.len());
+    for (name, t) in sorted {
+        let t = t
+            .to_device(&Device::Cpu)
+            .and_then(|t| t.contiguous())
+            .map_err(candle_err(path))?;
+        owned.push((name.to_string(), t));
+    }
+    let bytes = safetensors::serialize(owned.iter().map(|(n, t)| (n.as_str(), t)), None).map_err(|e| {
+        CheckpointError::Format {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        }
+    })?;
+    write_atomic(path, &bytes)
+}
+
+/// Reads every tensor of a safetensors file onto `device`.
+pub fn load_tensors(path: &Path, device: &Device) -> Result<HashMap<String, Tensor>, CheckpointError> {
+    let bytes = std::fs::read(path).map_err(|source| CheckpointError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| CheckpointError::Format {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let mut out = HashMap::with_capacity(st.len());
+    for (name, view) in st.tensors() {
+        let t = candle_core::safetensors::Load::load(&view, device).map_err(candle_err(path))?;
+        out.insert(name, t);
+    }
+    Ok(out)
+}
+
+/// Saves every variable of `varmap` to `path` (see [`save_tensors`]).
+pub fn save_varmap(varmap: &VarMap, path: &Path) -> Result<(), CheckpointError> {
+    save_tensors(&varmap_tensors(varmap), path)
+}
+
+/// The variables of `varmap` as named tensors, sorted by name.
+pub fn varmap_tensors(varmap: &VarMap) -> Vec<(String, Tensor)> {
+    let data = varmap.data().lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    let mut v: Vec<(String, Tensor)> = data
+        .iter()
+        .map(|(n, var)| (n.clone(), var.as_tensor().clone()))
+        .collect();
+    v.sort_by(|a, b| a.0.cmp(&b.0));
+    v
+}
+
+/// Loads `path` into the variables of `varmap`, checking the whole file before changing anything: every variable
+/// must be present with the same shape, the file may hold no other tensor, and all values must be finite.
+/// Tensors are converted to each variable's dtype and device.
+pub fn load_varmap(varmap: &VarMap, path: &Path) -> Result<(), CheckpointError> {
+    let device = {
+        let data = varmap.data().lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        data.values().next().map(|v| v.device().clone()).unwrap_or(Device::Cpu)
+    };
+    let mut file = load_tensors(path, &device)?;
+    let data = varmap.data().lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    let mut names: Vec<&String> = data.keys().collect();
+    names.sort();
+    let mut staged = Vec::with_capacity(names.len());
+    for name in names {
+        let var = &data[name];
+        let expected = var.dims().to_vec();
+        let Some(t) = file.remove(name.as_str()) else {
+            return Err(CheckpointError::Missing {
+                path: path.to_path_buf(),
+                name: name.clone(),
+                expected,
+            });
+        };
+        if t.dims() != expected.as_slice() {
+            return Err(CheckpointError::ShapeMismatch {
+                path: path.to_path_buf(),
+                name: name.clone(),
+                expected,
+                found: t.dims().to_vec(),
+            });
+        }
+        let finite = t
+            .to_dtype(DType::F64)
+            .and_then(|x| x.flatten_all())
+            .and_then(|x| x.to_vec1::<f64>())
+            .map_err(candle_err(path))?
+            .iter()
+            .all(|x| x.is_finite());
+        if !finite {
+            return Err(CheckpointError::NonFinite {
+                path: path.to_path_buf(),
+                name: name.clone(),
+            });
+        }
+        let t = t.to_dtype(var.dtype()).map_err(candle_err(path))?;
+        staged.push((var, t));
+    }
+    let mut extra: Vec<(String, Tensor)> = file.into_iter().collect();
+    extra.sort_by(|a, b| a.0.cmp(&b.0));
+    if let Some((name, t)) = extra.into_iter().next() {
+        return Err(CheckpointError::Unexpected {
+            path: path.to_path_buf(),
+            name,
+            found: t.dims().to_vec(),
+        });
+    }
+    for (var, t) in staged {
+        var.set(&t).map_err(candle_err(path))?;
+    }
+    Ok(())
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same folder and a rename.
+pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
+    let io = |p: &Path| {
+        let p = p.to_path_buf();
+        move |source| CheckpointError::Io { path: p, source }
+    };
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(io(dir))?;
+    }
+    let mut tmp = path.as_os_str().to_os_string();
+    tmp.push(format!(".tmp{}", std::process::id()));
+    let tmp = PathBuf::from(tmp);
+    std::fs::write(&tmp, bytes).map_err(io(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(io(path))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_nn::VarBuilder;
+
+    fn model(dir: &Path, rows: usize) -> (VarMap, PathBuf) {
+        let vm = VarMap::new();
+        let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
+        vb.get((rows, 3), "a.weight").expect("var");
+        vb.get(7, "b.bias").expect("var");
+        (vm, dir.join("m.safetensors"))
+    }
+
+    fn tmpdir(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("layers-ckpt-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    #[test]
+    fn round_trip_restores_values() -> Result<(), Box<dyn std::error::Error>> {
+        let dir = tmpdir("rt");
+        let (a, path) = model(&dir, 4);
+        save_varmap(&a, &path)?;
+        let (b, _) = model(&dir, 4);
+        load_varmap(&b, &path)?;
+        for ((na, ta), (nb, tb)) in varmap_tensors(&a).iter().zip(varmap_tensors(&b).iter()) {
+            assert_eq!(na, nb);
+            let d = (ta - tb)?.abs()?.flatten_all()?.max(0)?.to_scalar::<f32>()?;
+            assert_eq!(d, 0.0, "{na}");
+        }
+        // Byte-identical re-save.
+        let first = std::fs::read(&path)?;
+        save_varmap(&b, &path)?;
+        assert_eq!(first, std::fs::read(&path)?);
+        std::fs::remove_dir_all(&dir)?;
+        Ok(())
+    }
+
+    #[test]
+    fn other_config_names_tensor_and_both_shapes() -> Result<(), Box<dyn std::error::Error>> {
+        let dir = tmpdir("shape");
+        let (a, path) = model(&dir, 4);
+        save_varmap(&a, &path)?;
+        let (b, _) = model(&dir, 5);
+        let before = varmap_tensors(&b);
+        match load_varmap(&b, &path) {
+            Err(CheckpointError::ShapeMismatch {
+                name, expected, found, ..
+            }) => {
+                assert_eq!(name, "a.weight");
+                assert_eq!(expected, vec![5, 3]);
+                assert_eq!(found, vec![4, 3]);
+            }
+            other => panic!("expected a shape mismatch, got {other:?}"),
+        }
+        // Nothing was changed by the failed load.
+        let after = varmap_tensors(&b);
+        for ((_, x), (_, y)) in before.iter().zip(after.iter()) {
+            assert_eq!(x.flatten_all()?.to_vec1::<f32>()?, y.flatten_all()?.to_vec1::<f32>()?);
+        }
+        std::fs::remove_dir_all(&dir)?;
+        Ok(())
+    }
+
+    #[test]
+    fn missing_extra_truncated_and_nan_are_typed_errors() -> Result<(), Box<dyn std::error::Error>> {
+        let dir = tmpdir("bad");
+        let (a, path) = model(&dir, 4);
+        // Missing tensor: the file lacks b.bias.
+        let only_a: Vec<_> = varmap_tensors(&a)
+            .into_iter()
+            .filter(|(n, _)| n == "a.weight")
+            .collect();
+        save_tensors(&only_a, &path)?;
+        assert!(matches!(load_varmap(&a, &path), Err(CheckpointError::Missing { name, .. }) if name == "b.bias"));
+        // Extra tensor.
+        let mut more = varmap_tensors(&a);
+        more.push(("c.extra".into(), Tensor::zeros(2, DType::F32, &Device::Cpu)?));
+        save_tensors(&more, &path)?;
+        assert!(matches!(load_varmap(&a, &path), Err(CheckpointError::Unexpected { name, .. }) if name == "c.extra"));
+        // NaN.
+        let mut nan = varmap_tensors(&a);
+        nan[1].1 = Tensor::new(&[f32::NAN; 7], &Device::Cpu)?;
+        save_tensors(&nan, &path)?;
+        assert!(matches!(load_varmap(&a, &path), Err(CheckpointError::NonFinite { name, .. }) if name == "b.bias"));
+        // Truncated file.
+        save_varmap(&a, &path)?;
+        let bytes = std::fs::read(&path)?;
+        std::fs::write(&path, &bytes[..bytes.len() / 2])?;
+        let err = load_varmap(&a, &path).expect_err("must fail");
+        assert!(matches!(err, CheckpointError::Format { .. }), "{err:?}");
+        assert!(err.to_string().contains("m.safetensors"));
+        // Missing file.
+        assert!(matches!(
+            load_varmap(&a, &dir.join("none.safetensors")),
+            Err(CheckpointError::Io { .. })
+        ));
+        std::fs::remove_dir_all(&dir)?;
+        Ok(())
+    }
+}
