@@ -30,6 +30,11 @@ pub struct EkfConfig {
     /// speed that annotation jitter of a parked car produces. 0 disables the floor. The filter itself never
     /// applies it.
     pub stop_speed_mps: f64,
+    /// Largest path curvature |ω / v| allowed when propagating, 1/m: a larger filtered yaw rate is clamped to
+    /// `max_curvature_per_m · |v|`, so a slow car with a noisy yaw rate does not spin on the spot. Default
+    /// `Some(0.25)`, a 4 m turning radius (a passenger car's tightest, measured at the rear axle, is 4-5 m); `None`
+    /// disables the clamp. The filter itself never applies it.
+    pub max_curvature_per_m: Option<f64>,
     /// Exponential decay rate of speed and yaw rate when propagating, 1/s: each step multiplies both by
     /// `exp(−rate·dt)`, which keeps the path's curvature and makes the vehicle coast to a stop (together with the
     /// stop floor). Default 0 (pure CTRV: constant speed and turn rate).
@@ -46,14 +51,15 @@ impl Default for EkfConfig {
             initial_speed_std_mps: 1.0,
             initial_yaw_rate_std_radps: 0.3,
             stop_speed_mps: 0.3,
+            max_curvature_per_m: Some(0.25),
             speed_decay_per_s: 0.0,
         }
     }
 }
 
 impl EkfConfig {
-    /// Checks every field: the standard deviations finite and positive, the stop floor and decay rate finite and
-    /// non-negative.
+    /// Checks every field: the standard deviations and the curvature limit finite and positive, the stop floor and
+    /// decay rate finite and non-negative.
     pub fn validate(&self) -> Result<()> {
         let positive = [
             ("accel_std_mps2", self.accel_std_mps2),
@@ -82,6 +88,15 @@ impl EkfConfig {
                     field,
                     value,
                     reason: "must be finite and non-negative",
+                });
+            }
+        }
+        if let Some(value) = self.max_curvature_per_m {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(PhysicsError::InvalidConfig {
+                    field: "max_curvature_per_m",
+                    value,
+                    reason: "must be finite and positive (None disables the clamp)",
                 });
             }
         }

@@ -182,8 +182,8 @@ impl Ekf {
         Ok(EkfState::from_parts(x, p))
     }
 
-    /// The poses `[x, y, psi]` at `dt_s, 2·dt_s, …, steps·dt_s` after `state`, under CTRV with the configured stop
-    /// floor and speed decay (see [`EkfConfig`]). Headings are continuous (not wrapped), so a path turning past
+    /// The poses `[x, y, psi]` at `dt_s, 2·dt_s, …, steps·dt_s` after `state`, under CTRV with the configured
+    /// curvature limit, stop floor and speed decay (see [`EkfConfig`]). Headings are continuous (not wrapped), so a path turning past
     /// ±π stays smooth; wrap them where needed. `steps = 0` gives an empty path.
     pub fn propagate(&self, state: &EkfState, steps: usize, dt_s: f64) -> Result<Vec<[f64; 3]>> {
         check_dt(dt_s)?;
@@ -194,6 +194,10 @@ impl Ekf {
                 index,
                 value,
             });
+        }
+        if let Some(kappa) = self.cfg.max_curvature_per_m {
+            let limit = kappa * x[V].abs();
+            x[OMEGA] = x[OMEGA].clamp(-limit, limit);
         }
         let decay = (-self.cfg.speed_decay_per_s * dt_s).exp();
         let mut path = Vec::with_capacity(steps);

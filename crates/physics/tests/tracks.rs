@@ -176,13 +176,13 @@ fn speed_decay_coasts_along_the_same_curve() {
     for (p, e) in path.iter().zip(expected) {
         assert!((p[0] - e).abs() < 1e-12 && p[1].abs() < 1e-12, "{p:?} vs {e}");
     }
-    // A turning car keeps its curvature v/ω while slowing: it stays on the same circle of radius 2.
+    // A turning car keeps its curvature ω/v while slowing: it stays on the same circle of radius 5, centre (0, 5).
     let turning = EkfState {
-        yaw_rate_radps: 1.0,
+        yaw_rate_radps: 0.4,
         ..state
     };
     for p in decaying.propagate(&turning, 20, DT).expect("valid state") {
-        assert!((p[0].hypot(p[1] - 2.0) - 2.0).abs() < 1e-9, "{p:?}");
+        assert!((p[0].hypot(p[1] - 5.0) - 5.0).abs() < 1e-9, "{p:?}");
     }
 }
 
@@ -277,4 +277,31 @@ fn every_noise_field_changes_the_estimate() {
         let s = Ekf::new(cfg).expect("valid").filter(&history, DT).expect("valid");
         assert_ne!(s.vector(), base.vector(), "{cfg:?}");
     }
+}
+
+#[test]
+fn curvature_limit_clamps_the_yaw_rate() {
+    let slow_spinning = EkfState {
+        x_m: 0.0,
+        y_m: 0.0,
+        heading_rad: 0.0,
+        speed_mps: 1.0,
+        yaw_rate_radps: 1.0,
+        covariance: [[0.0; 5]; 5],
+    };
+    // Default limit 0.25 / m at 1 m/s: the heading grows by 0.25 rad/s, i.e. 1 rad in 4 s, not 4 rad.
+    let path = ekf().propagate(&slow_spinning, 10, DT).expect("valid state");
+    assert!((path[9][2] - 1.0).abs() < 1e-12, "{:?}", path[9]);
+    let unclamped = Ekf::new(EkfConfig {
+        max_curvature_per_m: None,
+        ..EkfConfig::default()
+    })
+    .expect("valid config");
+    let path = unclamped.propagate(&slow_spinning, 10, DT).expect("valid state");
+    assert!((path[9][2] - 4.0).abs() < 1e-12, "{:?}", path[9]);
+    assert!(Ekf::new(EkfConfig {
+        max_curvature_per_m: Some(0.0),
+        ..EkfConfig::default()
+    })
+    .is_err());
 }
