@@ -10,6 +10,9 @@ mod render;
 #[allow(dead_code)]
 mod runlog;
 mod synth;
+// Used by the demo once the models land.
+#[allow(dead_code)]
+mod viz;
 
 use std::path::PathBuf;
 

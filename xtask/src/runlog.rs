@@ -113,7 +113,7 @@ impl CsvLog {
 }
 
 /// Registers the embedded font (Ubuntu Light, from `epaint_default_fonts`) with plotters, once.
-fn ensure_font() -> anyhow::Result<()> {
+pub(crate) fn ensure_font() -> anyhow::Result<()> {
     static FONT: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     let ok = *FONT.get_or_init(|| {
         plotters::style::register_font("sans-serif", FontStyle::Normal, epaint_default_fonts::UBUNTU_LIGHT).is_ok()
