@@ -6,6 +6,7 @@ mod demo;
 mod fsio;
 mod inspect;
 mod render;
+mod reproduce;
 // Used by the training pipelines (train-intent, train-trajectory).
 #[allow(dead_code)]
 mod runlog;
@@ -38,6 +39,8 @@ enum Command {
     BenchModels(bench_models::Args),
     /// Renders a global semantic frame or an agent's crop as PNG (north up unless --raw).
     Render(render::Args),
+    /// Synth -> train intent -> train the trajectory variants -> evaluate -> docs/RESULTS.md (resumable).
+    Reproduce(reproduce::Args),
     /// What CI runs: fmt check, clippy -D warnings on all targets, tests, docs with warnings denied.
     Ci,
 }
@@ -55,6 +58,7 @@ fn main() -> anyhow::Result<()> {
         Command::Synth(args) => synth::run(&args),
         Command::Render(args) => render::run(&args),
         Command::Ci => ci::run(),
+        Command::Reproduce(args) => reproduce::run(&args),
         Command::BenchModels(args) => bench_models::run(&args),
     }
 }

@@ -1,0 +1,483 @@
+//! `cargo xtask reproduce [--scale small|full]`: synth -> train intent -> train the three trajectory variants ->
+//! evaluate, then `docs/RESULTS.md` and its plots under `docs/img/`, from that run.
+//!
+//! Every stage runs as a child `xtask` process with the same flags a user would type, and is skipped when its
+//! output is already complete (a `.done` marker holding the stage's command line), so an interrupted reproduce
+//! resumes where it stopped; training stages get `--resume`.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{bail, Context};
+use serde_json::Value;
+
+use crate::fsio::write_atomic;
+use crate::runlog::plot_curves;
+use crate::workspace_root;
+
+/// Arguments of `cargo xtask reproduce`.
+#[derive(clap::Args)]
+pub(crate) struct Args {
+    /// `small` finishes within about an hour on 2 CPU cores; `full` is the paper-scale run (a GPU build).
+    #[arg(long, default_value = "small")]
+    scale: Scale,
+    /// Working folder for data and runs (default `target/reproduce/<scale>`).
+    #[arg(long)]
+    work: Option<PathBuf>,
+    /// Seed of the whole pipeline (scenes, splits, initialisation, shuffling).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Where RESULTS.md and its images go (default `docs/`).
+    #[arg(long)]
+    docs: Option<PathBuf>,
+}
+
+/// How big the reproduction is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub(crate) enum Scale {
+    /// CPU-sized: a handful of generated scenes, the CPU presets, capped samples and epochs.
+    Small,
+    /// Paper-sized: the paper presets on enough generated scenes for ~50k samples (for a GPU).
+    Full,
+}
+
+/// The knobs of one scale.
+#[derive(Debug, Clone, serde::Serialize)]
+pub(crate) struct Plan {
+    scale: Scale,
+    scenes: usize,
+    minutes: f64,
+    intent_preset: &'static str,
+    intent_epochs: usize,
+    intent_max_samples: Option<usize>,
+    trajectory_preset: &'static str,
+    trajectory_epochs: usize,
+    trajectory_max_samples: Option<usize>,
+}
+
+impl Plan {
+    pub(crate) fn of(scale: Scale) -> Plan {
+        match scale {
+            Scale::Small => Plan {
+                scale,
+                scenes: 8,
+                minutes: 6.0,
+                intent_preset: "cpu",
+                intent_epochs: 8,
+                intent_max_samples: Some(6000),
+                trajectory_preset: "small",
+                trajectory_epochs: 6,
+                trajectory_max_samples: Some(4000),
+            },
+            Scale::Full => Plan {
+                scale,
+                scenes: 40,
+                minutes: 20.0,
+                intent_preset: "paper",
+                intent_epochs: 60,
+                intent_max_samples: None,
+                trajectory_preset: "paper",
+                trajectory_epochs: 60,
+                trajectory_max_samples: None,
+            },
+        }
+    }
+}
+
+/// The trajectory variants, in the order of the paper's figure.
+pub(crate) const VARIANTS: [&str; 3] = ["full", "no-intent", "no-image"];
+
+pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
+    let plan = Plan::of(args.scale);
+    let root = workspace_root();
+    let scale_name = format!("{:?}", args.scale).to_lowercase();
+    let work = args
+        .work
+        .clone()
+        .unwrap_or_else(|| root.join("target/reproduce").join(&scale_name));
+    let docs = args.docs.clone().unwrap_or_else(|| root.join("docs"));
+    std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
+    crate::runlog::write_config(&work, &serde_json::json!({"plan": plan, "seed": args.seed}))?;
+    let data = work.join("data");
+    let runs = work.join("runs");
+    let seed = args.seed.to_string();
+    let s = |v: &str| v.to_string();
+
+    stage(
+        &data,
+        &[
+            s("synth"),
+            s("--out"),
+            path(&data),
+            s("--scenes"),
+            plan.scenes.to_string(),
+            s("--minutes"),
+            plan.minutes.to_string(),
+            s("--seed"),
+            seed.clone(),
+        ],
+    )?;
+
+    let intent_run = runs.join("intent");
+    let mut cmd = vec![
+        s("train-intent"),
+        s("--data"),
+        path(&data),
+        s("--out"),
+        path(&intent_run),
+        s("--preset"),
+        s(plan.intent_preset),
+        s("--epochs"),
+        plan.intent_epochs.to_string(),
+        s("--seed"),
+        seed.clone(),
+    ];
+    if let Some(k) = plan.intent_max_samples {
+        cmd.extend([s("--max-samples"), k.to_string()]);
+    }
+    train_stage(&intent_run, cmd)?;
+
+    let mut traj_runs = Vec::new();
+    for v in VARIANTS {
+        let run = runs.join(format!("trajectory-{v}"));
+        let mut cmd = vec![
+            s("train-trajectory"),
+            s("--data"),
+            path(&data),
+            s("--out"),
+            path(&run),
+            s("--preset"),
+            s(plan.trajectory_preset),
+            s("--variant"),
+            s(v),
+            s("--epochs"),
+            plan.trajectory_epochs.to_string(),
+            s("--seed"),
+            seed.clone(),
+        ];
+        if let Some(k) = plan.trajectory_max_samples {
+            cmd.extend([s("--max-samples"), k.to_string()]);
+        }
+        train_stage(&run, cmd)?;
+        traj_runs.push(run);
+    }
+
+    let intent_json = json_stage(
+        &work.join("eval-intent.json"),
+        &[
+            s("eval-intent"),
+            s("--data"),
+            path(&data),
+            s("--run"),
+            path(&intent_run),
+            s("--json"),
+        ],
+    )?;
+    let runs_arg = traj_runs.iter().map(|p| path(p)).collect::<Vec<_>>().join(",");
+    let traj_json = json_stage(
+        &work.join("eval-trajectory.json"),
+        &[
+            s("eval-trajectory"),
+            s("--data"),
+            path(&data),
+            s("--runs"),
+            runs_arg,
+            s("--json"),
+        ],
+    )?;
+
+    let img = docs.join("img");
+    write_plots(&img, &intent_json, &traj_json)?;
+    let md = results_markdown(&plan, args.seed, &intent_json, &traj_json)?;
+    write_atomic(&docs.join("RESULTS.md"), md.as_bytes())?;
+    println!(
+        "wrote {} and plots under {}",
+        docs.join("RESULTS.md").display(),
+        img.display()
+    );
+    Ok(())
+}
+
+fn path(p: &Path) -> String {
+    p.display().to_string()
+}
+
+/// Runs `xtask <args>` unless `out/.done` records the same command.
+fn stage(out: &Path, args: &[String]) -> anyhow::Result<()> {
+    let marker = out.join(".done");
+    let line = args.join(" ");
+    if std::fs::read_to_string(&marker).ok().as_deref() == Some(line.as_str()) {
+        println!("reproduce: {} already done", args[0]);
+        return Ok(());
+    }
+    run_xtask(args)?;
+    write_atomic(&marker, line.as_bytes())
+}
+
+/// A training stage: resumes an interrupted run (its folder exists without a `.done` marker).
+fn train_stage(out: &Path, mut args: Vec<String>) -> anyhow::Result<()> {
+    let marker = out.join(".done");
+    let line = args.join(" ");
+    if std::fs::read_to_string(&marker).ok().as_deref() == Some(line.as_str()) {
+        println!("reproduce: {} already done", args[0]);
+        return Ok(());
+    }
+    if out.join("config.json").exists() {
+        args.push("--resume".into());
+    }
+    run_xtask(&args)?;
+    write_atomic(&marker, line.as_bytes())
+}
+
+/// Runs an evaluation with `--json`, keeps its last stdout line as `out`, and returns it parsed.
+fn json_stage(out: &Path, args: &[String]) -> anyhow::Result<Value> {
+    let stdout = run_xtask_capture(args)?;
+    let last = stdout
+        .lines()
+        .rev()
+        .find(|l| !l.trim().is_empty())
+        .context("the evaluation printed nothing")?;
+    let v: Value = serde_json::from_str(last).with_context(|| format!("{}: last line is not JSON: {last}", args[0]))?;
+    write_atomic(out, serde_json::to_string_pretty(&v)?.as_bytes())?;
+    Ok(v)
+}
+
+fn xtask_command(args: &[String]) -> anyhow::Result<Command> {
+    let exe = std::env::current_exe().context("locating the xtask binary")?;
+    println!("reproduce: xtask {}", args.join(" "));
+    let mut c = Command::new(exe);
+    c.args(args).current_dir(workspace_root());
+    Ok(c)
+}
+
+fn run_xtask(args: &[String]) -> anyhow::Result<()> {
+    let status = xtask_command(args)?
+        .status()
+        .with_context(|| format!("starting xtask {}", args[0]))?;
+    if !status.success() {
+        bail!("xtask {} failed ({status})", args.join(" "));
+    }
+    Ok(())
+}
+
+fn run_xtask_capture(args: &[String]) -> anyhow::Result<String> {
+    let out = xtask_command(args)?
+        .stderr(std::process::Stdio::inherit())
+        .output()
+        .with_context(|| format!("starting xtask {}", args[0]))?;
+    if !out.status.success() {
+        bail!("xtask {} failed ({})", args.join(" "), out.status);
+    }
+    Ok(String::from_utf8_lossy(&out.stdout).into_owned())
+}
+
+/// The paper's numbers on real DLP data (ParkPredict+, ITSC 2022), for the side-by-side tables.
+mod paper {
+    pub(super) const TOPK_CNN: [f64; 3] = [0.754, 1.000, 1.000];
+    pub(super) const TOPK_EKF: [f64; 3] = [0.602, 0.873, 0.991];
+    pub(super) const POSITION_ERROR_M: [(&str, [f64; 10]); 4] = [
+        (
+            "full",
+            [0.054, 0.141, 0.275, 0.449, 0.658, 0.900, 1.169, 1.465, 1.786, 2.129],
+        ),
+        (
+            "no_intent",
+            [0.054, 0.184, 0.395, 0.674, 1.018, 1.421, 1.878, 2.381, 2.922, 3.492],
+        ),
+        (
+            "no_image",
+            [0.054, 0.359, 0.869, 1.525, 2.318, 3.234, 4.264, 5.415, 6.657, 7.944],
+        ),
+        (
+            "ekf",
+            [0.125, 0.32, 0.5, 0.77, 1.124, 1.502, 1.946, 2.446, 3.003, 3.616],
+        ),
+    ];
+}
+
+fn f64s(v: &Value, what: &str) -> anyhow::Result<Vec<f64>> {
+    v.as_array()
+        .with_context(|| format!("{what} is not an array"))?
+        .iter()
+        .map(|x| x.as_f64().with_context(|| format!("{what} holds a non-number")))
+        .collect()
+}
+
+/// RESULTS.md from the two evaluation outputs (the `--json` lines of eval-intent and eval-trajectory).
+pub(crate) fn results_markdown(plan: &Plan, seed: u64, intent: &Value, traj: &Value) -> anyhow::Result<String> {
+    use std::fmt::Write;
+    let mut md = String::new();
+    let cnn = f64s(&intent["models"]["cnn"], "models.cnn")?;
+    let ekf = f64s(&intent["models"]["ekf"], "models.ekf")?;
+    anyhow::ensure!(
+        cnn.len() >= 5 && ekf.len() >= 5,
+        "eval-intent gave fewer than 5 top-k values"
+    );
+    writeln!(md, "# Results\n")?;
+    writeln!(
+        md,
+        "Produced by `cargo xtask reproduce --scale {scale}` (seed {seed}): {n} generated scenes of {m} minutes from \
+         `dlp-synth`, intent preset `{ip}`, trajectory preset `{tp}`. **The data is synthetic** (real DLP data is \
+         licensed and not used here), so our numbers and the paper's (real DLP, one held-out scene) measure \
+         different things; they are shown side by side only for orientation.\n",
+        scale = format!("{:?}", plan.scale).to_lowercase(),
+        n = plan.scenes,
+        m = plan.minutes,
+        ip = plan.intent_preset,
+        tp = plan.trajectory_preset,
+    )?;
+    writeln!(md, "## Intent: top-k accuracy\n")?;
+    writeln!(
+        md,
+        "Held-out test scenes, {} (vehicle, frame) groups.\n",
+        intent["samples"]
+    )?;
+    writeln!(
+        md,
+        "| model | top-1 | top-2 | top-3 | top-4 | top-5 |\n|---|---|---|---|---|---|"
+    )?;
+    for (name, v) in [("CNN (ours, synthetic)", &cnn), ("EKF (ours, synthetic)", &ekf)] {
+        writeln!(
+            md,
+            "| {name} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
+            v[0], v[1], v[2], v[3], v[4]
+        )?;
+    }
+    let [c1, c3, c5] = paper::TOPK_CNN;
+    let [e1, e3, e5] = paper::TOPK_EKF;
+    writeln!(
+        md,
+        "| ParkPredict+ CNN (paper, real DLP) | {c1:.3} | | {c3:.3} | | {c5:.3} |"
+    )?;
+    writeln!(
+        md,
+        "| \"EKF\" (paper, constants typed into a notebook) | {e1:.3} | | {e3:.3} | | {e5:.3} |\n"
+    )?;
+    writeln!(md, "![top-k](img/intent_topk.png)\n")?;
+
+    writeln!(md, "## Trajectory: mean position error per step, ground-truth intent\n")?;
+    writeln!(
+        md,
+        "Held-out test scenes, {} samples; metres at t = 0.4 ... 4.0 s.\n",
+        traj["samples"]
+    )?;
+    let steps: Vec<String> = (1..=10).map(|i| format!("{:.1}", 0.4 * i as f64)).collect();
+    writeln!(md, "| model | {} |\n|---|{}", steps.join(" | "), "---|".repeat(10))?;
+    for key in ["full", "no_intent", "no_image", "ekf"] {
+        let v = f64s(&traj["position_error_m"][key], key)?;
+        let cells: Vec<String> = v.iter().map(|x| format!("{x:.3}")).collect();
+        writeln!(md, "| {key} (ours) | {} |", cells.join(" | "))?;
+    }
+    for (key, v) in paper::POSITION_ERROR_M {
+        let cells: Vec<String> = v.iter().map(|x| format!("{x:.3}")).collect();
+        writeln!(md, "| {key} (paper) | {} |", cells.join(" | "))?;
+    }
+    writeln!(md, "\n![position error](img/position_error.png)\n")?;
+    writeln!(md, "## Trajectory: mean heading error per step (wrapped, rad)\n")?;
+    writeln!(md, "| model | {} |\n|---|{}", steps.join(" | "), "---|".repeat(10))?;
+    for key in ["full", "no_intent", "no_image", "ekf"] {
+        let v = f64s(&traj["heading_error_rad"][key], key)?;
+        let cells: Vec<String> = v.iter().map(|x| format!("{x:.3}")).collect();
+        writeln!(md, "| {key} | {} |", cells.join(" | "))?;
+    }
+    writeln!(
+        md,
+        "\n## Multimodal prediction, predicted intents (k = 3, Argoverse 2 conventions)\n"
+    )?;
+    writeln!(
+        md,
+        "| model | minADE (m) | minFDE (m) | MR (2 m) | brier-minFDE |\n|---|---|---|---|---|"
+    )?;
+    for key in ["model", "ekf"] {
+        let m = &traj["multimodal_k3"][key];
+        let g = |k: &str| m[k].as_f64().map(|x| format!("{x:.3}")).unwrap_or_else(|| "n/a".into());
+        writeln!(
+            md,
+            "| {key} | {} | {} | {} | {} |",
+            g("minADE"),
+            g("minFDE"),
+            g("MR"),
+            g("brier_minFDE")
+        )?;
+    }
+    Ok(md)
+}
+
+/// The top-k bar chart (drawn as lines per model over k) and the per-step error curves.
+fn write_plots(img: &Path, intent: &Value, traj: &Value) -> anyhow::Result<()> {
+    let k_series = |key: &str| -> anyhow::Result<Vec<(f64, f64)>> {
+        Ok(f64s(&intent["models"][key], key)?
+            .iter()
+            .enumerate()
+            .map(|(i, &a)| ((i + 1) as f64, a))
+            .collect())
+    };
+    plot_curves(
+        &img.join("intent_topk.png"),
+        "top-k intent accuracy",
+        "k",
+        &[("CNN", k_series("cnn")?), ("EKF", k_series("ekf")?)],
+    )?;
+    let mut series = Vec::new();
+    for key in ["full", "no_intent", "no_image", "ekf"] {
+        let v = f64s(&traj["position_error_m"][key], key)?;
+        series.push((
+            key,
+            v.iter()
+                .enumerate()
+                .map(|(i, &e)| (0.4 * (i + 1) as f64, e))
+                .collect::<Vec<_>>(),
+        ));
+    }
+    plot_curves(
+        &img.join("position_error.png"),
+        "mean position error (m)",
+        "t (s)",
+        &series,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample_outputs() -> (Value, Value) {
+        let intent = serde_json::json!({"samples": 12, "models": {"cnn": [0.8, 0.9, 1.0, 1.0, 1.0], "ekf": [0.5, 0.7, 0.9, 1.0, 1.0]}});
+        let ten = |a: f64| (1..=10).map(|i| a * i as f64).collect::<Vec<_>>();
+        let per = serde_json::json!({"full": ten(0.1), "no_intent": ten(0.2), "no_image": ten(0.3), "ekf": ten(0.25)});
+        let mm = serde_json::json!({"minADE": 0.5, "minFDE": 1.0, "MR": 0.1, "brier_minFDE": 1.2});
+        let traj = serde_json::json!({"samples": 7, "dt_s": 0.4, "position_error_m": per, "heading_error_rad": per,
+            "multimodal_k3": {"model": mm, "ekf": mm}});
+        (intent, traj)
+    }
+
+    #[test]
+    fn markdown_holds_our_numbers_and_the_papers_labelled() -> anyhow::Result<()> {
+        let (intent, traj) = sample_outputs();
+        let md = results_markdown(&Plan::of(Scale::Small), 3, &intent, &traj)?;
+        assert!(
+            md.contains("| CNN (ours, synthetic) | 0.800 | 0.900 | 1.000 | 1.000 | 1.000 |"),
+            "{md}"
+        );
+        assert!(md.contains("| full (ours) | 0.100 | 0.200 |"));
+        assert!(md.contains("| full (paper) | 0.054 |"));
+        assert!(md.contains("**The data is synthetic**"));
+        assert!(md.contains("| model | 0.500 | 1.000 | 0.100 | 1.200 |"));
+        // A malformed evaluation output is an error, not a half-written file.
+        let mut bad = intent.clone();
+        bad["models"]["cnn"] = serde_json::json!([0.8, "x"]);
+        assert!(results_markdown(&Plan::of(Scale::Small), 3, &bad, &traj).is_err());
+        Ok(())
+    }
+
+    #[test]
+    fn plots_are_written() -> anyhow::Result<()> {
+        let (intent, traj) = sample_outputs();
+        let dir = std::env::temp_dir().join(format!("xtask-reproduce-{}", std::process::id()));
+        write_plots(&dir, &intent, &traj)?;
+        assert!(dir.join("intent_topk.png").exists() && dir.join("position_error.png").exists());
+        std::fs::remove_dir_all(&dir)?;
+        Ok(())
+    }
+}
