@@ -274,6 +274,66 @@ impl DecoderLayer {
     }
 }
 
+impl DecoderLayer {
+    /// One autoregressive inference step: the layer's output at the newest position only, with the self-attention
+    /// keys and values of the earlier positions taken from `cache` (and the newest appended to it). A causal
+    /// decoder's outputs at earlier positions never depend on later ones, so feeding the positions one at a time
+    /// equals [`DecoderLayer::forward_cached`] on the whole sequence (inference mode, no dropout).
+    ///
+    /// # Shapes
+    /// `x: [B, 1, D]` (the newest position's input) → `[B, 1, D]`; the cache grows by one position.
+    pub fn forward_step(&self, x: &Tensor, mem: &DecoderMemory, cache: &mut SelfAttnCache) -> Result<Tensor> {
+        let (_, t, _) = x.dims3()?;
+        if t != 1 {
+            candle_core::bail!("decoder step: expected one new position, got {t}");
+        }
+        let (k_new, v_new) = self.self_attn.project_memory(x)?;
+        let (k, v) = match (cache.k.take(), cache.v.take()) {
+            (Some(k), Some(v)) => (Tensor::cat(&[&k, &k_new], 2)?, Tensor::cat(&[&v, &v_new], 2)?),
+            _ => (k_new, v_new),
+        };
+        let sa = self.self_attn.forward_kv(x, &k, &v, None, false)?;
+        cache.k = Some(k);
+        cache.v = Some(v);
+        let x = self.norms[0].forward_t(&(x + sa)?, false)?;
+        let cross = self
+            .cross_attn
+            .forward_kv(&x, &mem.cross_k, &mem.cross_v, None, false)?;
+        let x = self.norms[1].forward_t(&(&x + cross)?, false)?;
+        let intent = self
+            .intent_attn
+            .forward_kv(&x, &mem.intent_k, &mem.intent_v, None, false)?;
+        let x = self.norms[2].forward_t(&(&x + intent)?, false)?;
+        let h = self.ff1.forward(&x)?.gelu_erf()?;
+        self.norms[3].forward_t(&(&x + self.ff2.forward(&h)?)?, false)
+    }
+}
+
+/// The self-attention keys and values `[B, H, t, D/H]` of the positions a decoder layer has seen so far in
+/// [`DecoderLayer::forward_step`]; start each prediction with an empty one.
+#[derive(Default)]
+pub struct SelfAttnCache {
+    k: Option<Tensor>,
+    v: Option<Tensor>,
+}
+
+impl SelfAttnCache {
+    /// An empty cache.
+    pub fn new() -> Self {
+        SelfAttnCache::default()
+    }
+
+    /// Number of cached positions.
+    pub fn len(&self) -> usize {
+        self.k.as_ref().and_then(|k| k.dim(2).ok()).unwrap_or(0)
+    }
+
+    /// Whether no position is cached.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
 /// Split-head keys and values `[B, H, T, D/H]` of a decoder layer's cross-attention (encoder output) and intent
 /// attention (intent embedding), from [`DecoderLayer::precompute`].
 pub struct DecoderMemory {

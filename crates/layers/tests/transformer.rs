@@ -3,7 +3,7 @@
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
-use layers::transformer::{causal_mask, sinusoidal_encoding, DecoderLayer, EncoderLayer, LayerConfig};
+use layers::transformer::{causal_mask, sinusoidal_encoding, DecoderLayer, EncoderLayer, LayerConfig, SelfAttnCache};
 
 /// A fresh encoder and decoder layer (dropout 0) with their variables.
 fn build(d_model: usize, heads: usize, d_ff: usize) -> (VarMap, EncoderLayer, DecoderLayer) {
@@ -128,4 +128,32 @@ fn precomputed_memory_and_single_key_shortcut_give_the_same_outputs() {
         .and_then(|d| d.abs()?.max_all()?.to_scalar::<f32>())
         .expect("diff");
     assert!(diff < 1e-5, "max difference {diff}");
+}
+
+#[test]
+fn step_by_step_decoding_with_a_self_attention_cache_equals_the_whole_sequence() {
+    let dev = Device::Cpu;
+    let (_, _, dec) = build(12, 3, 20);
+    let tgt = Tensor::randn(0f32, 1.0, (2, 5, 12), &dev).expect("t");
+    let mem = Tensor::randn(0f32, 1.0, (2, 6, 12), &dev).expect("m");
+    let intent = Tensor::randn(0f32, 1.0, (2, 2, 12), &dev).expect("i");
+    let m = dec.precompute(&mem, &intent).expect("pre");
+    let whole = dec
+        .forward_cached(&tgt, &m, &causal_mask(5, &dev).expect("mask"), false)
+        .expect("whole");
+    let mut cache = SelfAttnCache::new();
+    assert!(cache.is_empty());
+    let mut steps = Vec::new();
+    for t in 0..5 {
+        let x = tgt.narrow(1, t, 1).expect("x");
+        steps.push(dec.forward_step(&x, &m, &mut cache).expect("step"));
+        assert_eq!(cache.len(), t + 1);
+    }
+    let stepped = Tensor::cat(&steps, 1).expect("cat");
+    let diff = (stepped - whole)
+        .and_then(|d| d.abs()?.max_all()?.to_scalar::<f32>())
+        .expect("diff");
+    assert!(diff < 1e-5, "max difference {diff}");
+    // More than one new position at a time is refused.
+    assert!(dec.forward_step(&tgt, &m, &mut SelfAttnCache::new()).is_err());
 }

@@ -1,0 +1,3 @@
+//! Benchmark topics.
+
+pub mod decode;
