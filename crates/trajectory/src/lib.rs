@@ -37,6 +37,7 @@ pub mod config;
 pub mod decode;
 pub mod error;
 pub mod model;
+pub mod sample;
 
 pub use config::{OutputMode, TrajectoryConfig, Variant};
 pub use error::{Error, Result};
