@@ -10,7 +10,7 @@
 //! - [`sample`]: training and evaluation samples from DLP scenes (history, future, intent, images rendered in the
 //!   fixed t = 0 window).
 //! - [`predictor`]: [`MultimodalPredictor`], top-k intents to k trajectories in world and body frames.
-//! - [`train`]: the training step and epoch loop pieces (teacher forcing, SGD with momentum, early stopping).
+//! - [`train`]: the pieces of the training loop (teacher-forced loss, seeded epoch order, early stopping).
 //!
 //! ```
 //! use candle_core::{Device, Tensor};
@@ -37,8 +37,11 @@ pub mod config;
 pub mod decode;
 pub mod error;
 pub mod model;
+pub mod predictor;
 pub mod sample;
+pub mod train;
 
 pub use config::{OutputMode, TrajectoryConfig, Variant};
 pub use error::{Error, Result};
 pub use model::{InputMask, ModelInput, TrajectoryModel};
+pub use predictor::{IntentHypothesis, IntentSource, Mode, MultimodalPredictor};

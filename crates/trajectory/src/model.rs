@@ -369,3 +369,59 @@ pub fn init_seeded(varmap: &VarMap, seed: u64) -> Result<()> {
     }
     Ok(())
 }
+
+/// Every variable of `varmap` by name (what a weight file holds).
+pub fn weights(varmap: &VarMap) -> Result<std::collections::HashMap<String, Tensor>> {
+    let data = varmap.data().lock().map_err(|_| Error::Checkpoint {
+        reason: "variable map lock poisoned".into(),
+    })?;
+    Ok(data.iter().map(|(k, v)| (k.clone(), v.as_tensor().clone())).collect())
+}
+
+/// Sets every variable of `varmap` from `tensors`: each must be present with the variable's shape and finite
+/// values; tensors the model does not have are an error too (a file of another variant or preset).
+pub fn load_weights(varmap: &VarMap, tensors: &std::collections::HashMap<String, Tensor>) -> Result<()> {
+    let data = varmap.data().lock().map_err(|_| Error::Checkpoint {
+        reason: "variable map lock poisoned".into(),
+    })?;
+    let mut extra: Vec<&String> = tensors.keys().filter(|k| !data.contains_key(*k)).collect();
+    if !extra.is_empty() {
+        extra.sort();
+        return Err(Error::Checkpoint {
+            reason: format!("tensors the model does not have: {extra:?}"),
+        });
+    }
+    let mut names: Vec<&String> = data.keys().collect();
+    names.sort();
+    for name in names {
+        let var = &data[name];
+        let t = tensors.get(name).ok_or_else(|| Error::Checkpoint {
+            reason: format!("missing tensor `{name}` (shape {:?})", var.dims()),
+        })?;
+        if t.dims() != var.dims() {
+            return Err(Error::Checkpoint {
+                reason: format!("tensor `{name}` has shape {:?}, the model {:?}", t.dims(), var.dims()),
+            });
+        }
+        let t = t.to_dtype(DType::F32)?.to_device(var.device())?;
+        if !all_finite(&t)? {
+            return Err(Error::Checkpoint {
+                reason: format!("tensor `{name}` holds NaN or infinite values"),
+            });
+        }
+        var.set(&t)?;
+    }
+    Ok(())
+}
+
+impl TrajectoryModel {
+    /// A CPU model of `cfg` with the given weights ([`load_weights`]).
+    pub fn from_weights(
+        cfg: &TrajectoryConfig,
+        tensors: &std::collections::HashMap<String, Tensor>,
+    ) -> Result<(VarMap, TrajectoryModel)> {
+        let (varmap, model) = TrajectoryModel::fresh(cfg)?;
+        load_weights(&varmap, tensors)?;
+        Ok((varmap, model))
+    }
+}

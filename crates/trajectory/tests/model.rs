@@ -336,3 +336,48 @@ fn loss_wraps_headings() {
         Err(Error::Shape { .. })
     ));
 }
+
+#[test]
+fn weights_round_trip_and_bad_weights_are_typed_errors() {
+    let cfg = TrajectoryConfig::tiny();
+    let (vm, model) = TrajectoryModel::fresh(&TrajectoryConfig {
+        seed: 11,
+        ..cfg.clone()
+    })
+    .expect("m");
+    let w = trajectory::model::weights(&vm).expect("weights");
+    let (_vm2, copy) = TrajectoryModel::from_weights(&cfg, &w).expect("copy");
+    let x = input(&cfg, 1, 4);
+    let a = model.predict(&x, &x.intent).expect("a");
+    let b = copy.predict(&x, &x.intent).expect("b");
+    assert_eq!(max_abs_diff(&a, &b), 0.0);
+
+    let mut missing = w.clone();
+    missing.remove("head.weight");
+    let err = TrajectoryModel::from_weights(&cfg, &missing).err().expect("missing");
+    assert!(err.to_string().contains("head.weight"), "{err}");
+    let mut wrong = w.clone();
+    wrong.insert(
+        "head.weight".into(),
+        Tensor::zeros((3, 9), DType::F32, &Device::Cpu).expect("z"),
+    );
+    let err = TrajectoryModel::from_weights(&cfg, &wrong).err().expect("shape");
+    assert!(
+        err.to_string().contains("[3, 9]") && err.to_string().contains("[3, 8]"),
+        "{err}"
+    );
+    let mut nan = w.clone();
+    nan.insert(
+        "head.bias".into(),
+        Tensor::new(&[f32::NAN, 0.0, 0.0], &Device::Cpu).expect("n"),
+    );
+    assert!(matches!(
+        TrajectoryModel::from_weights(&cfg, &nan),
+        Err(Error::Checkpoint { .. })
+    ));
+    // A full model's file does not load into the no-image variant (the CNN tensors are extra).
+    let err = TrajectoryModel::from_weights(&cfg.clone().with_variant(Variant::NoImage), &w)
+        .err()
+        .expect("variant");
+    assert!(err.to_string().contains("cnn."), "{err}");
+}
