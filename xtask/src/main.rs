@@ -3,10 +3,12 @@
 mod bench_models;
 mod ci;
 mod demo;
+mod eval_trajectory;
 mod fsio;
 mod inspect;
 mod render;
 mod synth;
+mod train_trajectory;
 
 use std::path::PathBuf;
 
@@ -32,6 +34,8 @@ enum Command {
     BenchModels(bench_models::Args),
     /// Renders a global semantic frame or an agent's crop as PNG (north up unless --raw).
     Render(render::Args),
+    /// Trains the trajectory model (teacher forcing, SGD with momentum, early stopping) on a scene-level split.
+    TrainTrajectory(train_trajectory::Args),
     /// What CI runs: fmt check, clippy -D warnings on all targets, tests, docs with warnings denied.
     Ci,
 }
@@ -50,5 +54,6 @@ fn main() -> anyhow::Result<()> {
         Command::Render(args) => render::run(&args),
         Command::Ci => ci::run(),
         Command::BenchModels(args) => bench_models::run(&args),
+        Command::TrainTrajectory(args) => train_trajectory::run(&args),
     }
 }

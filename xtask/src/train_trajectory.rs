@@ -1,0 +1,519 @@
+//! `cargo xtask train-trajectory --data DIR --out RUN_DIR [--preset P] [--variant full|no-intent|no-image]
+//! [--epochs N] [--max-samples K] [--resume]`: trains the trajectory model with teacher forcing (wrapped L1, SGD
+//! with momentum, early stopping on the validation loss), images rendered on the fly in the fixed t = 0 window,
+//! on a scene-level split of DIR (the scenes left out of training and validation are the test scenes of
+//! `eval-trajectory`).
+//!
+//! RUN_DIR gets `config.json` (model, sample and training settings, seed, split), `model.safetensors` (the best
+//! validation weights), `checkpoint/` (last epoch's weights, optimizer state and loop state, for `--resume`),
+//! `log.csv`, `curves.png` and `provenance.json`. Every file is written atomically.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+use candle_core::backprop::GradStore;
+use candle_core::{Device, Tensor, Var};
+use candle_nn::VarMap;
+use dlp_data::{Lot, Scene};
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use raster::Renderer;
+use serde::{Deserialize, Serialize};
+use trajectory::sample::{extract_samples, make_batch, Sample, SampleConfig};
+use trajectory::train::{batch_loss, batches, epoch_order, EarlyStopping, TrainSettings, Verdict};
+use trajectory::{TrajectoryConfig, TrajectoryModel, Variant};
+
+use crate::fsio::write_atomic;
+
+/// Arguments of `train-trajectory`.
+#[derive(clap::Args)]
+pub(crate) struct Args {
+    /// Folder of DLP scenes (`<NAME>_scene.json`, ...), e.g. from `cargo xtask synth`.
+    #[arg(long)]
+    data: PathBuf,
+    /// Run folder (created).
+    #[arg(long)]
+    out: PathBuf,
+    /// Model preset: paper, small, tiny.
+    #[arg(long, default_value = "small")]
+    preset: String,
+    /// Which inputs the model sees: full, no-intent, no-image.
+    #[arg(long, default_value = "full")]
+    variant: String,
+    /// Most epochs.
+    #[arg(long, default_value_t = 30)]
+    epochs: usize,
+    /// Cap on training samples (a seeded subset); validation is capped at a quarter of it.
+    #[arg(long)]
+    max_samples: Option<usize>,
+    /// Samples per batch.
+    #[arg(long, default_value_t = 32)]
+    batch: usize,
+    /// SGD learning rate.
+    #[arg(long, default_value_t = 0.0025)]
+    lr: f64,
+    /// Early-stopping patience, epochs.
+    #[arg(long, default_value_t = 5)]
+    patience: usize,
+    /// Fraction of the scenes for validation (at least one scene).
+    #[arg(long, default_value_t = 0.2)]
+    val_fraction: f64,
+    /// Fraction of the scenes held out as test scenes (never loaded here).
+    #[arg(long, default_value_t = 0.2)]
+    test_fraction: f64,
+    /// Frames between the t = 0 instants of consecutive samples of one agent.
+    #[arg(long, default_value_t = 25)]
+    every_frames: usize,
+    /// Stop after the first epoch that ends past this many minutes of training (checkpointed; `--resume` goes on).
+    #[arg(long)]
+    max_minutes: Option<f64>,
+    /// Seed of the split, the weights and the sample order.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Continue the run in RUN_DIR from its last checkpoint (its config.json wins over these flags, except
+    /// --epochs and --max-minutes).
+    #[arg(long)]
+    resume: bool,
+}
+
+/// The scene-level split: scene names (file prefixes) per role.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub(crate) struct Split {
+    /// Training scenes.
+    pub(crate) train: Vec<String>,
+    /// Validation (early-stopping) scenes.
+    pub(crate) val: Vec<String>,
+    /// Held-out test scenes (not loaded by training).
+    pub(crate) test: Vec<String>,
+}
+
+/// Everything a run was made with (`config.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub(crate) struct RunConfig {
+    /// The model.
+    pub(crate) model: TrajectoryConfig,
+    /// Which samples.
+    pub(crate) samples: SampleConfig,
+    /// Optimisation.
+    pub(crate) train: TrainSettings,
+    /// Cap on training samples.
+    pub(crate) max_samples: Option<usize>,
+    /// The data folder.
+    pub(crate) data: PathBuf,
+    /// The scene split.
+    pub(crate) split: Split,
+}
+
+/// The loop state saved with each checkpoint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct LoopState {
+    /// Epochs completed.
+    epochs_done: usize,
+    early: EarlyStopping,
+    stopped: bool,
+    /// Training seconds so far.
+    train_s: f64,
+    /// Training samples processed so far.
+    samples_seen: usize,
+}
+
+/// The scene prefixes (`DIR/<NAME>`) of a data folder, sorted by name.
+pub(crate) fn scene_prefixes(dir: &Path) -> anyhow::Result<Vec<(String, PathBuf)>> {
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir(dir).with_context(|| format!("listing {}", dir.display()))? {
+        let path = entry.with_context(|| format!("listing {}", dir.display()))?.path();
+        let Some(name) = path.file_name().and_then(|n| n.to_str()) else {
+            continue;
+        };
+        if let Some(stem) = name.strip_suffix("_scene.json") {
+            out.push((stem.to_owned(), dir.join(stem)));
+        }
+    }
+    out.sort();
+    if out.is_empty() {
+        bail!("no *_scene.json files in {}", dir.display());
+    }
+    Ok(out)
+}
+
+/// Loads the named scenes of `dir`, in the given order.
+pub(crate) fn load_scenes(dir: &Path, names: &[String]) -> anyhow::Result<Vec<Scene>> {
+    names
+        .iter()
+        .map(|n| {
+            let prefix = dir.join(n);
+            Scene::load_json(&prefix).with_context(|| format!("loading {}", prefix.display()))
+        })
+        .collect()
+}
+
+/// A seeded scene-level split of `names`: at least one validation and one training scene; test scenes only if
+/// the fraction asks for at least one.
+fn split_scenes(names: &[String], val_fraction: f64, test_fraction: f64, seed: u64) -> anyhow::Result<Split> {
+    if names.len() < 2 {
+        bail!("need at least 2 scenes for a scene-level split, found {}", names.len());
+    }
+    let mut order: Vec<String> = names.to_vec();
+    order.shuffle(&mut rand_pcg::Pcg64Mcg::seed_from_u64(seed));
+    let n = order.len();
+    let n_test = ((n as f64 * test_fraction).round() as usize).min(n - 2);
+    let n_val = ((n as f64 * val_fraction).round() as usize).clamp(1, n - 1 - n_test);
+    let mut test: Vec<String> = order[..n_test].to_vec();
+    let mut val: Vec<String> = order[n_test..n_test + n_val].to_vec();
+    let mut train: Vec<String> = order[n_test + n_val..].to_vec();
+    for v in [&mut test, &mut val, &mut train] {
+        v.sort();
+    }
+    Ok(Split { train, val, test })
+}
+
+/// Samples of `scenes` (indices into that slice), capped at `cap` by a seeded subset (kept in extraction order).
+fn samples_of(
+    scenes: &[Scene],
+    lot: &Lot,
+    cfg: &TrajectoryConfig,
+    sc: &SampleConfig,
+    cap: Option<usize>,
+    seed: u64,
+) -> anyhow::Result<Vec<Sample>> {
+    let mut all = Vec::new();
+    for (i, s) in scenes.iter().enumerate() {
+        all.extend(extract_samples(s, i, lot, cfg, sc)?);
+    }
+    if let Some(cap) = cap.filter(|&c| c < all.len()) {
+        let mut idx: Vec<usize> = (0..all.len()).collect();
+        idx.shuffle(&mut rand_pcg::Pcg64Mcg::seed_from_u64(seed));
+        idx.truncate(cap);
+        idx.sort_unstable();
+        all = idx.into_iter().map(|i| all[i].clone()).collect();
+    }
+    Ok(all)
+}
+
+/// SGD with momentum, PyTorch's form: `v = μ·v + g`, `w = w − lr·v`, over the named variables that get a
+/// gradient. Its momentum buffers are saved with checkpoints.
+pub(crate) struct SgdMomentum {
+    vars: Vec<(String, Var)>,
+    velocity: HashMap<String, Tensor>,
+    lr: f64,
+    momentum: f64,
+}
+
+impl SgdMomentum {
+    pub(crate) fn new(varmap: &VarMap, lr: f64, momentum: f64) -> anyhow::Result<Self> {
+        let data = varmap
+            .data()
+            .lock()
+            .map_err(|_| anyhow::anyhow!("variable map lock poisoned"))?;
+        let mut vars: Vec<(String, Var)> = data.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+        vars.sort_by(|a, b| a.0.cmp(&b.0));
+        Ok(SgdMomentum {
+            vars,
+            velocity: HashMap::new(),
+            lr,
+            momentum,
+        })
+    }
+
+    pub(crate) fn step(&mut self, grads: &GradStore) -> anyhow::Result<()> {
+        for (name, var) in &self.vars {
+            let Some(g) = grads.get(var.as_tensor()) else {
+                continue;
+            };
+            let v = match self.velocity.get(name) {
+                Some(v) => ((v * self.momentum)? + g)?,
+                None => g.clone(),
+            };
+            var.set(&(var.as_tensor() - (&v * self.lr)?)?)?;
+            self.velocity.insert(name.clone(), v);
+        }
+        Ok(())
+    }
+
+    fn state(&self) -> HashMap<String, Tensor> {
+        self.velocity.clone()
+    }
+
+    fn load_state(&mut self, state: HashMap<String, Tensor>) -> anyhow::Result<()> {
+        for (name, t) in &state {
+            let var = self
+                .vars
+                .iter()
+                .find(|(n, _)| n == name)
+                .map(|(_, v)| v)
+                .with_context(|| format!("optimizer state for unknown variable {name}"))?;
+            if t.dims() != var.dims() {
+                bail!(
+                    "optimizer state `{name}` has shape {:?}, the variable {:?}",
+                    t.dims(),
+                    var.dims()
+                );
+            }
+        }
+        self.velocity = state;
+        Ok(())
+    }
+}
+
+/// Writes safetensors atomically.
+pub(crate) fn save_tensors(path: &Path, tensors: &HashMap<String, Tensor>) -> anyhow::Result<()> {
+    let mut tmp = path.as_os_str().to_os_string();
+    tmp.push(format!(".tmp{}", std::process::id()));
+    let tmp = PathBuf::from(tmp);
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    candle_core::safetensors::save(tensors, &tmp).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming onto {}", path.display()))
+}
+
+/// Reads a safetensors file onto the CPU.
+pub(crate) fn read_tensors(path: &Path) -> anyhow::Result<HashMap<String, Tensor>> {
+    candle_core::safetensors::load(path, &Device::Cpu).with_context(|| format!("reading {}", path.display()))
+}
+
+/// Loads a trained model from a run or model folder (`config.json` with a `model` field or a bare model config,
+/// and `model.safetensors`).
+pub(crate) fn load_model(dir: &Path) -> anyhow::Result<(TrajectoryConfig, Option<RunConfig>, VarMap, TrajectoryModel)> {
+    let path = dir.join("config.json");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let (cfg, run) = match serde_json::from_str::<RunConfig>(&text) {
+        Ok(run) => (run.model.clone(), Some(run)),
+        Err(_) => (
+            serde_json::from_str::<TrajectoryConfig>(&text).with_context(|| format!("parsing {}", path.display()))?,
+            None,
+        ),
+    };
+    let weights = read_tensors(&dir.join("model.safetensors"))?;
+    let (varmap, model) = TrajectoryModel::from_weights(&cfg, &weights)
+        .with_context(|| format!("loading the weights of {}", dir.display()))?;
+    Ok((cfg, run, varmap, model))
+}
+
+fn git_commit() -> String {
+    std::process::Command::new("git")
+        .args(["rev-parse", "HEAD"])
+        .current_dir(crate::workspace_root())
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned())
+        .unwrap_or_else(|| "unknown".into())
+}
+
+/// Mean teacher-forced loss over `samples` (inference mode), weighted by batch size.
+fn mean_loss(
+    model: &TrajectoryModel,
+    renderer: Option<&Renderer<'_>>,
+    scenes: &[&Scene],
+    samples: &[Sample],
+    batch_size: usize,
+) -> anyhow::Result<f64> {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for chunk in samples.chunks(batch_size) {
+        let refs: Vec<&Sample> = chunk.iter().collect();
+        let batch = make_batch(model.config(), renderer, scenes, &refs, &Device::Cpu)?;
+        sum += f64::from(batch_loss(model, &batch, false)?.to_scalar::<f32>()?) * chunk.len() as f64;
+        n += chunk.len();
+    }
+    Ok(sum / n.max(1) as f64)
+}
+
+pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
+    let out = &args.out;
+    let config_path = out.join("config.json");
+    let run_cfg: RunConfig = if args.resume {
+        let text =
+            std::fs::read_to_string(&config_path).with_context(|| format!("reading {}", config_path.display()))?;
+        let mut c: RunConfig =
+            serde_json::from_str(&text).with_context(|| format!("parsing {}", config_path.display()))?;
+        c.train.max_epochs = args.epochs;
+        c
+    } else {
+        if out.join("checkpoint").exists() {
+            bail!(
+                "{} already holds a run: pass --resume to continue it, or choose another --out",
+                out.display()
+            );
+        }
+        let variant = Variant::parse(&args.variant)
+            .with_context(|| format!("unknown variant {:?} (full, no-intent, no-image)", args.variant))?;
+        let preset = TrajectoryConfig::preset(&args.preset)
+            .with_context(|| format!("unknown preset {:?} ({:?})", args.preset, TrajectoryConfig::PRESETS))?;
+        let model = TrajectoryConfig {
+            seed: args.seed,
+            ..preset.with_variant(variant)
+        };
+        let names: Vec<String> = scene_prefixes(&args.data)?.into_iter().map(|(n, _)| n).collect();
+        RunConfig {
+            samples: SampleConfig {
+                every_frames: args.every_frames,
+                sensing_limit_m: model.raster_config().sensing_limit_m(),
+                ..SampleConfig::default()
+            },
+            model,
+            train: TrainSettings {
+                learning_rate: args.lr,
+                batch_size: args.batch,
+                max_epochs: args.epochs,
+                patience: args.patience,
+                seed: args.seed,
+                ..TrainSettings::default()
+            },
+            max_samples: args.max_samples,
+            data: args.data.clone(),
+            split: split_scenes(&names, args.val_fraction, args.test_fraction, args.seed)?,
+        }
+    };
+    run_cfg.model.validate()?;
+    run_cfg.train.validate()?;
+    write_atomic(&config_path, serde_json::to_string_pretty(&run_cfg)?.as_bytes())?;
+    let cfg = &run_cfg.model;
+    let ts = &run_cfg.train;
+
+    let lot = Lot::dlp();
+    let renderer = if cfg.uses_images() {
+        Some(Renderer::new(&lot, cfg.raster_config())?)
+    } else {
+        None
+    };
+    let t_load = Instant::now();
+    let train_scenes = load_scenes(&run_cfg.data, &run_cfg.split.train)?;
+    let val_scenes = load_scenes(&run_cfg.data, &run_cfg.split.val)?;
+    let train = samples_of(&train_scenes, &lot, cfg, &run_cfg.samples, run_cfg.max_samples, ts.seed)?;
+    let val = samples_of(
+        &val_scenes,
+        &lot,
+        cfg,
+        &run_cfg.samples,
+        run_cfg.max_samples.map(|m| (m / 4).max(1)),
+        ts.seed ^ 1,
+    )?;
+    if train.is_empty() || val.is_empty() {
+        bail!("no training ({}) or validation ({}) samples", train.len(), val.len());
+    }
+    eprintln!(
+        "train-trajectory {} {}: {} train samples ({} scenes), {} val samples ({} scenes), {} test scenes held out; loaded in {:.1} s",
+        args.preset,
+        cfg.variant.as_str(),
+        train.len(),
+        train_scenes.len(),
+        val.len(),
+        val_scenes.len(),
+        run_cfg.split.test.len(),
+        t_load.elapsed().as_secs_f64()
+    );
+    let train_refs: Vec<&Scene> = train_scenes.iter().collect();
+    let val_refs: Vec<&Scene> = val_scenes.iter().collect();
+
+    let (varmap, model) = TrajectoryModel::fresh(cfg)?;
+    let mut opt = SgdMomentum::new(&varmap, ts.learning_rate, ts.momentum)?;
+    let ckpt = out.join("checkpoint");
+    let log_path = out.join("log.csv");
+    let mut state = LoopState {
+        epochs_done: 0,
+        early: EarlyStopping::new(ts.patience),
+        stopped: false,
+        train_s: 0.0,
+        samples_seen: 0,
+    };
+    let mut log = String::from("epoch,train_loss,val_loss,samples_per_s,elapsed_s\n");
+    if args.resume {
+        trajectory::model::load_weights(&varmap, &read_tensors(&ckpt.join("model.safetensors"))?)?;
+        opt.load_state(read_tensors(&ckpt.join("optimizer.safetensors"))?)?;
+        let p = ckpt.join("state.json");
+        state = serde_json::from_str(&std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?)
+            .with_context(|| format!("parsing {}", p.display()))?;
+        log = std::fs::read_to_string(&log_path).with_context(|| format!("reading {}", log_path.display()))?;
+        eprintln!("resuming after epoch {}", state.epochs_done);
+    }
+    let started = Instant::now();
+    let budget_s = args.max_minutes.map(|m| m * 60.0);
+    while !state.stopped && state.epochs_done < ts.max_epochs {
+        let epoch = state.epochs_done;
+        let order = epoch_order(train.len(), ts.seed, epoch);
+        let n_batches = order.len().div_ceil(ts.batch_size);
+        let t0 = Instant::now();
+        let (mut sum, mut n) = (0.0, 0usize);
+        for (bi, idx) in batches(&order, ts.batch_size).enumerate() {
+            let refs: Vec<&Sample> = idx.iter().map(|&i| &train[i]).collect();
+            let batch = make_batch(cfg, renderer.as_ref(), &train_refs, &refs, &Device::Cpu)?;
+            let loss = batch_loss(&model, &batch, true)?;
+            let grads = loss.backward()?;
+            opt.step(&grads)?;
+            sum += f64::from(loss.to_scalar::<f32>()?) * idx.len() as f64;
+            n += idx.len();
+            let el = t0.elapsed().as_secs_f64();
+            eprint!(
+                "\repoch {:>3} [{:<30}] {}/{} loss {:.4} {:.1} samples/s   ",
+                epoch + 1,
+                "#".repeat(30 * (bi + 1) / n_batches),
+                bi + 1,
+                n_batches,
+                sum / n as f64,
+                n as f64 / el.max(1e-9)
+            );
+        }
+        let epoch_s = t0.elapsed().as_secs_f64();
+        state.train_s += epoch_s;
+        state.samples_seen += n;
+        let val_loss = mean_loss(&model, renderer.as_ref(), &val_refs, &val, ts.batch_size)?;
+        let train_loss = sum / n.max(1) as f64;
+        eprintln!(
+            "\repoch {:>3}: train {train_loss:.4}  val {val_loss:.4}  {:.1} samples/s  {:.0} s{:>30}",
+            epoch + 1,
+            n as f64 / epoch_s,
+            epoch_s,
+            ""
+        );
+        log.push_str(&format!(
+            "{},{train_loss:.6},{val_loss:.6},{:.3},{:.1}\n",
+            epoch + 1,
+            n as f64 / epoch_s,
+            state.train_s
+        ));
+        state.epochs_done += 1;
+        match state.early.update(epoch, val_loss) {
+            Verdict::Improved => save_tensors(&out.join("model.safetensors"), &trajectory::model::weights(&varmap)?)?,
+            Verdict::Wait => {}
+            Verdict::Stop => state.stopped = true,
+        }
+        save_tensors(&ckpt.join("model.safetensors"), &trajectory::model::weights(&varmap)?)?;
+        save_tensors(&ckpt.join("optimizer.safetensors"), &opt.state())?;
+        write_atomic(
+            &ckpt.join("state.json"),
+            serde_json::to_string_pretty(&state)?.as_bytes(),
+        )?;
+        write_atomic(&log_path, log.as_bytes())?;
+        crate::eval_trajectory::plot_training_log(&log, &out.join("curves.png"))?;
+        if budget_s.is_some_and(|b| started.elapsed().as_secs_f64() >= b) {
+            eprintln!("stopping: --max-minutes reached (resume with --resume)");
+            break;
+        }
+    }
+    let provenance = serde_json::json!({
+        "command": std::env::args().collect::<Vec<_>>().join(" "),
+        "commit": git_commit(),
+        "seed": ts.seed,
+        "preset": args.preset,
+        "variant": cfg.variant.as_str(),
+        "split": run_cfg.split,
+        "train_samples": train.len(),
+        "val_samples": val.len(),
+        "epochs": state.epochs_done,
+        "stopped_early": state.stopped,
+        "best_epoch": state.early.best_epoch + 1,
+        "best_val_loss": state.early.best,
+        "train_seconds": state.train_s,
+        "train_samples_per_s": state.samples_seen as f64 / state.train_s.max(1e-9),
+        "threads": rayon::current_num_threads(),
+    });
+    write_atomic(
+        &out.join("provenance.json"),
+        serde_json::to_string_pretty(&provenance)?.as_bytes(),
+    )?;
+    println!("{}", serde_json::to_string(&provenance)?);
+    Ok(())
+}
