@@ -517,3 +517,113 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     println!("{}", serde_json::to_string(&provenance)?);
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A data folder with two copies of the bundled fixture scene (one trains, one validates).
+    fn data_dir() -> tempfile::TempDir {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let src = crate::workspace_root().join("fixtures/scenes");
+        for copy in ["FIXA", "FIXB"] {
+            for part in ["scene", "frames", "agents", "instances", "obstacles"] {
+                std::fs::copy(
+                    src.join(format!("FIX_0001_{part}.json")),
+                    dir.path().join(format!("{copy}_{part}.json")),
+                )
+                .expect("copy");
+            }
+        }
+        dir
+    }
+
+    fn args(data: &Path, out: &Path, epochs: usize, resume: bool) -> Args {
+        Args {
+            data: data.to_path_buf(),
+            out: out.to_path_buf(),
+            preset: "tiny".into(),
+            variant: "full".into(),
+            epochs,
+            max_samples: Some(12),
+            batch: 4,
+            lr: 0.01,
+            patience: 10,
+            val_fraction: 0.5,
+            test_fraction: 0.0,
+            every_frames: 5,
+            max_minutes: None,
+            seed: 3,
+            resume,
+        }
+    }
+
+    fn weights_of(dir: &Path) -> Vec<(String, Vec<f32>)> {
+        let t = read_tensors(&dir.join("checkpoint/model.safetensors")).expect("read");
+        let mut v: Vec<(String, Vec<f32>)> = t
+            .iter()
+            .map(|(k, x)| (k.clone(), x.flatten_all().and_then(|f| f.to_vec1()).expect("vec")))
+            .collect();
+        v.sort_by(|a, b| a.0.cmp(&b.0));
+        v
+    }
+
+    #[test]
+    fn resumed_training_equals_an_uninterrupted_run() {
+        let data = data_dir();
+        let out = tempfile::tempdir().expect("out");
+        let straight = out.path().join("straight");
+        let split = out.path().join("split");
+        run(&args(data.path(), &straight, 3, false)).expect("straight run");
+        run(&args(data.path(), &split, 1, false)).expect("first epoch");
+        // A second run into the same folder without --resume is refused.
+        assert!(run(&args(data.path(), &split, 1, false)).is_err());
+        run(&args(data.path(), &split, 3, true)).expect("resumed");
+        let (a, b) = (weights_of(&straight), weights_of(&split));
+        assert_eq!(a.len(), b.len());
+        for ((na, wa), (nb, wb)) in a.iter().zip(&b) {
+            assert_eq!(na, nb);
+            assert_eq!(wa, wb, "{na} differs after resuming");
+        }
+        let log_a = std::fs::read_to_string(straight.join("log.csv")).expect("log");
+        let log_b = std::fs::read_to_string(split.join("log.csv")).expect("log");
+        let losses = |s: &str| {
+            s.lines()
+                .map(|l| l.split(',').take(3).collect::<Vec<_>>().join(","))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(losses(&log_a), losses(&log_b));
+        assert_eq!(log_a.lines().count(), 4, "header + 3 epochs");
+        for f in ["model.safetensors", "config.json", "curves.png", "provenance.json"] {
+            assert!(split.join(f).exists(), "{f}");
+        }
+        // The run's weights load back into a model.
+        let (cfg, run_cfg, _vm, _model) = load_model(&split).expect("load");
+        assert_eq!(
+            cfg,
+            TrajectoryConfig {
+                seed: 3,
+                ..TrajectoryConfig::tiny()
+            }
+        );
+        let split_cfg = run_cfg.expect("run config").split;
+        assert_eq!(
+            (split_cfg.train.len(), split_cfg.val.len(), split_cfg.test.len()),
+            (1, 1, 0)
+        );
+    }
+
+    #[test]
+    fn scene_split_is_seeded_and_disjoint() {
+        let names: Vec<String> = (0..10).map(|i| format!("S{i:02}")).collect();
+        let s = split_scenes(&names, 0.2, 0.2, 5).expect("split");
+        assert_eq!((s.train.len(), s.val.len(), s.test.len()), (6, 2, 2));
+        let mut all: Vec<&String> = s.train.iter().chain(&s.val).chain(&s.test).collect();
+        all.sort();
+        all.dedup();
+        assert_eq!(all.len(), 10);
+        assert_eq!(s, split_scenes(&names, 0.2, 0.2, 5).expect("again"));
+        assert_ne!(s, split_scenes(&names, 0.2, 0.2, 6).expect("other seed"));
+        assert!(split_scenes(&names[..1], 0.2, 0.2, 5).is_err());
+    }
+}
