@@ -7,8 +7,14 @@ mod eval_trajectory;
 mod fsio;
 mod inspect;
 mod render;
+// Used by the training pipelines (train-intent, train-trajectory).
+#[allow(dead_code)]
+mod runlog;
 mod synth;
 mod train_trajectory;
+// Used by the demo once the models land.
+#[allow(dead_code)]
+mod viz;
 
 use std::path::PathBuf;
 
