@@ -3,6 +3,7 @@
 mod bench_models;
 mod ci;
 mod demo;
+mod eval_trajectory;
 mod fsio;
 mod inspect;
 mod render;
@@ -11,6 +12,7 @@ mod reproduce;
 #[allow(dead_code)]
 mod runlog;
 mod synth;
+mod train_trajectory;
 // Used by the demo once the models land.
 #[allow(dead_code)]
 mod viz;
@@ -41,6 +43,8 @@ enum Command {
     Render(render::Args),
     /// Synth -> train intent -> train the trajectory variants -> evaluate -> docs/RESULTS.md (resumable).
     Reproduce(reproduce::Args),
+    /// Trains the trajectory model (teacher forcing, SGD with momentum, early stopping) on a scene-level split.
+    TrainTrajectory(train_trajectory::Args),
     /// What CI runs: fmt check, clippy -D warnings on all targets, tests, docs with warnings denied.
     Ci,
 }
@@ -60,5 +64,6 @@ fn main() -> anyhow::Result<()> {
         Command::Ci => ci::run(),
         Command::Reproduce(args) => reproduce::run(&args),
         Command::BenchModels(args) => bench_models::run(&args),
+        Command::TrainTrajectory(args) => train_trajectory::run(&args),
     }
 }
