@@ -1,0 +1,3 @@
+//! Benchmark groups.
+
+pub mod scoring;

@@ -1,0 +1,46 @@
+//! Scoring a group of M = 10 candidates at the `paper` preset (400 × 400): every image from scratch against
+//! shared computation (base feature maps once, only each painted spot's receptive field again).
+
+use candle_core::{DType, Device};
+use candle_nn::{VarBuilder, VarMap};
+use criterion::{criterion_group, Criterion, Throughput};
+use dlp_data::{Dataset, Lot};
+use intent::{IntentConfig, IntentModel};
+use raster::Renderer;
+
+const M: usize = 10;
+
+fn scoring(c: &mut Criterion) {
+    let cfg = IntentConfig::preset("paper").expect("paper preset");
+    let vm = VarMap::new();
+    let model = IntentModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu)).expect("model");
+    let prefix = concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/scenes/FIX_0001");
+    let mut ds = Dataset::new();
+    let token = ds.load(prefix).expect("fixture scene");
+    let scene = ds.scene(token).expect("scene");
+    let lot = Lot::dlp();
+    let renderer = Renderer::new(&lot, cfg.raster.clone()).expect("renderer");
+    let frame = scene.frame_by_index(50).expect("frame 50");
+    let inst = frame.instances[0];
+    let base = renderer.crop(scene, inst).expect("crop");
+    // The M spots nearest the vehicle (free or not: painting is what matters here).
+    let pos = scene.instance(inst).expect("instance").coords_m;
+    let mut spots: Vec<_> = lot.spots().iter().map(|s| (s.center().distance(pos), s.id)).collect();
+    spots.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let ids: Vec<u32> = spots.iter().take(M).map(|s| s.1).collect();
+    let painted = renderer.candidate_images(&base, &ids).expect("paint");
+    let features: Vec<f32> = (0..(M + 1) * cfg.features.len()).map(|i| i as f32 * 0.01).collect();
+
+    let mut g = c.benchmark_group("intent_group_m10_400px");
+    g.throughput(Throughput::Elements(M as u64));
+    g.sample_size(10);
+    g.bench_function("from_scratch", |b| {
+        b.iter(|| model.score_group_full(&base, &painted, &features).expect("full"))
+    });
+    g.bench_function("shared", |b| {
+        b.iter(|| model.score_group_shared(&base, &painted, &features).expect("shared"))
+    });
+    g.finish();
+}
+
+criterion_group!(benches, scoring);

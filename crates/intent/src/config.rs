@@ -1,0 +1,220 @@
+//! The intent model's one configuration, with named presets.
+
+use layers::ConvStackConfig;
+use raster::RasterConfig;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// Which scalar features accompany each candidate image.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FeatureSet {
+    /// The paper's two: distance from the vehicle to the candidate `‖η‖` (m) and the absolute bearing `|Δψ|` of the
+    /// candidate from the vehicle's heading (rad). The bypass candidate has `[0, 0]`.
+    Paper,
+    /// The five of the authors' code, computed correctly: cosine between the vehicle's heading and the first edge of
+    /// the lane-graph route to the spot, that route's length (m), the vehicle's speed (m/s), its distance to the
+    /// centre of the lot's entrance area (m) and its time in the scene so far (min). The bypass candidate has
+    /// `[0, 0, speed, entrance distance, time]`.
+    Reference,
+}
+
+impl FeatureSet {
+    /// Number of scalars per candidate.
+    pub fn len(self) -> usize {
+        match self {
+            FeatureSet::Paper => 2,
+            FeatureSet::Reference => 5,
+        }
+    }
+
+    /// Always false (every set has features); present for API symmetry with `len`.
+    pub fn is_empty(self) -> bool {
+        false
+    }
+}
+
+/// Everything that defines an intent model: its input pictures, conv stack, head and feature scaling. Saved as
+/// `config.json` next to the weights.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IntentConfig {
+    /// The preset this configuration came from (informative).
+    pub preset: String,
+    /// The pictures: crop size, resolution (hence the sensing window), tails, free-spot test.
+    pub raster: RasterConfig,
+    /// The Table I convolution stack.
+    pub conv: ConvStackConfig,
+    /// The scalar features.
+    pub features: FeatureSet,
+    /// Feature normalisation: the model sees `raw[i] · feature_scale[i]` (one factor per feature, so every input
+    /// is of order one; see [`IntentConfig::preset`] for the values).
+    pub feature_scale: Vec<f64>,
+    /// Width of the hidden linear layer (Table I: 100).
+    pub hidden: usize,
+}
+
+impl IntentConfig {
+    /// The names [`IntentConfig::preset`] knows.
+    pub const PRESETS: &'static [&'static str] = &["paper", "reference", "cpu"];
+
+    /// A named preset:
+    /// - `paper`: Table I on the 400 × 400, 0.1 m/px `intent` raster preset (±20 m; 3·47·47 + 2 = 6629 inputs to
+    ///   the first linear layer), [`FeatureSet::Paper`] scaled by `[1/L, 1/π]` (L = 20 m, the sensing limit).
+    /// - `reference`: the same pictures, [`FeatureSet::Reference`] scaled by `[1, 1/(2L), 1/5 s/m, 1/100 m⁻¹,
+    ///   1/10 min⁻¹]`.
+    /// - `cpu`: the same ±20 m window at 0.2 m/px (200 × 200; 3·22·22 + 2 = 1454 inputs), the free-spot window
+    ///   halved to 4 px so it covers the same 1.6 m, paper features: about 4× cheaper, trainable on two CPU cores
+    ///   (the shipped weights).
+    pub fn preset(name: &str) -> Result<IntentConfig> {
+        let intent = RasterConfig::intent();
+        let paper_scale = |r: &RasterConfig| vec![1.0 / r.sensing_limit_m(), 1.0 / std::f64::consts::PI];
+        let cfg = match name {
+            "paper" => IntentConfig {
+                preset: name.into(),
+                feature_scale: paper_scale(&intent),
+                raster: intent,
+                conv: ConvStackConfig::table_i(),
+                features: FeatureSet::Paper,
+                hidden: 100,
+            },
+            "reference" => {
+                let l = intent.sensing_limit_m();
+                IntentConfig {
+                    preset: name.into(),
+                    feature_scale: vec![1.0, 1.0 / (2.0 * l), 1.0 / 5.0, 1.0 / 100.0, 1.0 / 10.0],
+                    raster: intent,
+                    conv: ConvStackConfig::table_i(),
+                    features: FeatureSet::Reference,
+                    hidden: 100,
+                }
+            }
+            "cpu" => {
+                let raster = RasterConfig {
+                    size_px: 200,
+                    resolution_m_per_px: 0.2,
+                    spot_window_half_px: 4,
+                    ..RasterConfig::intent()
+                };
+                IntentConfig {
+                    preset: name.into(),
+                    feature_scale: paper_scale(&raster),
+                    raster,
+                    conv: ConvStackConfig::table_i(),
+                    features: FeatureSet::Paper,
+                    hidden: 100,
+                }
+            }
+            _ => {
+                return Err(Error::UnknownPreset {
+                    name: name.into(),
+                    known: Self::PRESETS.join(", "),
+                })
+            }
+        };
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Checks every field.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &'static str, reason: String| Err(Error::InvalidConfig { field, reason });
+        if let Err(e) = self.raster.validate() {
+            return bad("raster", e.to_string());
+        }
+        let Some(first) = self.conv.blocks.first() else {
+            return bad("conv.blocks", "no blocks".into());
+        };
+        if first.in_channels != 3 {
+            return bad(
+                "conv.blocks",
+                format!("the first block takes {} channels, images have 3", first.in_channels),
+            );
+        }
+        for w in self.conv.blocks.windows(2) {
+            if w[0].out_channels != w[1].in_channels {
+                return bad(
+                    "conv.blocks",
+                    format!("{} output channels feed a block of {} inputs", w[0].out_channels, w[1].in_channels),
+                );
+            }
+        }
+        if self.conv.blocks.iter().any(|b| b.kernel == 0 || b.out_channels == 0) {
+            return bad("conv.blocks", "a kernel or channel count is 0".into());
+        }
+        if !(0.0..1.0).contains(&self.conv.dropout) {
+            return bad("conv.dropout", format!("{} is not in [0, 1)", self.conv.dropout));
+        }
+        if self.flat_dim().is_none() {
+            return bad(
+                "raster.size_px",
+                format!("{} px is too small for the conv stack", self.raster.size_px),
+            );
+        }
+        if self.feature_scale.len() != self.features.len() {
+            return bad(
+                "feature_scale",
+                format!(
+                    "{} factors for {} features ({:?})",
+                    self.feature_scale.len(),
+                    self.features.len(),
+                    self.features
+                ),
+            );
+        }
+        if let Some(s) = self.feature_scale.iter().find(|s| !s.is_finite()) {
+            return bad("feature_scale", format!("{s} is not finite"));
+        }
+        if self.hidden == 0 {
+            return bad("hidden", "0".into());
+        }
+        Ok(())
+    }
+
+    /// Image side, pixels.
+    pub fn image_size_px(&self) -> usize {
+        self.raster.size_px as usize
+    }
+
+    /// Length of the flattened conv output (`None` if the image is too small).
+    pub fn flat_dim(&self) -> Option<usize> {
+        let s = self.image_size_px();
+        self.conv.flat_dim(s, s)
+    }
+
+    /// Inputs of the first linear layer: flattened conv output plus the features.
+    pub fn head_input_dim(&self) -> Option<usize> {
+        self.flat_dim().map(|f| f + self.features.len())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_have_the_papers_sizes() {
+        let p = IntentConfig::preset("paper").expect("paper");
+        assert_eq!(p.head_input_dim(), Some(6629));
+        let r = IntentConfig::preset("reference").expect("reference");
+        assert_eq!(r.head_input_dim(), Some(6632));
+        let c = IntentConfig::preset("cpu").expect("cpu");
+        assert_eq!(c.head_input_dim(), Some(3 * 22 * 22 + 2));
+        assert_eq!(c.raster.sensing_limit_m(), p.raster.sensing_limit_m());
+    }
+
+    #[test]
+    fn bad_fields_are_named() {
+        let err = IntentConfig::preset("nope").expect_err("unknown");
+        assert!(err.to_string().contains("nope"), "{err}");
+        let mut c = IntentConfig::preset("paper").expect("paper");
+        c.feature_scale.pop();
+        let err = c.validate().expect_err("short scale");
+        assert!(err.to_string().contains("feature_scale"), "{err}");
+        let mut c = IntentConfig::preset("paper").expect("paper");
+        c.raster.size_px = 20;
+        let err = c.validate().expect_err("too small");
+        assert!(err.to_string().contains("size_px"), "{err}");
+    }
+}

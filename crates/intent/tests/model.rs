@@ -1,0 +1,100 @@
+//! The model's variables (the weight-file format), gradients, loss and shapes.
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use intent::{bce_with_logits, IntentConfig, IntentModel};
+
+fn tiny() -> IntentConfig {
+    let mut cfg = IntentConfig::preset("cpu").expect("cpu");
+    cfg.raster.size_px = 48;
+    cfg.raster.resolution_m_per_px = 40.0 / 48.0;
+    cfg
+}
+
+#[test]
+fn variable_names_and_shapes_are_pinned() {
+    let cfg = IntentConfig::preset("paper").expect("paper");
+    let vm = VarMap::new();
+    IntentModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu)).expect("model");
+    let data = vm.data().lock().expect("lock");
+    let mut got: Vec<(String, Vec<usize>)> = data.iter().map(|(k, v)| (k.clone(), v.dims().to_vec())).collect();
+    got.sort();
+    let mut want: Vec<(String, Vec<usize>)> = Vec::new();
+    for (i, (o, c, k)) in [(8, 3, 7), (8, 8, 5), (3, 8, 3)].into_iter().enumerate() {
+        let p = format!("conv.blocks.{i}");
+        want.push((format!("{p}.bn.bias"), vec![o]));
+        want.push((format!("{p}.bn.running_mean"), vec![o]));
+        want.push((format!("{p}.bn.running_var"), vec![o]));
+        want.push((format!("{p}.bn.weight"), vec![o]));
+        want.push((format!("{p}.conv.bias"), vec![o]));
+        want.push((format!("{p}.conv.weight"), vec![o, c, k, k]));
+    }
+    want.push(("fc1.bias".into(), vec![100]));
+    want.push(("fc1.weight".into(), vec![100, 6629]));
+    want.push(("fc2.bias".into(), vec![1]));
+    want.push(("fc2.weight".into(), vec![1, 100]));
+    want.sort();
+    assert_eq!(got, want);
+}
+
+#[test]
+fn every_parameter_gets_a_gradient() -> anyhow::Result<()> {
+    let cfg = tiny();
+    let dev = Device::Cpu;
+    let vm = VarMap::new();
+    let model = IntentModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &dev))?;
+    let x = Tensor::rand(0f32, 1.0, (4, 3, 48, 48), &dev)?;
+    let f = Tensor::rand(0f32, 1.0, (4, 2), &dev)?;
+    let y = Tensor::new(&[1f32, 0.0, 0.0, 1.0], &dev)?;
+    let loss = bce_with_logits(&model.forward_t(&x, &f, true)?, &y)?;
+    let grads = loss.backward()?;
+    let data = vm.data().lock().map_err(|_| anyhow::anyhow!("lock"))?;
+    for (name, var) in data.iter() {
+        if name.contains("running") {
+            continue;
+        }
+        let g = grads
+            .get(var.as_tensor())
+            .ok_or_else(|| anyhow::anyhow!("{name}: no gradient"))?;
+        let norm = g.sqr()?.sum_all()?.to_scalar::<f32>()?;
+        assert!(norm > 0.0 && norm.is_finite(), "{name}: gradient norm {norm}");
+    }
+    Ok(())
+}
+
+#[test]
+fn bce_is_stable_and_matches_the_formula() -> anyhow::Result<()> {
+    let dev = Device::Cpu;
+    let x = Tensor::new(&[-40f32, -1.0, 0.0, 2.0, 40.0], &dev)?;
+    let y = Tensor::new(&[0f32, 1.0, 1.0, 0.0, 1.0], &dev)?;
+    let got = bce_with_logits(&x, &y)?.to_scalar::<f32>()?;
+    let want: f64 = [(-40f64, 0f64), (-1.0, 1.0), (0.0, 1.0), (2.0, 0.0), (40.0, 1.0)]
+        .iter()
+        .map(|&(x, y)| {
+            let p = 1.0 / (1.0 + (-x).exp());
+            -(y * p.max(1e-300).ln() + (1.0 - y) * (1.0 - p).max(1e-300).ln())
+        })
+        .sum::<f64>()
+        / 5.0;
+    assert!((f64::from(got) - want).abs() < 1e-5, "{got} vs {want}");
+    let bad = bce_with_logits(&x, &Tensor::new(&[0f32, 1.0], &dev)?);
+    assert!(bad.is_err());
+    Ok(())
+}
+
+#[test]
+fn wrong_input_shapes_are_typed_errors() -> anyhow::Result<()> {
+    let cfg = tiny();
+    let dev = Device::Cpu;
+    let vm = VarMap::new();
+    let model = IntentModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &dev))?;
+    let x = Tensor::zeros((2, 3, 40, 40), DType::F32, &dev)?;
+    let f = Tensor::zeros((2, 2), DType::F32, &dev)?;
+    let err = model.forward_t(&x, &f, false).err().ok_or_else(|| anyhow::anyhow!("accepted"))?;
+    assert!(err.to_string().contains("images"), "{err}");
+    let x = Tensor::zeros((2, 3, 48, 48), DType::F32, &dev)?;
+    let f = Tensor::zeros((2, 5), DType::F32, &dev)?;
+    let err = model.forward_t(&x, &f, false).err().ok_or_else(|| anyhow::anyhow!("accepted"))?;
+    assert!(err.to_string().contains("features"), "{err}");
+    Ok(())
+}
