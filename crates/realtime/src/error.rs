@@ -13,7 +13,7 @@ pub enum Error {
         /// The instance.
         instance: String,
         /// The cause.
-        source: intent::Error,
+        source: Box<intent::Error>,
     },
     /// The trajectory model failed on an agent.
     #[error("trajectory prediction for instance {instance}: {source}")]
@@ -21,7 +21,7 @@ pub enum Error {
         /// The instance.
         instance: String,
         /// The cause.
-        source: trajectory::Error,
+        source: Box<trajectory::Error>,
     },
     /// A scene query failed (unknown frame, dangling token).
     #[error(transparent)]

@@ -210,7 +210,7 @@ impl<'p, 'l> RealtimePredictor<'p, 'l> {
             Err(source) => {
                 return Err(Error::Trajectory {
                     instance: inst.to_string(),
-                    source,
+                    source: Box::new(source),
                 })
             }
         }
@@ -220,7 +220,7 @@ impl<'p, 'l> RealtimePredictor<'p, 'l> {
             Err(source) => {
                 return Err(Error::Intent {
                     instance: inst.to_string(),
-                    source,
+                    source: Box::new(source),
                 })
             }
         };
@@ -233,7 +233,7 @@ impl<'p, 'l> RealtimePredictor<'p, 'l> {
             .predict(scene, inst, &hyps)
             .map_err(|source| Error::Trajectory {
                 instance: tag(&inst),
-                source,
+                source: Box::new(source),
             })?;
         Ok(Outcome::Predicted(intents, modes))
     }
