@@ -3,6 +3,7 @@
 mod bench_models;
 mod ci;
 mod demo;
+mod eval_intent;
 mod fsio;
 mod inspect;
 mod render;
@@ -11,6 +12,7 @@ mod reproduce;
 #[allow(dead_code)]
 mod runlog;
 mod synth;
+mod train_intent;
 // Used by the demo once the models land.
 #[allow(dead_code)]
 mod viz;
@@ -41,6 +43,10 @@ enum Command {
     Render(render::Args),
     /// Synth -> train intent -> train the trajectory variants -> evaluate -> docs/RESULTS.md (resumable).
     Reproduce(reproduce::Args),
+    /// Trains the intent CNN on a folder of scenes (scene-level split, early stopping, resumable).
+    TrainIntent(train_intent::Args),
+    /// Top-1..5 intent accuracy of a run (default: the shipped weights) and the EKF baseline on test scenes.
+    EvalIntent(eval_intent::Args),
     /// What CI runs: fmt check, clippy -D warnings on all targets, tests, docs with warnings denied.
     Ci,
 }
@@ -60,5 +66,7 @@ fn main() -> anyhow::Result<()> {
         Command::Ci => ci::run(),
         Command::Reproduce(args) => reproduce::run(&args),
         Command::BenchModels(args) => bench_models::run(&args),
+        Command::TrainIntent(args) => train_intent::run(&args),
+        Command::EvalIntent(args) => eval_intent::run(&args),
     }
 }

@@ -64,9 +64,10 @@ impl IntentConfig {
     ///   the first linear layer), [`FeatureSet::Paper`] scaled by `[1/L, 1/π]` (L = 20 m, the sensing limit).
     /// - `reference`: the same pictures, [`FeatureSet::Reference`] scaled by `[1, 1/(2L), 1/5 s/m, 1/100 m⁻¹,
     ///   1/10 min⁻¹]`.
-    /// - `cpu`: the same ±20 m window at 0.2 m/px (200 × 200; 3·22·22 + 2 = 1454 inputs), the free-spot window
-    ///   halved to 4 px so it covers the same 1.6 m, paper features: about 4× cheaper, trainable on two CPU cores
-    ///   (the shipped weights).
+    /// - `cpu`: the same ±20 m window at 0.4 m/px (100 × 100, the trajectory model's picture; 3·9·9 + 2 = 245
+    ///   inputs), the free-spot occupancy window scaled to 2 px so it covers the same 1.6 m square, paper features:
+    ///   16× fewer pixels, trainable on two shared CPU cores (the shipped weights; 200 px at 0.2 m/px trained
+    ///   at about 12 images/s there, too slow for the time budget).
     pub fn preset(name: &str) -> Result<IntentConfig> {
         let intent = RasterConfig::intent();
         let paper_scale = |r: &RasterConfig| vec![1.0 / r.sensing_limit_m(), 1.0 / std::f64::consts::PI];
@@ -92,9 +93,9 @@ impl IntentConfig {
             }
             "cpu" => {
                 let raster = RasterConfig {
-                    size_px: 200,
-                    resolution_m_per_px: 0.2,
-                    spot_window_half_px: 4,
+                    size_px: 100,
+                    resolution_m_per_px: 0.4,
+                    spot_window_half_px: 2,
                     ..RasterConfig::intent()
                 };
                 IntentConfig {
@@ -200,7 +201,7 @@ mod tests {
         let r = IntentConfig::preset("reference").expect("reference");
         assert_eq!(r.head_input_dim(), Some(6632));
         let c = IntentConfig::preset("cpu").expect("cpu");
-        assert_eq!(c.head_input_dim(), Some(3 * 22 * 22 + 2));
+        assert_eq!(c.head_input_dim(), Some(3 * 9 * 9 + 2));
         assert_eq!(c.raster.sensing_limit_m(), p.raster.sensing_limit_m());
     }
 

@@ -67,8 +67,8 @@ pub struct Sample {
     pub frame_index: usize,
     /// The free-spot candidates (nearest first), the raster crate's.
     pub spots: Vec<SpotCandidate>,
-    /// Number of lane intents (exits of the sensing window).
-    pub lanes: usize,
+    /// Positions of the lane intents (exits of the sensing window) in lane-weight order, world metres.
+    pub lane_positions_m: Vec<glam::DVec2>,
     /// The label: an index into `spots`, or `spots.len()` for bypass.
     pub label: usize,
 }
@@ -169,12 +169,35 @@ pub fn scene_samples(scene_index: usize, scene: &Scene, renderer: &Renderer<'_>,
                 scene: scene_index,
                 instance: inst,
                 frame_index,
-                lanes: cands.lanes.len(),
+                lane_positions_m: cands.lanes.iter().map(|l| l.position_m).collect(),
                 spots: cands.spots,
                 label,
             });
         }
     }
+    Ok(out)
+}
+
+/// The pose history of the vehicle at `inst`, oldest first, ending at `inst`: up to `steps + 1` poses
+/// `stride_frames` frames apart (fewer when its track starts later), as `[x, y, heading]` (world).
+pub fn pose_history(scene: &Scene, inst: InstanceToken, steps: usize, stride_frames: usize) -> Result<Vec<[f64; 3]>> {
+    let mut cur = Some(scene.instance(inst)?);
+    let mut out = Vec::with_capacity(steps + 1);
+    'outer: while let Some(i) = cur {
+        out.push([i.coords_m.x, i.coords_m.y, i.heading_rad]);
+        if out.len() > steps {
+            break;
+        }
+        let mut p = i;
+        for _ in 0..stride_frames {
+            match scene.prev_instance(p) {
+                Some(q) => p = q,
+                None => break 'outer,
+            }
+        }
+        cur = Some(p);
+    }
+    out.reverse();
     Ok(out)
 }
 

@@ -39,6 +39,6 @@ pub mod shared;
 
 pub use config::{FeatureSet, IntentConfig};
 pub use error::{Error, Result};
-pub use model::{bce_with_logits, sigmoid, IntentModel};
+pub use model::{bce_with_logits, seeded_init, sigmoid, IntentModel};
 pub use predictor::{IntentKind, IntentPrediction, IntentPredictor, ScoredIntent};
 pub use probs::{lane_weights, IntentDistribution};

@@ -130,3 +130,41 @@ pub fn sigmoid(logit: f64) -> f64 {
         e / (1.0 + e)
     }
 }
+
+/// Re-initialises the model's trainable weights in `varmap` from `seed` (candle draws its own initial values
+/// from an unseeded generator): every `*.weight` of rank ≥ 2 and its layer's `*.bias` uniform in
+/// `±1/√fan_in` (PyTorch's default bounds for conv and linear layers), drawn in variable-name order from a
+/// SplitMix64 stream. Batch-norm affine parameters and running statistics keep their constant initial values.
+pub fn seeded_init(varmap: &candle_nn::VarMap, seed: u64) -> Result<()> {
+    let data = varmap.data().lock().unwrap_or_else(|p| p.into_inner());
+    let mut names: Vec<&String> = data.keys().collect();
+    names.sort();
+    let mut state = seed;
+    let mut next = move || {
+        state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        (z >> 11) as f64 / (1u64 << 53) as f64
+    };
+    for name in names {
+        let Some(prefix) = name.strip_suffix(".weight").or_else(|| name.strip_suffix(".bias")) else {
+            continue;
+        };
+        let Some(w) = data.get(&format!("{prefix}.weight")) else {
+            continue;
+        };
+        if w.rank() < 2 {
+            continue; // batch norm
+        }
+        let fan_in: usize = w.dims()[1..].iter().product();
+        let bound = 1.0 / (fan_in.max(1) as f64).sqrt();
+        let var = &data[name];
+        let values: Vec<f32> = (0..var.elem_count())
+            .map(|_| ((2.0 * next() - 1.0) * bound) as f32)
+            .collect();
+        var.set(&Tensor::from_vec(values, var.shape(), var.device())?)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,195 @@
+//! `cargo xtask eval-intent --data DIR [--run RUN_DIR] [--json]`: top-1..5 intent accuracy with 95% Wilson
+//! intervals for the CNN and the physics (EKF) baseline on the test scenes of `DIR`: every scene the run neither
+//! trained nor validated on. Writes `topk.csv` and a bar chart `topk.png` (like the paper's figure) to `--out`.
+//! With `--json` the last stdout line is `{"samples": N, "models": {"cnn": [A1..A5], "ekf": [A1..A5]}, ...}`.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use dlp_data::Lot;
+use metrics::topk::TopKAccumulator;
+use plotters::prelude::*;
+use raster::Renderer;
+
+use crate::fsio::write_atomic;
+use crate::runlog::{ensure_font, write_png, PALETTE};
+use crate::train_intent::{baseline_distances, load_run, load_scenes, mix, rank_groups, samples_of, subset};
+
+/// Arguments of `eval-intent`.
+#[derive(clap::Args, Clone, Debug)]
+pub(crate) struct Args {
+    /// Folder of DLP scenes.
+    #[arg(long)]
+    pub(crate) data: PathBuf,
+    /// Run folder with config.json and model.safetensors (default: the shipped fixtures/models/intent).
+    #[arg(long)]
+    pub(crate) run: Option<PathBuf>,
+    /// Where topk.csv and topk.png go (default: target/eval-intent under the workspace).
+    #[arg(long)]
+    pub(crate) out: Option<PathBuf>,
+    /// At most this many test groups (a seeded subset).
+    #[arg(long)]
+    pub(crate) max_samples: Option<usize>,
+    /// Print the figures as one JSON object on the last line.
+    #[arg(long)]
+    pub(crate) json: bool,
+}
+
+pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
+    let root = crate::workspace_root();
+    let run_dir = args
+        .run
+        .clone()
+        .unwrap_or_else(|| root.join("fixtures/models/intent"));
+    let out = args.out.clone().unwrap_or_else(|| root.join("target/eval-intent"));
+    let v = evaluate(&args.data, &run_dir, &out, args.max_samples)?;
+    let models = &v["models"];
+    println!("intent top-k on {} test groups ({})", v["samples"], run_dir.display());
+    for (name, key) in [("CNN", "cnn"), ("EKF", "ekf")] {
+        let mut line = format!("  {name:<4}");
+        for k in 0..5 {
+            let a = models[key][k].as_f64().unwrap_or(f64::NAN);
+            let lo = v["ci95"][key][k][0].as_f64().unwrap_or(f64::NAN);
+            let hi = v["ci95"][key][k][1].as_f64().unwrap_or(f64::NAN);
+            write!(line, "  top-{}: {a:.3} [{lo:.3}, {hi:.3}]", k + 1)?;
+        }
+        println!("{line}");
+    }
+    println!("wrote {} and {}", out.join("topk.csv").display(), out.join("topk.png").display());
+    if args.json {
+        println!("{}", serde_json::to_string(&v)?);
+    }
+    Ok(())
+}
+
+/// Evaluates `run_dir` on the test scenes of `data`; writes the CSV and PNG into `out`; returns the JSON figures.
+pub(crate) fn evaluate(
+    data: &Path,
+    run_dir: &Path,
+    out: &Path,
+    max_samples: Option<usize>,
+) -> anyhow::Result<serde_json::Value> {
+    let (run, model) = load_run(run_dir)?;
+    let scenes = load_scenes(data)?;
+    let test: Vec<String> = scenes
+        .iter()
+        .map(|(n, _)| n.clone())
+        .filter(|n| !run.split.train.contains(n) && !run.split.val.contains(n))
+        .collect();
+    if test.is_empty() {
+        bail!(
+            "{}: every scene was used for training or validation by {}",
+            data.display(),
+            run_dir.display()
+        );
+    }
+    let lot = Lot::dlp();
+    let renderer = Renderer::new(&lot, run.model.raster.clone())?;
+    let samples = subset(
+        samples_of(&scenes, &test, &renderer, &run.samples)?,
+        max_samples,
+        mix(run.train.seed, 0x7E57),
+    );
+    if samples.is_empty() {
+        bail!("the test scenes {test:?} hold no samples");
+    }
+    let cnn = rank_groups(&model, &scenes, &renderer, &samples)?;
+    let mut ekf = TopKAccumulator::new(5);
+    for s in &samples {
+        let d = baseline_distances(&run.baseline, &scenes[s.scene].1, s, run.samples.stride_frames)?;
+        let p = physics::softmax_probabilities(&d, run.baseline.temperature_m)?;
+        ekf.push(&p, s.label)?;
+    }
+    let (a_cnn, a_ekf) = (cnn.accuracies(), ekf.accuracies());
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let mut csv = String::from("model,k,successes,trials,value,ci95_lo,ci95_hi\n");
+    for (name, acc) in [("cnn", &a_cnn), ("ekf", &a_ekf)] {
+        for (k, p) in acc.iter().enumerate() {
+            writeln!(
+                csv,
+                "{name},{},{},{},{},{},{}",
+                k + 1,
+                p.successes,
+                p.trials,
+                p.value,
+                p.ci95_lo,
+                p.ci95_hi
+            )?;
+        }
+    }
+    write_atomic(&out.join("topk.csv"), csv.as_bytes())?;
+    bar_chart(&out.join("topk.png"), &[("CNN", &a_cnn), ("EKF", &a_ekf)])?;
+    let values = |a: &[metrics::Proportion]| a.iter().map(|p| p.value).collect::<Vec<_>>();
+    let cis = |a: &[metrics::Proportion]| a.iter().map(|p| [p.ci95_lo, p.ci95_hi]).collect::<Vec<_>>();
+    let bypass = samples.iter().filter(|s| s.is_bypass()).count();
+    let mean_group = samples.iter().map(|s| s.group_size()).sum::<usize>() as f64 / samples.len() as f64;
+    Ok(serde_json::json!({
+        "samples": samples.len(),
+        "models": {"cnn": values(&a_cnn), "ekf": values(&a_ekf)},
+        "ci95": {"cnn": cis(&a_cnn), "ekf": cis(&a_ekf)},
+        "ci_method": "Wilson score, 95%",
+        "test_scenes": test,
+        "bypass_labels": bypass,
+        "mean_candidates": mean_group,
+        "ekf_temperature_m": run.baseline.temperature_m,
+        "ekf_bypass_distance_m": run.baseline.bypass_distance_m,
+    }))
+}
+
+/// Grouped bars of top-k accuracy (k = 1..5) with 95% interval whiskers, 800 × 500 PNG.
+fn bar_chart(path: &Path, models: &[(&str, &Vec<metrics::Proportion>)]) -> anyhow::Result<()> {
+    ensure_font()?;
+    let (w, h) = (800u32, 500u32);
+    let mut buf = vec![0u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        let draw = |e: &dyn std::fmt::Display| anyhow::anyhow!("{}: drawing failed: {e}", path.display());
+        root.fill(&WHITE).map_err(|e| draw(&e))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption("intent top-k accuracy (95% Wilson intervals)", ("sans-serif", 22))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.5f64..5.5f64, 0f64..1.05f64)
+            .map_err(|e| draw(&e))?;
+        chart
+            .configure_mesh()
+            .x_desc("k")
+            .y_desc("top-k accuracy")
+            .x_labels(5)
+            .x_label_formatter(&|x| format!("{x:.0}"))
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(|e| draw(&e))?;
+        let n = models.len() as f64;
+        let width = 0.8 / n;
+        for (m, (name, acc)) in models.iter().enumerate() {
+            let c = PALETTE[m % PALETTE.len()];
+            let x0 = |k: usize| k as f64 + 1.0 - 0.4 + width * m as f64;
+            chart
+                .draw_series(acc.iter().enumerate().map(|(k, p)| {
+                    Rectangle::new([(x0(k), 0.0), (x0(k) + width * 0.9, p.value.max(0.0))], c.filled())
+                }))
+                .map_err(|e| draw(&e))?
+                .label(*name)
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 15, y + 5)], c.filled()));
+            chart
+                .draw_series(acc.iter().enumerate().map(|(k, p)| {
+                    let xc = x0(k) + width * 0.45;
+                    PathElement::new(vec![(xc, p.ci95_lo), (xc, p.ci95_hi)], BLACK.stroke_width(2))
+                }))
+                .map_err(|e| draw(&e))?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .draw()
+            .map_err(|e| draw(&e))?;
+        root.present().map_err(|e| draw(&e))?;
+    }
+    write_png(path, w, h, buf)
+}

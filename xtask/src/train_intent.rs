@@ -1,0 +1,709 @@
+//! `cargo xtask train-intent --data DIR --out RUN_DIR [--preset P] [--epochs N] [--max-samples K] [--resume] ...`:
+//! trains the intent CNN on the scenes of a folder.
+//!
+//! Scenes are split by scene name ([`SceneSplit`], recorded in `config.json`); samples are every incoming vehicle
+//! on the 0.4 s grid ([`intent::dataset::scene_samples`]); every candidate of a training group is one BCE item
+//! (image rendered on the fly on worker threads by [`Prefetcher`]). Adam (lr 1e-3), batch 32; after each epoch the
+//! validation groups are ranked and early stopping watches top-1. The run folder holds `config.json`,
+//! `model.safetensors` (the best epoch's weights), `log.csv`, `curves.png`, and the resume state:
+//! `ckpt/weights-{e}.safetensors`, `ckpt/optimizer-{e}.safetensors` and `state.json` (written last, so it
+//! always names a complete pair). Every random draw (shuffle, dropout, initialisation) comes from `--seed` and the
+//! epoch number, so `--resume` continues an interrupted run exactly.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{bail, Context};
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use dlp_data::split::{SceneSplit, SplitConfig};
+use dlp_data::{Lot, Scene};
+use intent::dataset::{candidate_item, group_inputs, pose_history, scene_samples, Sample, SampleConfig};
+use intent::{bce_with_logits, IntentConfig, IntentModel};
+use layers::checkpoint::{load_tensors, load_varmap, save_tensors, save_varmap};
+use layers::loader::Prefetcher;
+use layers::optim::{named_vars, Adam, AdamConfig, Optimizer};
+use metrics::topk::TopKAccumulator;
+use physics::{Ekf, EkfConfig, IntentBaseline};
+use raster::Renderer;
+use serde::{Deserialize, Serialize};
+
+use crate::fsio::write_atomic;
+use crate::runlog::{plot_curves, progress_bar, write_config, CsvLog};
+
+/// Arguments of `train-intent`.
+#[derive(clap::Args, Clone, Debug)]
+pub(crate) struct Args {
+    /// Folder of DLP scenes (`<NAME>_scene.json`, ...), e.g. from `cargo xtask synth`.
+    #[arg(long)]
+    pub(crate) data: PathBuf,
+    /// Run folder (created).
+    #[arg(long)]
+    pub(crate) out: PathBuf,
+    /// Model preset: paper, reference or cpu.
+    #[arg(long, default_value = "cpu")]
+    pub(crate) preset: String,
+    /// An `IntentConfig` JSON file used instead of the preset.
+    #[arg(long)]
+    pub(crate) config: Option<PathBuf>,
+    /// Maximum number of epochs.
+    #[arg(long, default_value_t = 30)]
+    pub(crate) epochs: usize,
+    /// At most this many training groups (a seeded random subset).
+    #[arg(long)]
+    pub(crate) max_samples: Option<usize>,
+    /// At most this many validation groups (a seeded random subset).
+    #[arg(long, default_value_t = 1500)]
+    pub(crate) max_val_samples: usize,
+    /// Batch size (candidate images).
+    #[arg(long, default_value_t = 32)]
+    pub(crate) batch_size: usize,
+    /// Adam learning rate.
+    #[arg(long, default_value_t = 1e-3)]
+    pub(crate) lr: f64,
+    /// Stop after this many epochs without a better validation top-1.
+    #[arg(long, default_value_t = 5)]
+    pub(crate) patience: usize,
+    /// Seed of the split, the shuffles, dropout and initialisation.
+    #[arg(long, default_value_t = 1)]
+    pub(crate) seed: u64,
+    /// Share of scenes for validation.
+    #[arg(long, default_value_t = 0.2)]
+    pub(crate) val_fraction: f64,
+    /// Share of scenes held out for testing.
+    #[arg(long, default_value_t = 0.2)]
+    pub(crate) test_fraction: f64,
+    /// Image-rendering worker threads.
+    #[arg(long, default_value_t = 1)]
+    pub(crate) workers: usize,
+    /// Continue the run in `--out` from its last finished epoch (its config.json wins over the other flags, except
+    /// `--epochs`).
+    #[arg(long)]
+    pub(crate) resume: bool,
+}
+
+/// Training settings that shape the result (saved in config.json).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub(crate) struct TrainSettings {
+    pub(crate) epochs: usize,
+    pub(crate) max_samples: Option<usize>,
+    pub(crate) max_val_samples: usize,
+    pub(crate) batch_size: usize,
+    pub(crate) adam: AdamConfig,
+    pub(crate) patience: usize,
+    pub(crate) seed: u64,
+}
+
+/// The physics baseline of the evaluation, fitted on the training groups.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub(crate) struct BaselineSettings {
+    pub(crate) ekf: EkfConfig,
+    /// History poses before the current one.
+    pub(crate) history_steps: usize,
+    /// Propagated steps.
+    pub(crate) horizon_steps: usize,
+    pub(crate) dt_s: f64,
+    /// Softmax temperature fitted on the training groups, m.
+    pub(crate) temperature_m: f64,
+    /// The bypass candidate's constant distance, fitted on the training groups, m.
+    pub(crate) bypass_distance_m: f64,
+    /// Groups the temperature was fitted on.
+    pub(crate) fitted_on_groups: usize,
+}
+
+/// `config.json` of a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub(crate) struct RunConfig {
+    pub(crate) model: IntentConfig,
+    pub(crate) samples: SampleConfig,
+    pub(crate) split_config: SplitConfig,
+    pub(crate) split: SceneSplit,
+    pub(crate) train: TrainSettings,
+    pub(crate) baseline: BaselineSettings,
+    /// The data folder trained on (informative).
+    pub(crate) data: String,
+}
+
+/// `state.json`: where a run stands after its last finished epoch.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct TrainState {
+    epochs_done: usize,
+    best_val_top1: f64,
+    best_epoch: usize,
+    bad_epochs: usize,
+    stopped_early: bool,
+}
+
+const LOG_HEADER: [&str; 8] = [
+    "epoch",
+    "train_loss",
+    "val_top1",
+    "val_top3",
+    "val_top5",
+    "val_groups",
+    "seconds",
+    "images_per_s",
+];
+
+/// A SplitMix64 step: the one mixing function of this module's seeds.
+pub(crate) fn mix(seed: u64, salt: u64) -> u64 {
+    let mut z = seed ^ salt.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// A seeded Fisher-Yates shuffle.
+pub(crate) fn shuffle<T>(v: &mut [T], seed: u64) {
+    let mut state = seed;
+    for i in (1..v.len()).rev() {
+        state = mix(state, i as u64 + 1);
+        let j = (state % (i as u64 + 1)) as usize;
+        v.swap(i, j);
+    }
+}
+
+/// The scenes of a folder, by name (the prefix of `<NAME>_scene.json`), sorted.
+pub(crate) fn load_scenes(dir: &Path) -> anyhow::Result<Vec<(String, Scene)>> {
+    let mut names = Vec::new();
+    for e in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))? {
+        let e = e.with_context(|| format!("reading {}", dir.display()))?;
+        if let Some(n) = e.file_name().to_str().and_then(|n| n.strip_suffix("_scene.json")) {
+            names.push(n.to_string());
+        }
+    }
+    names.sort();
+    if names.is_empty() {
+        bail!("{}: no `<NAME>_scene.json` files", dir.display());
+    }
+    let opts = dlp_data::LoadOptions::default();
+    let loaded: Vec<anyhow::Result<(String, Scene)>> = {
+        use rayon::prelude::*;
+        names
+            .par_iter()
+            .map(|n| {
+                let prefix = dir.join(n);
+                let (scene, _) = dlp_data::dataset::load_scene(&prefix, &opts)
+                    .with_context(|| format!("loading scene {}", prefix.display()))?;
+                Ok((n.clone(), scene))
+            })
+            .collect()
+    };
+    loaded.into_iter().collect()
+}
+
+/// Samples of the named scenes (indices into `scenes`), in scene order.
+pub(crate) fn samples_of(
+    scenes: &[(String, Scene)],
+    names: &[String],
+    renderer: &Renderer<'_>,
+    cfg: &SampleConfig,
+) -> anyhow::Result<Vec<Sample>> {
+    use rayon::prelude::*;
+    let per: Vec<anyhow::Result<Vec<Sample>>> = scenes
+        .par_iter()
+        .enumerate()
+        .filter(|(_, (n, _))| names.contains(n))
+        .map(|(i, (n, s))| scene_samples(i, s, renderer, cfg).with_context(|| format!("sampling scene {n}")))
+        .collect();
+    Ok(per.into_iter().collect::<anyhow::Result<Vec<_>>>()?.concat())
+}
+
+/// A seeded subset of at most `max` samples, in their original order.
+pub(crate) fn subset(mut samples: Vec<Sample>, max: Option<usize>, seed: u64) -> Vec<Sample> {
+    let Some(max) = max.filter(|&m| m < samples.len()) else {
+        return samples;
+    };
+    let mut idx: Vec<usize> = (0..samples.len()).collect();
+    shuffle(&mut idx, seed);
+    let mut keep = idx[..max].to_vec();
+    keep.sort_unstable();
+    let mut out = Vec::with_capacity(max);
+    for (i, s) in samples.drain(..).enumerate() {
+        if keep.binary_search(&i).is_ok() {
+            out.push(s);
+        }
+    }
+    out
+}
+
+/// The baseline's distances of every candidate of a sample: each spot centre's distance to the EKF path, then
+/// the bypass candidate's, the constant `bypass_distance_m` (bypass wins when no spot lies within that distance
+/// of the path; lane exits sit at the window's edge, far beyond a 4 s path, so their distance says nothing).
+pub(crate) fn baseline_distances(
+    b: &BaselineSettings,
+    scene: &Scene,
+    sample: &Sample,
+    stride_frames: usize,
+) -> anyhow::Result<Vec<f64>> {
+    let history = pose_history(scene, sample.instance, b.history_steps, stride_frames)?;
+    let baseline = IntentBaseline {
+        ekf: Ekf::new(b.ekf)?,
+        horizon_steps: b.horizon_steps,
+        dt_s: b.dt_s,
+        temperature_m: b.temperature_m,
+    };
+    let spots: Vec<[f64; 2]> = sample.spots.iter().map(|s| [s.position_m.x, s.position_m.y]).collect();
+    let mut d = baseline.distances(&history, &spots)?;
+    d.push(b.bypass_distance_m);
+    Ok(d)
+}
+
+/// Fits the baseline on labelled groups by maximum likelihood: for each bypass distance on a 0.25 m grid in
+/// `[0.25, 15]` m the temperature is fitted ([`physics::fit_temperature`]); the pair with the highest
+/// log-likelihood wins (ties to the smaller distance).
+fn fit_baseline(scenes: &[(String, Scene)], samples: &[Sample], run: &RunConfig) -> anyhow::Result<BaselineSettings> {
+    let mut b = run.baseline.clone();
+    let spot_d: Vec<(Vec<f64>, usize)> = samples
+        .iter()
+        .map(|s| {
+            let mut d = baseline_distances(&b, &scenes[s.scene].1, s, run.samples.stride_frames)?;
+            d.pop();
+            Ok((d, s.label))
+        })
+        .collect::<anyhow::Result<_>>()?;
+    b.fitted_on_groups = spot_d.len();
+    if spot_d.is_empty() {
+        return Ok(b);
+    }
+    let mut best: Option<(f64, f64, f64)> = None;
+    for i in 1..=60 {
+        let db = 0.25 * f64::from(i);
+        let groups: Vec<(Vec<f64>, usize)> = spot_d
+            .iter()
+            .map(|(d, l)| {
+                let mut d = d.clone();
+                d.push(db);
+                (d, *l)
+            })
+            .collect();
+        let t = physics::fit_temperature(&groups)?;
+        let ll = physics::log_likelihood(&groups, t)?;
+        if best.is_none_or(|(_, _, b)| ll > b) {
+            best = Some((db, t, ll));
+        }
+    }
+    if let Some((db, t, _)) = best {
+        b.bypass_distance_m = db;
+        b.temperature_m = t;
+    }
+    Ok(b)
+}
+
+/// Top-k (k = 1..5) of the model's normalised scores over groups.
+pub(crate) fn rank_groups(
+    model: &IntentModel,
+    scenes: &[(String, Scene)],
+    renderer: &Renderer<'_>,
+    samples: &[Sample],
+) -> anyhow::Result<TopKAccumulator> {
+    let mut acc = TopKAccumulator::new(5);
+    for s in samples {
+        let g = group_inputs(&scenes[s.scene].1, renderer, model.config(), s)?;
+        let logits = model.score_group_shared(&g.base, &g.painted, &g.features)?;
+        let logits: Vec<f64> = logits.iter().map(|&x| f64::from(x)).collect();
+        acc.push(&intent::probs::normalised_scores(&logits), s.label)?;
+    }
+    Ok(acc)
+}
+
+/// A model built on `vm` with the dropout seed of `epoch`.
+fn model_for_epoch(cfg: &IntentConfig, vm: &VarMap, seed: u64, epoch: usize) -> anyhow::Result<IntentModel> {
+    let mut c = cfg.clone();
+    c.conv.dropout_seed = mix(seed, 0xD50 + epoch as u64);
+    Ok(IntentModel::new(&c, VarBuilder::from_varmap(vm, DType::F32, &Device::Cpu))?)
+}
+
+/// Loads the model of a run folder (its `config.json` and `model.safetensors`).
+pub(crate) fn load_run(run_dir: &Path) -> anyhow::Result<(RunConfig, IntentModel)> {
+    let path = run_dir.join("config.json");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let run: RunConfig = serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+    run.model.validate().with_context(|| format!("{}", path.display()))?;
+    let vm = VarMap::new();
+    let model = IntentModel::new(&run.model, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))?;
+    load_varmap(&vm, &run_dir.join("model.safetensors"))?;
+    Ok((run, model))
+}
+
+struct Batch {
+    images: Vec<f32>,
+    features: Vec<f32>,
+    targets: Vec<f32>,
+}
+
+pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
+    let summary = train(args)?;
+    println!("{}", serde_json::to_string(&summary)?);
+    Ok(())
+}
+
+/// Trains; returns a summary (best epoch, its validation top-1, epochs run).
+pub(crate) fn train(args: &Args) -> anyhow::Result<serde_json::Value> {
+    std::fs::create_dir_all(args.out.join("ckpt")).with_context(|| format!("creating {}", args.out.display()))?;
+    let scenes = Arc::new(load_scenes(&args.data)?);
+    let names: Vec<String> = scenes.iter().map(|(n, _)| n.clone()).collect();
+    let config_path = args.out.join("config.json");
+    let state_path = args.out.join("state.json");
+    let resuming = args.resume && state_path.exists();
+
+    let mut run = if resuming || (args.resume && config_path.exists()) {
+        let text = std::fs::read_to_string(&config_path).with_context(|| format!("reading {}", config_path.display()))?;
+        let mut run: RunConfig =
+            serde_json::from_str(&text).with_context(|| format!("parsing {}", config_path.display()))?;
+        run.train.epochs = args.epochs;
+        run
+    } else {
+        let model = match &args.config {
+            Some(p) => {
+                let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+                serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))?
+            }
+            None => IntentConfig::preset(&args.preset)?,
+        };
+        model.validate()?;
+        if args.batch_size < 2 {
+            bail!("--batch-size must be at least 2 (batch norm), got {}", args.batch_size);
+        }
+        let split_config = SplitConfig {
+            val_fraction: args.val_fraction,
+            test_fraction: args.test_fraction,
+            seed: args.seed,
+        };
+        RunConfig {
+            model,
+            samples: SampleConfig::default(),
+            split: SceneSplit::new(&names, &split_config),
+            split_config,
+            train: TrainSettings {
+                epochs: args.epochs,
+                max_samples: args.max_samples,
+                max_val_samples: args.max_val_samples,
+                batch_size: args.batch_size,
+                adam: AdamConfig {
+                    lr: args.lr,
+                    ..AdamConfig::default()
+                },
+                patience: args.patience,
+                seed: args.seed,
+            },
+            baseline: BaselineSettings {
+                ekf: EkfConfig::default(),
+                history_steps: 9,
+                horizon_steps: 10,
+                dt_s: 0.4,
+                temperature_m: 1.0,
+                bypass_distance_m: 5.0,
+                fitted_on_groups: 0,
+            },
+            data: args.data.display().to_string(),
+        }
+    };
+    for n in run.split.train.iter().chain(&run.split.val) {
+        if !names.contains(n) {
+            bail!("scene {n} of the run's split is not in {}", args.data.display());
+        }
+    }
+    if run.split.train.is_empty() {
+        bail!("no training scenes: {} scenes in {}", names.len(), args.data.display());
+    }
+    let cfg = run.model.clone();
+    let seed = run.train.seed;
+    let lot: &'static Lot = Box::leak(Box::new(Lot::dlp()));
+    let renderer = Arc::new(Renderer::new(lot, cfg.raster.clone())?);
+    let train_samples = Arc::new(subset(
+        samples_of(&scenes, &run.split.train, &renderer, &run.samples)?,
+        run.train.max_samples,
+        mix(seed, 0x5A),
+    ));
+    let val_samples = subset(
+        samples_of(&scenes, &run.split.val, &renderer, &run.samples)?,
+        Some(run.train.max_val_samples),
+        mix(seed, 0x5B),
+    );
+    if train_samples.is_empty() {
+        bail!("the training scenes hold no samples");
+    }
+    if !resuming {
+        run.baseline = fit_baseline(&scenes, &train_samples, &run)?;
+        write_config(&args.out, &run)?;
+    }
+    eprintln!(
+        "train-intent: {} train / {} val / {} test scenes; {} train groups ({} images), {} val groups; \
+         baseline temperature {:.3} m, bypass distance {:.2} m",
+        run.split.train.len(),
+        run.split.val.len(),
+        run.split.test.len(),
+        train_samples.len(),
+        train_samples.iter().map(Sample::group_size).sum::<usize>(),
+        val_samples.len(),
+        run.baseline.temperature_m,
+        run.baseline.bypass_distance_m
+    );
+
+    let vm = VarMap::new();
+    // Creates the variables (each epoch rebuilds the model on them with its own dropout seed).
+    model_for_epoch(&cfg, &vm, seed, 0)?;
+    intent::seeded_init(&vm, mix(seed, 0x1417))?;
+    let mut opt = Adam::new(named_vars(&vm), run.train.adam)?;
+    let log_path = args.out.join("log.csv");
+    let (mut state, mut log) = if resuming {
+        let text = std::fs::read_to_string(&state_path).with_context(|| format!("reading {}", state_path.display()))?;
+        let state: TrainState = serde_json::from_str(&text).with_context(|| format!("parsing {}", state_path.display()))?;
+        let e = state.epochs_done;
+        load_varmap(&vm, &args.out.join(format!("ckpt/weights-{e}.safetensors")))?;
+        opt.load_state(&load_tensors(
+            &args.out.join(format!("ckpt/optimizer-{e}.safetensors")),
+            &Device::Cpu,
+        )?)?;
+        let mut log = CsvLog::load(&log_path, &LOG_HEADER)?;
+        log.truncate(e)?;
+        eprintln!("train-intent: resuming after epoch {e}");
+        (state, log)
+    } else {
+        (
+            TrainState {
+                epochs_done: 0,
+                best_val_top1: f64::NEG_INFINITY,
+                best_epoch: 0,
+                bad_epochs: 0,
+                stopped_early: false,
+            },
+            CsvLog::new(&log_path, &LOG_HEADER),
+        )
+    };
+
+    let items: Vec<(usize, usize)> = train_samples
+        .iter()
+        .enumerate()
+        .flat_map(|(i, s)| (0..s.group_size()).map(move |k| (i, k)))
+        .collect();
+    let (s_px, f_len, bsz) = (cfg.image_size_px(), cfg.features.len(), run.train.batch_size);
+    while state.epochs_done < run.train.epochs && !state.stopped_early {
+        let epoch = state.epochs_done + 1;
+        let model = model_for_epoch(&cfg, &vm, seed, epoch)?;
+        let mut order = items.clone();
+        shuffle(&mut order, mix(seed, 0xE0 + epoch as u64));
+        // Drop a last batch of one image (batch norm needs two).
+        let n_batches = order.len() / bsz + usize::from(order.len() % bsz > 1);
+        let order = Arc::new(order);
+        let (sc, rd, ts, cf, ord) = (
+            scenes.clone(),
+            renderer.clone(),
+            train_samples.clone(),
+            cfg.clone(),
+            order.clone(),
+        );
+        let loader = Prefetcher::new(n_batches, args.workers.max(1), 4, move |b| -> anyhow::Result<Batch> {
+            let chunk = &ord[b * bsz..((b + 1) * bsz).min(ord.len())];
+            let mut batch = Batch {
+                images: Vec::with_capacity(chunk.len() * 3 * s_px * s_px),
+                features: Vec::with_capacity(chunk.len() * f_len),
+                targets: Vec::with_capacity(chunk.len()),
+            };
+            for &(i, k) in chunk {
+                let s = &ts[i];
+                let (img, f, y) = candidate_item(&sc[s.scene].1, &rd, &cf, s, k)?;
+                batch.images.extend_from_slice(&img);
+                batch.features.extend_from_slice(&f);
+                batch.targets.push(y);
+            }
+            Ok(batch)
+        });
+        let pb = progress_bar(n_batches as u64, &format!("epoch {epoch}/{}", run.train.epochs));
+        let started = Instant::now();
+        let (mut loss_sum, mut seen) = (0f64, 0usize);
+        for batch in loader {
+            let batch = batch?;
+            let n = batch.targets.len();
+            let dev = Device::Cpu;
+            let x = Tensor::from_vec(batch.images, (n, 3, s_px, s_px), &dev)?;
+            let f = Tensor::from_vec(batch.features, (n, f_len), &dev)?;
+            let y = Tensor::from_vec(batch.targets, n, &dev)?;
+            let loss = bce_with_logits(&model.forward_t(&x, &f, true)?, &y)?;
+            let grads = loss.backward()?;
+            opt.step(&grads)?;
+            loss_sum += f64::from(loss.to_scalar::<f32>()?) * n as f64;
+            seen += n;
+            pb.inc(1);
+        }
+        pb.finish_and_clear();
+        if seen == 0 {
+            bail!("epoch {epoch}: the loader produced no batch");
+        }
+        let train_s = started.elapsed().as_secs_f64();
+        let acc = rank_groups(&model, &scenes, &renderer, &val_samples)?.accuracies();
+        let val = |k: usize| acc.get(k - 1).map_or(f64::NAN, |p| p.value);
+        let top1 = val(1);
+        let seconds = started.elapsed().as_secs_f64();
+        log.push(vec![
+            epoch as f64,
+            loss_sum / seen as f64,
+            top1,
+            val(3),
+            val(5),
+            val_samples.len() as f64,
+            seconds,
+            seen as f64 / train_s,
+        ])?;
+        eprintln!(
+            "epoch {epoch}: train loss {:.4}, val top-1 {top1:.4} top-3 {:.4} ({} groups), {:.0} images/s, {seconds:.0} s",
+            loss_sum / seen as f64,
+            val(3),
+            val_samples.len(),
+            seen as f64 / train_s
+        );
+        // Without validation groups the last epoch is the best.
+        let score = if top1.is_finite() { top1 } else { -(epoch as f64) };
+        if score > state.best_val_top1 || !top1.is_finite() {
+            state.best_val_top1 = score;
+            state.best_epoch = epoch;
+            state.bad_epochs = 0;
+            save_varmap(&vm, &args.out.join("model.safetensors"))?;
+        } else {
+            state.bad_epochs += 1;
+            state.stopped_early = state.bad_epochs >= run.train.patience;
+        }
+        save_varmap(&vm, &args.out.join(format!("ckpt/weights-{epoch}.safetensors")))?;
+        save_tensors(
+            &opt.state_tensors()?,
+            &args.out.join(format!("ckpt/optimizer-{epoch}.safetensors")),
+        )?;
+        state.epochs_done = epoch;
+        write_atomic(&state_path, serde_json::to_string_pretty(&state)?.as_bytes())?;
+        for old in [epoch.saturating_sub(1)].into_iter().filter(|&e| e > 0) {
+            for f in [format!("ckpt/weights-{old}.safetensors"), format!("ckpt/optimizer-{old}.safetensors")] {
+                let p = args.out.join(f);
+                if p.exists() {
+                    std::fs::remove_file(&p).with_context(|| format!("removing {}", p.display()))?;
+                }
+            }
+        }
+        plot_curves(
+            &args.out.join("curves.png"),
+            "intent training",
+            "epoch",
+            &[
+                ("train loss", log.series("train_loss")?),
+                ("val top-1", log.series("val_top1")?),
+                ("val top-3", log.series("val_top3")?),
+            ],
+        )?;
+    }
+    Ok(serde_json::json!({
+        "best_epoch": state.best_epoch,
+        "best_val_top1": state.best_val_top1,
+        "epochs_done": state.epochs_done,
+        "stopped_early": state.stopped_early,
+        "train_groups": train_samples.len(),
+        "val_groups": val_samples.len(),
+    }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tmp(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("xtask-train-intent-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    /// Three one-minute generated scenes.
+    fn data(dir: &Path) -> anyhow::Result<()> {
+        std::fs::create_dir_all(dir)?;
+        let cfg = dlp_synth::SynthConfig {
+            duration_s: 60.0,
+            ..dlp_synth::SynthConfig::with_seed(3)
+        };
+        for i in 1..=3 {
+            let out = dlp_synth::generate_scene(&cfg, &Lot::dlp(), i)?;
+            out.scene.save_json(dir.join(&out.stats.name))?;
+        }
+        Ok(())
+    }
+
+    fn tiny_args(data: &Path, out: &Path, cfg: &Path, epochs: usize) -> Args {
+        Args {
+            data: data.to_path_buf(),
+            out: out.to_path_buf(),
+            preset: "cpu".into(),
+            config: Some(cfg.to_path_buf()),
+            epochs,
+            max_samples: Some(12),
+            max_val_samples: 8,
+            batch_size: 8,
+            lr: 1e-3,
+            patience: 10,
+            seed: 5,
+            val_fraction: 0.34,
+            test_fraction: 0.0,
+            workers: 1,
+            resume: false,
+        }
+    }
+
+    #[test]
+    fn resumed_run_equals_uninterrupted_run() -> anyhow::Result<()> {
+        let root = tmp("resume");
+        let d = root.join("data");
+        data(&d)?;
+        let mut cfg = IntentConfig::preset("cpu")?;
+        cfg.raster.size_px = 32;
+        cfg.raster.resolution_m_per_px = 1.25;
+        cfg.raster.spot_window_half_px = 1;
+        cfg.raster.tail_steps = 2;
+        let cfg_path = root.join("tiny.json");
+        std::fs::write(&cfg_path, serde_json::to_string(&cfg)?)?;
+        layers::threads::single_threaded(|| -> anyhow::Result<()> {
+            let a = root.join("a");
+            train(&tiny_args(&d, &a, &cfg_path, 2))?;
+            let b = root.join("b");
+            train(&tiny_args(&d, &b, &cfg_path, 1))?;
+            let mut resume = tiny_args(&d, &b, &cfg_path, 2);
+            resume.resume = true;
+            train(&resume)?;
+            let wa = load_tensors(&a.join("ckpt/weights-2.safetensors"), &Device::Cpu)?;
+            let wb = load_tensors(&b.join("ckpt/weights-2.safetensors"), &Device::Cpu)?;
+            assert_eq!(wa.len(), wb.len());
+            for (name, t) in &wa {
+                let u = wb.get(name).ok_or_else(|| anyhow::anyhow!("{name} missing"))?;
+                let diff = (t - u)?.abs()?.flatten_all()?.max(0)?.to_scalar::<f32>()?;
+                assert_eq!(diff, 0.0, "{name} differs by {diff}");
+            }
+            let la = std::fs::read_to_string(a.join("log.csv"))?;
+            let lb = std::fs::read_to_string(b.join("log.csv"))?;
+            let strip = |s: &str| -> Vec<String> {
+                // Drop the timing columns.
+                s.lines().map(|l| l.split(',').take(6).collect::<Vec<_>>().join(",")).collect()
+            };
+            assert_eq!(strip(&la), strip(&lb));
+            assert_eq!(strip(&la).len(), 3, "{la}");
+            // The best weights were saved and the run reloads.
+            let w1 = load_tensors(&b.join("model.safetensors"), &Device::Cpu)?;
+            assert_eq!(w1.len(), wa.len());
+            let (run, _model) = load_run(&a)?;
+            assert_eq!(run.model, cfg);
+            assert!(run.split.train.len() == 2 && run.split.val.len() == 1, "{:?}", run.split);
+            Ok(())
+        })?;
+        let _ = std::fs::remove_dir_all(&root);
+        Ok(())
+    }
+
+    #[test]
+    fn shuffle_is_a_seeded_permutation() {
+        let mut a: Vec<u32> = (0..50).collect();
+        let mut b = a.clone();
+        shuffle(&mut a, 9);
+        shuffle(&mut b, 9);
+        assert_eq!(a, b);
+        let mut c: Vec<u32> = (0..50).collect();
+        shuffle(&mut c, 10);
+        assert_ne!(a, c);
+        a.sort_unstable();
+        assert_eq!(a, (0..50).collect::<Vec<_>>());
+    }
+}
