@@ -4,6 +4,7 @@ mod bench_models;
 mod ci;
 mod demo;
 mod eval_trajectory;
+mod eval_intent;
 mod fsio;
 mod inspect;
 mod render;
@@ -13,6 +14,7 @@ mod reproduce;
 mod runlog;
 mod synth;
 mod train_trajectory;
+mod train_intent;
 // Used by the demo once the models land.
 #[allow(dead_code)]
 mod viz;
@@ -45,6 +47,10 @@ enum Command {
     Reproduce(reproduce::Args),
     /// Trains the trajectory model (teacher forcing, SGD with momentum, early stopping) on a scene-level split.
     TrainTrajectory(train_trajectory::Args),
+    /// Trains the intent CNN on a folder of scenes (scene-level split, early stopping, resumable).
+    TrainIntent(train_intent::Args),
+    /// Top-1..5 intent accuracy of a run (default: the shipped weights) and the EKF baseline on test scenes.
+    EvalIntent(eval_intent::Args),
     /// What CI runs: fmt check, clippy -D warnings on all targets, tests, docs with warnings denied.
     Ci,
 }
@@ -65,5 +71,7 @@ fn main() -> anyhow::Result<()> {
         Command::Reproduce(args) => reproduce::run(&args),
         Command::BenchModels(args) => bench_models::run(&args),
         Command::TrainTrajectory(args) => train_trajectory::run(&args),
+        Command::TrainIntent(args) => train_intent::run(&args),
+        Command::EvalIntent(args) => eval_intent::run(&args),
     }
 }
