@@ -1,10 +1,11 @@
 //! `cargo xtask`: the project's pipelines (demo, inspect, synth, render, bench-models, ci). Only this binary uses `anyhow`.
 
 mod bench_models;
+mod bench_realtime;
 mod ci;
 mod demo;
-mod eval_trajectory;
 mod eval_intent;
+mod eval_trajectory;
 mod fsio;
 mod inspect;
 mod render;
@@ -13,8 +14,8 @@ mod reproduce;
 #[allow(dead_code)]
 mod runlog;
 mod synth;
-mod train_trajectory;
 mod train_intent;
+mod train_trajectory;
 // Used by the demo once the models land.
 #[allow(dead_code)]
 mod viz;
@@ -51,6 +52,8 @@ enum Command {
     TrainIntent(train_intent::Args),
     /// Top-1..5 intent accuracy of a run (default: the shipped weights) and the EKF baseline on test scenes.
     EvalIntent(eval_intent::Args),
+    /// Per-frame latency of the realtime predictor replaying a busy generated scene.
+    BenchRealtime(bench_realtime::Args),
     /// What CI runs: fmt check, clippy -D warnings on all targets, tests, docs with warnings denied.
     Ci,
 }
@@ -68,6 +71,7 @@ fn main() -> anyhow::Result<()> {
         Command::Synth(args) => synth::run(&args),
         Command::Render(args) => render::run(&args),
         Command::Ci => ci::run(),
+        Command::BenchRealtime(args) => bench_realtime::run(&args),
         Command::Reproduce(args) => reproduce::run(&args),
         Command::BenchModels(args) => bench_models::run(&args),
         Command::TrainTrajectory(args) => train_trajectory::run(&args),

@@ -6,6 +6,7 @@ use dlp_data::token::{AgentToken, FrameToken, InstanceToken};
 use dlp_data::types::AgentType;
 use dlp_data::Scene;
 use intent::{IntentPrediction, IntentPredictor};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use trajectory::{Mode, MultimodalPredictor};
 
@@ -174,10 +175,16 @@ impl<'p, 'l> RealtimePredictor<'p, 'l> {
         let forget = self.cfg.forget_after_s;
         self.tracks.retain(|_, t| now - t.last_seen_s <= forget);
 
+        // Vehicles are independent: predict them in parallel (the decoder's small steps run single-threaded, so
+        // two vehicles at once use two cores where one would leave a core idle).
+        let outcomes: Vec<Result<Outcome>> = movers
+            .par_iter()
+            .map(|&(_, inst)| self.predict_agent(scene, inst))
+            .collect();
         let mut agents = Vec::with_capacity(movers.len());
         let mut skipped = Vec::new();
-        for (agent, inst) in movers {
-            match self.predict_agent(scene, inst)? {
+        for (&(agent, inst), outcome) in movers.iter().zip(outcomes) {
+            match outcome? {
                 Outcome::Predicted(intents, modes) => {
                     let tracked_s = self.tracks.get(&agent).map_or(0.0, |t| now - t.first_seen_s);
                     agents.push(AgentForecast {

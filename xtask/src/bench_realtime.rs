@@ -1,0 +1,200 @@
+//! `cargo xtask bench-realtime [--json]`: replays a busy generated scene through the [`RealtimePredictor`] at the
+//! model's 0.4 s step and reports per-frame latency (p50 / p95 / max) and vehicles per frame.
+//!
+//! Models: the shipped weights by default (`fixtures/models/intent/`, `fixtures/models/trajectory-full/`), any run
+//! folder with `--intent` / `--trajectory`, or freshly initialised presets with `--untrained` (timing only: the
+//! cost of a prediction does not depend on the weights).
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use candle_core::{DType, Device};
+use candle_nn::{VarBuilder, VarMap};
+use dlp_data::Lot;
+use intent::{IntentConfig, IntentModel, IntentPredictor};
+use realtime::{RealtimeConfig, RealtimePredictor};
+use trajectory::{MultimodalPredictor, TrajectoryConfig, TrajectoryModel};
+
+use crate::workspace_root;
+
+/// Arguments of `cargo xtask bench-realtime`.
+#[derive(clap::Args)]
+pub(crate) struct Args {
+    /// Intent run or model folder (default: the shipped weights).
+    #[arg(long)]
+    intent: Option<PathBuf>,
+    /// Trajectory run or model folder (default: the shipped full model).
+    #[arg(long)]
+    trajectory: Option<PathBuf>,
+    /// Use freshly initialised models of these presets, `INTENT,TRAJECTORY` (e.g. `cpu,small` or `paper,paper`),
+    /// instead of trained weights: timing only.
+    #[arg(long)]
+    untrained: Option<String>,
+    /// Minutes of generated traffic to replay (the first minute is warm-up traffic and is not timed).
+    #[arg(long, default_value_t = 4.0)]
+    minutes: f64,
+    /// Arrivals per minute (the simulator's default is 5; busy is 12).
+    #[arg(long, default_value_t = 12.0)]
+    arrivals_per_min: f64,
+    /// Scene seed.
+    #[arg(long, default_value_t = 7)]
+    seed: u64,
+    /// Modes per vehicle.
+    #[arg(long, default_value_t = 3)]
+    modes: usize,
+    /// Print one JSON object as the last line.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Latency summary of a replay.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub(crate) struct Summary {
+    pub(crate) frames: usize,
+    pub(crate) vehicles_per_frame: f64,
+    pub(crate) p50_ms: f64,
+    pub(crate) p95_ms: f64,
+    pub(crate) max_ms: f64,
+}
+
+/// The `q` quantile (0..=1) of sorted values, by linear interpolation between closest ranks.
+pub(crate) fn quantile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let pos = q.clamp(0.0, 1.0) * (sorted.len() - 1) as f64;
+    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
+    sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - lo as f64)
+}
+
+/// Summarises per-frame latencies (ms) and predicted-vehicle counts.
+pub(crate) fn summarise(latencies_ms: &[f64], vehicles: &[usize]) -> Summary {
+    let mut s = latencies_ms.to_vec();
+    s.sort_by(f64::total_cmp);
+    Summary {
+        frames: s.len(),
+        vehicles_per_frame: vehicles.iter().sum::<usize>() as f64 / vehicles.len().max(1) as f64,
+        p50_ms: quantile(&s, 0.5),
+        p95_ms: quantile(&s, 0.95),
+        max_ms: s.last().copied().unwrap_or(f64::NAN),
+    }
+}
+
+fn fresh_intent(preset: &str) -> anyhow::Result<IntentModel> {
+    let cfg = IntentConfig::preset(preset)?;
+    let vm = VarMap::new();
+    let model = IntentModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))?;
+    intent::model::seeded_init(&vm, 1)?;
+    Ok(model)
+}
+
+pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
+    let lot = Lot::dlp();
+    let root = workspace_root();
+    let (intent_model, traj_model, label) = match &args.untrained {
+        Some(spec) => {
+            let (ip, tp) = spec
+                .split_once(',')
+                .context("--untrained takes INTENT,TRAJECTORY presets")?;
+            let tcfg = TrajectoryConfig::preset(tp)
+                .with_context(|| format!("unknown trajectory preset {tp:?} ({:?})", TrajectoryConfig::PRESETS))?;
+            let (_vm, tm) = TrajectoryModel::fresh(&tcfg)?;
+            (
+                fresh_intent(ip)?,
+                tm,
+                format!("untrained presets {ip} / {tp} (timing only)"),
+            )
+        }
+        None => {
+            let idir = args
+                .intent
+                .clone()
+                .unwrap_or_else(|| root.join("fixtures/models/intent"));
+            let tdir = args
+                .trajectory
+                .clone()
+                .unwrap_or_else(|| root.join("fixtures/models/trajectory-full"));
+            let (_, im) = crate::train_intent::load_run(&idir)?;
+            let (_, _, _, tm) = crate::train_trajectory::load_model(&tdir)?;
+            (im, tm, format!("{} + {}", idir.display(), tdir.display()))
+        }
+    };
+    let cfg = dlp_synth::SynthConfig {
+        duration_s: args.minutes * 60.0,
+        arrivals_per_min: args.arrivals_per_min,
+        ..dlp_synth::SynthConfig::with_seed(args.seed)
+    };
+    let t = Instant::now();
+    let scene = dlp_synth::generate_scene(&cfg, &lot, 1)?.scene;
+    eprintln!(
+        "generated {} frames, {} agents in {:.1} s",
+        scene.frame_count(),
+        scene.agents().len(),
+        t.elapsed().as_secs_f64()
+    );
+    let stride = traj_model.config().stride_frames;
+    let ip = IntentPredictor::new(intent_model, &lot)?;
+    let mp = MultimodalPredictor::new(&traj_model, &lot)?;
+    let mut rt = RealtimePredictor::new(
+        &ip,
+        &mp,
+        RealtimeConfig {
+            modes: args.modes,
+            ..RealtimeConfig::default()
+        },
+    )?;
+    let warmup_frames = (60.0 / 0.04) as usize;
+    let (mut lat, mut veh) = (Vec::new(), Vec::new());
+    for idx in (0..scene.frame_count()).step_by(stride) {
+        let frame = scene.frame_by_index(idx).context("frame index")?.token;
+        let t = Instant::now();
+        let out = rt.step(&scene, frame)?;
+        let ms = t.elapsed().as_secs_f64() * 1e3;
+        if idx >= warmup_frames {
+            lat.push(ms);
+            veh.push(out.agents.len());
+        }
+    }
+    let s = summarise(&lat, &veh);
+    println!("models: {label}");
+    println!(
+        "{} frames at {:.1} s steps, {:.2} vehicles predicted per frame ({} modes): p50 {:.1} ms, p95 {:.1} ms, max {:.1} ms",
+        s.frames,
+        stride as f64 * 0.04,
+        s.vehicles_per_frame,
+        args.modes,
+        s.p50_ms,
+        s.p95_ms,
+        s.max_ms
+    );
+    if args.json {
+        println!("{}", serde_json::to_string(&s)?);
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quantiles_and_summary_by_hand() {
+        let s = [1.0, 2.0, 3.0, 4.0, 5.0];
+        assert_eq!(quantile(&s, 0.5), 3.0);
+        assert_eq!(quantile(&s, 0.95), 4.8);
+        assert_eq!(quantile(&s, 1.0), 5.0);
+        assert!(quantile(&[], 0.5).is_nan());
+        let sum = summarise(&[5.0, 1.0, 3.0, 2.0, 4.0], &[1, 2, 3, 0, 4]);
+        assert_eq!(
+            sum,
+            Summary {
+                frames: 5,
+                vehicles_per_frame: 2.0,
+                p50_ms: 3.0,
+                p95_ms: 4.8,
+                max_ms: 5.0
+            }
+        );
+    }
+}
