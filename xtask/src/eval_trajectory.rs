@@ -1,147 +1,562 @@
-//! `cargo xtask eval-trajectory --data DIR --runs RUN... [--json]`: the trajectory benchmark on the test scenes of
-//! DIR (those no run trained or validated on).
+//! `cargo xtask eval-trajectory --data DIR [--runs RUN...] [--json]`: the trajectory benchmark on the test scenes
+//! of DIR (every scene no run trained or validated on).
+//!
+//! With the ground-truth intent: `e_p(t)` and `e_a(t)` per step (95% intervals) for each run (keyed by its
+//! variant: `full`, `no_intent`, `no_image`), for the full model with its intent or its images zeroed at test time
+//! (`full_zeroed_intent`, `full_zeroed_images`: the reference's ablations), and for the EKF baseline (physics
+//! crate: CTRV filter over the history, propagated over the horizon). With predicted intents, k = 3: the intents
+//! are the EKF intent baseline's top 3 over the raster's candidates (free spots and lane exits; temperature fitted
+//! on the runs' training scenes), decoded by the full model as 3 modes through [`MultimodalPredictor`]; the EKF
+//! itself predicts one trajectory (probability 1), so its minADE_3 is its ADE. Writes `per_step.csv`,
+//! `position_error.png`, `heading_error.png` (CI bands) and `summary.json` to `--out`; with `--json` the last
+//! stdout line is the summary.
 
-use std::path::Path;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
 
-use anyhow::Context;
+use anyhow::{bail, Context};
+use candle_core::Device;
+use dlp_data::{Lot, Scene};
+use metrics::{MultimodalAccumulator, TrajectoryErrors};
+use physics::{fit_temperature, Ekf, EkfConfig, IntentBaseline};
+use plotters::prelude::*;
+use raster::Renderer;
+use trajectory::predictor::{agent_history, IntentHypothesis, IntentSource, MultimodalPredictor};
+use trajectory::sample::{make_batch, Sample};
+use trajectory::{InputMask, TrajectoryConfig, TrajectoryModel, Variant};
 
 use crate::fsio::write_atomic;
+use crate::runlog::{ensure_font, progress_bar, PALETTE};
+use crate::train_trajectory::{load_model, load_scenes, samples_of, scene_prefixes, RunConfig};
 
-/// One curve of a [`line_plot`]: values over x = 1, 2, ..., with an optional band.
-pub(crate) struct Series {
-    /// Line colour.
-    pub(crate) rgb: [u8; 3],
-    /// The values.
-    pub(crate) values: Vec<f64>,
-    /// Lower and upper edge of the band (drawn as a light fill), if any.
-    pub(crate) band: Option<(Vec<f64>, Vec<f64>)>,
+/// Arguments of `eval-trajectory`.
+#[derive(clap::Args)]
+pub(crate) struct Args {
+    /// Folder of DLP scenes; its scenes that no run trained or validated on are the test scenes.
+    #[arg(long)]
+    data: PathBuf,
+    /// Run or model folders (config.json + model.safetensors); default: the shipped weights.
+    #[arg(long, num_args = 1..)]
+    runs: Vec<PathBuf>,
+    /// Output folder.
+    #[arg(long, default_value = "target/eval-trajectory")]
+    out: PathBuf,
+    /// Cap on test samples (a seeded subset).
+    #[arg(long, default_value_t = 2000)]
+    max_samples: usize,
+    /// Number of modes of the multimodal figures.
+    #[arg(long, default_value_t = 3)]
+    k: usize,
+    /// Samples per model batch.
+    #[arg(long, default_value_t = 32)]
+    batch: usize,
+    /// Seed of the test subset.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Print the summary as one JSON object on the last line.
+    #[arg(long)]
+    json: bool,
 }
 
-/// Writes a PNG line plot (white background, axes box, light grid at every x, 1-2-5 y grid) of `series` over a
-/// shared x range, y from 0 to the largest value or band edge. No text: the series' meaning lives in the CSV next
-/// to it and in the command's documentation.
-pub(crate) fn line_plot(series: &[Series], path: &Path) -> anyhow::Result<()> {
-    let (w, h) = (640u32, 400u32);
-    let (l, r, t, b) = (40.0, 620.0, 20.0, 370.0);
-    let mut img = image::RgbImage::from_pixel(w, h, image::Rgb([255, 255, 255]));
-    let n = series.iter().map(|s| s.values.len()).max().unwrap_or(0).max(2);
+/// The EKF intent baseline as an intent source: candidates are the raster's free spots and lane exits.
+struct EkfIntents<'a> {
+    baseline: IntentBaseline,
+    renderer: &'a Renderer<'a>,
+    model_cfg: &'a TrajectoryConfig,
+}
+
+/// One agent's candidates: world positions and spot ids.
+fn candidates(
+    renderer: &Renderer<'_>,
+    scene: &Scene,
+    inst: dlp_data::token::InstanceToken,
+) -> anyhow::Result<Vec<(glam::DVec2, Option<u32>)>> {
+    let c = renderer.intent_candidates(scene, inst)?;
+    Ok(c.spots
+        .iter()
+        .map(|s| (s.position_m, Some(s.spot_id)))
+        .chain(c.lanes.iter().map(|l| (l.position_m, None)))
+        .collect())
+}
+
+impl EkfIntents<'_> {
+    /// Candidates and their probabilities for the agent of `inst`, in the body frame at t = 0.
+    fn scored(
+        &self,
+        scene: &Scene,
+        inst: dlp_data::token::InstanceToken,
+    ) -> anyhow::Result<Vec<(IntentHypothesis, f64)>> {
+        let h = agent_history(scene, inst, self.model_cfg)?;
+        let cands = candidates(self.renderer, scene, inst)?;
+        if cands.is_empty() {
+            bail!("no intent candidates");
+        }
+        let e = h.origin.ego_from_world();
+        let body: Vec<[f64; 2]> = cands
+            .iter()
+            .map(|(p, _)| {
+                let q = e.transform_point2(*p);
+                [q.x, q.y]
+            })
+            .collect();
+        let hist: Vec<[f64; 3]> = h.poses.iter().map(|p| p.map(f64::from)).collect();
+        let scores = self.baseline.score(&hist, &body)?;
+        Ok(cands
+            .iter()
+            .zip(scores)
+            .map(|((p, id), s)| {
+                (
+                    IntentHypothesis {
+                        position_m: *p,
+                        spot_id: *id,
+                        probability: s.probability,
+                    },
+                    s.distance_m,
+                )
+            })
+            .collect())
+    }
+}
+
+impl IntentSource for EkfIntents<'_> {
+    fn top_k(
+        &self,
+        scene: &Scene,
+        inst: dlp_data::token::InstanceToken,
+        k: usize,
+    ) -> trajectory::Result<Vec<IntentHypothesis>> {
+        let mut s = self.scored(scene, inst).map_err(|e| trajectory::Error::Input {
+            reason: format!("EKF intents: {e:#}"),
+        })?;
+        s.sort_by(|a, b| b.0.probability.total_cmp(&a.0.probability));
+        Ok(s.into_iter().take(k).map(|(h, _)| h).collect())
+    }
+}
+
+/// The index of the candidate matching a sample's ground-truth intent: the same spot, else the nearest candidate.
+fn label_of(cands: &[(glam::DVec2, Option<u32>)], s: &Sample) -> Option<usize> {
+    if let Some(id) = s.intent.spot_id {
+        if let Some(i) = cands.iter().position(|(_, c)| *c == Some(id)) {
+            return Some(i);
+        }
+    }
+    cands
+        .iter()
+        .enumerate()
+        .min_by(|a, b| {
+            a.1 .0
+                .distance(s.intent.position_m)
+                .total_cmp(&b.1 .0.distance(s.intent.position_m))
+        })
+        .map(|(i, _)| i)
+}
+
+fn to_f64(p: &[[f32; 3]]) -> Vec<[f64; 3]> {
+    p.iter().map(|q| q.map(f64::from)).collect()
+}
+
+/// Per-step errors of one predictor as JSON-ready vectors.
+fn means(e: &TrajectoryErrors) -> (Vec<f64>, Vec<f64>) {
+    let s = e.summary();
+    (
+        s.position_error_m.iter().map(|m| m.mean).collect(),
+        s.heading_error_rad.iter().map(|m| m.mean).collect(),
+    )
+}
+
+/// A plot of per-step means with 95% bands, one series per predictor.
+fn plot_errors(
+    path: &Path,
+    title: &str,
+    y_label: &str,
+    dt_s: f64,
+    series: &[(String, Vec<metrics::MeanCi>)],
+) -> anyhow::Result<()> {
+    ensure_font()?;
+    let (w, h) = (800u32, 500u32);
     let ymax = series
         .iter()
-        .flat_map(|s| s.values.iter().chain(s.band.iter().flat_map(|(_, hi)| hi.iter())))
-        .copied()
+        .flat_map(|(_, v)| v.iter().map(|m| m.ci95_hi.max(m.mean)))
         .filter(|v| v.is_finite())
         .fold(0.0f64, f64::max)
-        .max(1e-9);
-    let x_of = |i: usize| l + (r - l) * i as f64 / (n - 1) as f64;
-    let y_of = |v: f64| b - (b - t) * (v / ymax).clamp(0.0, 1.0);
-    let put = |img: &mut image::RgbImage, x: f64, y: f64, c: [u8; 3]| {
-        if x >= 0.0 && y >= 0.0 && (x as u32) < w && (y as u32) < h {
-            img.put_pixel(x as u32, y as u32, image::Rgb(c));
-        }
-    };
-    // Grid: every x, y every 1-2-5 step.
-    let step = {
-        let raw = ymax / 5.0;
-        let p = 10f64.powf(raw.log10().floor());
-        [1.0, 2.0, 5.0, 10.0]
-            .into_iter()
-            .map(|m| m * p)
-            .find(|s| *s >= raw)
-            .unwrap_or(p * 10.0)
-    };
-    for i in 0..n {
-        let x = x_of(i);
-        for y in t as u32..=b as u32 {
-            put(&mut img, x, f64::from(y), [225, 225, 225]);
-        }
-    }
-    let mut v = 0.0;
-    while v <= ymax {
-        let y = y_of(v);
-        for x in l as u32..=r as u32 {
-            put(&mut img, f64::from(x), y, [225, 225, 225]);
-        }
-        v += step;
-    }
-    // Bands, then lines.
-    for s in series {
-        if let Some((lo, hi)) = &s.band {
-            let light = s.rgb.map(|c| (u16::from(c) + 3 * 255) as f64 / 4.0).map(|c| c as u8);
-            for i in 0..lo.len().min(hi.len()).saturating_sub(1) {
-                let (x0, x1) = (x_of(i), x_of(i + 1));
-                let mut x = x0;
-                while x <= x1 {
-                    let f = (x - x0) / (x1 - x0);
-                    let ylo = y_of(lo[i] + f * (lo[i + 1] - lo[i]));
-                    let yhi = y_of(hi[i] + f * (hi[i + 1] - hi[i]));
-                    let mut y = yhi;
-                    while y <= ylo {
-                        put(&mut img, x, y, light);
-                        y += 1.0;
-                    }
-                    x += 1.0;
-                }
+        * 1.05;
+    let n = series.iter().map(|(_, v)| v.len()).max().unwrap_or(1);
+    let mut buf = vec![0u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        let draw = |e: &dyn std::fmt::Display| anyhow::anyhow!("{}: drawing failed: {e}", path.display());
+        root.fill(&WHITE).map_err(|e| draw(&e))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 22))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..dt_s * (n as f64 + 0.2), 0.0..ymax.max(1e-6))
+            .map_err(|e| draw(&e))?;
+        chart
+            .configure_mesh()
+            .x_desc("t (s)")
+            .y_desc(y_label)
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(|e| draw(&e))?;
+        for (i, (label, v)) in series.iter().enumerate() {
+            let c = PALETTE[i % PALETTE.len()];
+            let x = |k: usize| dt_s * (k + 1) as f64;
+            let mut band: Vec<(f64, f64)> = v.iter().enumerate().map(|(k, m)| (x(k), m.ci95_lo)).collect();
+            band.extend(v.iter().enumerate().rev().map(|(k, m)| (x(k), m.ci95_hi)));
+            if band.iter().all(|(_, y)| y.is_finite()) {
+                chart
+                    .draw_series(std::iter::once(Polygon::new(band, c.mix(0.2).filled())))
+                    .map_err(|e| draw(&e))?;
             }
+            chart
+                .draw_series(LineSeries::new(
+                    v.iter().enumerate().map(|(k, m)| (x(k), m.mean)),
+                    c.stroke_width(2),
+                ))
+                .map_err(|e| draw(&e))?
+                .label(label.as_str())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
         }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .draw()
+            .map_err(|e| draw(&e))?;
+        root.present().map_err(|e| draw(&e))?;
     }
-    for s in series {
-        for i in 0..s.values.len().saturating_sub(1) {
-            let (x0, y0, x1, y1) = (x_of(i), y_of(s.values[i]), x_of(i + 1), y_of(s.values[i + 1]));
-            let steps = ((x1 - x0).abs().max((y1 - y0).abs()) * 2.0).ceil().max(1.0) as usize;
-            for k in 0..=steps {
-                let f = k as f64 / steps as f64;
-                let (x, y) = (x0 + f * (x1 - x0), y0 + f * (y1 - y0));
-                for (dx, dy) in [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)] {
-                    put(&mut img, x + dx - 0.5, y + dy - 0.5, s.rgb);
-                }
-            }
-        }
-        for (i, &v) in s.values.iter().enumerate() {
-            for dx in -2..=2 {
-                for dy in -2..=2 {
-                    put(&mut img, x_of(i) + f64::from(dx), y_of(v) + f64::from(dy), s.rgb);
-                }
-            }
-        }
-    }
-    for x in l as u32..=r as u32 {
-        put(&mut img, f64::from(x), b, [0, 0, 0]);
-        put(&mut img, f64::from(x), t, [0, 0, 0]);
-    }
-    for y in t as u32..=b as u32 {
-        put(&mut img, l, f64::from(y), [0, 0, 0]);
-        put(&mut img, r, f64::from(y), [0, 0, 0]);
-    }
-    let mut bytes = Vec::new();
-    image::DynamicImage::ImageRgb8(img)
-        .write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
-        .context("encoding PNG")?;
-    write_atomic(path, &bytes)
+    crate::runlog::write_png(path, w, h, buf)
 }
 
-/// The training curves of a run's `log.csv` (train loss blue, validation loss orange) as a PNG.
-pub(crate) fn plot_training_log(csv: &str, path: &Path) -> anyhow::Result<()> {
-    let (mut train, mut val) = (Vec::new(), Vec::new());
-    for line in csv.lines().skip(1) {
-        let f: Vec<&str> = line.split(',').collect();
-        if f.len() >= 3 {
-            train.push(f[1].parse::<f64>().context("log.csv train_loss")?);
-            val.push(f[2].parse::<f64>().context("log.csv val_loss")?);
+fn variant_key(v: Variant) -> &'static str {
+    match v {
+        Variant::Full => "full",
+        Variant::NoIntent => "no_intent",
+        Variant::NoImage => "no_image",
+    }
+}
+
+pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
+    let root = crate::workspace_root();
+    let runs: Vec<PathBuf> = if args.runs.is_empty() {
+        ["trajectory-full", "trajectory-no-intent", "trajectory-no-image"]
+            .iter()
+            .map(|n| root.join("fixtures/models").join(n))
+            .collect()
+    } else {
+        args.runs.clone()
+    };
+    let mut models: Vec<(String, TrajectoryConfig, Option<RunConfig>, TrajectoryModel)> = Vec::new();
+    for dir in &runs {
+        let (cfg, run, _vm, model) = load_model(dir)?;
+        let key = variant_key(cfg.variant).to_owned();
+        if models.iter().any(|(k, ..)| *k == key) {
+            bail!("two runs of variant {key}");
+        }
+        models.push((key, cfg, run, model));
+    }
+    let base = models[0].1.clone();
+    if models.iter().any(|(_, c, ..)| {
+        (c.history_steps, c.future_steps, c.stride_frames)
+            != (base.history_steps, base.future_steps, base.stride_frames)
+    }) {
+        bail!("the runs disagree on the history/future grid");
+    }
+    let sample_cfg = models
+        .iter()
+        .find_map(|(_, _, r, _)| r.as_ref().map(|r| r.samples.clone()))
+        .unwrap_or_default();
+    let names: Vec<String> = scene_prefixes(&args.data)?.into_iter().map(|(n, _)| n).collect();
+    let test_names: Vec<String> = names
+        .iter()
+        .filter(|n| {
+            models
+                .iter()
+                .all(|(_, _, r, _)| r.as_ref().is_none_or(|r| r.split.is_held_out(n)))
+        })
+        .cloned()
+        .collect();
+    if test_names.is_empty() {
+        bail!(
+            "every scene of {} was used for training or validation",
+            args.data.display()
+        );
+    }
+    let train_names: Vec<String> = models
+        .iter()
+        .filter_map(|(_, _, r, _)| r.as_ref())
+        .flat_map(|r| r.split.train.iter().cloned())
+        .filter(|n| names.contains(n))
+        .collect::<std::collections::BTreeSet<_>>()
+        .into_iter()
+        .collect();
+    let lot = Lot::dlp();
+    let scenes = load_scenes(&args.data, &test_names)?;
+    let scene_refs: Vec<&Scene> = scenes.iter().collect();
+    let samples = samples_of(&scenes, &lot, &base, &sample_cfg, Some(args.max_samples), args.seed)?;
+    if samples.is_empty() {
+        bail!("no test samples in {:?}", test_names);
+    }
+    eprintln!(
+        "eval-trajectory: {} samples from test scenes {:?}",
+        samples.len(),
+        test_names
+    );
+    let n = base.future_steps;
+    let dt = base.dt_s();
+
+    // Ground-truth intent: every run, test-time zeroing of the full model, the EKF.
+    let mut errors: BTreeMap<String, TrajectoryErrors> = BTreeMap::new();
+    let dev = Device::Cpu;
+    let bar = progress_bar((samples.len() * models.len()) as u64, "ground-truth intent");
+    for (key, cfg, _, model) in &models {
+        let renderer = if cfg.uses_images() {
+            Some(Renderer::new(&lot, cfg.raster_config())?)
+        } else {
+            None
+        };
+        let mut masks = vec![(key.clone(), InputMask::default())];
+        if cfg.variant == Variant::Full {
+            masks.push((
+                "full_zeroed_intent".into(),
+                InputMask {
+                    zero_images: false,
+                    zero_intent: true,
+                },
+            ));
+            masks.push((
+                "full_zeroed_images".into(),
+                InputMask {
+                    zero_images: true,
+                    zero_intent: false,
+                },
+            ));
+        }
+        for chunk in samples.chunks(args.batch) {
+            let refs: Vec<&Sample> = chunk.iter().collect();
+            let batch = make_batch(cfg, renderer.as_ref(), &scene_refs, &refs, &dev)?;
+            for (name, mask) in &masks {
+                let pred = model.predict_batch(&mask.apply(&batch.input)?)?.to_vec3::<f32>()?;
+                let acc = errors.entry(name.clone()).or_insert_with(|| TrajectoryErrors::new(n));
+                for (p, s) in pred.iter().zip(chunk) {
+                    let p: Vec<[f32; 3]> = p.iter().map(|q| [q[0], q[1], q[2]]).collect();
+                    acc.push(&to_f64(&p), &to_f64(&s.future))?;
+                }
+            }
+            bar.inc(chunk.len() as u64);
         }
     }
-    line_plot(
-        &[
-            Series {
-                rgb: [31, 119, 180],
-                values: train,
-                band: None,
-            },
-            Series {
-                rgb: [255, 127, 14],
-                values: val,
-                band: None,
-            },
-        ],
-        path,
-    )
+    bar.finish_and_clear();
+    let ekf = Ekf::new(EkfConfig::default())?;
+    let mut ekf_err = TrajectoryErrors::new(n);
+    let mut ekf_paths = Vec::with_capacity(samples.len());
+    for s in &samples {
+        let path = ekf.predict(&to_f64(&s.history), n, dt)?;
+        ekf_err.push(&path, &to_f64(&s.future))?;
+        ekf_paths.push(path);
+    }
+    errors.insert("ekf".into(), ekf_err);
+
+    // Predicted intents, k modes: EKF intent scores (temperature fitted on training scenes) -> the full model.
+    let mut multimodal = serde_json::Map::new();
+    if let Some((_, cfg, _, model)) = models.iter().find(|(_, c, ..)| c.variant == Variant::Full) {
+        let predictor = MultimodalPredictor::new(model, &lot)?;
+        let cand_renderer = Renderer::new(&lot, cfg.raster_config())?;
+        let mut baseline = IntentBaseline {
+            ekf,
+            horizon_steps: n,
+            dt_s: dt,
+            temperature_m: 1.0,
+        };
+        let train_scenes = load_scenes(&args.data, &train_names)?;
+        let fit_samples = samples_of(&train_scenes, &lot, &base, &sample_cfg, Some(400), args.seed ^ 7)?;
+        let mut groups = Vec::new();
+        for s in &fit_samples {
+            let scene = &train_scenes[s.scene];
+            let cands = candidates(&cand_renderer, scene, s.instance)?;
+            let Some(label) = label_of(&cands, s) else { continue };
+            let e = s.origin.ego_from_world();
+            let body: Vec<[f64; 2]> = cands
+                .iter()
+                .map(|(p, _)| {
+                    let q = e.transform_point2(*p);
+                    [q.x, q.y]
+                })
+                .collect();
+            groups.push((baseline.distances(&to_f64(&s.history), &body)?, label));
+        }
+        baseline.temperature_m = if groups.is_empty() {
+            1.0
+        } else {
+            fit_temperature(&groups)?
+        };
+        eprintln!(
+            "EKF intent temperature {:.3} m fitted on {} training samples",
+            baseline.temperature_m,
+            groups.len()
+        );
+        let source = EkfIntents {
+            baseline,
+            renderer: &cand_renderer,
+            model_cfg: cfg,
+        };
+        let mut acc_model = MultimodalAccumulator::new(args.k)?;
+        let mut acc_ekf = MultimodalAccumulator::new(args.k)?;
+        let mut top1 = (0usize, 0usize);
+        let mut latency_ms = Vec::new();
+        let bar = progress_bar(samples.len() as u64, "predicted intents");
+        for (s, ekf_path) in samples.iter().zip(&ekf_paths) {
+            bar.inc(1);
+            let scene = scene_refs[s.scene];
+            let intents = match source.top_k(scene, s.instance, args.k) {
+                Ok(i) if !i.is_empty() => i,
+                _ => continue,
+            };
+            let t0 = Instant::now();
+            let modes = predictor.predict(scene, s.instance, &intents)?;
+            latency_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+            let truth: Vec<[f64; 2]> = s
+                .future_world()
+                .iter()
+                .map(|p| [p.position_m.x, p.position_m.y])
+                .collect();
+            let paths: Vec<Vec<[f64; 2]>> = modes
+                .iter()
+                .map(|m| m.world.iter().map(|p| [p.position_m.x, p.position_m.y]).collect())
+                .collect();
+            let probs: Vec<f64> = modes.iter().map(|m| m.probability).collect();
+            acc_model.push(&paths, &probs, &truth)?;
+            let truth_body: Vec<[f64; 2]> = s.future.iter().map(|p| [f64::from(p[0]), f64::from(p[1])]).collect();
+            let ekf_xy: Vec<[f64; 2]> = ekf_path.iter().map(|p| [p[0], p[1]]).collect();
+            acc_ekf.push(&[ekf_xy], &[1.0], &truth_body)?;
+            top1.1 += 1;
+            if intents[0].spot_id.is_some() && intents[0].spot_id == s.intent.spot_id {
+                top1.0 += 1;
+            }
+        }
+        bar.finish_and_clear();
+        latency_ms.sort_by(f64::total_cmp);
+        let pct = |q: f64| {
+            latency_ms
+                .get(((latency_ms.len() as f64 - 1.0) * q).round() as usize)
+                .copied()
+        };
+        let summary = |a: &MultimodalAccumulator| {
+            let s = a.summary();
+            serde_json::json!({
+                "minADE": s.argoverse.min_ade_m.mean,
+                "minFDE": s.argoverse.min_fde_m.mean,
+                "MR": s.argoverse.miss_rate.value,
+                "brier_minFDE": s.argoverse.brier_min_fde.mean,
+                "agents": s.agents,
+                "nuscenes": {"minADE": s.nuscenes.min_ade_m.mean, "minFDE": s.nuscenes.min_fde_m.mean, "MR": s.nuscenes.miss_rate.value},
+            })
+        };
+        multimodal.insert("model".into(), summary(&acc_model));
+        multimodal.insert("ekf".into(), summary(&acc_ekf));
+        multimodal.insert(
+            "intents".into(),
+            serde_json::json!({
+                "source": "EKF intent baseline (distance softmax), top-k of free spots and lane exits",
+                "temperature_m": source.baseline.temperature_m,
+                "top1_is_ground_truth_spot": top1.0 as f64 / top1.1.max(1) as f64,
+            }),
+        );
+        multimodal.insert(
+            "predict_ms".into(),
+            serde_json::json!({"p50": pct(0.5), "p95": pct(0.95), "includes": "history rendering + encoder + cached decoding of k modes"}),
+        );
+    }
+
+    // Outputs.
+    let mut pos = serde_json::Map::new();
+    let mut head = serde_json::Map::new();
+    let mut head_unwrapped = serde_json::Map::new();
+    let mut csv = String::from("predictor,step,t_s,position_error_m,position_ci95_lo,position_ci95_hi,heading_error_rad,heading_ci95_lo,heading_ci95_hi,heading_error_unwrapped_rad\n");
+    for (key, e) in &errors {
+        let (p, h) = means(e);
+        pos.insert(key.clone(), serde_json::json!(p));
+        head.insert(key.clone(), serde_json::json!(h));
+        let s = e.summary();
+        head_unwrapped.insert(
+            key.clone(),
+            serde_json::json!(s.heading_error_unwrapped_rad.iter().map(|m| m.mean).collect::<Vec<_>>()),
+        );
+        for k in 0..n {
+            let (a, b, u) = (
+                &s.position_error_m[k],
+                &s.heading_error_rad[k],
+                &s.heading_error_unwrapped_rad[k],
+            );
+            csv.push_str(&format!(
+                "{key},{},{:.1},{},{},{},{},{},{},{}\n",
+                k + 1,
+                dt * (k + 1) as f64,
+                a.mean,
+                a.ci95_lo,
+                a.ci95_hi,
+                b.mean,
+                b.ci95_lo,
+                b.ci95_hi,
+                u.mean
+            ));
+        }
+    }
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    write_atomic(&args.out.join("per_step.csv"), csv.as_bytes())?;
+    let order = [
+        "full",
+        "no_intent",
+        "no_image",
+        "ekf",
+        "full_zeroed_intent",
+        "full_zeroed_images",
+    ];
+    let pick = |f: &dyn Fn(&TrajectoryErrors) -> Vec<metrics::MeanCi>| -> Vec<(String, Vec<metrics::MeanCi>)> {
+        order
+            .iter()
+            .filter_map(|k| errors.get(*k).map(|e| ((*k).to_owned(), f(e))))
+            .collect()
+    };
+    plot_errors(
+        &args.out.join("position_error.png"),
+        "mean position error, ground-truth intent (95% CI)",
+        "e_p (m)",
+        dt,
+        &pick(&|e| e.summary().position_error_m),
+    )?;
+    plot_errors(
+        &args.out.join("heading_error.png"),
+        "mean heading error (wrapped), ground-truth intent (95% CI)",
+        "e_a (rad)",
+        dt,
+        &pick(&|e| e.summary().heading_error_rad),
+    )?;
+    let summary = serde_json::json!({
+        "samples": samples.len(),
+        "dt_s": dt,
+        "test_scenes": test_names,
+        "position_error_m": pos,
+        "heading_error_rad": head,
+        "heading_error_unwrapped_rad": head_unwrapped,
+        "multimodal_k3": multimodal,
+        "k": args.k,
+        "runs": runs,
+    });
+    write_atomic(
+        &args.out.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?.as_bytes(),
+    )?;
+    eprintln!("wrote {}", args.out.display());
+    if args.json {
+        println!("{}", serde_json::to_string(&summary)?);
+    } else {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    }
+    Ok(())
 }

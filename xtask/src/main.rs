@@ -40,6 +40,8 @@ enum Command {
     BenchModels(bench_models::Args),
     /// Renders a global semantic frame or an agent's crop as PNG (north up unless --raw).
     Render(render::Args),
+    /// Benchmarks trajectory runs on the held-out scenes (per-step errors vs the EKF, multimodal k = 3).
+    EvalTrajectory(eval_trajectory::Args),
     /// Trains the trajectory model (teacher forcing, SGD with momentum, early stopping) on a scene-level split.
     TrainTrajectory(train_trajectory::Args),
     /// What CI runs: fmt check, clippy -D warnings on all targets, tests, docs with warnings denied.
@@ -61,5 +63,6 @@ fn main() -> anyhow::Result<()> {
         Command::Ci => ci::run(),
         Command::BenchModels(args) => bench_models::run(&args),
         Command::TrainTrajectory(args) => train_trajectory::run(&args),
+        Command::EvalTrajectory(args) => eval_trajectory::run(&args),
     }
 }

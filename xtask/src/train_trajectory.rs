@@ -8,24 +8,28 @@
 //! validation weights), `checkpoint/` (last epoch's weights, optimizer state and loop state, for `--resume`),
 //! `log.csv`, `curves.png` and `provenance.json`. Every file is written atomically.
 
-use std::collections::HashMap;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{bail, Context};
-use candle_core::backprop::GradStore;
-use candle_core::{Device, Tensor, Var};
+use candle_core::Device;
 use candle_nn::VarMap;
+use dlp_data::split::{SceneSplit, SplitConfig};
 use dlp_data::{Lot, Scene};
+use layers::checkpoint::{load_tensors, load_varmap, save_tensors, save_varmap};
+use layers::loader::Prefetcher;
+use layers::optim::{named_vars, Optimizer, SgdMomentum};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use raster::Renderer;
 use serde::{Deserialize, Serialize};
-use trajectory::sample::{extract_samples, make_batch, Sample, SampleConfig};
-use trajectory::train::{batch_loss, batches, epoch_order, EarlyStopping, TrainSettings, Verdict};
+use trajectory::sample::{extract_samples, make_batch, Batch, Sample, SampleConfig};
+use trajectory::train::{batch_loss, epoch_order, EarlyStopping, TrainSettings, Verdict};
 use trajectory::{TrajectoryConfig, TrajectoryModel, Variant};
 
 use crate::fsio::write_atomic;
+use crate::runlog::{plot_curves, progress_bar, write_config, CsvLog};
 
 /// Arguments of `train-trajectory`.
 #[derive(clap::Args)]
@@ -78,17 +82,6 @@ pub(crate) struct Args {
     resume: bool,
 }
 
-/// The scene-level split: scene names (file prefixes) per role.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub(crate) struct Split {
-    /// Training scenes.
-    pub(crate) train: Vec<String>,
-    /// Validation (early-stopping) scenes.
-    pub(crate) val: Vec<String>,
-    /// Held-out test scenes (not loaded by training).
-    pub(crate) test: Vec<String>,
-}
-
 /// Everything a run was made with (`config.json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub(crate) struct RunConfig {
@@ -102,8 +95,10 @@ pub(crate) struct RunConfig {
     pub(crate) max_samples: Option<usize>,
     /// The data folder.
     pub(crate) data: PathBuf,
+    /// How the scenes were split.
+    pub(crate) split_config: SplitConfig,
     /// The scene split.
-    pub(crate) split: Split,
+    pub(crate) split: SceneSplit,
 }
 
 /// The loop state saved with each checkpoint.
@@ -118,6 +113,9 @@ struct LoopState {
     /// Training samples processed so far.
     samples_seen: usize,
 }
+
+/// Columns of `log.csv`.
+const LOG_COLUMNS: [&str; 5] = ["epoch", "train_loss", "val_loss", "samples_per_s", "elapsed_s"];
 
 /// The scene prefixes (`DIR/<NAME>`) of a data folder, sorted by name.
 pub(crate) fn scene_prefixes(dir: &Path) -> anyhow::Result<Vec<(String, PathBuf)>> {
@@ -149,28 +147,8 @@ pub(crate) fn load_scenes(dir: &Path, names: &[String]) -> anyhow::Result<Vec<Sc
         .collect()
 }
 
-/// A seeded scene-level split of `names`: at least one validation and one training scene; test scenes only if
-/// the fraction asks for at least one.
-fn split_scenes(names: &[String], val_fraction: f64, test_fraction: f64, seed: u64) -> anyhow::Result<Split> {
-    if names.len() < 2 {
-        bail!("need at least 2 scenes for a scene-level split, found {}", names.len());
-    }
-    let mut order: Vec<String> = names.to_vec();
-    order.shuffle(&mut rand_pcg::Pcg64Mcg::seed_from_u64(seed));
-    let n = order.len();
-    let n_test = ((n as f64 * test_fraction).round() as usize).min(n - 2);
-    let n_val = ((n as f64 * val_fraction).round() as usize).clamp(1, n - 1 - n_test);
-    let mut test: Vec<String> = order[..n_test].to_vec();
-    let mut val: Vec<String> = order[n_test..n_test + n_val].to_vec();
-    let mut train: Vec<String> = order[n_test + n_val..].to_vec();
-    for v in [&mut test, &mut val, &mut train] {
-        v.sort();
-    }
-    Ok(Split { train, val, test })
-}
-
 /// Samples of `scenes` (indices into that slice), capped at `cap` by a seeded subset (kept in extraction order).
-fn samples_of(
+pub(crate) fn samples_of(
     scenes: &[Scene],
     lot: &Lot,
     cfg: &TrajectoryConfig,
@@ -192,88 +170,6 @@ fn samples_of(
     Ok(all)
 }
 
-/// SGD with momentum, PyTorch's form: `v = μ·v + g`, `w = w − lr·v`, over the named variables that get a
-/// gradient. Its momentum buffers are saved with checkpoints.
-pub(crate) struct SgdMomentum {
-    vars: Vec<(String, Var)>,
-    velocity: HashMap<String, Tensor>,
-    lr: f64,
-    momentum: f64,
-}
-
-impl SgdMomentum {
-    pub(crate) fn new(varmap: &VarMap, lr: f64, momentum: f64) -> anyhow::Result<Self> {
-        let data = varmap
-            .data()
-            .lock()
-            .map_err(|_| anyhow::anyhow!("variable map lock poisoned"))?;
-        let mut vars: Vec<(String, Var)> = data.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
-        vars.sort_by(|a, b| a.0.cmp(&b.0));
-        Ok(SgdMomentum {
-            vars,
-            velocity: HashMap::new(),
-            lr,
-            momentum,
-        })
-    }
-
-    pub(crate) fn step(&mut self, grads: &GradStore) -> anyhow::Result<()> {
-        for (name, var) in &self.vars {
-            let Some(g) = grads.get(var.as_tensor()) else {
-                continue;
-            };
-            let v = match self.velocity.get(name) {
-                Some(v) => ((v * self.momentum)? + g)?,
-                None => g.clone(),
-            };
-            var.set(&(var.as_tensor() - (&v * self.lr)?)?)?;
-            self.velocity.insert(name.clone(), v);
-        }
-        Ok(())
-    }
-
-    fn state(&self) -> HashMap<String, Tensor> {
-        self.velocity.clone()
-    }
-
-    fn load_state(&mut self, state: HashMap<String, Tensor>) -> anyhow::Result<()> {
-        for (name, t) in &state {
-            let var = self
-                .vars
-                .iter()
-                .find(|(n, _)| n == name)
-                .map(|(_, v)| v)
-                .with_context(|| format!("optimizer state for unknown variable {name}"))?;
-            if t.dims() != var.dims() {
-                bail!(
-                    "optimizer state `{name}` has shape {:?}, the variable {:?}",
-                    t.dims(),
-                    var.dims()
-                );
-            }
-        }
-        self.velocity = state;
-        Ok(())
-    }
-}
-
-/// Writes safetensors atomically.
-pub(crate) fn save_tensors(path: &Path, tensors: &HashMap<String, Tensor>) -> anyhow::Result<()> {
-    let mut tmp = path.as_os_str().to_os_string();
-    tmp.push(format!(".tmp{}", std::process::id()));
-    let tmp = PathBuf::from(tmp);
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    }
-    candle_core::safetensors::save(tensors, &tmp).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming onto {}", path.display()))
-}
-
-/// Reads a safetensors file onto the CPU.
-pub(crate) fn read_tensors(path: &Path) -> anyhow::Result<HashMap<String, Tensor>> {
-    candle_core::safetensors::load(path, &Device::Cpu).with_context(|| format!("reading {}", path.display()))
-}
-
 /// Loads a trained model from a run or model folder (`config.json` with a `model` field or a bare model config,
 /// and `model.safetensors`).
 pub(crate) fn load_model(dir: &Path) -> anyhow::Result<(TrajectoryConfig, Option<RunConfig>, VarMap, TrajectoryModel)> {
@@ -286,13 +182,13 @@ pub(crate) fn load_model(dir: &Path) -> anyhow::Result<(TrajectoryConfig, Option
             None,
         ),
     };
-    let weights = read_tensors(&dir.join("model.safetensors"))?;
+    let weights = load_tensors(&dir.join("model.safetensors"), &Device::Cpu)?;
     let (varmap, model) = TrajectoryModel::from_weights(&cfg, &weights)
         .with_context(|| format!("loading the weights of {}", dir.display()))?;
     Ok((cfg, run, varmap, model))
 }
 
-fn git_commit() -> String {
+pub(crate) fn git_commit() -> String {
     std::process::Command::new("git")
         .args(["rev-parse", "HEAD"])
         .current_dir(crate::workspace_root())
@@ -303,20 +199,46 @@ fn git_commit() -> String {
         .unwrap_or_else(|| "unknown".into())
 }
 
-/// Mean teacher-forced loss over `samples` (inference mode), weighted by batch size.
-fn mean_loss(
-    model: &TrajectoryModel,
-    renderer: Option<&Renderer<'_>>,
-    scenes: &[&Scene],
-    samples: &[Sample],
-    batch_size: usize,
-) -> anyhow::Result<f64> {
+/// The data a batch-producing worker needs (owned: the loader's workers outlive any borrow).
+struct BatchSource {
+    cfg: TrajectoryConfig,
+    lot: Lot,
+    scenes: Vec<Scene>,
+    samples: Vec<Sample>,
+}
+
+impl BatchSource {
+    /// The batch of samples `idx` (images rendered on the fly when the model uses them).
+    fn batch(&self, idx: &[usize]) -> anyhow::Result<Batch> {
+        let renderer = if self.cfg.uses_images() {
+            Some(Renderer::new(&self.lot, self.cfg.raster_config())?)
+        } else {
+            None
+        };
+        let scenes: Vec<&Scene> = self.scenes.iter().collect();
+        let refs: Vec<&Sample> = idx.iter().map(|&i| &self.samples[i]).collect();
+        Ok(make_batch(&self.cfg, renderer.as_ref(), &scenes, &refs, &Device::Cpu)?)
+    }
+
+    /// The batches of `order` in chunks of `batch_size`, produced one worker ahead of the consumer.
+    fn loader(self: &Arc<Self>, order: Vec<usize>, batch_size: usize) -> Prefetcher<anyhow::Result<Batch>> {
+        let n = order.len().div_ceil(batch_size);
+        let src = Arc::clone(self);
+        Prefetcher::new(n, 1, 2, move |bi| {
+            let end = ((bi + 1) * batch_size).min(order.len());
+            src.batch(&order[bi * batch_size..end])
+        })
+    }
+}
+
+/// Mean teacher-forced loss over all samples of `src` (inference mode), weighted by batch size.
+fn mean_loss(model: &TrajectoryModel, src: &Arc<BatchSource>, batch_size: usize) -> anyhow::Result<f64> {
     let (mut sum, mut n) = (0.0, 0usize);
-    for chunk in samples.chunks(batch_size) {
-        let refs: Vec<&Sample> = chunk.iter().collect();
-        let batch = make_batch(model.config(), renderer, scenes, &refs, &Device::Cpu)?;
-        sum += f64::from(batch_loss(model, &batch, false)?.to_scalar::<f32>()?) * chunk.len() as f64;
-        n += chunk.len();
+    for batch in src.loader((0..src.samples.len()).collect(), batch_size) {
+        let batch = batch?;
+        let b = batch.future.dim(0)?;
+        sum += f64::from(batch_loss(model, &batch, false)?.to_scalar::<f32>()?) * b as f64;
+        n += b;
     }
     Ok(sum / n.max(1) as f64)
 }
@@ -347,6 +269,15 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             ..preset.with_variant(variant)
         };
         let names: Vec<String> = scene_prefixes(&args.data)?.into_iter().map(|(n, _)| n).collect();
+        let split_config = SplitConfig {
+            val_fraction: args.val_fraction,
+            test_fraction: args.test_fraction,
+            seed: args.seed,
+        };
+        let split = SceneSplit::new(&names, &split_config);
+        if split.train.is_empty() || split.val.is_empty() {
+            bail!("{} scenes give no training or no validation scene", names.len());
+        }
         RunConfig {
             samples: SampleConfig {
                 every_frames: args.every_frames,
@@ -364,38 +295,29 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             },
             max_samples: args.max_samples,
             data: args.data.clone(),
-            split: split_scenes(&names, args.val_fraction, args.test_fraction, args.seed)?,
+            split_config,
+            split,
         }
     };
     run_cfg.model.validate()?;
     run_cfg.train.validate()?;
-    write_atomic(&config_path, serde_json::to_string_pretty(&run_cfg)?.as_bytes())?;
+    write_config(out, &run_cfg)?;
     let cfg = &run_cfg.model;
     let ts = &run_cfg.train;
 
     let lot = Lot::dlp();
-    let renderer = if cfg.uses_images() {
-        Some(Renderer::new(&lot, cfg.raster_config())?)
-    } else {
-        None
-    };
     let t_load = Instant::now();
     let train_scenes = load_scenes(&run_cfg.data, &run_cfg.split.train)?;
     let val_scenes = load_scenes(&run_cfg.data, &run_cfg.split.val)?;
     let train = samples_of(&train_scenes, &lot, cfg, &run_cfg.samples, run_cfg.max_samples, ts.seed)?;
-    let val = samples_of(
-        &val_scenes,
-        &lot,
-        cfg,
-        &run_cfg.samples,
-        run_cfg.max_samples.map(|m| (m / 4).max(1)),
-        ts.seed ^ 1,
-    )?;
+    let val_cap = run_cfg.max_samples.map(|m| (m / 4).max(1));
+    let val = samples_of(&val_scenes, &lot, cfg, &run_cfg.samples, val_cap, ts.seed ^ 1)?;
     if train.is_empty() || val.is_empty() {
         bail!("no training ({}) or validation ({}) samples", train.len(), val.len());
     }
     eprintln!(
-        "train-trajectory {} {}: {} train samples ({} scenes), {} val samples ({} scenes), {} test scenes held out; loaded in {:.1} s",
+        "train-trajectory {} {}: {} train samples ({} scenes), {} val samples ({} scenes), {} test scenes held out; \
+         loaded in {:.1} s",
         args.preset,
         cfg.variant.as_str(),
         train.len(),
@@ -405,11 +327,22 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         run_cfg.split.test.len(),
         t_load.elapsed().as_secs_f64()
     );
-    let train_refs: Vec<&Scene> = train_scenes.iter().collect();
-    let val_refs: Vec<&Scene> = val_scenes.iter().collect();
+    let (n_train, n_val) = (train.len(), val.len());
+    let train_src = Arc::new(BatchSource {
+        cfg: cfg.clone(),
+        lot: lot.clone(),
+        scenes: train_scenes,
+        samples: train,
+    });
+    let val_src = Arc::new(BatchSource {
+        cfg: cfg.clone(),
+        lot,
+        scenes: val_scenes,
+        samples: val,
+    });
 
     let (varmap, model) = TrajectoryModel::fresh(cfg)?;
-    let mut opt = SgdMomentum::new(&varmap, ts.learning_rate, ts.momentum)?;
+    let mut opt = SgdMomentum::new(named_vars(&varmap), ts.learning_rate, ts.momentum);
     let ckpt = out.join("checkpoint");
     let log_path = out.join("log.csv");
     let mut state = LoopState {
@@ -419,77 +352,72 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         train_s: 0.0,
         samples_seen: 0,
     };
-    let mut log = String::from("epoch,train_loss,val_loss,samples_per_s,elapsed_s\n");
+    let mut log = CsvLog::new(&log_path, &LOG_COLUMNS);
     if args.resume {
-        trajectory::model::load_weights(&varmap, &read_tensors(&ckpt.join("model.safetensors"))?)?;
-        opt.load_state(read_tensors(&ckpt.join("optimizer.safetensors"))?)?;
+        load_varmap(&varmap, &ckpt.join("model.safetensors"))?;
+        opt.load_state(&load_tensors(&ckpt.join("optimizer.safetensors"), &Device::Cpu)?)?;
         let p = ckpt.join("state.json");
         state = serde_json::from_str(&std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?)
             .with_context(|| format!("parsing {}", p.display()))?;
-        log = std::fs::read_to_string(&log_path).with_context(|| format!("reading {}", log_path.display()))?;
+        log = CsvLog::load(&log_path, &LOG_COLUMNS)?;
+        // Rows of an epoch that finished after the last checkpoint are dropped (that epoch is re-run).
+        log.truncate(state.epochs_done)?;
         eprintln!("resuming after epoch {}", state.epochs_done);
     }
     let started = Instant::now();
     let budget_s = args.max_minutes.map(|m| m * 60.0);
     while !state.stopped && state.epochs_done < ts.max_epochs {
         let epoch = state.epochs_done;
-        let order = epoch_order(train.len(), ts.seed, epoch);
+        let order = epoch_order(n_train, ts.seed, epoch);
         let n_batches = order.len().div_ceil(ts.batch_size);
+        let bar = progress_bar(n_batches as u64, &format!("epoch {}", epoch + 1));
         let t0 = Instant::now();
         let (mut sum, mut n) = (0.0, 0usize);
-        for (bi, idx) in batches(&order, ts.batch_size).enumerate() {
-            let refs: Vec<&Sample> = idx.iter().map(|&i| &train[i]).collect();
-            let batch = make_batch(cfg, renderer.as_ref(), &train_refs, &refs, &Device::Cpu)?;
+        for batch in train_src.loader(order, ts.batch_size) {
+            let batch = batch?;
+            let b = batch.future.dim(0)?;
             let loss = batch_loss(&model, &batch, true)?;
-            let grads = loss.backward()?;
-            opt.step(&grads)?;
-            sum += f64::from(loss.to_scalar::<f32>()?) * idx.len() as f64;
-            n += idx.len();
-            let el = t0.elapsed().as_secs_f64();
-            eprint!(
-                "\repoch {:>3} [{:<30}] {}/{} loss {:.4} {:.1} samples/s   ",
-                epoch + 1,
-                "#".repeat(30 * (bi + 1) / n_batches),
-                bi + 1,
-                n_batches,
-                sum / n as f64,
-                n as f64 / el.max(1e-9)
-            );
+            opt.step(&loss.backward()?)?;
+            sum += f64::from(loss.to_scalar::<f32>()?) * b as f64;
+            n += b;
+            bar.set_message(format!("loss {:.4}", sum / n as f64));
+            bar.inc(1);
         }
+        bar.finish_and_clear();
         let epoch_s = t0.elapsed().as_secs_f64();
         state.train_s += epoch_s;
         state.samples_seen += n;
-        let val_loss = mean_loss(&model, renderer.as_ref(), &val_refs, &val, ts.batch_size)?;
+        let val_loss = mean_loss(&model, &val_src, ts.batch_size)?;
         let train_loss = sum / n.max(1) as f64;
+        let rate = n as f64 / epoch_s.max(1e-9);
         eprintln!(
-            "\repoch {:>3}: train {train_loss:.4}  val {val_loss:.4}  {:.1} samples/s  {:.0} s{:>30}",
-            epoch + 1,
-            n as f64 / epoch_s,
-            epoch_s,
-            ""
+            "epoch {:>3}: train {train_loss:.4}  val {val_loss:.4}  {rate:.1} samples/s  {epoch_s:.0} s",
+            epoch + 1
         );
-        log.push_str(&format!(
-            "{},{train_loss:.6},{val_loss:.6},{:.3},{:.1}\n",
-            epoch + 1,
-            n as f64 / epoch_s,
-            state.train_s
-        ));
+        log.push(vec![(epoch + 1) as f64, train_loss, val_loss, rate, state.train_s])?;
         state.epochs_done += 1;
         match state.early.update(epoch, val_loss) {
-            Verdict::Improved => save_tensors(&out.join("model.safetensors"), &trajectory::model::weights(&varmap)?)?,
+            Verdict::Improved => save_varmap(&varmap, &out.join("model.safetensors"))?,
             Verdict::Wait => {}
             Verdict::Stop => state.stopped = true,
         }
-        save_tensors(&ckpt.join("model.safetensors"), &trajectory::model::weights(&varmap)?)?;
-        save_tensors(&ckpt.join("optimizer.safetensors"), &opt.state())?;
+        save_varmap(&varmap, &ckpt.join("model.safetensors"))?;
+        save_tensors(&opt.state_tensors()?, &ckpt.join("optimizer.safetensors"))?;
         write_atomic(
             &ckpt.join("state.json"),
             serde_json::to_string_pretty(&state)?.as_bytes(),
         )?;
-        write_atomic(&log_path, log.as_bytes())?;
-        crate::eval_trajectory::plot_training_log(&log, &out.join("curves.png"))?;
+        plot_curves(
+            &out.join("curves.png"),
+            &format!("trajectory {} {}: L1 loss", args.preset, cfg.variant.as_str()),
+            "epoch",
+            &[
+                ("train", log.series("train_loss")?),
+                ("validation", log.series("val_loss")?),
+            ],
+        )?;
         if budget_s.is_some_and(|b| started.elapsed().as_secs_f64() >= b) {
-            eprintln!("stopping: --max-minutes reached (resume with --resume)");
+            eprintln!("stopping: --max-minutes reached (continue with --resume)");
             break;
         }
     }
@@ -499,9 +427,10 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         "seed": ts.seed,
         "preset": args.preset,
         "variant": cfg.variant.as_str(),
+        "data": run_cfg.data,
         "split": run_cfg.split,
-        "train_samples": train.len(),
-        "val_samples": val.len(),
+        "train_samples": n_train,
+        "val_samples": n_val,
         "epochs": state.epochs_done,
         "stopped_early": state.stopped,
         "best_epoch": state.early.best_epoch + 1,
@@ -559,7 +488,7 @@ mod tests {
     }
 
     fn weights_of(dir: &Path) -> Vec<(String, Vec<f32>)> {
-        let t = read_tensors(&dir.join("checkpoint/model.safetensors")).expect("read");
+        let t = load_tensors(&dir.join("checkpoint/model.safetensors"), &Device::Cpu).expect("read");
         let mut v: Vec<(String, Vec<f32>)> = t
             .iter()
             .map(|(k, x)| (k.clone(), x.flatten_all().and_then(|f| f.to_vec1()).expect("vec")))
@@ -611,19 +540,5 @@ mod tests {
             (split_cfg.train.len(), split_cfg.val.len(), split_cfg.test.len()),
             (1, 1, 0)
         );
-    }
-
-    #[test]
-    fn scene_split_is_seeded_and_disjoint() {
-        let names: Vec<String> = (0..10).map(|i| format!("S{i:02}")).collect();
-        let s = split_scenes(&names, 0.2, 0.2, 5).expect("split");
-        assert_eq!((s.train.len(), s.val.len(), s.test.len()), (6, 2, 2));
-        let mut all: Vec<&String> = s.train.iter().chain(&s.val).chain(&s.test).collect();
-        all.sort();
-        all.dedup();
-        assert_eq!(all.len(), 10);
-        assert_eq!(s, split_scenes(&names, 0.2, 0.2, 5).expect("again"));
-        assert_ne!(s, split_scenes(&names, 0.2, 0.2, 6).expect("other seed"));
-        assert!(split_scenes(&names[..1], 0.2, 0.2, 5).is_err());
     }
 }
