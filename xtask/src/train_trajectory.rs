@@ -95,8 +95,9 @@ pub(crate) struct RunConfig {
     pub(crate) max_samples: Option<usize>,
     /// The data folder.
     pub(crate) data: PathBuf,
-    /// How the scenes were split.
-    pub(crate) split_config: SplitConfig,
+    /// How the scenes were split (absent in runs made before the shared split existed).
+    #[serde(default)]
+    pub(crate) split_config: Option<SplitConfig>,
     /// The scene split.
     pub(crate) split: SceneSplit,
 }
@@ -175,12 +176,15 @@ pub(crate) fn samples_of(
 pub(crate) fn load_model(dir: &Path) -> anyhow::Result<(TrajectoryConfig, Option<RunConfig>, VarMap, TrajectoryModel)> {
     let path = dir.join("config.json");
     let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    let (cfg, run) = match serde_json::from_str::<RunConfig>(&text) {
-        Ok(run) => (run.model.clone(), Some(run)),
-        Err(_) => (
-            serde_json::from_str::<TrajectoryConfig>(&text).with_context(|| format!("parsing {}", path.display()))?,
-            None,
-        ),
+    let value: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+    let (cfg, run) = if value.get("model").is_some() {
+        let run: RunConfig = serde_json::from_value(value).with_context(|| format!("parsing {}", path.display()))?;
+        (run.model.clone(), Some(run))
+    } else {
+        let cfg: TrajectoryConfig =
+            serde_json::from_value(value).with_context(|| format!("parsing {}", path.display()))?;
+        (cfg, None)
     };
     let weights = load_tensors(&dir.join("model.safetensors"), &Device::Cpu)?;
     let (varmap, model) = TrajectoryModel::from_weights(&cfg, &weights)
@@ -295,7 +299,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             },
             max_samples: args.max_samples,
             data: args.data.clone(),
-            split_config,
+            split_config: Some(split_config),
             split,
         }
     };

@@ -322,12 +322,14 @@ fn loss_wraps_headings() {
     let b = Tensor::new(&[[[0f32, 0.0, (-PI + 0.05) as f32]]], &dev).expect("b");
     // The headings are 0.1 rad apart across ±π: loss 0.1 / 3, not (2π − 0.1) / 3.
     let l = l1_loss_wrapped(&a, &b)
-        .and_then(|t| Ok(t.to_scalar::<f32>()?))
-        .expect("loss");
+        .expect("loss")
+        .to_scalar::<f32>()
+        .expect("scalar");
     assert!((l - 0.1 / 3.0).abs() < 1e-5, "{l}");
     let w = wrap_angles(&Tensor::new(&[3.5f32, -3.5, 7.0, 0.2], &dev).expect("t"))
-        .and_then(|t| Ok(t.to_vec1::<f32>()?))
-        .expect("wrap");
+        .expect("wrap")
+        .to_vec1::<f32>()
+        .expect("vec");
     for (got, want) in w.iter().zip([3.5 - 2.0 * PI, -3.5 + 2.0 * PI, 7.0 - 2.0 * PI, 0.2]) {
         assert!((f64::from(*got) - want).abs() < 1e-5, "{got} vs {want}");
     }
