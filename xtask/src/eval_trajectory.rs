@@ -560,3 +560,55 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_models_load_and_predict_three_modes_on_the_fixture_scene() {
+        let root = crate::workspace_root();
+        let scene = Scene::load_json(root.join("fixtures/scenes/FIX_0001")).expect("scene");
+        let lot = Lot::dlp();
+        // Car 1 at frame 95: 9 history steps of 10 frames behind it.
+        let frame = scene.frame_by_index(95).expect("frame");
+        let car1: dlp_data::token::AgentToken = "9b1778d96e3db86af41585a94daab1b297a5920b".parse().expect("token");
+        let inst = frame
+            .instances
+            .iter()
+            .copied()
+            .find(|&i| scene.instance(i).map(|x| x.agent == car1).unwrap_or(false))
+            .expect("car 1 at frame 95");
+        let pose = scene.instance(inst).expect("inst");
+        let intents: Vec<IntentHypothesis> = [(5.0, 0.0, 0.5), (3.0, 4.0, 0.3), (3.0, -4.0, 0.2)]
+            .iter()
+            .map(|&(dx, dy, p)| IntentHypothesis {
+                position_m: pose.coords_m + glam::DVec2::new(dx, dy),
+                spot_id: None,
+                probability: p,
+            })
+            .collect();
+        for (name, variant) in [
+            ("trajectory-full", Variant::Full),
+            ("trajectory-no-intent", Variant::NoIntent),
+            ("trajectory-no-image", Variant::NoImage),
+        ] {
+            let (cfg, run, _vm, model) = load_model(&root.join("fixtures/models").join(name)).expect("load");
+            assert_eq!(cfg.variant, variant);
+            let run = run.expect("shipped models carry their run config");
+            assert!(!run.split.test.is_empty(), "{name} holds test scenes out");
+            let predictor = MultimodalPredictor::new(&model, &lot).expect("predictor");
+            let modes = predictor.predict(&scene, inst, &intents).expect("predict");
+            assert_eq!(modes.len(), 3);
+            let total: f64 = modes.iter().map(|m| m.probability).sum();
+            assert!((total - 1.0).abs() < 1e-12);
+            for m in &modes {
+                assert_eq!(m.body.len(), cfg.future_steps);
+                assert!(m
+                    .world
+                    .iter()
+                    .all(|p| p.position_m.is_finite() && p.heading_rad.is_finite()));
+            }
+        }
+    }
+}

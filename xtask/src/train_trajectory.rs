@@ -249,6 +249,8 @@ fn mean_loss(model: &TrajectoryModel, src: &Arc<BatchSource>, batch_size: usize)
 
 pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     let out = &args.out;
+    // The code that trains: HEAD when the run starts (HEAD may move while a long run goes on).
+    let commit = git_commit();
     let config_path = out.join("config.json");
     let run_cfg: RunConfig = if args.resume {
         let text =
@@ -427,7 +429,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     }
     let provenance = serde_json::json!({
         "command": std::env::args().collect::<Vec<_>>().join(" "),
-        "commit": git_commit(),
+        "commit": commit,
         "seed": ts.seed,
         "preset": args.preset,
         "variant": cfg.variant.as_str(),
