@@ -46,6 +46,8 @@ enum Command {
     Render(render::Args),
     /// Synth -> train intent -> train the trajectory variants -> evaluate -> docs/RESULTS.md (resumable).
     Reproduce(reproduce::Args),
+    /// Benchmarks trajectory runs on the held-out scenes (per-step errors vs the EKF, multimodal k = 3).
+    EvalTrajectory(eval_trajectory::Args),
     /// Trains the trajectory model (teacher forcing, SGD with momentum, early stopping) on a scene-level split.
     TrainTrajectory(train_trajectory::Args),
     /// Trains the intent CNN on a folder of scenes (scene-level split, early stopping, resumable).
@@ -77,5 +79,6 @@ fn main() -> anyhow::Result<()> {
         Command::TrainTrajectory(args) => train_trajectory::run(&args),
         Command::TrainIntent(args) => train_intent::run(&args),
         Command::EvalIntent(args) => eval_intent::run(&args),
+        Command::EvalTrajectory(args) => eval_trajectory::run(&args),
     }
 }
