@@ -174,18 +174,9 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             s("--json"),
         ],
     )?;
-    let runs_arg = traj_runs.iter().map(|p| path(p)).collect::<Vec<_>>().join(",");
-    let traj_json = json_stage(
-        &work.join("eval-trajectory.json"),
-        &[
-            s("eval-trajectory"),
-            s("--data"),
-            path(&data),
-            s("--runs"),
-            runs_arg,
-            s("--json"),
-        ],
-    )?;
+    let mut cmd = vec![s("eval-trajectory"), s("--data"), path(&data), s("--json"), s("--runs")];
+    cmd.extend(traj_runs.iter().map(|p| path(p)));
+    let traj_json = json_stage(&work.join("eval-trajectory.json"), &cmd)?;
 
     let img = docs.join("img");
     write_plots(&img, &intent_json, &traj_json)?;
