@@ -13,5 +13,5 @@ pub mod predictor;
 pub mod source;
 
 pub use error::{Error, Result};
-pub use predictor::{is_vehicle, AgentForecast, FrameForecast, RealtimeConfig, RealtimePredictor, Skipped};
+pub use predictor::{AgentForecast, FrameForecast, RealtimeConfig, RealtimePredictor, Skipped};
 pub use source::{hypotheses, ModelIntents};

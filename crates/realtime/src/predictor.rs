@@ -3,7 +3,6 @@
 use std::collections::HashMap;
 
 use dlp_data::token::{AgentToken, FrameToken, InstanceToken};
-use dlp_data::types::AgentType;
 use dlp_data::Scene;
 use intent::{IntentPrediction, IntentPredictor};
 use rayon::prelude::*;
@@ -117,15 +116,6 @@ pub struct RealtimePredictor<'p, 'l> {
     tracks: HashMap<AgentToken, Track>,
 }
 
-/// Whether agents of this type are vehicles the models predict (pedestrians and bicycles are not rasterised as
-/// vehicles and have no parking intent).
-pub fn is_vehicle(t: &AgentType) -> bool {
-    matches!(
-        t,
-        AgentType::Car | AgentType::MediumVehicle | AgentType::Bus | AgentType::Motorcycle
-    )
-}
-
 impl<'p, 'l> RealtimePredictor<'p, 'l> {
     /// A predictor over the two models.
     pub fn new(
@@ -160,7 +150,7 @@ impl<'p, 'l> RealtimePredictor<'p, 'l> {
         for &inst in &f.instances {
             let i = scene.instance(inst)?;
             let agent = scene.agent(i.agent)?;
-            if !is_vehicle(&agent.agent_type) {
+            if !agent.agent_type.is_vehicle() {
                 continue;
             }
             let t = self.tracks.entry(i.agent).or_insert(Track {

@@ -5,7 +5,7 @@ use candle_core::{DType, Device};
 use candle_nn::{VarBuilder, VarMap};
 use dlp_data::{Lot, Scene};
 use intent::{IntentConfig, IntentModel, IntentPredictor};
-use realtime::{is_vehicle, RealtimeConfig, RealtimePredictor};
+use realtime::{RealtimeConfig, RealtimePredictor};
 use trajectory::{MultimodalPredictor, TrajectoryConfig, TrajectoryModel};
 
 fn scene(lot: &Lot) -> anyhow::Result<Scene> {
@@ -44,7 +44,7 @@ fn predicts_every_moving_vehicle_with_enough_history() -> anyhow::Result<()> {
         let mut moving = 0;
         for &inst in &f.instances {
             let i = scene.instance(inst)?;
-            if is_vehicle(&scene.agent(i.agent)?.agent_type) && i.speed_mps.abs() >= cfg.min_speed_mps {
+            if scene.agent(i.agent)?.agent_type.is_vehicle() && i.speed_mps.abs() >= cfg.min_speed_mps {
                 moving += 1;
             }
         }
