@@ -8,7 +8,7 @@ use anyhow::Context;
 use candle_core::{DType, Device, Module, Tensor};
 use candle_nn::{linear, AdamW, Linear, Optimizer, ParamsAdamW, VarBuilder, VarMap};
 use layers::transformer::{
-    causal_mask, sinusoidal_encoding, DecoderLayer, DecoderMemory, EncoderLayer, LayerConfig, LayerNorm,
+    causal_mask, sinusoidal_encoding, DecoderLayer, DecoderMemory, EncoderLayer, LayerConfig, LayerNorm, SelfAttnCache,
 };
 use layers::{Backend, ConvStack, ConvStackConfig};
 use serde_json::json;
@@ -151,6 +151,23 @@ impl TrajTf {
             y = l.forward_cached(&y, m, &mask, train)?;
         }
         self.out.forward(&self.dec_norm.forward_t(&y, train)?)
+    }
+
+    /// One autoregressive step with each decoder layer's self-attention keys and values cached: `tok [B, 1, 3]` at
+    /// position `step` → the next pose `[B, 1, 3]` (equal to the last position of [`TrajTf::decode_cached`] on the
+    /// whole sequence, since the decoder is causal).
+    fn decode_step(
+        &self,
+        tok: &Tensor,
+        step: usize,
+        mems: &[DecoderMemory],
+        caches: &mut [SelfAttnCache],
+    ) -> candle_core::Result<Tensor> {
+        let mut y = self.dec_in.forward(tok)?.broadcast_add(&self.pe.narrow(0, step, 1)?)?;
+        for ((l, m), c) in self.dec.iter().zip(mems).zip(caches.iter_mut()) {
+            y = l.forward_step(&y, m, c)?;
+        }
+        self.out.forward(&self.dec_norm.forward_t(&y, false)?)
     }
 
     fn decode(&self, tgt: &Tensor, mem: &Tensor, ie: &Tensor, train: bool) -> candle_core::Result<Tensor> {
@@ -312,9 +329,42 @@ fn run_tf(
             (per - de) * 1e3,
             bs as f64 / per
         );
+        // The same prediction with the decoder's self-attention keys and values cached across steps (one new
+        // position per layer and step instead of the whole sequence); the peer has no such path.
+        let predict_cached = || -> candle_core::Result<Tensor> {
+            let (mem, ie) = m.encode(&imgs, &traj, &intent, false)?;
+            layers::threads::single_threaded(|| {
+                let mems = m.precompute(&mem, &ie)?;
+                let mut caches: Vec<SelfAttnCache> = mems.iter().map(|_| SelfAttnCache::new()).collect();
+                let mut tok = traj.narrow(1, 9, 1)?;
+                let mut out = Vec::with_capacity(10);
+                for step in 0..10 {
+                    tok = m.decode_step(&tok, step, &mems, &mut caches)?;
+                    out.push(tok.clone());
+                }
+                Tensor::cat(&out, 1)
+            })
+        };
+        let diff = (predict()? - predict_cached()?)?
+            .abs()?
+            .flatten_all()?
+            .max(0)?
+            .to_scalar::<f32>()?;
+        let t = Instant::now();
+        for _ in 0..iters {
+            sync(&predict_cached()?)?;
+        }
+        let per_cached = t.elapsed().as_secs_f64() / iters as f64;
+        println!(
+            "RESULT candle tf-infer-cached size={size} batch={bs} threads={threads} backend={backend_name} latency_ms={:.1} ar_decode_ms={:.1} samples_per_s={:.1} max_abs_diff_vs_rerun={diff:.2e}",
+            per_cached * 1e3,
+            (per_cached - de) * 1e3,
+            bs as f64 / per_cached
+        );
         return Ok(
             json!({"mode": mode, "backend": backend_name, "size": size, "batch": bs, "threads": threads,
-            "latency_ms": per * 1e3, "encode_ms": de * 1e3, "samples_per_s": bs as f64 / per}),
+            "latency_ms": per * 1e3, "encode_ms": de * 1e3, "samples_per_s": bs as f64 / per,
+            "cached_latency_ms": per_cached * 1e3, "cached_max_abs_diff": diff}),
         );
     }
     let train = mode == "tf-train";
