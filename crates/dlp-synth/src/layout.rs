@@ -4,6 +4,7 @@
 use dlp_data::Lot;
 use glam::DVec2;
 
+use crate::circulation::{AisleNodes, Circulation};
 use crate::geom::{offset_right, remove_reversals, Path};
 use crate::{Error, Result};
 
@@ -61,6 +62,8 @@ pub(crate) struct Layout {
     pub(crate) gate_node: usize,
     /// Unit vector pointing out of the lot at the gate.
     pub(crate) gate_out: DVec2,
+    /// Which way each lane-graph edge may be driven.
+    pub(crate) circ: Circulation,
 }
 
 impl Layout {
@@ -190,12 +193,39 @@ impl Layout {
             .first()
             .and_then(|e| graph.position_m(e.to))
             .map_or(DVec2::Y, |q| (gate_pos - q).normalize_or(DVec2::Y));
+        let segments: Vec<Vec<usize>> = lot
+            .segments()
+            .iter()
+            .filter(|seg| seg.nums >= 3)
+            .map(|seg| seg.indices.clone().collect())
+            .collect();
+        let keep: Vec<AisleNodes> = aisles
+            .iter()
+            .map(|a| AisleNodes {
+                nodes: a.nodes.clone(),
+                dead_start: a.dead_start,
+                dead_end: a.dead_end,
+            })
+            .collect();
+        let circ = Circulation::new(lot, gate_node, &segments, &keep);
         Ok(Layout {
             spots,
             aisles,
             gate_node,
             gate_out,
+            circ,
         })
+    }
+
+    /// True when aisle `a` may be driven along its direction (`forward`) or against it, end to end.
+    pub(crate) fn aisle_drivable(&self, a: usize, forward: bool) -> bool {
+        let nodes = &self.aisles[a].nodes;
+        if forward {
+            self.circ.allowed_path(nodes)
+        } else {
+            let rev: Vec<usize> = nodes.iter().rev().copied().collect();
+            self.circ.allowed_path(&rev)
+        }
     }
 
     pub(crate) fn spot(&self, id: u32) -> Option<&SpotInfo> {

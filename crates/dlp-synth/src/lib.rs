@@ -21,6 +21,7 @@
 //! Units: metres, radians, seconds, in the lot's local frame. The same config, lot and scene index give the same
 //! records (and so byte-identical files through [`dlp_data::Scene::save_json`]).
 
+mod circulation;
 pub mod config;
 pub mod error;
 mod geom;

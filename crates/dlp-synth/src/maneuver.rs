@@ -381,14 +381,14 @@ pub(crate) fn plan_turnaround(
     if let Some(p) = plan_turn_from(lot, statics, body, rear_axle, heading) {
         return Some(p);
     }
-    // No room here: back up straight (up to 15 m) to where there is.
+    // No room here: back up straight (up to 50 m, towards the open end) to where there is.
     let near: Vec<&Obb> = statics
         .iter()
         .filter(|o| o.center_m.distance(rear_axle) < 30.0)
         .collect();
     let back = -DVec2::from_angle(heading);
     let mut d = 0.0;
-    while d < 15.0 {
+    while d < 50.0 {
         d += 0.25;
         let q = rear_axle + back * d;
         if !pose_clear(lot, &near, &body.obb(q + back * 0.15, heading).inflated(0.1, 0.15)) {

@@ -28,7 +28,7 @@ const SEARCH_EVERY: usize = 5;
 /// it will cross next).
 const ROUTE_EXTEND_M: f64 = 30.0;
 /// Radius of a junction area around each lane-graph node of degree three or more (or sharp bend), m.
-const JUNCTION_RADIUS_M: f64 = 5.0;
+const JUNCTION_RADIUS_M: f64 = 4.0;
 /// A queued vehicle that has stood this long at a junction is overtaken by no later arrival, s.
 const JUNCTION_STARVE_S: f64 = 15.0;
 /// How far ahead along its lane a cruising vehicle looks for the next junction, m.
@@ -138,6 +138,9 @@ enum SpotState {
     Static,
     Occupied,
     Reserved,
+    /// Held for the vehicle with this id, which drives into a dead-end aisle: it is sure to find a spot there and
+    /// never has to turn round in a spur that others keep driving into.
+    Claimed(u64),
 }
 
 /// A static vehicle (a DLP obstacle).
@@ -232,6 +235,8 @@ pub(crate) struct Vehicle {
     search_t0: f64,
     target: Option<u32>,
     rejected: Vec<u32>,
+    /// The spot claimed in the dead-end aisle the route ends in (see [`SpotState::Claimed`]).
+    claim: Option<u32>,
     will_leave: bool,
     dwell_s: f64,
     pub(crate) outcome: Outcome,
@@ -517,6 +522,7 @@ impl<'a> World<'a> {
             search_t0: self.t,
             target: None,
             rejected: Vec::new(),
+            claim: None,
             will_leave: self.rng.chance(cfg.leave_share),
             dwell_s: self.rng.range(cfg.dwell_s.min, cfg.dwell_s.max),
             outcome: Outcome::default(),
@@ -542,27 +548,36 @@ impl<'a> World<'a> {
             .count()
     }
 
-    /// A route from `from_node` through aisle `a`, as centre-line points after `prefix`.
+    /// A route from `from_node` through aisle `a`, as centre-line points after `prefix`, driving the circulation's
+    /// directions (no U-turn where the route meets the aisle).
     fn route_through_aisle(&self, prefix: Vec<DVec2>, from_node: usize, a: usize) -> Option<(LanePath, usize, bool)> {
         let aisle = &self.layout.aisles[a];
-        let g = self.lot.lane_graph();
+        let circ = &self.layout.circ;
         let first = aisle.nodes[0];
         let last = *aisle.nodes.last()?;
+        let arrive = match prefix.as_slice() {
+            [.., p, q] => Some((*q - *p).normalize_or_zero()),
+            _ => None,
+        };
+        let arrive = arrive.or_else(|| (from_node == self.layout.gate_node).then_some(-self.layout.gate_out));
         let mut options = Vec::new();
-        if !aisle.dead_start {
-            if let Some(r) = g.route_nodes(from_node, first) {
-                options.push((r, false));
+        for (entry, from_end, dead_entry) in [(first, false, aisle.dead_start), (last, true, aisle.dead_end)] {
+            if dead_entry || !self.layout.aisle_drivable(a, !from_end) {
+                continue;
             }
+            let second = if from_end {
+                aisle.nodes[aisle.nodes.len() - 2]
+            } else {
+                aisle.nodes[1]
+            };
+            let into = (self.node_pos(second) - self.node_pos(entry)).normalize_or_zero();
+            let Some((nodes, len)) = circ.route_into(from_node, entry, arrive, Some(into)) else {
+                continue;
+            };
+            options.push((nodes, len, from_end));
         }
-        if !aisle.dead_end {
-            if let Some(r) = g.route_nodes(from_node, last) {
-                options.push((r, true));
-            }
-        }
-        let (route, from_end) = options
-            .into_iter()
-            .min_by(|a, b| a.0.length_m.total_cmp(&b.0.length_m))?;
-        let mut nodes = route.nodes;
+        let (route_nodes, _, from_end) = options.into_iter().min_by(|a, b| a.1.total_cmp(&b.1))?;
+        let mut nodes = route_nodes;
         let through: Vec<usize> = if from_end {
             aisle.nodes.iter().rev().copied().collect()
         } else {
@@ -594,7 +609,7 @@ impl<'a> World<'a> {
             if Some(k) == v.route_aisle {
                 w = 0.0;
             }
-            if (a.dead_start || a.dead_end) && self.free_in_aisle(k) < 4 {
+            if (a.dead_start || a.dead_end) && self.free_in_aisle(k) < 2 {
                 w = 0.0;
             }
             weights.push(w);
@@ -683,6 +698,9 @@ impl<'a> World<'a> {
         v.search_t0 = self.t;
         self.pending -= 1;
         self.vehicles.push(v);
+        if dead {
+            self.claim_spur_spot(self.vehicles.len() - 1, a);
+        }
         if let Some(j) = spawn_junction {
             self.junctions[j].holders.push((self.vehicles.len() - 1, self.t));
         }
@@ -1240,6 +1258,44 @@ impl<'a> World<'a> {
         v.route_aisle = Some(a);
         v.route_dead = dead;
         v.visits[a] += 1;
+        if dead {
+            self.claim_spur_spot(vi, a);
+        }
+    }
+
+    /// Claims the free spot of dead-end aisle `a` with the best utility for `vi` (none when all are taken).
+    fn claim_spur_spot(&mut self, vi: usize, a: usize) {
+        self.release_claim(vi);
+        let v = &self.vehicles[vi];
+        let best = self.layout.aisles[a]
+            .spots
+            .iter()
+            .filter(|&&id| self.spots[id as usize - 1] == SpotState::Free && !v.rejected.contains(&id))
+            .filter_map(|&id| self.layout.spot(id).map(|info| (self.utility(v, info), id)))
+            .max_by(|x, y| x.0.total_cmp(&y.0).then(y.1.cmp(&x.1)));
+        if let Some((_, id)) = best {
+            self.spots[id as usize - 1] = SpotState::Claimed(v.id);
+            self.vehicles[vi].claim = Some(id);
+        }
+    }
+
+    /// Gives `vi`'s claimed spot back.
+    fn release_claim(&mut self, vi: usize) {
+        let v = &mut self.vehicles[vi];
+        if let Some(id) = v.claim.take() {
+            if self.spots[id as usize - 1] == SpotState::Claimed(v.id) {
+                self.spots[id as usize - 1] = SpotState::Free;
+            }
+        }
+    }
+
+    /// True when spot `id` is free, or claimed by the vehicle with id `vid`.
+    fn free_for(&self, id: u32, vid: u64) -> bool {
+        match self.spots[id as usize - 1] {
+            SpotState::Free => true,
+            SpotState::Claimed(c) => c == vid,
+            _ => false,
+        }
     }
 
     fn search(&mut self, vi: usize) {
@@ -1255,7 +1311,7 @@ impl<'a> World<'a> {
         let mut target = v.target;
         let mut mind_change = false;
         if let Some(tg) = target {
-            if self.spots[tg as usize - 1] != SpotState::Free {
+            if !self.free_for(tg, v.id) {
                 target = None;
                 mind_change = true;
             }
@@ -1268,7 +1324,7 @@ impl<'a> World<'a> {
             if !(-3.0..=self.cfg.sensing_range_m).contains(&rel) {
                 continue;
             }
-            let free = self.spots[id as usize - 1] == SpotState::Free;
+            let free = self.free_for(id, v.id);
             if !free {
                 continue;
             }
@@ -1323,9 +1379,7 @@ impl<'a> World<'a> {
             v.prefer,
         );
         let Some((pieces, style)) = plan else {
-            let v = &mut self.vehicles[vi];
-            v.rejected.push(info.id);
-            v.target = None;
+            self.reject(vi, info.id);
             return;
         };
         let lead = (rel - 12.0).max(0.0);
@@ -1333,11 +1387,14 @@ impl<'a> World<'a> {
         let boxes: Vec<Obb> = region.iter().map(|r| r.2).collect();
         if !self.region_free(vi, &boxes) {
             if rel < 9.0 {
-                let v = &mut self.vehicles[vi];
-                v.rejected.push(info.id);
-                v.target = None;
+                self.reject(vi, info.id);
             }
             return;
+        }
+        if self.vehicles[vi].claim == Some(info.id) {
+            self.vehicles[vi].claim = None;
+        } else {
+            self.release_claim(vi);
         }
         self.spots[info.id as usize - 1] = SpotState::Reserved;
         let v = &mut self.vehicles[vi];
@@ -1351,6 +1408,16 @@ impl<'a> World<'a> {
         };
     }
 
+    /// `vi` gives up on spot `id` (it cannot plan or clear the maneuver in time).
+    fn reject(&mut self, vi: usize, id: u32) {
+        if self.vehicles[vi].claim == Some(id) {
+            self.release_claim(vi);
+        }
+        let v = &mut self.vehicles[vi];
+        v.rejected.push(id);
+        v.target = None;
+    }
+
     fn try_unpark(&mut self, vi: usize) {
         let v = &self.vehicles[vi];
         let (Some(id), Some(style)) = (v.outcome.spot, v.outcome.style) else {
@@ -1361,23 +1428,29 @@ impl<'a> World<'a> {
         };
         let Some(spot) = self.lot.spot(id) else { return };
         let aisle = &self.layout.aisles[info.aisle];
-        let g = self.lot.lane_graph();
         let gate = self.layout.gate_node;
         let first = aisle.nodes[0];
         let last = aisle.nodes[aisle.nodes.len() - 1];
-        let cost = |node: usize, dead: bool| {
-            if dead {
+        // Leaving towards an aisle end: only the way the circulation allows, and only where the gate is reachable.
+        let cost = |node: usize, dead: bool, forward: bool| {
+            if dead || !self.layout.aisle_drivable(info.aisle, forward) {
                 f64::INFINITY
             } else {
-                g.route_nodes(node, gate).map_or(f64::INFINITY, |r| r.length_m)
+                let dir = if forward { aisle.dir } else { -aisle.dir };
+                self.layout
+                    .circ
+                    .route(node, gate, Some(dir))
+                    .map_or(f64::INFINITY, |r| r.1)
                     + self.node_pos(node).distance(info.mouth)
             }
         };
-        let to_start = cost(first, aisle.dead_start);
-        let to_end = cost(last, aisle.dead_end);
+        let to_start = cost(first, aisle.dead_start, false);
+        let to_end = cost(last, aisle.dead_end, true);
         let mut dirs = vec![];
         if to_end <= to_start {
-            dirs.push(aisle.dir);
+            if to_end.is_finite() {
+                dirs.push(aisle.dir);
+            }
             if to_start.is_finite() {
                 dirs.push(-aisle.dir);
             }
@@ -1681,6 +1754,7 @@ impl<'a> World<'a> {
             self.vehicles[vi].next_turn_try = t + 0.5;
             return;
         }
+        self.release_claim(vi);
         let v = &mut self.vehicles[vi];
         v.reservation = region;
         v.target = None;
@@ -1741,12 +1815,14 @@ impl<'a> World<'a> {
             .or_else(|| g.nearest_node(center_line));
         let gate = self.layout.gate_node;
         let gate_pos = self.node_pos(gate);
-        let lane = ahead.and_then(|n| g.route_nodes(n, gate)).and_then(|r| {
-            let mut raw = vec![center_line];
-            raw.extend(r.points_m);
-            raw.push(gate_pos + self.layout.gate_out * 3.2);
-            LanePath::new(raw, self.cfg.lane_offset_m)
-        });
+        let lane = ahead
+            .and_then(|n| self.layout.circ.route(n, gate, Some(dir)))
+            .and_then(|r| {
+                let mut raw = vec![center_line];
+                raw.extend(r.0.iter().map(|&n| self.node_pos(n)));
+                raw.push(gate_pos + self.layout.gate_out * 3.2);
+                LanePath::new(raw, self.cfg.lane_offset_m)
+            });
         let v = &mut self.vehicles[vi];
         v.goal = Goal::Exit;
         v.mode = Mode::Cruise;
