@@ -1267,10 +1267,27 @@ impl<'a> World<'a> {
     fn claim_spur_spot(&mut self, vi: usize, a: usize) {
         self.release_claim(vi);
         let v = &self.vehicles[vi];
+        // Only spots still ahead when the vehicle is already driving along the aisle.
+        let here = self
+            .layout
+            .aisle_at(v.center(), DVec2::from_angle(v.kin.heading))
+            .filter(|(k, _, _)| *k == a);
+        // Not yet in it: measured from its open end (a spot right at the entry is passed before it is seen).
+        let aisle = &self.layout.aisles[a];
+        let (sign, from) = match here {
+            Some((_, sign, along)) => (sign, along),
+            None if aisle.dead_start => (-1.0, aisle.length),
+            None => (1.0, 0.0),
+        };
+        let ahead = |id: u32| {
+            self.layout
+                .spot(id)
+                .is_some_and(|info| (info.along - from) * sign >= 12.0)
+        };
         let best = self.layout.aisles[a]
             .spots
             .iter()
-            .filter(|&&id| self.spots[id as usize - 1] == SpotState::Free && !v.rejected.contains(&id))
+            .filter(|&&id| self.spots[id as usize - 1] == SpotState::Free && !v.rejected.contains(&id) && ahead(id))
             .filter_map(|&id| self.layout.spot(id).map(|info| (self.utility(v, info), id)))
             .max_by(|x, y| x.0.total_cmp(&y.0).then(y.1.cmp(&x.1)));
         if let Some((_, id)) = best {
@@ -1410,12 +1427,18 @@ impl<'a> World<'a> {
 
     /// `vi` gives up on spot `id` (it cannot plan or clear the maneuver in time).
     fn reject(&mut self, vi: usize, id: u32) {
-        if self.vehicles[vi].claim == Some(id) {
-            self.release_claim(vi);
-        }
+        let lost_claim = self.vehicles[vi].claim == Some(id);
         let v = &mut self.vehicles[vi];
         v.rejected.push(id);
         v.target = None;
+        if lost_claim {
+            // Claim another spot further along the dead-end aisle, so that it still need not turn round.
+            if let Some(a) = self.vehicles[vi].route_aisle {
+                self.claim_spur_spot(vi, a);
+            } else {
+                self.release_claim(vi);
+            }
+        }
     }
 
     fn try_unpark(&mut self, vi: usize) {
