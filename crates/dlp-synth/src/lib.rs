@@ -40,6 +40,26 @@ pub use geom::Obb;
 pub use maneuver::ParkStyle;
 pub use output::{ParkedAtEnd, SceneStats, SynthScene, MOVING_THRESHOLD_MPS};
 
+/// Widest unpainted strip between a parking area and a drivable aisle band that counts as pavement, m.
+pub const PAVED_GAP_M: f64 = 0.7;
+
+/// True when `p` (metres) is paved: on the drivable area, on a parking area, or on the unpainted strip (at most
+/// [`PAVED_GAP_M`] wide) between a parking area and a drivable band. Lot files trace the drivable bands and the
+/// painted spots separately, and a vehicle entering or leaving a spot crosses the strip between them.
+pub fn on_pavement(lot: &Lot, p: glam::DVec2) -> bool {
+    if lot.is_drivable(p) || lot.inside_parking_area(p) {
+        return true;
+    }
+    let g = PAVED_GAP_M;
+    let near_area = lot.parking_areas().iter().any(|a| {
+        p.x > a.bbox.min_m.x - g && p.x < a.bbox.max_m.x + g && p.y > a.bbox.min_m.y - g && p.y < a.bbox.max_m.y + g
+    });
+    near_area
+        && [(g, 0.0), (-g, 0.0), (0.0, g), (0.0, -g)]
+            .iter()
+            .any(|&(dx, dy)| lot.is_drivable(p + glam::DVec2::new(dx, dy)))
+}
+
 /// The name of scene `index` (1-based in the CLI): `{prefix}_{index:04}`.
 pub fn scene_name(cfg: &SynthConfig, index: u64) -> String {
     format!("{}_{index:04}", cfg.name_prefix)

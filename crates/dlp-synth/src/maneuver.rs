@@ -172,13 +172,14 @@ impl Checker<'_> {
                 }
                 let heading = h.y.atan2(h.x);
                 let obb = body.obb(p, heading).inflated(0.05, 0.06);
-                if !(self.lot.is_drivable(obb.center_m) || target.contains(obb.center_m)) {
+                if !(self.lot.is_drivable(obb.center_m)
+                    || target.contains(obb.center_m)
+                    || (crate::on_pavement(self.lot, obb.center_m) && !self.lot.inside_parking_area(obb.center_m)))
+                {
                     return false;
                 }
-                for c in obb.corners() {
-                    if !(self.lot.is_drivable(c) || self.lot.inside_parking_area(c)) {
-                        return false;
-                    }
+                if !obb.corners().iter().all(|&c| crate::on_pavement(self.lot, c)) {
+                    return false;
                 }
                 if near.iter().any(|o| o.overlaps(&obb)) {
                     return false;
@@ -353,17 +354,8 @@ pub(crate) fn parked_pose(spot: &SpotInfo, body: &Body, style: ParkStyle) -> (DV
 /// True when `obb` stands on drivable ground (centre drivable; corners drivable or over a parking area) and
 /// clear of `statics`.
 fn pose_clear(lot: &Lot, statics: &[&Obb], obb: &Obb) -> bool {
-    // The painted parking areas stop up to 0.6 m short of the grey aisle bands; the strip between is paved.
-    let over_area = |c: DVec2| {
-        lot.parking_areas().iter().any(|a| {
-            c.x > a.bbox.min_m.x - 0.7
-                && c.x < a.bbox.max_m.x + 0.7
-                && c.y > a.bbox.min_m.y - 0.7
-                && c.y < a.bbox.max_m.y + 0.7
-        })
-    };
     lot.is_drivable(obb.center_m)
-        && obb.corners().iter().all(|&c| lot.is_drivable(c) || over_area(c))
+        && obb.corners().iter().all(|&c| crate::on_pavement(lot, c))
         && !statics.iter().any(|o| o.overlaps(obb))
 }
 

@@ -27,6 +27,8 @@ const SEARCH_EVERY: usize = 5;
 /// A cruising vehicle chooses its next aisle when its lane has this much left, m (enough to see the junctions
 /// it will cross next).
 const ROUTE_EXTEND_M: f64 = 30.0;
+/// How long a driver waits short of its claimed spot for the maneuver region to clear before giving it up, s.
+const SPOT_WAIT_MAX_S: f64 = 10.0;
 /// Radius of a junction area around each lane-graph node of degree three or more (or sharp bend), m.
 const JUNCTION_RADIUS_M: f64 = 4.0;
 /// A queued vehicle that has stood this long at a junction is overtaken by no later arrival, s.
@@ -237,6 +239,10 @@ pub(crate) struct Vehicle {
     rejected: Vec<u32>,
     /// The spot claimed in the dead-end aisle the route ends in (see [`SpotState::Claimed`]).
     claim: Option<u32>,
+    /// Standing short of the claimed spot until its maneuver region clears.
+    spot_wait: bool,
+    /// How long it has stood so, s.
+    spot_wait_s: f64,
     will_leave: bool,
     dwell_s: f64,
     pub(crate) outcome: Outcome,
@@ -523,6 +529,8 @@ impl<'a> World<'a> {
             target: None,
             rejected: Vec::new(),
             claim: None,
+            spot_wait: false,
+            spot_wait_s: 0.0,
             will_leave: self.rng.chance(cfg.leave_share),
             dwell_s: self.rng.range(cfg.dwell_s.min, cfg.dwell_s.max),
             outcome: Outcome::default(),
@@ -597,8 +605,44 @@ impl<'a> World<'a> {
                 raw[n - 1] += back * DEAD_END_PULLBACK_M;
             }
         }
+        self.pull_string(&mut raw);
         let lane = LanePath::new(raw, self.cfg.lane_offset_m)?;
         Some((lane, end_node, dead))
+    }
+
+    /// Drops the bends of a centre-line route that the lane can cut straight: an interior point goes when the chord
+    /// between its neighbours keeps the whole lane (its offset, with a vehicle's half width and a margin on each
+    /// side) on the drivable area. This irons out the zig-zags of corner connectors whose waypoints sit on the far
+    /// side of a junction, which would otherwise swing the offset lane off the pavement.
+    fn pull_string(&self, raw: &mut Vec<DVec2>) {
+        let off = self.cfg.lane_offset_m;
+        let clear = |a: DVec2, b: DVec2| {
+            let d = b - a;
+            let len = d.length();
+            if len < 1e-6 {
+                return true;
+            }
+            let right = DVec2::new(d.y, -d.x) / len;
+            let n = (len / 0.5).ceil() as usize;
+            (0..=n).all(|k| {
+                let p = a + d * (k as f64 / n as f64);
+                [off - 1.4, off, off + 1.4]
+                    .iter()
+                    .all(|&w| self.lot.is_drivable(p + right * w))
+            })
+        };
+        let mut k = 1;
+        while k + 1 < raw.len() {
+            let a = (raw[k] - raw[k - 1]).normalize_or_zero();
+            let b = (raw[k + 1] - raw[k]).normalize_or_zero();
+            let bend = a.perp_dot(b).atan2(a.dot(b)).abs();
+            if bend > 0.05 && clear(raw[k - 1], raw[k + 1]) {
+                raw.remove(k);
+                k = k.saturating_sub(1).max(1);
+            } else {
+                k += 1;
+            }
+        }
     }
 
     fn choose_aisle(&mut self, vi: usize) -> Option<usize> {
@@ -649,26 +693,27 @@ impl<'a> World<'a> {
         {
             return;
         }
-        // A spawn inside a junction area takes the area, so it waits until the area is free and nobody queues.
-        // (The box reaches as far into the lot as a new arrival needs to stop.)
+        // A spawn well inside a junction area takes the area, so it waits until the area is free and nobody
+        // queues. A spawn at the edge of an area (a gate road ending in a junction) enters standing and queues
+        // for the area like any other arrival: the traffic circulating past the gate does not lock it.
         let spawn_box = Obb::new(
-            spawn_raw - self.layout.gate_out * 3.0,
+            spawn_raw - self.layout.gate_out * 1.4,
             (-self.layout.gate_out).to_angle(),
-            12.0,
-            2.4,
+            5.4,
+            2.1,
         );
-        let spawn_junction = (0..self.junctions.len()).find(|&j| self.junctions[j].touches(&spawn_box));
-        if let Some(j) = spawn_junction {
-            let busy = !self.junctions[j].holders.is_empty()
-                || !self.junctions[j].queue.is_empty()
-                || self
-                    .vehicles
+        let busy = |w: &World<'_>, j: usize| {
+            !w.junctions[j].holders.is_empty()
+                || !w.junctions[j].queue.is_empty()
+                || w.vehicles
                     .iter()
-                    .any(|o| o.active() && self.junctions[j].touches(&o.obb()));
-            if busy {
-                return;
-            }
+                    .any(|o| o.active() && w.junctions[j].touches(&o.obb()))
+        };
+        let spawn_junction = (0..self.junctions.len()).find(|&j| self.junctions[j].holds(&spawn_box));
+        if spawn_junction.is_some_and(|j| busy(self, j)) {
+            return;
         }
+        let start_standing = (0..self.junctions.len()).any(|j| self.junctions[j].touches(&spawn_box) && busy(self, j));
         let kind = self.kind();
         let body = Body::sample(kind, &mut self.rng);
         let mut v = self.new_vehicle(body, spawn_raw, 0.0, Goal::Park);
@@ -682,12 +727,18 @@ impl<'a> World<'a> {
             self.vehicles.pop();
             return;
         };
+        // Into a dead-end aisle only with a spot claimed there.
+        let claim = if dead { self.spur_claim_candidate(vi, a) } else { None };
+        if dead && claim.is_none() {
+            self.vehicles.pop();
+            return;
+        }
         v = self.vehicles.pop().unwrap_or(v);
         let p0 = lane.path.point(0.0);
         let t0 = lane.path.tangent(0.0);
         v.kin.rear_axle = p0;
         v.kin.heading = t0.y.atan2(t0.x);
-        v.kin.speed = v.cruise_v.min(2.5);
+        v.kin.speed = if start_standing { 0.0 } else { v.cruise_v.min(2.5) };
         v.lane = Some(lane);
         v.lane_s = 0.0;
         v.lane_last_node = end_node;
@@ -697,10 +748,11 @@ impl<'a> World<'a> {
         v.first_frame = k;
         v.search_t0 = self.t;
         self.pending -= 1;
-        self.vehicles.push(v);
-        if dead {
-            self.claim_spur_spot(self.vehicles.len() - 1, a);
+        if let Some(id) = claim {
+            self.spots[id as usize - 1] = SpotState::Claimed(v.id);
+            v.claim = Some(id);
         }
+        self.vehicles.push(v);
         if let Some(j) = spawn_junction {
             self.junctions[j].holders.push((self.vehicles.len() - 1, self.t));
         }
@@ -739,7 +791,7 @@ impl<'a> World<'a> {
     }
 
     /// True when no other vehicle, its stopping envelope or its reservation touches `region`.
-    fn region_free(&self, vi: usize, region: &[Obb]) -> bool {
+    fn region_free(&self, vi: usize, region: &[Obb], followers_yield: bool) -> bool {
         if region.is_empty() {
             return true;
         }
@@ -758,6 +810,18 @@ impl<'a> World<'a> {
             }
             if region.iter().any(|r| r.overlaps(&ob)) {
                 return false;
+            }
+            // With `followers_yield` (a maneuver that only moves forward of `vi`'s box, like parking), a cruising
+            // vehicle following `vi` in its lane stops for `vi` and its reservation (car following): its stopping
+            // envelope does not hold the maneuver up.
+            let me = &self.vehicles[vi];
+            let follower = followers_yield
+                && matches!(o.mode, Mode::Cruise)
+                && me.active()
+                && ob.axis.dot(me.obb().axis) > 0.9
+                && (ob.center_m - me.center()).dot(me.obb().axis) < -1.0;
+            if follower {
+                continue;
             }
             if let Some((path, s, rev)) = o.current_path() {
                 let horizon = o.kin.speed * o.kin.speed / (2.0 * COMFORT_DECEL) + 2.0;
@@ -820,7 +884,9 @@ impl<'a> World<'a> {
             .vehicles
             .iter()
             .enumerate()
-            .filter(|(j, o)| *j != vi && o.active() && o.center().distance(my_c) < reach + 12.0)
+            .filter(|(j, o)| {
+                *j != vi && o.active() && o.center().distance(my_c) < reach + 12.0 && !self.trails(o, me, reverse)
+            })
             .flat_map(|(j, o)| {
                 let mut boxes = vec![(j, o.obb())];
                 if cruise && matches!(o.mode, Mode::Maneuver { .. }) {
@@ -944,12 +1010,10 @@ impl<'a> World<'a> {
             let boxes: Vec<Obb> = region.iter().map(|r| r.2).collect();
             let on_ground = boxes.iter().all(|b| {
                 self.lot.is_drivable(b.center_m)
-                    && b.corners()
-                        .iter()
-                        .all(|&c| self.lot.is_drivable(c) || self.lot.inside_parking_area(c))
+                    && b.corners().iter().all(|&c| crate::on_pavement(self.lot, c))
                     && !statics.iter().any(|o| o.overlaps(b))
             });
-            if !on_ground || !self.region_free(vi, &boxes) {
+            if !on_ground || !self.region_free(vi, &boxes, false) {
                 continue;
             }
             let v = &mut self.vehicles[vi];
@@ -1187,6 +1251,14 @@ impl<'a> World<'a> {
                 let hs: Vec<usize> = w.junctions[k].holders.iter().map(|h| h.0).collect();
                 let mut except = hs.clone();
                 except.push(q);
+                // Vehicles queued at the edge of the area, not yet in it, stand aside for the one granted.
+                except.extend(
+                    w.junctions[k]
+                        .queue
+                        .iter()
+                        .copied()
+                        .filter(|&x| w.vehicles[x].junction_ahead.iter().any(|&(kk, d)| kk == k && d > 0.0)),
+                );
                 if k == j {
                     except.extend(insiders.iter().copied());
                 }
@@ -1251,6 +1323,10 @@ impl<'a> World<'a> {
         let Some((new_lane, end_node, dead)) = self.route_through_aisle(prefix, from, a) else {
             return;
         };
+        // Into a dead-end aisle only with a spot claimed there.
+        if dead && self.spur_claim_candidate(vi, a).is_none() {
+            return;
+        }
         let v = &mut self.vehicles[vi];
         v.lane_s = new_lane.path.project(v.kin.rear_axle, 0.0, 6.0);
         v.lane = Some(new_lane);
@@ -1266,6 +1342,15 @@ impl<'a> World<'a> {
     /// Claims the free spot of dead-end aisle `a` with the best utility for `vi` (none when all are taken).
     fn claim_spur_spot(&mut self, vi: usize, a: usize) {
         self.release_claim(vi);
+        if let Some(id) = self.spur_claim_candidate(vi, a) {
+            self.spots[id as usize - 1] = SpotState::Claimed(self.vehicles[vi].id);
+            self.vehicles[vi].claim = Some(id);
+        }
+    }
+
+    /// The spot `vi` would claim in dead-end aisle `a`: the free one (not claimed, not rejected) with the best
+    /// utility among those far enough ahead to be seen and reached in time.
+    fn spur_claim_candidate(&self, vi: usize, a: usize) -> Option<u32> {
         let v = &self.vehicles[vi];
         // Only spots still ahead when the vehicle is already driving along the aisle.
         let here = self
@@ -1290,10 +1375,7 @@ impl<'a> World<'a> {
             .filter(|&&id| self.spots[id as usize - 1] == SpotState::Free && !v.rejected.contains(&id) && ahead(id))
             .filter_map(|&id| self.layout.spot(id).map(|info| (self.utility(v, info), id)))
             .max_by(|x, y| x.0.total_cmp(&y.0).then(y.1.cmp(&x.1)));
-        if let Some((_, id)) = best {
-            self.spots[id as usize - 1] = SpotState::Claimed(v.id);
-            self.vehicles[vi].claim = Some(id);
-        }
+        best.map(|(_, id)| id)
     }
 
     /// Gives `vi`'s claimed spot back.
@@ -1402,12 +1484,19 @@ impl<'a> World<'a> {
         let lead = (rel - 12.0).max(0.0);
         let region = self.region_of(v, &pieces, lead);
         let boxes: Vec<Obb> = region.iter().map(|r| r.2).collect();
-        if !self.region_free(vi, &boxes) {
+        if !self.region_free(vi, &boxes, true) {
+            // A claimed spot is worth waiting for (short of it, see `control`), for a while.
+            let v = &mut self.vehicles[vi];
+            if v.claim == Some(info.id) && rel >= 8.5 && v.spot_wait_s < SPOT_WAIT_MAX_S {
+                v.spot_wait = true;
+                return;
+            }
             if rel < 9.0 {
                 self.reject(vi, info.id);
             }
             return;
         }
+        self.vehicles[vi].spot_wait = false;
         if self.vehicles[vi].claim == Some(info.id) {
             self.vehicles[vi].claim = None;
         } else {
@@ -1429,6 +1518,8 @@ impl<'a> World<'a> {
     fn reject(&mut self, vi: usize, id: u32) {
         let lost_claim = self.vehicles[vi].claim == Some(id);
         let v = &mut self.vehicles[vi];
+        v.spot_wait = false;
+        v.spot_wait_s = 0.0;
         v.rejected.push(id);
         v.target = None;
         if lost_claim {
@@ -1494,7 +1585,7 @@ impl<'a> World<'a> {
             };
             let region = self.region_of(v, &pieces, 0.0);
             let boxes: Vec<Obb> = region.iter().map(|r| r.2).collect();
-            if !self.region_free(vi, &boxes) {
+            if !self.region_free(vi, &boxes, false) {
                 continue;
             }
             let v = &mut self.vehicles[vi];
@@ -1527,7 +1618,7 @@ impl<'a> World<'a> {
             .vehicles
             .iter()
             .enumerate()
-            .filter(|(j, o)| *j != vi && o.active())
+            .filter(|(j, o)| *j != vi && o.active() && !self.trails(o, me, reverse))
             .map(|(_, o)| {
                 (
                     o.obb(),
@@ -1560,6 +1651,17 @@ impl<'a> World<'a> {
             d += 0.5;
         }
         horizon
+    }
+
+    /// True when `o` drives forward behind `me` (driving forward, `reverse` false) in about the same direction:
+    /// then `o` is the one to yield, and `me` ignores it (two vehicles side by side in a merge would otherwise
+    /// each wait for the other).
+    fn trails(&self, o: &Vehicle, me: &Vehicle, reverse: bool) -> bool {
+        if reverse || o.kin.reverse {
+            return false;
+        }
+        let (ob, mb) = (o.obb(), me.obb());
+        ob.axis.dot(mb.axis) > 0.7 && (ob.center_m - mb.center_m).dot(mb.axis) < 0.0
     }
 
     fn control(&self, vi: usize) -> Control {
@@ -1620,6 +1722,17 @@ impl<'a> World<'a> {
                 v_des = v_des.min((2.0 * COMFORT_DECEL * (d - 1.0).max(0.0)).sqrt());
             }
         }
+        if cruise && v.spot_wait {
+            if let (Some(id), Some((_, sign, along))) = (
+                v.target,
+                self.layout.aisle_at(v.center(), DVec2::from_angle(v.kin.heading)),
+            ) {
+                if let Some(info) = self.layout.spot(id) {
+                    let rel = (info.along - along) * sign;
+                    v_des = v_des.min((2.0 * COMFORT_DECEL * (rel - 9.0).max(0.0)).sqrt());
+                }
+            }
+        }
         if pause > 0.0 || v.kin.reverse != reverse || (cruise && self.t < v.hold_until) {
             v_des = 0.0;
         }
@@ -1665,6 +1778,9 @@ impl<'a> World<'a> {
         let ra = v.kin.rear_axle;
         let speed = v.kin.speed;
         let paused = matches!(v.mode, Mode::Maneuver { pause, .. } if pause > 0.0);
+        if v.spot_wait {
+            v.spot_wait_s += DT_S;
+        }
         if speed < 0.05 && !paused {
             v.wait_s += DT_S;
             if v.wait_s > v.outcome.longest_wait_s {
@@ -1773,7 +1889,7 @@ impl<'a> World<'a> {
         };
         let region = self.region_of(v, &pieces, 0.0);
         let boxes: Vec<Obb> = region.iter().map(|r| r.2).collect();
-        if !self.region_free(vi, &boxes) {
+        if !self.region_free(vi, &boxes, false) {
             self.vehicles[vi].next_turn_try = t + 0.5;
             return;
         }
@@ -1793,9 +1909,12 @@ impl<'a> World<'a> {
     /// After a turnaround in aisle `a`: cruise back along it towards its open end and search on the way.
     fn after_turn(&mut self, vi: usize, a: usize) {
         let v = &self.vehicles[vi];
-        let dir = DVec2::from_angle(v.kin.heading);
-        let center_line = v.kin.rear_axle + dir.perp() * self.cfg.lane_offset_m;
         let aisle = &self.layout.aisles[a];
+        // Back on the aisle's centre line (the turn may end anywhere across it), heading the way out.
+        let sign = if aisle.dead_end { -1.0 } else { 1.0 };
+        let dir = aisle.dir * sign;
+        let (along, _) = aisle.coords(v.kin.rear_axle);
+        let center_line = aisle.start + aisle.dir * along;
         let ordered: Vec<usize> = if aisle.dead_end {
             aisle.nodes.iter().rev().copied().collect()
         } else {
@@ -1844,6 +1963,7 @@ impl<'a> World<'a> {
                 let mut raw = vec![center_line];
                 raw.extend(r.0.iter().map(|&n| self.node_pos(n)));
                 raw.push(gate_pos + self.layout.gate_out * 3.2);
+                self.pull_string(&mut raw);
                 LanePath::new(raw, self.cfg.lane_offset_m)
             });
         let v = &mut self.vehicles[vi];
