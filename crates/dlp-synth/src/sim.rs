@@ -27,6 +27,8 @@ const SEARCH_EVERY: usize = 5;
 /// A cruising vehicle chooses its next aisle when its lane has this much left, m (enough to see the junctions
 /// it will cross next).
 const ROUTE_EXTEND_M: f64 = 30.0;
+/// Route points this close to the entrance area are kept when a route is string-pulled, m.
+const GATE_KEEP_M: f64 = 4.0;
 /// How long a driver waits short of its claimed spot for the maneuver region to clear before giving it up, s.
 const SPOT_WAIT_MAX_S: f64 = 10.0;
 /// Radius of a junction area around each lane-graph node of degree three or more (or sharp bend), m.
@@ -636,7 +638,13 @@ impl<'a> World<'a> {
             let a = (raw[k] - raw[k - 1]).normalize_or_zero();
             let b = (raw[k + 1] - raw[k]).normalize_or_zero();
             let bend = a.perp_dot(b).atan2(a.dot(b)).abs();
-            if bend > 0.05 && clear(raw[k - 1], raw[k + 1]) {
+            // The gate road and the bends into it stay as they are: arrivals and leavers pass there side by side.
+            let ent = self.lot.entrance_area();
+            let near_gate = raw[k].x > ent.min_m.x - GATE_KEEP_M
+                && raw[k].x < ent.max_m.x + GATE_KEEP_M
+                && raw[k].y > ent.min_m.y - GATE_KEEP_M
+                && raw[k].y < ent.max_m.y + GATE_KEEP_M;
+            if bend > 0.05 && !near_gate && clear(raw[k - 1], raw[k + 1]) {
                 raw.remove(k);
                 k = k.saturating_sub(1).max(1);
             } else {
@@ -693,6 +701,14 @@ impl<'a> World<'a> {
         {
             return;
         }
+        // Leavers about to drive out through the gate go first (their turn onto the gate road sweeps the lane
+        // where an arrival would stand).
+        let gate_pos = self.node_pos(self.layout.gate_node);
+        if self.vehicles.iter().any(|v| {
+            v.active() && v.goal == Goal::Exit && matches!(v.mode, Mode::Cruise) && v.center().distance(gate_pos) < 14.0
+        }) {
+            return;
+        }
         // A spawn well inside a junction area takes the area, so it waits until the area is free and nobody
         // queues. A spawn at the edge of an area (a gate road ending in a junction) enters standing and queues
         // for the area like any other arrival: the traffic circulating past the gate does not lock it.
@@ -713,7 +729,22 @@ impl<'a> World<'a> {
         if spawn_junction.is_some_and(|j| busy(self, j)) {
             return;
         }
-        let start_standing = (0..self.junctions.len()).any(|j| self.junctions[j].touches(&spawn_box) && busy(self, j));
+        let edge: Vec<usize> = (0..self.junctions.len())
+            .filter(|&j| self.junctions[j].touches(&spawn_box))
+            .collect();
+        // Nor while a leaver holds or waits for that area: it is on its way up the gate road.
+        let leaver_at = |j: usize| {
+            let jn = &self.junctions[j];
+            jn.holders
+                .iter()
+                .map(|h| h.0)
+                .chain(jn.queue.iter().copied())
+                .any(|h| self.vehicles[h].goal == Goal::Exit)
+        };
+        if edge.iter().any(|&j| leaver_at(j)) {
+            return;
+        }
+        let start_standing = edge.iter().any(|&j| busy(self, j));
         let kind = self.kind();
         let body = Body::sample(kind, &mut self.rng);
         let mut v = self.new_vehicle(body, spawn_raw, 0.0, Goal::Park);
@@ -1251,14 +1282,13 @@ impl<'a> World<'a> {
                 let hs: Vec<usize> = w.junctions[k].holders.iter().map(|h| h.0).collect();
                 let mut except = hs.clone();
                 except.push(q);
-                // Vehicles queued at the edge of the area, not yet in it, stand aside for the one granted.
-                except.extend(
-                    w.junctions[k]
-                        .queue
-                        .iter()
-                        .copied()
-                        .filter(|&x| w.vehicles[x].junction_ahead.iter().any(|&(kk, d)| kk == k && d > 0.0)),
-                );
+                // Vehicles queued at the edge of the area, not yet in it, do not hold it up unless they stand on
+                // the way through.
+                except.extend(w.junctions[k].queue.iter().copied().filter(|&x| {
+                    let xb = w.vehicles[x].obb().inflated(0.3, 0.3);
+                    w.vehicles[x].junction_ahead.iter().any(|&(kk, d)| kk == k && d > 0.0)
+                        && !swept.iter().any(|b| b.overlaps(&xb))
+                }));
                 if k == j {
                     except.extend(insiders.iter().copied());
                 }
