@@ -108,6 +108,60 @@ fn bridges(lot: &Lot) -> Vec<(usize, usize)> {
     out
 }
 
+/// The links between aisles (corner connectors, gate links) as chains: maximal runs of edges that are not inside
+/// a segment, through nodes of degree two that belong to no segment, in order of their first node.
+fn link_chains(lot: &Lot, segments: &[Vec<usize>]) -> Vec<Vec<usize>> {
+    let g = lot.lane_graph();
+    let n = g.node_count();
+    let mut in_segment = vec![false; n];
+    let mut seg_edge: Vec<(usize, usize)> = Vec::new();
+    for seg in segments {
+        for &k in seg {
+            if k < n {
+                in_segment[k] = true;
+            }
+        }
+        for w in seg.windows(2) {
+            seg_edge.push((w[0].min(w[1]), w[0].max(w[1])));
+        }
+    }
+    seg_edge.sort_unstable();
+    let is_seg_edge = |a: usize, b: usize| seg_edge.binary_search(&(a.min(b), a.max(b))).is_ok();
+    // A node a chain runs through: degree two, in no segment.
+    let through = |k: usize| !in_segment[k] && g.neighbors(k).len() == 2;
+    let mut used: Vec<(usize, usize)> = Vec::new();
+    let mut out = Vec::new();
+    for a in 0..n {
+        for e in g.neighbors(a) {
+            let b = e.to;
+            let key = (a.min(b), a.max(b));
+            if is_seg_edge(a, b) || used.contains(&key) || through(a) {
+                continue;
+            }
+            // Walk from the end node `a` through `b` while the nodes are pass-through.
+            let mut chain = vec![a, b];
+            used.push(key);
+            let mut prev = a;
+            let mut cur = b;
+            while through(cur) {
+                let Some(next) = g.neighbors(cur).iter().map(|x| x.to).find(|&x| x != prev) else {
+                    break;
+                };
+                let k2 = (cur.min(next), cur.max(next));
+                if used.contains(&k2) || chain.contains(&next) {
+                    break;
+                }
+                used.push(k2);
+                chain.push(next);
+                prev = cur;
+                cur = next;
+            }
+            out.push(chain);
+        }
+    }
+    out
+}
+
 impl Circulation {
     /// Every edge two-way.
     fn two_way_everywhere(lot: &Lot) -> Circulation {
@@ -135,7 +189,8 @@ impl Circulation {
         if !best_score.is_finite() {
             return circ;
         }
-        for seg in segments {
+        let chains: Vec<Vec<usize>> = segments.iter().cloned().chain(link_chains(lot, segments)).collect();
+        for seg in &chains {
             let edges: Vec<(usize, usize)> = seg
                 .windows(2)
                 .map(|w| (w[0], w[1]))
