@@ -704,9 +704,11 @@ impl<'a> World<'a> {
         // Leavers about to drive out through the gate go first (their turn onto the gate road sweeps the lane
         // where an arrival would stand).
         let gate_pos = self.node_pos(self.layout.gate_node);
-        if self.vehicles.iter().any(|v| {
-            v.active() && v.goal == Goal::Exit && matches!(v.mode, Mode::Cruise) && v.center().distance(gate_pos) < 14.0
-        }) {
+        if self
+            .vehicles
+            .iter()
+            .any(|v| v.active() && v.goal == Goal::Exit && v.center().distance(gate_pos) < 16.0)
+        {
             return;
         }
         // A spawn well inside a junction area takes the area, so it waits until the area is free and nobody
@@ -1285,7 +1287,7 @@ impl<'a> World<'a> {
                 // Vehicles queued at the edge of the area, not yet in it, do not hold it up unless they stand on
                 // the way through.
                 except.extend(w.junctions[k].queue.iter().copied().filter(|&x| {
-                    let xb = w.vehicles[x].obb().inflated(0.3, 0.3);
+                    let xb = w.vehicles[x].obb().inflated(1.0, 0.8);
                     w.vehicles[x].junction_ahead.iter().any(|&(kk, d)| kk == k && d > 0.0)
                         && !swept.iter().any(|b| b.overlaps(&xb))
                 }));
@@ -1567,6 +1569,20 @@ impl<'a> World<'a> {
         let (Some(id), Some(style)) = (v.outcome.spot, v.outcome.style) else {
             return;
         };
+        // Near the gate, wait while an arrival is still on the gate road (the way out sweeps its lane).
+        let gate_pos = self.node_pos(self.layout.gate_node);
+        if v.center().distance(gate_pos) < 16.0
+            && self
+                .vehicles
+                .iter()
+                .any(|o| o.active() && o.goal == Goal::Park && self.lot.inside_entrance(o.center()))
+        {
+            let t = self.t;
+            if let Mode::Parked { next_try, .. } = &mut self.vehicles[vi].mode {
+                *next_try = t + 1.0;
+            }
+            return;
+        }
         let Some(info) = self.layout.spot(id).cloned() else {
             return;
         };
