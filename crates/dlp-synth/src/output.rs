@@ -127,6 +127,11 @@ pub(crate) fn build(out: SimOutput, name: &str, timestamp: &str, noise_m: f64, n
     vehicles.sort_by_key(|v| v.id);
     for v in vehicles {
         let moving = v.track.iter().any(|s| s.speed > MOVING_THRESHOLD_MPS);
+        if !moving && v.first_frame > 0 {
+            // An arrival that never got going (it stood at the gate until the end): not yet in the lot. As a
+            // static track it would become an obstacle present from the first frame, on top of earlier traffic.
+            continue;
+        }
         if !moving {
             let s0 = v.track[0];
             obstacles.push((

@@ -21,12 +21,17 @@ const DEAD_END_PULLBACK_M: f64 = 3.5;
 /// Largest lateral acceleration the speed choice allows, m/s².
 const MAX_LATERAL_MPS2: f64 = 2.0;
 /// Largest total acceleration (tangential and lateral together) the controller commands, m/s².
-const MAX_TOTAL_ACCEL_MPS2: f64 = 3.0;
+const MAX_TOTAL_ACCEL_MPS2: f64 = 2.7;
+/// A cruising vehicle is down to a corner's speed this far before the corner (pure pursuit starts turning a
+/// look-ahead early and the steering needs a while to wind up), and keeps it this far past it, m.
+const CORNER_LEAD_M: f64 = 4.0;
 /// How often (frames) drivers look for spots.
 const SEARCH_EVERY: usize = 5;
 /// A cruising vehicle chooses its next aisle when its lane has this much left, m (enough to see the junctions
 /// it will cross next).
 const ROUTE_EXTEND_M: f64 = 30.0;
+/// Longest chord string pulling may lay across removed route points, m (corner connectors span less).
+const PULL_CHORD_MAX_M: f64 = 9.0;
 /// Route points this close to the entrance area are kept when a route is string-pulled, m.
 const GATE_KEEP_M: f64 = 4.0;
 /// How long a driver waits short of its claimed spot for the maneuver region to clear before giving it up, s.
@@ -644,7 +649,9 @@ impl<'a> World<'a> {
                 && raw[k].x < ent.max_m.x + GATE_KEEP_M
                 && raw[k].y > ent.min_m.y - GATE_KEEP_M
                 && raw[k].y < ent.max_m.y + GATE_KEEP_M;
-            if bend > 0.05 && !near_gate && clear(raw[k - 1], raw[k + 1]) {
+            // Short chords only: a corner keeps its place (and the room outside it that a turn needs).
+            let short = raw[k - 1].distance(raw[k + 1]) <= PULL_CHORD_MAX_M;
+            if bend > 0.05 && !near_gate && short && clear(raw[k - 1], raw[k + 1]) {
                 raw.remove(k);
                 k = k.saturating_sub(1).max(1);
             } else {
@@ -1747,10 +1754,10 @@ impl<'a> World<'a> {
             v_des = v_des.min(if rem > 0.04 { stop.max(0.05) } else { 0.0 });
         }
         if cruise {
-            for (sc, ang) in path.corners_between(s, s + 25.0) {
+            for (sc, ang) in path.corners_between(s - CORNER_LEAD_M, s + 25.0) {
                 if ang > 0.15 {
                     let vc = (3.2 - 2.0 * ang).clamp(1.4, 5.0);
-                    v_des = v_des.min((vc * vc + 2.0 * 1.5 * (sc - s).max(0.0)).sqrt());
+                    v_des = v_des.min((vc * vc + 2.0 * 1.5 * (sc - s - CORNER_LEAD_M).max(0.0)).sqrt());
                 }
             }
         }
@@ -1841,7 +1848,10 @@ impl<'a> World<'a> {
             Mode::Cruise => {
                 let Some(l) = &v.lane else { return };
                 v.lane_s = l.path.project(ra, v.lane_s, 3.0 + speed * DT_S);
-                if v.goal == Goal::Exit && l.path.length() - v.lane_s < 0.8 {
+                // Out at the end of the way out, or where the centre leaves the paved gate road.
+                let c = v.body.obb(ra, v.kin.heading).center_m;
+                let out_of_gate = self.lot.inside_entrance(c) && !self.lot.is_drivable(c);
+                if v.goal == Goal::Exit && (l.path.length() - v.lane_s < 0.8 || out_of_gate) {
                     v.mode = Mode::Gone;
                     v.outcome.left = true;
                 }
