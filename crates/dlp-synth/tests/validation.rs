@@ -1,4 +1,6 @@
-//! Validation of generated scenes: loading, round trip, frame order, determinism, config errors.
+//! Validation of generated scenes: loading, round trip, frame order, determinism, config errors, physical
+//! plausibility (overlaps, speed, acceleration, heading continuity, pavement, final poses) and non-trivial spot
+//! choice.
 
 use std::collections::HashMap;
 
@@ -254,10 +256,10 @@ fn physical_plausibility() {
         for i in &chain {
             assert!(i.speed_mps <= 6.0, "speed {}", i.speed_mps);
             let acc = i.acceleration.lateral_mps2.hypot(i.acceleration.tangential_mps2);
-            assert!(acc <= 3.5, "acceleration {acc}");
+            assert!(acc <= 3.5, "acceleration {acc} at {:?}", i.coords_m);
             let p = i.coords_m;
             assert!(
-                lot.is_drivable(p) || lot.spots().iter().any(|s| s.contains(p)),
+                dlp_synth::on_pavement(&lot, p) || lot.spots().iter().any(|s| s.contains(p)),
                 "off the drivable area at {p:?}"
             );
         }
@@ -269,7 +271,7 @@ fn physical_plausibility() {
         .map(|o| Obb::new(o.coords_m, o.heading_rad, o.size.length_m, o.size.width_m))
         .collect();
     let sizes: HashMap<_, _> = scene.agents().iter().map(|a| (a.token, a.size)).collect();
-    let mut worst = 0.0f64;
+    let mut worst = (0.0f64, String::new());
     for f in scene.frames().step_by(5) {
         let boxes: Vec<Obb> = f
             .instances
@@ -282,11 +284,14 @@ fn physical_plausibility() {
             .collect();
         for (k, b) in boxes.iter().enumerate() {
             for o in boxes[k + 1..].iter().chain(&obstacles) {
-                worst = worst.max(b.penetration_m(o));
+                let p = b.penetration_m(o);
+                if p > worst.0 {
+                    worst = (p, format!("at t = {} s between {b:?} and {o:?}", f.timestamp_s));
+                }
             }
         }
     }
-    assert!(worst <= 0.1, "overlap of {worst} m");
+    assert!(worst.0 <= 0.1, "overlap of {} m {}", worst.0, worst.1);
 }
 
 #[test]
@@ -302,19 +307,26 @@ fn drivers_pass_free_spots() {
     );
 }
 
-/// The fields that act only once vehicles park (and leave); in a jammed 40 s scene they do not show yet.
+/// The fields that act only once vehicles park (and leave): a scene long enough for arrivals to park and leave.
 #[test]
 fn parking_dependent_config_fields_change_the_output() {
     let base = SynthConfig {
-        duration_s: 40.0,
-        arrivals_per_min: 20.0,
-        initial_leaver_share: 0.3,
+        duration_s: 100.0,
+        arrivals_per_min: 10.0,
+        initial_leaver_share: 0.0,
         leave_share: 0.8,
         dwell_s: Range { min: 5.0, max: 10.0 },
         ..SynthConfig::with_seed(21)
     };
     let lot = Lot::dlp();
-    let reference = generate_scene(&base, &lot, 1).expect("scene").scene.parts().clone();
+    let reference = generate_scene(&base, &lot, 1).expect("scene");
+    // The premise: arrivals park and leave within the scene.
+    assert!(
+        reference.stats.parked >= 2 && reference.stats.left >= 1,
+        "{:?}",
+        reference.stats
+    );
+    let reference = reference.scene.parts().clone();
     for (name, cfg) in [
         (
             "leave_share",
