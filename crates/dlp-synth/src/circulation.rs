@@ -360,3 +360,45 @@ impl Circulation {
         None
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use dlp_data::Lot;
+
+    use crate::layout::Layout;
+
+    #[test]
+    fn through_aisles_one_way_spurs_two_way_all_reachable() {
+        let lot = Lot::dlp();
+        let layout = Layout::new(&lot).expect("layout");
+        let gate = layout.gate_node;
+        let mut one_way = 0;
+        for (k, a) in layout.aisles.iter().enumerate() {
+            let (fwd, back) = (layout.aisle_drivable(k, true), layout.aisle_drivable(k, false));
+            if a.dead_start || a.dead_end {
+                assert!(fwd && back, "dead-end aisle {k} must stay two-way");
+            } else {
+                assert!(fwd != back, "through aisle {k} must be one-way ({fwd}, {back})");
+                one_way += 1;
+            }
+            // Reachable from the gate along a drivable direction, and the gate from its far end.
+            let reach = [true, false].iter().any(|&forward| {
+                let nodes: Vec<usize> = if forward {
+                    a.nodes.clone()
+                } else {
+                    a.nodes.iter().rev().copied().collect()
+                };
+                let dead_in = if forward { a.dead_start } else { a.dead_end };
+                !dead_in
+                    && layout.aisle_drivable(k, forward)
+                    && layout.circ.route(gate, nodes[0], None).is_some()
+                    && layout.circ.route(nodes[nodes.len() - 1], gate, None).is_some()
+            });
+            assert!(reach, "aisle {k} cannot be driven from the gate and back");
+        }
+        assert_eq!(one_way, 4, "the four west aisles run between the two columns");
+        // A drivable route never takes an edge against its direction.
+        let (route, len) = layout.circ.route(gate, layout.aisles[0].nodes[3], None).expect("route");
+        assert!(len > 0.0 && layout.circ.allowed_path(&route));
+    }
+}
