@@ -1890,6 +1890,7 @@ impl<'a> World<'a> {
         let purpose = *purpose;
         v.reservation.clear();
         match purpose {
+            Purpose::Turn(_) if v.goal == Goal::Exit => self.start_exit(vi),
             Purpose::Turn(a) => self.after_turn(vi, a),
             Purpose::BackOff => {
                 v.mode = Mode::Cruise;
@@ -2003,25 +2004,51 @@ impl<'a> World<'a> {
         let dir = DVec2::from_angle(v.kin.heading);
         let center_line = v.kin.rear_axle + dir.perp() * self.cfg.lane_offset_m;
         let g = self.lot.lane_graph();
-        let ahead = (0..g.node_count())
+        // The nearest nodes ahead from which the circulation leads to the gate (heading on as now).
+        let mut ahead: Vec<usize> = (0..g.node_count())
             .filter(|&n| (self.node_pos(n) - center_line).dot(dir) > 2.0)
-            .min_by(|&a, &b| {
-                let da = self.node_pos(a).distance(center_line);
-                let db = self.node_pos(b).distance(center_line);
-                da.total_cmp(&db).then(a.cmp(&b))
-            })
-            .or_else(|| g.nearest_node(center_line));
+            .collect();
+        ahead.sort_by(|&a, &b| {
+            let da = self.node_pos(a).distance(center_line);
+            let db = self.node_pos(b).distance(center_line);
+            da.total_cmp(&db).then(a.cmp(&b))
+        });
         let gate = self.layout.gate_node;
         let gate_pos = self.node_pos(gate);
-        let lane = ahead
-            .and_then(|n| self.layout.circ.route(n, gate, Some(dir)))
-            .and_then(|r| {
-                let mut raw = vec![center_line];
-                raw.extend(r.0.iter().map(|&n| self.node_pos(n)));
-                raw.push(gate_pos + self.layout.gate_out * 3.2);
-                self.pull_string(&mut raw);
-                LanePath::new(raw, self.cfg.lane_offset_m)
-            });
+        let route = ahead
+            .iter()
+            .take(6)
+            .find_map(|&n| self.layout.circ.route(n, gate, Some(dir)));
+        let lane = route.and_then(|r| {
+            let mut raw = vec![center_line];
+            raw.extend(r.0.iter().map(|&n| self.node_pos(n)));
+            raw.push(gate_pos + self.layout.gate_out * 3.2);
+            self.pull_string(&mut raw);
+            LanePath::new(raw, self.cfg.lane_offset_m)
+        });
+        if lane.is_none() {
+            // Facing the wrong way (into a dead end): turn round first, then leave (see `finish_maneuver`).
+            let statics = self.statics_for(vi);
+            let aisle = self.layout.aisle_at(v.center(), dir).map(|(k, _, _)| k);
+            if let (Some(a), Some(pieces)) = (
+                aisle,
+                plan_turnaround(self.lot, &statics, &v.body, v.kin.rear_axle, v.kin.heading),
+            ) {
+                let region = self.region_of(v, &pieces, 0.0);
+                let v = &mut self.vehicles[vi];
+                v.goal = Goal::Exit;
+                v.outcome.left = true;
+                v.reservation = region;
+                v.mode = Mode::Maneuver {
+                    pieces,
+                    idx: 0,
+                    s: 0.0,
+                    pause: 0.5,
+                    purpose: Purpose::Turn(a),
+                };
+                return;
+            }
+        }
         let v = &mut self.vehicles[vi];
         v.goal = Goal::Exit;
         v.mode = Mode::Cruise;
