@@ -21,14 +21,23 @@ const DEAD_END_PULLBACK_M: f64 = 3.5;
 /// Largest lateral acceleration the speed choice allows, m/s².
 const MAX_LATERAL_MPS2: f64 = 2.0;
 /// Largest total acceleration (tangential and lateral together) the controller commands, m/s².
-const MAX_TOTAL_ACCEL_MPS2: f64 = 3.0;
+const MAX_TOTAL_ACCEL_MPS2: f64 = 2.7;
+/// A cruising vehicle is down to a corner's speed this far before the corner (pure pursuit starts turning a
+/// look-ahead early and the steering needs a while to wind up), and keeps it this far past it, m.
+const CORNER_LEAD_M: f64 = 4.0;
 /// How often (frames) drivers look for spots.
 const SEARCH_EVERY: usize = 5;
 /// A cruising vehicle chooses its next aisle when its lane has this much left, m (enough to see the junctions
 /// it will cross next).
 const ROUTE_EXTEND_M: f64 = 30.0;
+/// Longest chord string pulling may lay across removed route points, m (corner connectors span less).
+const PULL_CHORD_MAX_M: f64 = 9.0;
+/// Route points this close to the entrance area are kept when a route is string-pulled, m.
+const GATE_KEEP_M: f64 = 4.0;
+/// How long a driver waits short of its claimed spot for the maneuver region to clear before giving it up, s.
+const SPOT_WAIT_MAX_S: f64 = 10.0;
 /// Radius of a junction area around each lane-graph node of degree three or more (or sharp bend), m.
-const JUNCTION_RADIUS_M: f64 = 5.0;
+const JUNCTION_RADIUS_M: f64 = 4.0;
 /// A queued vehicle that has stood this long at a junction is overtaken by no later arrival, s.
 const JUNCTION_STARVE_S: f64 = 15.0;
 /// How far ahead along its lane a cruising vehicle looks for the next junction, m.
@@ -138,6 +147,9 @@ enum SpotState {
     Static,
     Occupied,
     Reserved,
+    /// Held for the vehicle with this id, which drives into a dead-end aisle: it is sure to find a spot there and
+    /// never has to turn round in a spur that others keep driving into.
+    Claimed(u64),
 }
 
 /// A static vehicle (a DLP obstacle).
@@ -232,6 +244,12 @@ pub(crate) struct Vehicle {
     search_t0: f64,
     target: Option<u32>,
     rejected: Vec<u32>,
+    /// The spot claimed in the dead-end aisle the route ends in (see [`SpotState::Claimed`]).
+    claim: Option<u32>,
+    /// Standing short of the claimed spot until its maneuver region clears.
+    spot_wait: bool,
+    /// How long it has stood so, s.
+    spot_wait_s: f64,
     will_leave: bool,
     dwell_s: f64,
     pub(crate) outcome: Outcome,
@@ -517,6 +535,9 @@ impl<'a> World<'a> {
             search_t0: self.t,
             target: None,
             rejected: Vec::new(),
+            claim: None,
+            spot_wait: false,
+            spot_wait_s: 0.0,
             will_leave: self.rng.chance(cfg.leave_share),
             dwell_s: self.rng.range(cfg.dwell_s.min, cfg.dwell_s.max),
             outcome: Outcome::default(),
@@ -542,27 +563,36 @@ impl<'a> World<'a> {
             .count()
     }
 
-    /// A route from `from_node` through aisle `a`, as centre-line points after `prefix`.
+    /// A route from `from_node` through aisle `a`, as centre-line points after `prefix`, driving the circulation's
+    /// directions (no U-turn where the route meets the aisle).
     fn route_through_aisle(&self, prefix: Vec<DVec2>, from_node: usize, a: usize) -> Option<(LanePath, usize, bool)> {
         let aisle = &self.layout.aisles[a];
-        let g = self.lot.lane_graph();
+        let circ = &self.layout.circ;
         let first = aisle.nodes[0];
         let last = *aisle.nodes.last()?;
+        let arrive = match prefix.as_slice() {
+            [.., p, q] => Some((*q - *p).normalize_or_zero()),
+            _ => None,
+        };
+        let arrive = arrive.or_else(|| (from_node == self.layout.gate_node).then_some(-self.layout.gate_out));
         let mut options = Vec::new();
-        if !aisle.dead_start {
-            if let Some(r) = g.route_nodes(from_node, first) {
-                options.push((r, false));
+        for (entry, from_end, dead_entry) in [(first, false, aisle.dead_start), (last, true, aisle.dead_end)] {
+            if dead_entry || !self.layout.aisle_drivable(a, !from_end) {
+                continue;
             }
+            let second = if from_end {
+                aisle.nodes[aisle.nodes.len() - 2]
+            } else {
+                aisle.nodes[1]
+            };
+            let into = (self.node_pos(second) - self.node_pos(entry)).normalize_or_zero();
+            let Some((nodes, len)) = circ.route_into(from_node, entry, arrive, Some(into)) else {
+                continue;
+            };
+            options.push((nodes, len, from_end));
         }
-        if !aisle.dead_end {
-            if let Some(r) = g.route_nodes(from_node, last) {
-                options.push((r, true));
-            }
-        }
-        let (route, from_end) = options
-            .into_iter()
-            .min_by(|a, b| a.0.length_m.total_cmp(&b.0.length_m))?;
-        let mut nodes = route.nodes;
+        let (route_nodes, _, from_end) = options.into_iter().min_by(|a, b| a.1.total_cmp(&b.1))?;
+        let mut nodes = route_nodes;
         let through: Vec<usize> = if from_end {
             aisle.nodes.iter().rev().copied().collect()
         } else {
@@ -582,8 +612,52 @@ impl<'a> World<'a> {
                 raw[n - 1] += back * DEAD_END_PULLBACK_M;
             }
         }
+        self.pull_string(&mut raw);
         let lane = LanePath::new(raw, self.cfg.lane_offset_m)?;
         Some((lane, end_node, dead))
+    }
+
+    /// Drops the bends of a centre-line route that the lane can cut straight: an interior point goes when the chord
+    /// between its neighbours keeps the whole lane (its offset, with a vehicle's half width and a margin on each
+    /// side) on the drivable area. This irons out the zig-zags of corner connectors whose waypoints sit on the far
+    /// side of a junction, which would otherwise swing the offset lane off the pavement.
+    fn pull_string(&self, raw: &mut Vec<DVec2>) {
+        let off = self.cfg.lane_offset_m;
+        let clear = |a: DVec2, b: DVec2| {
+            let d = b - a;
+            let len = d.length();
+            if len < 1e-6 {
+                return true;
+            }
+            let right = DVec2::new(d.y, -d.x) / len;
+            let n = (len / 0.5).ceil() as usize;
+            (0..=n).all(|k| {
+                let p = a + d * (k as f64 / n as f64);
+                [off - 1.4, off, off + 1.4]
+                    .iter()
+                    .all(|&w| self.lot.is_drivable(p + right * w))
+            })
+        };
+        let mut k = 1;
+        while k + 1 < raw.len() {
+            let a = (raw[k] - raw[k - 1]).normalize_or_zero();
+            let b = (raw[k + 1] - raw[k]).normalize_or_zero();
+            let bend = a.perp_dot(b).atan2(a.dot(b)).abs();
+            // The gate road and the bends into it stay as they are: arrivals and leavers pass there side by side.
+            let ent = self.lot.entrance_area();
+            let near_gate = raw[k].x > ent.min_m.x - GATE_KEEP_M
+                && raw[k].x < ent.max_m.x + GATE_KEEP_M
+                && raw[k].y > ent.min_m.y - GATE_KEEP_M
+                && raw[k].y < ent.max_m.y + GATE_KEEP_M;
+            // Short chords only: a corner keeps its place (and the room outside it that a turn needs).
+            let short = raw[k - 1].distance(raw[k + 1]) <= PULL_CHORD_MAX_M;
+            if bend > 0.05 && !near_gate && short && clear(raw[k - 1], raw[k + 1]) {
+                raw.remove(k);
+                k = k.saturating_sub(1).max(1);
+            } else {
+                k += 1;
+            }
+        }
     }
 
     fn choose_aisle(&mut self, vi: usize) -> Option<usize> {
@@ -594,7 +668,7 @@ impl<'a> World<'a> {
             if Some(k) == v.route_aisle {
                 w = 0.0;
             }
-            if (a.dead_start || a.dead_end) && self.free_in_aisle(k) < 4 {
+            if (a.dead_start || a.dead_end) && self.free_in_aisle(k) < 2 {
                 w = 0.0;
             }
             weights.push(w);
@@ -634,26 +708,52 @@ impl<'a> World<'a> {
         {
             return;
         }
-        // A spawn inside a junction area takes the area, so it waits until the area is free and nobody queues.
-        // (The box reaches as far into the lot as a new arrival needs to stop.)
-        let spawn_box = Obb::new(
-            spawn_raw - self.layout.gate_out * 3.0,
-            (-self.layout.gate_out).to_angle(),
-            12.0,
-            2.4,
-        );
-        let spawn_junction = (0..self.junctions.len()).find(|&j| self.junctions[j].touches(&spawn_box));
-        if let Some(j) = spawn_junction {
-            let busy = !self.junctions[j].holders.is_empty()
-                || !self.junctions[j].queue.is_empty()
-                || self
-                    .vehicles
-                    .iter()
-                    .any(|o| o.active() && self.junctions[j].touches(&o.obb()));
-            if busy {
-                return;
-            }
+        // Leavers about to drive out through the gate go first (their turn onto the gate road sweeps the lane
+        // where an arrival would stand).
+        let gate_pos = self.node_pos(self.layout.gate_node);
+        if self
+            .vehicles
+            .iter()
+            .any(|v| v.active() && v.goal == Goal::Exit && v.center().distance(gate_pos) < 16.0)
+        {
+            return;
         }
+        // A spawn well inside a junction area takes the area, so it waits until the area is free and nobody
+        // queues. A spawn at the edge of an area (a gate road ending in a junction) enters standing and queues
+        // for the area like any other arrival: the traffic circulating past the gate does not lock it.
+        let spawn_box = Obb::new(
+            spawn_raw - self.layout.gate_out * 1.4,
+            (-self.layout.gate_out).to_angle(),
+            5.4,
+            2.1,
+        );
+        let busy = |w: &World<'_>, j: usize| {
+            !w.junctions[j].holders.is_empty()
+                || !w.junctions[j].queue.is_empty()
+                || w.vehicles
+                    .iter()
+                    .any(|o| o.active() && w.junctions[j].touches(&o.obb()))
+        };
+        let spawn_junction = (0..self.junctions.len()).find(|&j| self.junctions[j].holds(&spawn_box));
+        if spawn_junction.is_some_and(|j| busy(self, j)) {
+            return;
+        }
+        let edge: Vec<usize> = (0..self.junctions.len())
+            .filter(|&j| self.junctions[j].touches(&spawn_box))
+            .collect();
+        // Nor while a leaver holds or waits for that area: it is on its way up the gate road.
+        let leaver_at = |j: usize| {
+            let jn = &self.junctions[j];
+            jn.holders
+                .iter()
+                .map(|h| h.0)
+                .chain(jn.queue.iter().copied())
+                .any(|h| self.vehicles[h].goal == Goal::Exit)
+        };
+        if edge.iter().any(|&j| leaver_at(j)) {
+            return;
+        }
+        let start_standing = edge.iter().any(|&j| busy(self, j));
         let kind = self.kind();
         let body = Body::sample(kind, &mut self.rng);
         let mut v = self.new_vehicle(body, spawn_raw, 0.0, Goal::Park);
@@ -667,12 +767,18 @@ impl<'a> World<'a> {
             self.vehicles.pop();
             return;
         };
+        // Into a dead-end aisle only with a spot claimed there.
+        let claim = if dead { self.spur_claim_candidate(vi, a) } else { None };
+        if dead && claim.is_none() {
+            self.vehicles.pop();
+            return;
+        }
         v = self.vehicles.pop().unwrap_or(v);
         let p0 = lane.path.point(0.0);
         let t0 = lane.path.tangent(0.0);
         v.kin.rear_axle = p0;
         v.kin.heading = t0.y.atan2(t0.x);
-        v.kin.speed = v.cruise_v.min(2.5);
+        v.kin.speed = if start_standing { 0.0 } else { v.cruise_v.min(2.5) };
         v.lane = Some(lane);
         v.lane_s = 0.0;
         v.lane_last_node = end_node;
@@ -682,6 +788,10 @@ impl<'a> World<'a> {
         v.first_frame = k;
         v.search_t0 = self.t;
         self.pending -= 1;
+        if let Some(id) = claim {
+            self.spots[id as usize - 1] = SpotState::Claimed(v.id);
+            v.claim = Some(id);
+        }
         self.vehicles.push(v);
         if let Some(j) = spawn_junction {
             self.junctions[j].holders.push((self.vehicles.len() - 1, self.t));
@@ -721,7 +831,7 @@ impl<'a> World<'a> {
     }
 
     /// True when no other vehicle, its stopping envelope or its reservation touches `region`.
-    fn region_free(&self, vi: usize, region: &[Obb]) -> bool {
+    fn region_free(&self, vi: usize, region: &[Obb], followers_yield: bool) -> bool {
         if region.is_empty() {
             return true;
         }
@@ -740,6 +850,18 @@ impl<'a> World<'a> {
             }
             if region.iter().any(|r| r.overlaps(&ob)) {
                 return false;
+            }
+            // With `followers_yield` (a maneuver that only moves forward of `vi`'s box, like parking), a cruising
+            // vehicle following `vi` in its lane stops for `vi` and its reservation (car following): its stopping
+            // envelope does not hold the maneuver up.
+            let me = &self.vehicles[vi];
+            let follower = followers_yield
+                && matches!(o.mode, Mode::Cruise)
+                && me.active()
+                && ob.axis.dot(me.obb().axis) > 0.9
+                && (ob.center_m - me.center()).dot(me.obb().axis) < -1.0;
+            if follower {
+                continue;
             }
             if let Some((path, s, rev)) = o.current_path() {
                 let horizon = o.kin.speed * o.kin.speed / (2.0 * COMFORT_DECEL) + 2.0;
@@ -802,7 +924,9 @@ impl<'a> World<'a> {
             .vehicles
             .iter()
             .enumerate()
-            .filter(|(j, o)| *j != vi && o.active() && o.center().distance(my_c) < reach + 12.0)
+            .filter(|(j, o)| {
+                *j != vi && o.active() && o.center().distance(my_c) < reach + 12.0 && !self.trails(o, me, reverse)
+            })
             .flat_map(|(j, o)| {
                 let mut boxes = vec![(j, o.obb())];
                 if cruise && matches!(o.mode, Mode::Maneuver { .. }) {
@@ -926,12 +1050,10 @@ impl<'a> World<'a> {
             let boxes: Vec<Obb> = region.iter().map(|r| r.2).collect();
             let on_ground = boxes.iter().all(|b| {
                 self.lot.is_drivable(b.center_m)
-                    && b.corners()
-                        .iter()
-                        .all(|&c| self.lot.is_drivable(c) || self.lot.inside_parking_area(c))
+                    && b.corners().iter().all(|&c| crate::on_pavement(self.lot, c))
                     && !statics.iter().any(|o| o.overlaps(b))
             });
-            if !on_ground || !self.region_free(vi, &boxes) {
+            if !on_ground || !self.region_free(vi, &boxes, false) {
                 continue;
             }
             let v = &mut self.vehicles[vi];
@@ -1169,6 +1291,13 @@ impl<'a> World<'a> {
                 let hs: Vec<usize> = w.junctions[k].holders.iter().map(|h| h.0).collect();
                 let mut except = hs.clone();
                 except.push(q);
+                // Vehicles queued at the edge of the area, not yet in it, do not hold it up unless they stand on
+                // the way through.
+                except.extend(w.junctions[k].queue.iter().copied().filter(|&x| {
+                    let xb = w.vehicles[x].obb().inflated(1.0, 0.8);
+                    w.vehicles[x].junction_ahead.iter().any(|&(kk, d)| kk == k && d > 0.0)
+                        && !swept.iter().any(|b| b.overlaps(&xb))
+                }));
                 if k == j {
                     except.extend(insiders.iter().copied());
                 }
@@ -1233,6 +1362,10 @@ impl<'a> World<'a> {
         let Some((new_lane, end_node, dead)) = self.route_through_aisle(prefix, from, a) else {
             return;
         };
+        // Into a dead-end aisle only with a spot claimed there.
+        if dead && self.spur_claim_candidate(vi, a).is_none() {
+            return;
+        }
         let v = &mut self.vehicles[vi];
         v.lane_s = new_lane.path.project(v.kin.rear_axle, 0.0, 6.0);
         v.lane = Some(new_lane);
@@ -1240,6 +1373,67 @@ impl<'a> World<'a> {
         v.route_aisle = Some(a);
         v.route_dead = dead;
         v.visits[a] += 1;
+        if dead {
+            self.claim_spur_spot(vi, a);
+        }
+    }
+
+    /// Claims the free spot of dead-end aisle `a` with the best utility for `vi` (none when all are taken).
+    fn claim_spur_spot(&mut self, vi: usize, a: usize) {
+        self.release_claim(vi);
+        if let Some(id) = self.spur_claim_candidate(vi, a) {
+            self.spots[id as usize - 1] = SpotState::Claimed(self.vehicles[vi].id);
+            self.vehicles[vi].claim = Some(id);
+        }
+    }
+
+    /// The spot `vi` would claim in dead-end aisle `a`: the free one (not claimed, not rejected) with the best
+    /// utility among those far enough ahead to be seen and reached in time.
+    fn spur_claim_candidate(&self, vi: usize, a: usize) -> Option<u32> {
+        let v = &self.vehicles[vi];
+        // Only spots still ahead when the vehicle is already driving along the aisle.
+        let here = self
+            .layout
+            .aisle_at(v.center(), DVec2::from_angle(v.kin.heading))
+            .filter(|(k, _, _)| *k == a);
+        // Not yet in it: measured from its open end (a spot right at the entry is passed before it is seen).
+        let aisle = &self.layout.aisles[a];
+        let (sign, from) = match here {
+            Some((_, sign, along)) => (sign, along),
+            None if aisle.dead_start => (-1.0, aisle.length),
+            None => (1.0, 0.0),
+        };
+        let ahead = |id: u32| {
+            self.layout
+                .spot(id)
+                .is_some_and(|info| (info.along - from) * sign >= 12.0)
+        };
+        let best = self.layout.aisles[a]
+            .spots
+            .iter()
+            .filter(|&&id| self.spots[id as usize - 1] == SpotState::Free && !v.rejected.contains(&id) && ahead(id))
+            .filter_map(|&id| self.layout.spot(id).map(|info| (self.utility(v, info), id)))
+            .max_by(|x, y| x.0.total_cmp(&y.0).then(y.1.cmp(&x.1)));
+        best.map(|(_, id)| id)
+    }
+
+    /// Gives `vi`'s claimed spot back.
+    fn release_claim(&mut self, vi: usize) {
+        let v = &mut self.vehicles[vi];
+        if let Some(id) = v.claim.take() {
+            if self.spots[id as usize - 1] == SpotState::Claimed(v.id) {
+                self.spots[id as usize - 1] = SpotState::Free;
+            }
+        }
+    }
+
+    /// True when spot `id` is free, or claimed by the vehicle with id `vid`.
+    fn free_for(&self, id: u32, vid: u64) -> bool {
+        match self.spots[id as usize - 1] {
+            SpotState::Free => true,
+            SpotState::Claimed(c) => c == vid,
+            _ => false,
+        }
     }
 
     fn search(&mut self, vi: usize) {
@@ -1255,7 +1449,7 @@ impl<'a> World<'a> {
         let mut target = v.target;
         let mut mind_change = false;
         if let Some(tg) = target {
-            if self.spots[tg as usize - 1] != SpotState::Free {
+            if !self.free_for(tg, v.id) {
                 target = None;
                 mind_change = true;
             }
@@ -1268,7 +1462,7 @@ impl<'a> World<'a> {
             if !(-3.0..=self.cfg.sensing_range_m).contains(&rel) {
                 continue;
             }
-            let free = self.spots[id as usize - 1] == SpotState::Free;
+            let free = self.free_for(id, v.id);
             if !free {
                 continue;
             }
@@ -1323,21 +1517,29 @@ impl<'a> World<'a> {
             v.prefer,
         );
         let Some((pieces, style)) = plan else {
-            let v = &mut self.vehicles[vi];
-            v.rejected.push(info.id);
-            v.target = None;
+            self.reject(vi, info.id);
             return;
         };
         let lead = (rel - 12.0).max(0.0);
         let region = self.region_of(v, &pieces, lead);
         let boxes: Vec<Obb> = region.iter().map(|r| r.2).collect();
-        if !self.region_free(vi, &boxes) {
+        if !self.region_free(vi, &boxes, true) {
+            // A claimed spot is worth waiting for (short of it, see `control`), for a while.
+            let v = &mut self.vehicles[vi];
+            if v.claim == Some(info.id) && rel >= 8.5 && v.spot_wait_s < SPOT_WAIT_MAX_S {
+                v.spot_wait = true;
+                return;
+            }
             if rel < 9.0 {
-                let v = &mut self.vehicles[vi];
-                v.rejected.push(info.id);
-                v.target = None;
+                self.reject(vi, info.id);
             }
             return;
+        }
+        self.vehicles[vi].spot_wait = false;
+        if self.vehicles[vi].claim == Some(info.id) {
+            self.vehicles[vi].claim = None;
+        } else {
+            self.release_claim(vi);
         }
         self.spots[info.id as usize - 1] = SpotState::Reserved;
         let v = &mut self.vehicles[vi];
@@ -1351,33 +1553,71 @@ impl<'a> World<'a> {
         };
     }
 
+    /// `vi` gives up on spot `id` (it cannot plan or clear the maneuver in time).
+    fn reject(&mut self, vi: usize, id: u32) {
+        let lost_claim = self.vehicles[vi].claim == Some(id);
+        let v = &mut self.vehicles[vi];
+        v.spot_wait = false;
+        v.spot_wait_s = 0.0;
+        v.rejected.push(id);
+        v.target = None;
+        if lost_claim {
+            // Claim another spot further along the dead-end aisle, so that it still need not turn round.
+            if let Some(a) = self.vehicles[vi].route_aisle {
+                self.claim_spur_spot(vi, a);
+            } else {
+                self.release_claim(vi);
+            }
+        }
+    }
+
     fn try_unpark(&mut self, vi: usize) {
         let v = &self.vehicles[vi];
         let (Some(id), Some(style)) = (v.outcome.spot, v.outcome.style) else {
             return;
         };
+        // Near the gate, wait while an arrival is still on the gate road (the way out sweeps its lane).
+        let gate_pos = self.node_pos(self.layout.gate_node);
+        if v.center().distance(gate_pos) < 16.0
+            && self
+                .vehicles
+                .iter()
+                .any(|o| o.active() && o.goal == Goal::Park && self.lot.inside_entrance(o.center()))
+        {
+            let t = self.t;
+            if let Mode::Parked { next_try, .. } = &mut self.vehicles[vi].mode {
+                *next_try = t + 1.0;
+            }
+            return;
+        }
         let Some(info) = self.layout.spot(id).cloned() else {
             return;
         };
         let Some(spot) = self.lot.spot(id) else { return };
         let aisle = &self.layout.aisles[info.aisle];
-        let g = self.lot.lane_graph();
         let gate = self.layout.gate_node;
         let first = aisle.nodes[0];
         let last = aisle.nodes[aisle.nodes.len() - 1];
-        let cost = |node: usize, dead: bool| {
-            if dead {
+        // Leaving towards an aisle end: only the way the circulation allows, and only where the gate is reachable.
+        let cost = |node: usize, dead: bool, forward: bool| {
+            if dead || !self.layout.aisle_drivable(info.aisle, forward) {
                 f64::INFINITY
             } else {
-                g.route_nodes(node, gate).map_or(f64::INFINITY, |r| r.length_m)
+                let dir = if forward { aisle.dir } else { -aisle.dir };
+                self.layout
+                    .circ
+                    .route(node, gate, Some(dir))
+                    .map_or(f64::INFINITY, |r| r.1)
                     + self.node_pos(node).distance(info.mouth)
             }
         };
-        let to_start = cost(first, aisle.dead_start);
-        let to_end = cost(last, aisle.dead_end);
+        let to_start = cost(first, aisle.dead_start, false);
+        let to_end = cost(last, aisle.dead_end, true);
         let mut dirs = vec![];
         if to_end <= to_start {
-            dirs.push(aisle.dir);
+            if to_end.is_finite() {
+                dirs.push(aisle.dir);
+            }
             if to_start.is_finite() {
                 dirs.push(-aisle.dir);
             }
@@ -1398,7 +1638,7 @@ impl<'a> World<'a> {
             };
             let region = self.region_of(v, &pieces, 0.0);
             let boxes: Vec<Obb> = region.iter().map(|r| r.2).collect();
-            if !self.region_free(vi, &boxes) {
+            if !self.region_free(vi, &boxes, false) {
                 continue;
             }
             let v = &mut self.vehicles[vi];
@@ -1431,7 +1671,7 @@ impl<'a> World<'a> {
             .vehicles
             .iter()
             .enumerate()
-            .filter(|(j, o)| *j != vi && o.active())
+            .filter(|(j, o)| *j != vi && o.active() && !self.trails(o, me, reverse))
             .map(|(_, o)| {
                 (
                     o.obb(),
@@ -1464,6 +1704,17 @@ impl<'a> World<'a> {
             d += 0.5;
         }
         horizon
+    }
+
+    /// True when `o` drives forward behind `me` (driving forward, `reverse` false) in about the same direction:
+    /// then `o` is the one to yield, and `me` ignores it (two vehicles side by side in a merge would otherwise
+    /// each wait for the other).
+    fn trails(&self, o: &Vehicle, me: &Vehicle, reverse: bool) -> bool {
+        if reverse || o.kin.reverse {
+            return false;
+        }
+        let (ob, mb) = (o.obb(), me.obb());
+        ob.axis.dot(mb.axis) > 0.7 && (ob.center_m - mb.center_m).dot(mb.axis) < 0.0
     }
 
     fn control(&self, vi: usize) -> Control {
@@ -1503,10 +1754,10 @@ impl<'a> World<'a> {
             v_des = v_des.min(if rem > 0.04 { stop.max(0.05) } else { 0.0 });
         }
         if cruise {
-            for (sc, ang) in path.corners_between(s, s + 25.0) {
+            for (sc, ang) in path.corners_between(s - CORNER_LEAD_M, s + 25.0) {
                 if ang > 0.15 {
                     let vc = (3.2 - 2.0 * ang).clamp(1.4, 5.0);
-                    v_des = v_des.min((vc * vc + 2.0 * 1.5 * (sc - s).max(0.0)).sqrt());
+                    v_des = v_des.min((vc * vc + 2.0 * 1.5 * (sc - s - CORNER_LEAD_M).max(0.0)).sqrt());
                 }
             }
         }
@@ -1522,6 +1773,17 @@ impl<'a> World<'a> {
                 .find(|(j, d)| *d > 0.0 && !self.junctions[*j].holders.iter().any(|h| h.0 == vi));
             if let Some((_, d)) = unreserved {
                 v_des = v_des.min((2.0 * COMFORT_DECEL * (d - 1.0).max(0.0)).sqrt());
+            }
+        }
+        if cruise && v.spot_wait {
+            if let (Some(id), Some((_, sign, along))) = (
+                v.target,
+                self.layout.aisle_at(v.center(), DVec2::from_angle(v.kin.heading)),
+            ) {
+                if let Some(info) = self.layout.spot(id) {
+                    let rel = (info.along - along) * sign;
+                    v_des = v_des.min((2.0 * COMFORT_DECEL * (rel - 9.0).max(0.0)).sqrt());
+                }
             }
         }
         if pause > 0.0 || v.kin.reverse != reverse || (cruise && self.t < v.hold_until) {
@@ -1569,6 +1831,9 @@ impl<'a> World<'a> {
         let ra = v.kin.rear_axle;
         let speed = v.kin.speed;
         let paused = matches!(v.mode, Mode::Maneuver { pause, .. } if pause > 0.0);
+        if v.spot_wait {
+            v.spot_wait_s += DT_S;
+        }
         if speed < 0.05 && !paused {
             v.wait_s += DT_S;
             if v.wait_s > v.outcome.longest_wait_s {
@@ -1583,7 +1848,10 @@ impl<'a> World<'a> {
             Mode::Cruise => {
                 let Some(l) = &v.lane else { return };
                 v.lane_s = l.path.project(ra, v.lane_s, 3.0 + speed * DT_S);
-                if v.goal == Goal::Exit && l.path.length() - v.lane_s < 0.8 {
+                // Out at the end of the way out, or where the centre leaves the paved gate road.
+                let c = v.body.obb(ra, v.kin.heading).center_m;
+                let out_of_gate = self.lot.inside_entrance(c) && !self.lot.is_drivable(c);
+                if v.goal == Goal::Exit && (l.path.length() - v.lane_s < 0.8 || out_of_gate) {
                     v.mode = Mode::Gone;
                     v.outcome.left = true;
                 }
@@ -1622,6 +1890,7 @@ impl<'a> World<'a> {
         let purpose = *purpose;
         v.reservation.clear();
         match purpose {
+            Purpose::Turn(_) if v.goal == Goal::Exit => self.start_exit(vi),
             Purpose::Turn(a) => self.after_turn(vi, a),
             Purpose::BackOff => {
                 v.mode = Mode::Cruise;
@@ -1677,10 +1946,11 @@ impl<'a> World<'a> {
         };
         let region = self.region_of(v, &pieces, 0.0);
         let boxes: Vec<Obb> = region.iter().map(|r| r.2).collect();
-        if !self.region_free(vi, &boxes) {
+        if !self.region_free(vi, &boxes, false) {
             self.vehicles[vi].next_turn_try = t + 0.5;
             return;
         }
+        self.release_claim(vi);
         let v = &mut self.vehicles[vi];
         v.reservation = region;
         v.target = None;
@@ -1696,9 +1966,12 @@ impl<'a> World<'a> {
     /// After a turnaround in aisle `a`: cruise back along it towards its open end and search on the way.
     fn after_turn(&mut self, vi: usize, a: usize) {
         let v = &self.vehicles[vi];
-        let dir = DVec2::from_angle(v.kin.heading);
-        let center_line = v.kin.rear_axle + dir.perp() * self.cfg.lane_offset_m;
         let aisle = &self.layout.aisles[a];
+        // Back on the aisle's centre line (the turn may end anywhere across it), heading the way out.
+        let sign = if aisle.dead_end { -1.0 } else { 1.0 };
+        let dir = aisle.dir * sign;
+        let (along, _) = aisle.coords(v.kin.rear_axle);
+        let center_line = aisle.start + aisle.dir * along;
         let ordered: Vec<usize> = if aisle.dead_end {
             aisle.nodes.iter().rev().copied().collect()
         } else {
@@ -1731,22 +2004,51 @@ impl<'a> World<'a> {
         let dir = DVec2::from_angle(v.kin.heading);
         let center_line = v.kin.rear_axle + dir.perp() * self.cfg.lane_offset_m;
         let g = self.lot.lane_graph();
-        let ahead = (0..g.node_count())
+        // The nearest nodes ahead from which the circulation leads to the gate (heading on as now).
+        let mut ahead: Vec<usize> = (0..g.node_count())
             .filter(|&n| (self.node_pos(n) - center_line).dot(dir) > 2.0)
-            .min_by(|&a, &b| {
-                let da = self.node_pos(a).distance(center_line);
-                let db = self.node_pos(b).distance(center_line);
-                da.total_cmp(&db).then(a.cmp(&b))
-            })
-            .or_else(|| g.nearest_node(center_line));
+            .collect();
+        ahead.sort_by(|&a, &b| {
+            let da = self.node_pos(a).distance(center_line);
+            let db = self.node_pos(b).distance(center_line);
+            da.total_cmp(&db).then(a.cmp(&b))
+        });
         let gate = self.layout.gate_node;
         let gate_pos = self.node_pos(gate);
-        let lane = ahead.and_then(|n| g.route_nodes(n, gate)).and_then(|r| {
+        let route = ahead
+            .iter()
+            .take(6)
+            .find_map(|&n| self.layout.circ.route(n, gate, Some(dir)));
+        let lane = route.and_then(|r| {
             let mut raw = vec![center_line];
-            raw.extend(r.points_m);
+            raw.extend(r.0.iter().map(|&n| self.node_pos(n)));
             raw.push(gate_pos + self.layout.gate_out * 3.2);
+            self.pull_string(&mut raw);
             LanePath::new(raw, self.cfg.lane_offset_m)
         });
+        if lane.is_none() {
+            // Facing the wrong way (into a dead end): turn round first, then leave (see `finish_maneuver`).
+            let statics = self.statics_for(vi);
+            let aisle = self.layout.aisle_at(v.center(), dir).map(|(k, _, _)| k);
+            if let (Some(a), Some(pieces)) = (
+                aisle,
+                plan_turnaround(self.lot, &statics, &v.body, v.kin.rear_axle, v.kin.heading),
+            ) {
+                let region = self.region_of(v, &pieces, 0.0);
+                let v = &mut self.vehicles[vi];
+                v.goal = Goal::Exit;
+                v.outcome.left = true;
+                v.reservation = region;
+                v.mode = Mode::Maneuver {
+                    pieces,
+                    idx: 0,
+                    s: 0.0,
+                    pause: 0.5,
+                    purpose: Purpose::Turn(a),
+                };
+                return;
+            }
+        }
         let v = &mut self.vehicles[vi];
         v.goal = Goal::Exit;
         v.mode = Mode::Cruise;
