@@ -1,0 +1,100 @@
+//! The predictor's distribution on a fixture scene.
+
+use candle_core::{DType, Device};
+use candle_nn::{VarBuilder, VarMap};
+use dlp_data::{Dataset, Lot};
+use intent::{IntentConfig, IntentKind, IntentModel, IntentPredictor};
+
+#[test]
+fn predictions_are_sorted_distributions_over_the_candidates() -> anyhow::Result<()> {
+    let mut cfg = IntentConfig::preset("cpu")?;
+    cfg.raster.size_px = 64;
+    cfg.raster.resolution_m_per_px = 40.0 / 64.0;
+    cfg.raster.spot_window_half_px = 2;
+    let vm = VarMap::new();
+    let model = IntentModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))?;
+    intent::seeded_init(&vm, 1)?;
+    let lot = Lot::dlp();
+    let predictor = IntentPredictor::new(model, &lot)?;
+    let prefix = concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/scenes/FIX_0001");
+    let mut ds = Dataset::new();
+    let token = ds.load(prefix)?;
+    let scene = ds.scene(token)?;
+    let car1: dlp_data::token::AgentToken = "9b1778d96e3db86af41585a94daab1b297a5920b".parse()?;
+    let p = predictor.predict_at(scene, 10, car1)?;
+    let cands = predictor.renderer().intent_candidates(scene, p.instance)?;
+    assert_eq!(p.logits.len(), cands.spots.len() + 1);
+    let n_lanes = cands.lanes.len().max(1);
+    assert_eq!(p.intents.len(), cands.spots.len() + n_lanes);
+    let total: f64 = p.intents.iter().map(|i| i.probability).sum();
+    assert!((total - 1.0).abs() < 1e-9, "{total}");
+    assert!(p.intents.windows(2).all(|w| w[0].probability >= w[1].probability));
+    for c in &cands.spots {
+        let i = p
+            .intents
+            .iter()
+            .find(|i| i.kind == IntentKind::Spot { id: c.spot_id })
+            .ok_or_else(|| anyhow::anyhow!("spot {} missing", c.spot_id))?;
+        assert_eq!(i.position_m, c.position_m);
+        assert_eq!(i.ego_position_m, c.ego_position_m);
+    }
+    // The lane intents share the bypass mass in the arithmetic-sequence ratio.
+    let lanes: Vec<f64> = cands
+        .lanes
+        .iter()
+        .map(|l| {
+            p.intents
+                .iter()
+                .find(|i| i.kind == IntentKind::Lane { node: l.node })
+                .map_or(f64::NAN, |i| i.probability)
+        })
+        .collect();
+    let w = intent::lane_weights(lanes.len());
+    let bypass: f64 = lanes.iter().sum();
+    for (p_lane, w) in lanes.iter().zip(&w) {
+        assert!((p_lane - w * bypass).abs() < 1e-12);
+    }
+    // Shared scoring is what the predictor uses: it equals the from-scratch logits.
+    let base = predictor.renderer().crop(scene, p.instance)?;
+    let ids: Vec<u32> = cands.spots.iter().map(|s| s.spot_id).collect();
+    let painted = predictor.renderer().candidate_images(&base, &ids)?;
+    let v = intent::features::VehicleContext::new(scene, p.instance, &lot)?;
+    let f = intent::features::group_features(predictor.model().config(), &v, &lot, &cands.spots);
+    let full = predictor.model().score_group_full(&base, &painted, &f)?;
+    for (a, b) in full.iter().zip(&p.logits) {
+        assert!((a - b).abs() <= 1e-5);
+    }
+    // An agent absent from the frame is an error, not a panic.
+    let ped_only: dlp_data::token::AgentToken = "fadd90175cf509779baf5395b9118fed4da59b5d".parse()?;
+    assert!(predictor.predict_at(scene, 0, ped_only).is_err());
+    assert!(predictor.predict_at(scene, 10_000, car1).is_err());
+    Ok(())
+}
+
+#[test]
+fn reference_features_are_computed() -> anyhow::Result<()> {
+    let lot = Lot::dlp();
+    let prefix = concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/scenes/FIX_0001");
+    let mut ds = Dataset::new();
+    let token = ds.load(prefix)?;
+    let scene = ds.scene(token)?;
+    let cfg = IntentConfig::preset("reference")?;
+    let renderer = raster::Renderer::new(&lot, cfg.raster.clone())?;
+    let inst = scene.frame_by_index(10).ok_or_else(|| anyhow::anyhow!("frame"))?.instances[0];
+    let cands = renderer.intent_candidates(scene, inst)?;
+    let spot = cands.spots.first().ok_or_else(|| anyhow::anyhow!("no spot"))?;
+    let v = intent::features::VehicleContext::new(scene, inst, &lot)?;
+    let raw = intent::features::spot_features_raw(cfg.features, &v, &lot, spot);
+    assert_eq!(raw.len(), 5);
+    assert!((-1.0..=1.0).contains(&raw[0]), "cosine {}", raw[0]);
+    // The route is at least the straight-line distance.
+    assert!(raw[1] >= spot.distance_m - 1e-9, "{} < {}", raw[1], spot.distance_m);
+    let i = scene.instance(inst)?;
+    assert_eq!(raw[2], i.speed_mps);
+    // 0.4 s after the scene's start (frame 10), the car has been in the scene for 0.4 s.
+    assert!((raw[4] - 0.4 / 60.0).abs() < 1e-9, "{}", raw[4]);
+    let by = intent::features::bypass_features_raw(cfg.features, &v);
+    assert_eq!(&by[..2], &[0.0, 0.0]);
+    assert_eq!(&by[2..], &raw[2..]);
+    Ok(())
+}
