@@ -38,10 +38,7 @@ pub(crate) struct Args {
 
 pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     let root = crate::workspace_root();
-    let run_dir = args
-        .run
-        .clone()
-        .unwrap_or_else(|| root.join("fixtures/models/intent"));
+    let run_dir = args.run.clone().unwrap_or_else(|| root.join("fixtures/models/intent"));
     let out = args.out.clone().unwrap_or_else(|| root.join("target/eval-intent"));
     let v = evaluate(&args.data, &run_dir, &out, args.max_samples)?;
     let models = &v["models"];
@@ -56,7 +53,11 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         }
         println!("{line}");
     }
-    println!("wrote {} and {}", out.join("topk.csv").display(), out.join("topk.png").display());
+    println!(
+        "wrote {} and {}",
+        out.join("topk.csv").display(),
+        out.join("topk.png").display()
+    );
     if args.json {
         println!("{}", serde_json::to_string(&v)?);
     }
@@ -168,9 +169,11 @@ fn bar_chart(path: &Path, models: &[(&str, &Vec<metrics::Proportion>)]) -> anyho
             let c = PALETTE[m % PALETTE.len()];
             let x0 = |k: usize| k as f64 + 1.0 - 0.4 + width * m as f64;
             chart
-                .draw_series(acc.iter().enumerate().map(|(k, p)| {
-                    Rectangle::new([(x0(k), 0.0), (x0(k) + width * 0.9, p.value.max(0.0))], c.filled())
-                }))
+                .draw_series(
+                    acc.iter().enumerate().map(|(k, p)| {
+                        Rectangle::new([(x0(k), 0.0), (x0(k) + width * 0.9, p.value.max(0.0))], c.filled())
+                    }),
+                )
                 .map_err(|e| draw(&e))?
                 .label(*name)
                 .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 15, y + 5)], c.filled()));

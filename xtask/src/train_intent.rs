@@ -312,7 +312,10 @@ pub(crate) fn rank_groups(
 fn model_for_epoch(cfg: &IntentConfig, vm: &VarMap, seed: u64, epoch: usize) -> anyhow::Result<IntentModel> {
     let mut c = cfg.clone();
     c.conv.dropout_seed = mix(seed, 0xD50 + epoch as u64);
-    Ok(IntentModel::new(&c, VarBuilder::from_varmap(vm, DType::F32, &Device::Cpu))?)
+    Ok(IntentModel::new(
+        &c,
+        VarBuilder::from_varmap(vm, DType::F32, &Device::Cpu),
+    )?)
 }
 
 /// Loads the model of a run folder (its `config.json` and `model.safetensors`).
@@ -349,7 +352,8 @@ pub(crate) fn train(args: &Args) -> anyhow::Result<serde_json::Value> {
     let resuming = args.resume && state_path.exists();
 
     let mut run = if resuming || (args.resume && config_path.exists()) {
-        let text = std::fs::read_to_string(&config_path).with_context(|| format!("reading {}", config_path.display()))?;
+        let text =
+            std::fs::read_to_string(&config_path).with_context(|| format!("reading {}", config_path.display()))?;
         let mut run: RunConfig =
             serde_json::from_str(&text).with_context(|| format!("parsing {}", config_path.display()))?;
         run.train.epochs = args.epochs;
@@ -450,7 +454,8 @@ pub(crate) fn train(args: &Args) -> anyhow::Result<serde_json::Value> {
     let log_path = args.out.join("log.csv");
     let (mut state, mut log) = if resuming {
         let text = std::fs::read_to_string(&state_path).with_context(|| format!("reading {}", state_path.display()))?;
-        let state: TrainState = serde_json::from_str(&text).with_context(|| format!("parsing {}", state_path.display()))?;
+        let state: TrainState =
+            serde_json::from_str(&text).with_context(|| format!("parsing {}", state_path.display()))?;
         let e = state.epochs_done;
         load_varmap(&vm, &args.out.join(format!("ckpt/weights-{e}.safetensors")))?;
         opt.load_state(&load_tensors(
@@ -573,7 +578,10 @@ pub(crate) fn train(args: &Args) -> anyhow::Result<serde_json::Value> {
         state.epochs_done = epoch;
         write_atomic(&state_path, serde_json::to_string_pretty(&state)?.as_bytes())?;
         for old in [epoch.saturating_sub(1)].into_iter().filter(|&e| e > 0) {
-            for f in [format!("ckpt/weights-{old}.safetensors"), format!("ckpt/optimizer-{old}.safetensors")] {
+            for f in [
+                format!("ckpt/weights-{old}.safetensors"),
+                format!("ckpt/optimizer-{old}.safetensors"),
+            ] {
                 let p = args.out.join(f);
                 if p.exists() {
                     std::fs::remove_file(&p).with_context(|| format!("removing {}", p.display()))?;
@@ -677,7 +685,9 @@ mod tests {
             let lb = std::fs::read_to_string(b.join("log.csv"))?;
             let strip = |s: &str| -> Vec<String> {
                 // Drop the timing columns.
-                s.lines().map(|l| l.split(',').take(6).collect::<Vec<_>>().join(",")).collect()
+                s.lines()
+                    .map(|l| l.split(',').take(6).collect::<Vec<_>>().join(","))
+                    .collect()
             };
             assert_eq!(strip(&la), strip(&lb));
             assert_eq!(strip(&la).len(), 3, "{la}");
@@ -686,7 +696,11 @@ mod tests {
             assert_eq!(w1.len(), wa.len());
             let (run, _model) = load_run(&a)?;
             assert_eq!(run.model, cfg);
-            assert!(run.split.train.len() == 2 && run.split.val.len() == 1, "{:?}", run.split);
+            assert!(
+                run.split.train.len() == 2 && run.split.val.len() == 1,
+                "{:?}",
+                run.split
+            );
             Ok(())
         })?;
         let _ = std::fs::remove_dir_all(&root);

@@ -137,7 +137,10 @@ impl IntentConfig {
             if w[0].out_channels != w[1].in_channels {
                 return bad(
                     "conv.blocks",
-                    format!("{} output channels feed a block of {} inputs", w[0].out_channels, w[1].in_channels),
+                    format!(
+                        "{} output channels feed a block of {} inputs",
+                        w[0].out_channels, w[1].in_channels
+                    ),
                 );
             }
         }

@@ -44,7 +44,10 @@ impl SampleConfig {
             return bad("stride_frames", "0".into());
         }
         if !(self.hit_radius_m.is_finite() && self.hit_radius_m > 0.0) {
-            return bad("hit_radius_m", format!("{} is not a positive distance", self.hit_radius_m));
+            return bad(
+                "hit_radius_m",
+                format!("{} is not a positive distance", self.hit_radius_m),
+            );
         }
         if !(self.static_threshold_mps.is_finite() && self.static_threshold_mps >= 0.0) {
             return bad(
@@ -134,7 +137,12 @@ pub fn label_of(
 /// Every sample of a scene: vehicles in mode "incoming" at frames on the grid, with at least one spot candidate
 /// (a group of the bypass alone decides nothing) and a resolved label; in frame order, then the frame's instance
 /// order.
-pub fn scene_samples(scene_index: usize, scene: &Scene, renderer: &Renderer<'_>, cfg: &SampleConfig) -> Result<Vec<Sample>> {
+pub fn scene_samples(
+    scene_index: usize,
+    scene: &Scene,
+    renderer: &Renderer<'_>,
+    cfg: &SampleConfig,
+) -> Result<Vec<Sample>> {
     cfg.validate()?;
     let lot = renderer.lot();
     let limit = renderer.config().sensing_limit_m();
@@ -213,13 +221,22 @@ pub struct GroupInputs {
 }
 
 /// Renders a sample's group (`scene` must be the sample's scene; `renderer` uses `cfg.raster`).
-pub fn group_inputs(scene: &Scene, renderer: &Renderer<'_>, cfg: &IntentConfig, sample: &Sample) -> Result<GroupInputs> {
+pub fn group_inputs(
+    scene: &Scene,
+    renderer: &Renderer<'_>,
+    cfg: &IntentConfig,
+    sample: &Sample,
+) -> Result<GroupInputs> {
     let base = renderer.crop(scene, sample.instance)?;
     let ids: Vec<u32> = sample.spots.iter().map(|s| s.spot_id).collect();
     let painted = renderer.candidate_images(&base, &ids)?;
     let v = VehicleContext::new(scene, sample.instance, renderer.lot())?;
     let features = group_features(cfg, &v, renderer.lot(), &sample.spots);
-    Ok(GroupInputs { base, painted, features })
+    Ok(GroupInputs {
+        base,
+        painted,
+        features,
+    })
 }
 
 /// One training item: candidate `k` of a sample (`k == spots.len()` = bypass) as `[3, S, S]` floats, its `F`

@@ -42,9 +42,7 @@ impl IntentModel {
             let vb = vb.pp("conv").pp(format!("blocks.{i}"));
             let c = b.out_channels;
             blocks.push(BlockParams {
-                weight: vb
-                    .pp("conv")
-                    .get((c, b.in_channels, b.kernel, b.kernel), "weight")?,
+                weight: vb.pp("conv").get((c, b.in_channels, b.kernel, b.kernel), "weight")?,
                 bias: vb.pp("conv").get(c, "bias")?,
                 bn_weight: vb.pp("bn").get(c, "weight")?,
                 bn_bias: vb.pp("bn").get(c, "bias")?,

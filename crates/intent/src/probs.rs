@@ -71,7 +71,10 @@ mod tests {
     #[test]
     fn lane_weights_are_an_arithmetic_sequence() {
         let w = lane_weights(3);
-        assert!(close(w[0], 0.5) && close(w[1], 1.0 / 3.0) && close(w[2], 1.0 / 6.0), "{w:?}");
+        assert!(
+            close(w[0], 0.5) && close(w[1], 1.0 / 3.0) && close(w[2], 1.0 / 6.0),
+            "{w:?}"
+        );
         assert!(lane_weights(0).is_empty());
         assert!(close(lane_weights(1)[0], 1.0));
         for n in 1..8 {

@@ -191,7 +191,8 @@ impl IntentModel {
                 let Some(r) = changed else { break };
                 let k = self.config().conv.blocks[l].kernel;
                 let (inp, out) = (&maps[l], &maps[l + 1]);
-                let (Some((i0, i1)), Some((j0, j1))) = (out_range(r.r0, r.r1, k, out.h), out_range(r.c0, r.c1, k, out.w))
+                let (Some((i0, i1)), Some((j0, j1))) =
+                    (out_range(r.r0, r.r1, k, out.h), out_range(r.c0, r.c1, k, out.w))
                 else {
                     changed = None;
                     patch = None;

@@ -37,7 +37,9 @@ fn checkpoints_round_trip_and_reject_other_configs() -> anyhow::Result<()> {
     // in the model.
     let vm3 = VarMap::new();
     IntentModel::new(&cfg(64), VarBuilder::from_varmap(&vm3, DType::F32, &dev))?;
-    let err = load_varmap(&vm3, &path).err().ok_or_else(|| anyhow::anyhow!("accepted"))?;
+    let err = load_varmap(&vm3, &path)
+        .err()
+        .ok_or_else(|| anyhow::anyhow!("accepted"))?;
     let msg = err.to_string();
     assert!(msg.contains("fc1.weight"), "{msg}");
     assert!(msg.contains("29") && msg.contains("77"), "{msg}");

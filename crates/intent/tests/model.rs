@@ -90,11 +90,17 @@ fn wrong_input_shapes_are_typed_errors() -> anyhow::Result<()> {
     let model = IntentModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &dev))?;
     let x = Tensor::zeros((2, 3, 40, 40), DType::F32, &dev)?;
     let f = Tensor::zeros((2, 2), DType::F32, &dev)?;
-    let err = model.forward_t(&x, &f, false).err().ok_or_else(|| anyhow::anyhow!("accepted"))?;
+    let err = model
+        .forward_t(&x, &f, false)
+        .err()
+        .ok_or_else(|| anyhow::anyhow!("accepted"))?;
     assert!(err.to_string().contains("images"), "{err}");
     let x = Tensor::zeros((2, 3, 48, 48), DType::F32, &dev)?;
     let f = Tensor::zeros((2, 5), DType::F32, &dev)?;
-    let err = model.forward_t(&x, &f, false).err().ok_or_else(|| anyhow::anyhow!("accepted"))?;
+    let err = model
+        .forward_t(&x, &f, false)
+        .err()
+        .ok_or_else(|| anyhow::anyhow!("accepted"))?;
     assert!(err.to_string().contains("features"), "{err}");
     Ok(())
 }

@@ -80,7 +80,10 @@ fn reference_features_are_computed() -> anyhow::Result<()> {
     let scene = ds.scene(token)?;
     let cfg = IntentConfig::preset("reference")?;
     let renderer = raster::Renderer::new(&lot, cfg.raster.clone())?;
-    let inst = scene.frame_by_index(10).ok_or_else(|| anyhow::anyhow!("frame"))?.instances[0];
+    let inst = scene
+        .frame_by_index(10)
+        .ok_or_else(|| anyhow::anyhow!("frame"))?
+        .instances[0];
     let cands = renderer.intent_candidates(scene, inst)?;
     let spot = cands.spots.first().ok_or_else(|| anyhow::anyhow!("no spot"))?;
     let v = intent::features::VehicleContext::new(scene, inst, &lot)?;

@@ -101,7 +101,12 @@ fn shared_equals_from_scratch_on_painted_spots() -> anyhow::Result<()> {
     let mut spots: Vec<_> = lot.spots().iter().map(|s| (s.center().distance(pos), s.id)).collect();
     spots.sort_by(|a, b| a.0.total_cmp(&b.0));
     // Near spots, spots at the window's edge and one far outside it.
-    let ids: Vec<u32> = spots.iter().take(6).chain(spots.iter().skip(40).take(3)).map(|s| s.1).collect();
+    let ids: Vec<u32> = spots
+        .iter()
+        .take(6)
+        .chain(spots.iter().skip(40).take(3))
+        .map(|s| s.1)
+        .collect();
     let painted = renderer.candidate_images(&base, &ids)?;
     assert!(painted.iter().take(6).all(|p| p != &base), "the near spots are painted");
     let features = vec![0.25f32; (ids.len() + 1) * 2];
