@@ -129,6 +129,7 @@ pub(crate) struct RunConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 struct TrainState {
     epochs_done: usize,
+    /// Validation top-1 + 1e-6 · top-3 of the best epoch (the early-stopping score).
     best_val_top1: f64,
     best_epoch: usize,
     bad_epochs: usize,
@@ -559,8 +560,13 @@ pub(crate) fn train(args: &Args) -> anyhow::Result<serde_json::Value> {
             val_samples.len(),
             seen as f64 / train_s
         );
-        // Without validation groups the last epoch is the best.
-        let score = if top1.is_finite() { top1 } else { -(epoch as f64) };
+        // Early stopping on validation top-1, ties broken by top-3 (a top-1 that only counts the majority class
+        // ties for many epochs); without validation groups the last epoch is the best.
+        let score = if top1.is_finite() {
+            top1 + 1e-6 * val(3)
+        } else {
+            -(epoch as f64)
+        };
         if score > state.best_val_top1 || !top1.is_finite() {
             state.best_val_top1 = score;
             state.best_epoch = epoch;

@@ -301,7 +301,7 @@ mod tests {
         // Brute force: output i depends on inputs 2i ..= 2i + k.
         for k in [1usize, 3, 5, 7] {
             let n_in = 40;
-            let n_out = (n_in - k + 1) / 2;
+            let n_out = (n_in - k).div_ceil(2);
             for a in 0..n_in {
                 for b in a..n_in.min(a + 9) {
                     let want: Vec<usize> = (0..n_out).filter(|&i| 2 * i <= b && 2 * i + k >= a).collect();
