@@ -4,7 +4,8 @@
 //! With the ground-truth intent: `e_p(t)` and `e_a(t)` per step (95% intervals) for each run (keyed by its
 //! variant: `full`, `no_intent`, `no_image`), for the full model with its intent or its images zeroed at test time
 //! (`full_zeroed_intent`, `full_zeroed_images`: the reference's ablations), and for the EKF baseline (physics
-//! crate: CTRV filter over the history, propagated over the horizon). With predicted intents, k = 3: the intents
+//! crate: CTRV filter over the history, propagated over the horizon); as a diagnostic, each run teacher-forced
+//! (`<variant>_teacher_forced`: fed the true previous poses, as in training). With predicted intents, k = 3: the intents
 //! are the EKF intent baseline's top 3 over the raster's candidates (free spots and lane exits; temperature fitted
 //! on the runs' training scenes), decoded by the full model as 3 modes through [`MultimodalPredictor`]; the EKF
 //! itself predicts one trajectory (probability 1), so its minADE_3 is its ADE. Writes `per_step.csv`,
@@ -340,6 +341,15 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         for chunk in samples.chunks(args.batch) {
             let refs: Vec<&Sample> = chunk.iter().collect();
             let batch = make_batch(cfg, renderer.as_ref(), &scene_refs, &refs, &dev)?;
+            // Diagnostic: the same model teacher-forced (fed the true previous poses), as in training.
+            let forced = trajectory::model::wrap_headings(&model.forward_t(&batch.input, &batch.future, false)?)?;
+            let acc = errors
+                .entry(format!("{key}_teacher_forced"))
+                .or_insert_with(|| TrajectoryErrors::new(n));
+            for (p, s) in forced.to_vec3::<f32>()?.iter().zip(chunk) {
+                let p: Vec<[f32; 3]> = p.iter().map(|q| [q[0], q[1], q[2]]).collect();
+                acc.push(&to_f64(&p), &to_f64(&s.future))?;
+            }
             for (name, mask) in &masks {
                 let pred = model.predict_batch(&mask.apply(&batch.input)?)?.to_vec3::<f32>()?;
                 let acc = errors.entry(name.clone()).or_insert_with(|| TrajectoryErrors::new(n));
