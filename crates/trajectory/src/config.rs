@@ -126,6 +126,10 @@ impl TrajectoryConfig {
     /// The CPU-trainable model behind the shipped weights: D = 32, 2 encoder and 2 decoder layers, 4 heads, FF 128,
     /// no dropout (short training runs underfit), 64 × 64 history images at 0.625 m/px (the same ±20 m window as
     /// the paper's images), Table I conv stack without dropout, per-step deltas with positions in units of 10 m.
+    ///
+    /// Measured on the project's 2 shared vCPUs (load average about 9 from other jobs): about 30 training
+    /// samples/s with images (batch 32, images rendered on the fly), about 590 samples/s for the no-image variant;
+    /// 3-mode prediction for one agent 12-25 ms (`examples/latency.rs`, `benches/`).
     pub fn small() -> TrajectoryConfig {
         TrajectoryConfig {
             d_model: 32,
