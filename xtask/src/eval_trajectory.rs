@@ -376,7 +376,8 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     let mut multimodal = serde_json::Map::new();
     if let Some((_, cfg, _, model)) = models.iter().find(|(_, c, ..)| c.variant == Variant::Full) {
         let predictor = MultimodalPredictor::new(model, &lot)?;
-        let cand_renderer = Renderer::new(&lot, cfg.raster_config())?;
+        // Candidates as the intent model sees them: the toolkit's 400 px / 0.1 m window and its free-spot test.
+        let cand_renderer = Renderer::new(&lot, raster::RasterConfig::intent())?;
         let mut baseline = IntentBaseline {
             ekf,
             horizon_steps: n,

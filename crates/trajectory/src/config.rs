@@ -1,7 +1,7 @@
 //! The one configuration of the trajectory model, with named presets.
 
 use layers::ConvStackConfig;
-use raster::RasterConfig;
+use raster::{RasterConfig, SpotTest};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
@@ -79,6 +79,12 @@ pub struct TrajectoryConfig {
     pub image_resolution_m_per_px: f64,
     /// Past poses drawn as a fading tail in each history image.
     pub image_tail_steps: usize,
+    /// How the history images judge a spot free (drawn green). The toolkit's occupancy window is 8 pixels, which
+    /// is 1.6 m only at 0.1 m/px: at the coarse resolutions of these images it covers most of a spot row and marks
+    /// every spot taken, so the presets use the resolution-independent geometric test. Configs without the field
+    /// (the shipped weights, trained before it existed) keep the occupancy window they were trained with.
+    #[serde(default = "occupancy_window")]
+    pub image_spot_test: SpotTest,
     /// The base CNN run on every history image (the intent model's conv stack).
     pub conv: ConvStackConfig,
     /// Which inputs the model sees.
@@ -114,6 +120,7 @@ impl TrajectoryConfig {
             image_size_px: 100,
             image_resolution_m_per_px: 0.4,
             image_tail_steps: 10,
+            image_spot_test: SpotTest::Geometric,
             conv: ConvStackConfig::table_i(),
             variant: Variant::Full,
             output: OutputMode::Absolute,
@@ -219,10 +226,11 @@ impl TrajectoryConfig {
         }
     }
 
-    /// The rasterizer settings of the history images (the `trajectory` preset with this size, resolution and
-    /// tail; tails use the grid stride).
+    /// The rasterizer settings of the history images (the `trajectory` preset with this size, resolution, tail
+    /// and spot test; tails use the grid stride).
     pub fn raster_config(&self) -> RasterConfig {
         RasterConfig {
+            spot_test: self.image_spot_test,
             size_px: self.image_size_px,
             resolution_m_per_px: self.image_resolution_m_per_px,
             tail_steps: self.image_tail_steps,
@@ -286,6 +294,11 @@ impl TrajectoryConfig {
     }
 }
 
+/// The spot test of configs written before [`TrajectoryConfig::image_spot_test`] existed.
+fn occupancy_window() -> SpotTest {
+    SpotTest::OccupancyWindow
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -307,6 +320,12 @@ mod tests {
         // 100 px under Table I: 3 x 9 x 9 features per image.
         assert_eq!(p.image_features(), 243);
         assert_eq!(p.clone().with_variant(Variant::NoImage).image_features(), 0);
+        assert_eq!(p.raster_config().spot_test, SpotTest::Geometric);
+        // A config without the field (the shipped weights) reads as the occupancy window it was trained with.
+        let mut v = serde_json::to_value(&p).expect("value");
+        v.as_object_mut().expect("object").remove("image_spot_test");
+        let old: TrajectoryConfig = serde_json::from_value(v).expect("old config");
+        assert_eq!(old.raster_config().spot_test, SpotTest::OccupancyWindow);
     }
 
     #[test]

@@ -124,3 +124,25 @@ fn history_images_use_the_t0_window_and_batches_have_the_model_shapes() {
     assert!(make_batch(&cfg, None, &scenes, &refs, &Device::Cpu).is_err());
     assert!(make_batch(&cfg, Some(&renderer), &scenes, &[], &Device::Cpu).is_err());
 }
+
+#[test]
+fn the_geometric_spot_test_keeps_free_spots_at_coarse_resolutions() {
+    let ds = fixture();
+    let scene: &Scene = &ds.scenes()[0];
+    let lot = Lot::dlp();
+    let samples = extract_samples(scene, 0, &lot, &TrajectoryConfig::tiny(), &sample_config()).expect("samples");
+    let s = samples.first().expect("a sample");
+    let green = |spot_test| {
+        let cfg = TrajectoryConfig {
+            image_spot_test: spot_test,
+            ..TrajectoryConfig::tiny()
+        };
+        let renderer = Renderer::new(&lot, cfg.raster_config()).expect("renderer");
+        let mut imgs = Vec::new();
+        render_history(&renderer, scene, s, None, &mut imgs).expect("render");
+        imgs[imgs.len() - 1].count(renderer.config().palette.spot)
+    };
+    // The toolkit's 8-pixel occupancy window is 20 m at the tiny preset's 1.25 m/px (10 m at the small preset's
+    // 0.625): it marks every spot near a parked car taken.
+    assert!(green(raster::SpotTest::Geometric) > green(raster::SpotTest::OccupancyWindow));
+}
