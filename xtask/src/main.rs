@@ -16,8 +16,6 @@ mod runlog;
 mod synth;
 mod train_intent;
 mod train_trajectory;
-// Used by the demo once the models land.
-#[allow(dead_code)]
 mod viz;
 
 use std::path::PathBuf;
@@ -34,7 +32,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// The main job on embedded defaults: loads the bundled fixture scene and the DLP lot and prints a summary.
+    /// The main job on embedded defaults: a generated scene, the shipped models, prediction figures, a GIF and a summary.
     Demo,
     /// Summarises a DLP scene given by its prefix (e.g. data/DJI_0012), or one instance of it.
     Inspect(inspect::Args),

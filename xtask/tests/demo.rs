@@ -1,25 +1,37 @@
-//! `cargo xtask demo` runs on embedded defaults and writes its pictures.
+//! `cargo xtask demo` runs on embedded defaults (generated scene, shipped weights) and writes its figures, GIF and
+//! summary.
 
 use std::process::Command;
 
 #[test]
-fn demo_runs_and_writes_pngs() {
+fn demo_runs_and_writes_figures_gif_and_summary() {
     let out = Command::new(env!("CARGO_BIN_EXE_xtask"))
         .arg("demo")
         .output()
         .expect("run demo");
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert!(stdout.contains("364 spots, 258 waypoints"), "{stdout}");
-    assert!(stdout.contains("ends in spot 78"), "{stdout}");
-    for line in stdout.lines().filter_map(|l| l.strip_prefix("wrote ")) {
-        let path = line.split(" (").next().expect("path");
+    let wrote: Vec<&str> = stdout
+        .lines()
+        .filter_map(|l| l.strip_prefix("wrote "))
+        .map(|l| l.split(" (").next().expect("path"))
+        .collect();
+    let (mut png, mut gif, mut md) = (0, 0, 0);
+    for path in &wrote {
         let bytes = std::fs::read(path).expect("demo output exists");
-        assert_eq!(&bytes[1..4], b"PNG", "{path}");
+        if path.ends_with(".png") {
+            assert_eq!(&bytes[1..4], b"PNG", "{path}");
+            png += 1;
+        } else if path.ends_with(".gif") {
+            assert_eq!(&bytes[..6], b"GIF89a", "{path}");
+            gif += 1;
+        } else if path.ends_with("summary.md") {
+            let text = String::from_utf8_lossy(&bytes);
+            assert!(text.contains("| CNN (shipped) |") && text.contains("| EKF |"), "{text}");
+            md += 1;
+        }
     }
-    assert_eq!(
-        stdout.lines().filter(|l| l.starts_with("wrote ")).count(),
-        2,
-        "{stdout}"
-    );
+    assert!(png >= 4, "{stdout}");
+    assert_eq!((gif, md), (1, 1), "{stdout}");
+    assert!(stdout.contains("predicted "), "{stdout}");
 }
