@@ -76,6 +76,9 @@ pub(crate) struct Args {
     /// Seed of the split, the weights and the sample order.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Feed the decoder the history poses before z(0) (see `TrajectoryConfig::decoder_history_prefix`).
+    #[arg(long)]
+    decoder_history_prefix: bool,
     /// Continue the run in RUN_DIR from its last checkpoint (its config.json wins over these flags, except
     /// --epochs and --max-minutes).
     #[arg(long)]
@@ -272,6 +275,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             .with_context(|| format!("unknown preset {:?} ({:?})", args.preset, TrajectoryConfig::PRESETS))?;
         let model = TrajectoryConfig {
             seed: args.seed,
+            decoder_history_prefix: args.decoder_history_prefix,
             ..preset.with_variant(variant)
         };
         let names: Vec<String> = scene_prefixes(&args.data)?.into_iter().map(|(n, _)| n).collect();
@@ -489,6 +493,7 @@ mod tests {
             every_frames: 5,
             max_minutes: None,
             seed: 3,
+            decoder_history_prefix: false,
             resume,
         }
     }

@@ -98,6 +98,12 @@ pub struct TrajectoryConfig {
     /// each mode's own candidate in prediction). When set, the encoder input depends on the intent, so
     /// multimodal prediction encodes once per mode (all modes in one batch) instead of once per agent.
     pub paint_intent_spot: bool,
+    /// Whether the decoder is fed the history poses before `z(0)` (its input `[z(−T+1), ..., z(0), future[..N−1]]`,
+    /// outputs read from position `T − 1` on) instead of `z(0)` alone. Teacher forcing lets a decoder take the
+    /// speed from the difference of its previous input poses, which at t = 0 it does not have; with the history
+    /// as a prefix it has them at every step (an exposure-bias remedy; off in the presets and the shipped weights).
+    #[serde(default)]
+    pub decoder_history_prefix: bool,
     /// Seed of the weight initialisation.
     pub seed: u64,
 }
@@ -126,6 +132,7 @@ impl TrajectoryConfig {
             output: OutputMode::Absolute,
             position_scale_m: 1.0,
             paint_intent_spot: false,
+            decoder_history_prefix: false,
             seed: 0,
         }
     }
@@ -198,6 +205,16 @@ impl TrajectoryConfig {
     pub fn with_variant(mut self, variant: Variant) -> TrajectoryConfig {
         self.variant = variant;
         self
+    }
+
+    /// Poses fed to the decoder before its first prediction: the history before `z(0)` with
+    /// [`TrajectoryConfig::decoder_history_prefix`], else none.
+    pub fn decoder_prefix_len(&self) -> usize {
+        if self.decoder_history_prefix {
+            self.history_steps - 1
+        } else {
+            0
+        }
     }
 
     /// Seconds between grid points.

@@ -42,7 +42,8 @@ impl TrajectoryModel {
         let memory = self.encode(&one, false)?;
         let (_, t, d) = memory.dims3()?;
         let memory = memory.broadcast_as((m, t, d))?.contiguous()?;
-        self.decode_autoregressive(&memory, intents)
+        let history = input.history.broadcast_as((m, t, 3))?.contiguous()?;
+        self.decode_autoregressive(&memory, &history, intents)
     }
 
     /// Predicts `B` independent samples (each with its own images, history and intent) in one batch: the encoder
@@ -52,13 +53,15 @@ impl TrajectoryModel {
     /// As [`ModelInput`] → `[B, N, 3]`.
     pub fn predict_batch(&self, input: &ModelInput) -> Result<Tensor> {
         let memory = self.encode(input, false)?;
-        self.decode_autoregressive(&memory, &input.intent)
+        self.decode_autoregressive(&memory, &input.history, &input.intent)
     }
 
-    /// The cached autoregressive decoder on a memory `[M, T, D]` and intents `[M, 2]`.
-    fn decode_autoregressive(&self, memory: &Tensor, intents: &Tensor) -> Result<Tensor> {
+    /// The cached autoregressive decoder on a memory `[M, T, D]`, histories `[M, T, 3]` (the decoder's prefix when
+    /// configured) and intents `[M, 2]`.
+    fn decode_autoregressive(&self, memory: &Tensor, history: &Tensor, intents: &Tensor) -> Result<Tensor> {
         let m = memory.dim(0)?;
         let n = self.config().future_steps;
+        let prefix = self.config().decoder_prefix_len();
         let intent_tokens = self.intent_tokens(intents)?;
         // The decoder's tensors are tiny: candle splitting each op over threads costs more than it saves.
         let out = layers::threads::single_threaded(|| -> Result<Tensor> {
@@ -68,10 +71,17 @@ impl TrajectoryModel {
                 .map(|l| l.precompute(memory, &intent_tokens))
                 .collect::<candle_core::Result<Vec<_>>>()?;
             let mut caches: Vec<SelfAttnCache> = self.decoder.iter().map(|_| SelfAttnCache::new()).collect();
+            // The prefix only fills the self-attention caches; its outputs are not predictions.
+            for pos in 0..prefix {
+                let mut y = self.embed_tokens(&history.narrow(1, pos, 1)?, pos)?;
+                for ((layer, mem), cache) in self.decoder.iter().zip(&mems).zip(caches.iter_mut()) {
+                    y = layer.forward_step(&y, mem, cache)?;
+                }
+            }
             let mut fed = Tensor::zeros((m, 1, 3), memory.dtype(), memory.device())?;
             let mut steps = Vec::with_capacity(n);
             for step in 0..n {
-                let mut y = self.embed_tokens(&fed, step)?;
+                let mut y = self.embed_tokens(&fed, prefix + step)?;
                 for ((layer, mem), cache) in self.decoder.iter().zip(&mems).zip(caches.iter_mut()) {
                     y = layer.forward_step(&y, mem, cache)?;
                 }
@@ -105,7 +115,13 @@ impl TrajectoryModel {
                 intent: intents.narrow(0, k, 1)?,
                 ..input.clone()
             };
-            let mut fed = Tensor::zeros((1, 1, 3), input.history.dtype(), input.history.device())?;
+            let p = self.config().decoder_prefix_len();
+            let z0 = Tensor::zeros((1, 1, 3), input.history.dtype(), input.history.device())?;
+            let mut fed = if p == 0 {
+                z0
+            } else {
+                Tensor::cat(&[&input.history.narrow(1, 0, p)?, &z0], 1)?
+            };
             for _ in 0..n {
                 let memory = self.encode(&one, false)?;
                 let intent_tokens = self.intent_tokens(&one.intent)?;
@@ -114,7 +130,7 @@ impl TrajectoryModel {
                 let next = wrap_headings(&out.narrow(1, s - 1, 1)?)?;
                 fed = Tensor::cat(&[&fed, &next], 1)?;
             }
-            modes.push(fed.narrow(1, 1, n)?);
+            modes.push(fed.narrow(1, p + 1, n)?);
         }
         Ok(Tensor::cat(&modes, 0)?)
     }

@@ -118,7 +118,11 @@ impl TrajectoryModel {
             decoder,
             decoder_norm: LayerNorm::new(d, vb.pp("decoder_norm"))?,
             head: linear(d, 3, vb.pp("head"))?,
-            pe: sinusoidal_encoding(cfg.history_steps.max(cfg.future_steps + 1), d, &dev)?,
+            pe: sinusoidal_encoding(
+                cfg.history_steps.max(cfg.decoder_prefix_len() + cfg.future_steps + 1),
+                d,
+                &dev,
+            )?,
             in_scale: Tensor::new(&[s, s, 1.0], &dev)?,
             out_scale: Tensor::new(&[cfg.position_scale_m as f32, cfg.position_scale_m as f32, 1.0], &dev)?,
             cfg: cfg.clone(),
@@ -275,7 +279,14 @@ impl TrajectoryModel {
         let tokens = teacher_forcing_tokens(future)?;
         let memory = self.encode(input, train)?;
         let intent = self.intent_tokens(&input.intent)?;
-        self.decode(&tokens, &memory, &intent, train)
+        let p = self.cfg.decoder_prefix_len();
+        if p == 0 {
+            return self.decode(&tokens, &memory, &intent, train);
+        }
+        // The history before z(0) as the decoder's prefix; predictions are read from z(0)'s position on.
+        let prefix = input.history.narrow(1, 0, p)?;
+        let out = self.decode(&Tensor::cat(&[&prefix, &tokens], 1)?, &memory, &intent, train)?;
+        Ok(out.narrow(1, p, n)?)
     }
 }
 

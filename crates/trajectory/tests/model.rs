@@ -119,8 +119,9 @@ fn variable_names_and_shapes_are_pinned() {
 
 #[test]
 fn every_parameter_gets_a_nonzero_gradient() {
-    for variant in [Variant::Full, Variant::NoImage] {
+    for (variant, prefix) in [(Variant::Full, false), (Variant::NoImage, false), (Variant::Full, true)] {
         let cfg = TrajectoryConfig {
+            decoder_history_prefix: prefix,
             encoder_layers: 2,
             decoder_layers: 2,
             ..TrajectoryConfig::tiny().with_variant(variant)
@@ -155,9 +156,14 @@ fn every_parameter_gets_a_nonzero_gradient() {
 
 #[test]
 fn cached_batched_decoding_equals_the_naive_rerun_of_everything() {
-    for (output, layers) in [(OutputMode::Delta, 1), (OutputMode::Absolute, 2)] {
+    for (output, layers, prefix) in [
+        (OutputMode::Delta, 1, false),
+        (OutputMode::Absolute, 2, false),
+        (OutputMode::Delta, 2, true),
+    ] {
         let cfg = TrajectoryConfig {
             output,
+            decoder_history_prefix: prefix,
             encoder_layers: layers,
             decoder_layers: layers,
             d_model: 16,
@@ -190,13 +196,31 @@ fn cached_batched_decoding_equals_the_naive_rerun_of_everything() {
 fn teacher_forcing_at_inference_matches_the_decoder_fed_its_own_outputs() {
     // Feeding the predicted poses back as the "ground truth" future reproduces the prediction: the training
     // graph and the autoregressive graph are the same function.
-    let cfg = TrajectoryConfig::tiny();
-    let (_vm, model) = TrajectoryModel::fresh(&cfg).expect("model");
-    let x = input(&cfg, 1, 5);
-    let pred = model.predict(&x, &x.intent).expect("predict");
-    let forced = model.forward_t(&x, &pred, false).expect("forced");
-    let forced = trajectory::model::wrap_headings(&forced).expect("wrap");
-    assert!(max_abs_diff(&forced, &pred) <= 1e-5);
+    for prefix in [false, true] {
+        let cfg = TrajectoryConfig {
+            decoder_history_prefix: prefix,
+            ..TrajectoryConfig::tiny()
+        };
+        let (_vm, model) = TrajectoryModel::fresh(&cfg).expect("model");
+        let x = input(&cfg, 1, 5);
+        let pred = model.predict(&x, &x.intent).expect("predict");
+        let forced = model.forward_t(&x, &pred, false).expect("forced");
+        let forced = trajectory::model::wrap_headings(&forced).expect("wrap");
+        assert!(max_abs_diff(&forced, &pred) <= 1e-5, "prefix {prefix}");
+    }
+    // The prefix changes the function.
+    let on = TrajectoryConfig {
+        decoder_history_prefix: true,
+        ..TrajectoryConfig::tiny()
+    };
+    let (_a, with) = TrajectoryModel::fresh(&on).expect("model");
+    let (_b, without) = TrajectoryModel::fresh(&TrajectoryConfig::tiny()).expect("model");
+    let x = input(&on, 1, 5);
+    let d = max_abs_diff(
+        &with.predict(&x, &x.intent).expect("a"),
+        &without.predict(&x, &x.intent).expect("b"),
+    );
+    assert!(d > 1e-5);
 }
 
 #[test]
