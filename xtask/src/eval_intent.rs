@@ -59,9 +59,26 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         out.join("topk.png").display()
     );
     if args.json {
-        println!("{}", serde_json::to_string(&v)?);
+        println!("{}", json_line(&v)?);
     }
     Ok(())
+}
+
+/// The `--json` line: `{"samples": N, "models": {"cnn": [...], "ekf": [...]}` first, in that order, then the
+/// other keys.
+pub(crate) fn json_line(v: &serde_json::Value) -> anyhow::Result<String> {
+    let obj = v.as_object().context("evaluation figures are not an object")?;
+    let mut line = format!(
+        "{{\"samples\": {}, \"models\": {{\"cnn\": {}, \"ekf\": {}}}",
+        v["samples"],
+        serde_json::to_string(&v["models"]["cnn"])?,
+        serde_json::to_string(&v["models"]["ekf"])?
+    );
+    for (k, x) in obj.iter().filter(|(k, _)| *k != "samples" && *k != "models") {
+        write!(line, ", {}: {}", serde_json::to_string(k)?, serde_json::to_string(x)?)?;
+    }
+    line.push('}');
+    Ok(line)
 }
 
 /// Evaluates `run_dir` on the test scenes of `data`; writes the CSV and PNG into `out`; returns the JSON figures.

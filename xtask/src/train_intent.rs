@@ -707,6 +707,28 @@ mod tests {
                 "{:?}",
                 run.split
             );
+
+            // eval-intent on a folder with one scene the run never saw (and the training scenes, skipped).
+            let cfg4 = dlp_synth::SynthConfig {
+                duration_s: 60.0,
+                ..dlp_synth::SynthConfig::with_seed(3)
+            };
+            let out = dlp_synth::generate_scene(&cfg4, &Lot::dlp(), 4)?;
+            out.scene.save_json(d.join(&out.stats.name))?;
+            let v = crate::eval_intent::evaluate(&d, &a, &root.join("eval"), Some(20))?;
+            assert_eq!(v["test_scenes"], serde_json::json!([out.stats.name]));
+            let line = crate::eval_intent::json_line(&v)?;
+            let head = format!("{{\"samples\": {}, \"models\": {{\"cnn\": [", v["samples"]);
+            assert!(line.starts_with(&head), "{line}");
+            let parsed: serde_json::Value = serde_json::from_str(&line)?;
+            for m in ["cnn", "ekf"] {
+                let a = parsed["models"][m].as_array().ok_or_else(|| anyhow::anyhow!("{m}"))?;
+                let a: Vec<f64> = a.iter().filter_map(|x| x.as_f64()).collect();
+                assert_eq!(a.len(), 5);
+                assert!(a.windows(2).all(|w| w[0] <= w[1]), "{a:?}");
+                assert!(a.iter().all(|x| (0.0..=1.0).contains(x)), "{a:?}");
+            }
+            assert!(root.join("eval/topk.csv").exists() && root.join("eval/topk.png").exists());
             Ok(())
         })?;
         let _ = std::fs::remove_dir_all(&root);
