@@ -101,3 +101,37 @@ fn reference_features_are_computed() -> anyhow::Result<()> {
     assert_eq!(&by[2..], &raw[2..]);
     Ok(())
 }
+
+#[test]
+fn shipped_weights_load_and_score_consistently() -> anyhow::Result<()> {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/models/intent");
+    let run: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(format!("{dir}/config.json"))?)?;
+    let cfg: IntentConfig = serde_json::from_value(run["model"].clone())?;
+    cfg.validate()?;
+    let vm = VarMap::new();
+    let model = IntentModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))?;
+    layers::checkpoint::load_varmap(&vm, std::path::Path::new(&format!("{dir}/model.safetensors")))?;
+    let lot = Lot::dlp();
+    let predictor = IntentPredictor::new(model, &lot)?;
+    let prefix = concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/scenes/FIX_0001");
+    let mut ds = Dataset::new();
+    let token = ds.load(prefix)?;
+    let scene = ds.scene(token)?;
+    let car1: dlp_data::token::AgentToken = "9b1778d96e3db86af41585a94daab1b297a5920b".parse()?;
+    let p = predictor.predict_at(scene, 20, car1)?;
+    let total: f64 = p.intents.iter().map(|i| i.probability).sum();
+    assert!((total - 1.0).abs() < 1e-9 && p.logits.iter().all(|x| x.is_finite()));
+    // With trained batch-norm statistics, shared scoring still equals scoring from scratch.
+    let cands = predictor.renderer().intent_candidates(scene, p.instance)?;
+    let base = predictor.renderer().crop(scene, p.instance)?;
+    let ids: Vec<u32> = cands.spots.iter().map(|s| s.spot_id).collect();
+    let painted = predictor.renderer().candidate_images(&base, &ids)?;
+    let v = intent::features::VehicleContext::new(scene, p.instance, &lot)?;
+    let f = intent::features::group_features(&cfg, &v, &lot, &cands.spots);
+    let full = predictor.model().score_group_full(&base, &painted, &f)?;
+    assert_eq!(full.len(), p.logits.len());
+    for (a, b) in full.iter().zip(&p.logits) {
+        assert!((a - b).abs() <= 1e-5, "{a} vs {b}");
+    }
+    Ok(())
+}
