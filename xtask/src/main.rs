@@ -1,9 +1,11 @@
 //! `cargo xtask`: the project's pipelines (demo, inspect, synth, render, bench-models, ci). Only this binary uses `anyhow`.
 
 mod bench_models;
+mod bench_realtime;
 mod ci;
 mod demo;
 mod eval_intent;
+mod eval_trajectory;
 mod fsio;
 mod inspect;
 mod render;
@@ -13,8 +15,7 @@ mod reproduce;
 mod runlog;
 mod synth;
 mod train_intent;
-// Used by the demo once the models land.
-#[allow(dead_code)]
+mod train_trajectory;
 mod viz;
 
 use std::path::PathBuf;
@@ -31,7 +32,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// The main job on embedded defaults: loads the bundled fixture scene and the DLP lot and prints a summary.
+    /// The main job on embedded defaults: a generated scene, the shipped models, prediction figures, a GIF and a summary.
     Demo,
     /// Summarises a DLP scene given by its prefix (e.g. data/DJI_0012), or one instance of it.
     Inspect(inspect::Args),
@@ -43,10 +44,16 @@ enum Command {
     Render(render::Args),
     /// Synth -> train intent -> train the trajectory variants -> evaluate -> docs/RESULTS.md (resumable).
     Reproduce(reproduce::Args),
+    /// Benchmarks trajectory runs on the held-out scenes (per-step errors vs the EKF, multimodal k = 3).
+    EvalTrajectory(eval_trajectory::Args),
+    /// Trains the trajectory model (teacher forcing, SGD with momentum, early stopping) on a scene-level split.
+    TrainTrajectory(train_trajectory::Args),
     /// Trains the intent CNN on a folder of scenes (scene-level split, early stopping, resumable).
     TrainIntent(train_intent::Args),
     /// Top-1..5 intent accuracy of a run (default: the shipped weights) and the EKF baseline on test scenes.
     EvalIntent(eval_intent::Args),
+    /// Per-frame latency of the realtime predictor replaying a busy generated scene.
+    BenchRealtime(bench_realtime::Args),
     /// What CI runs: fmt check, clippy -D warnings on all targets, tests, docs with warnings denied.
     Ci,
 }
@@ -64,9 +71,12 @@ fn main() -> anyhow::Result<()> {
         Command::Synth(args) => synth::run(&args),
         Command::Render(args) => render::run(&args),
         Command::Ci => ci::run(),
+        Command::BenchRealtime(args) => bench_realtime::run(&args),
         Command::Reproduce(args) => reproduce::run(&args),
         Command::BenchModels(args) => bench_models::run(&args),
+        Command::TrainTrajectory(args) => train_trajectory::run(&args),
         Command::TrainIntent(args) => train_intent::run(&args),
         Command::EvalIntent(args) => eval_intent::run(&args),
+        Command::EvalTrajectory(args) => eval_trajectory::run(&args),
     }
 }
