@@ -56,6 +56,10 @@ pub(crate) struct Args {
     /// At most this many validation groups (a seeded random subset).
     #[arg(long, default_value_t = 1500)]
     pub(crate) max_val_samples: usize,
+    /// With `--max-samples`, the share of the training groups drawn from groups labelled with a spot (as far as
+    /// there are): rebalances the data when most groups are "bypass" (validation and test keep their natural mix).
+    #[arg(long)]
+    pub(crate) spot_share: Option<f64>,
     /// Batch size (candidate images).
     #[arg(long, default_value_t = 32)]
     pub(crate) batch_size: usize,
@@ -89,6 +93,9 @@ pub(crate) struct TrainSettings {
     pub(crate) epochs: usize,
     pub(crate) max_samples: Option<usize>,
     pub(crate) max_val_samples: usize,
+    /// Share of spot-labelled training groups (see `--spot-share`); `None`: the natural mix.
+    #[serde(default)]
+    pub(crate) spot_share: Option<f64>,
     pub(crate) batch_size: usize,
     pub(crate) adam: AdamConfig,
     pub(crate) patience: usize,
@@ -227,6 +234,21 @@ pub(crate) fn subset(mut samples: Vec<Sample>, max: Option<usize>, seed: u64) ->
         }
     }
     out
+}
+
+/// A seeded subset of at most `max` samples of which `share` (as far as there are) are labelled with a spot and
+/// the rest bypass, in their original order.
+pub(crate) fn balanced_subset(samples: Vec<Sample>, max: usize, share: f64, seed: u64) -> anyhow::Result<Vec<Sample>> {
+    if !(0.0..=1.0).contains(&share) {
+        bail!("--spot-share must lie in [0, 1], got {share}");
+    }
+    let (spot, bypass): (Vec<Sample>, Vec<Sample>) = samples.into_iter().partition(|s| !s.is_bypass());
+    let n_spot = ((max as f64 * share).round() as usize).min(spot.len());
+    let n_bypass = (max - n_spot).min(bypass.len());
+    let mut out = subset(spot, Some(n_spot), mix(seed, 1));
+    out.extend(subset(bypass, Some(n_bypass), mix(seed, 2)));
+    out.sort_by_key(|s| (s.scene, s.frame_index));
+    Ok(out)
 }
 
 /// The baseline's distances of every candidate of a sample: each spot centre's distance to the EKF path, then
@@ -385,6 +407,7 @@ pub(crate) fn train(args: &Args) -> anyhow::Result<serde_json::Value> {
                 epochs: args.epochs,
                 max_samples: args.max_samples,
                 max_val_samples: args.max_val_samples,
+                spot_share: args.spot_share,
                 batch_size: args.batch_size,
                 adam: AdamConfig {
                     lr: args.lr,
@@ -417,11 +440,11 @@ pub(crate) fn train(args: &Args) -> anyhow::Result<serde_json::Value> {
     let seed = run.train.seed;
     let lot: &'static Lot = Box::leak(Box::new(Lot::dlp()));
     let renderer = Arc::new(Renderer::new(lot, cfg.raster.clone())?);
-    let train_samples = Arc::new(subset(
-        samples_of(&scenes, &run.split.train, &renderer, &run.samples)?,
-        run.train.max_samples,
-        mix(seed, 0x5A),
-    ));
+    let all_train = samples_of(&scenes, &run.split.train, &renderer, &run.samples)?;
+    let train_samples = Arc::new(match (run.train.spot_share, run.train.max_samples) {
+        (Some(share), Some(max)) => balanced_subset(all_train, max, share, mix(seed, 0x5A))?,
+        _ => subset(all_train, run.train.max_samples, mix(seed, 0x5A)),
+    });
     let val_samples = subset(
         samples_of(&scenes, &run.split.val, &renderer, &run.samples)?,
         Some(run.train.max_val_samples),
@@ -648,6 +671,7 @@ mod tests {
             epochs,
             max_samples: Some(12),
             max_val_samples: 8,
+            spot_share: Some(0.5),
             batch_size: 8,
             lr: 1e-3,
             patience: 10,
@@ -657,6 +681,32 @@ mod tests {
             workers: 1,
             resume: false,
         }
+    }
+
+    #[test]
+    fn balanced_subset_draws_the_asked_share_of_spot_groups() -> anyhow::Result<()> {
+        let root = tmp("balance");
+        let d = root.join("data");
+        data(&d)?;
+        let scenes = load_scenes(&d)?;
+        let names: Vec<String> = scenes.iter().map(|(n, _)| n.clone()).collect();
+        let lot = Lot::dlp();
+        let renderer = Renderer::new(&lot, IntentConfig::preset("cpu")?.raster)?;
+        let all = samples_of(&scenes, &names, &renderer, &SampleConfig::default())?;
+        let spots = all.iter().filter(|s| !s.is_bypass()).count();
+        let bypass = all.len() - spots;
+        assert!(spots >= 2 && bypass >= 2, "{spots} spot and {bypass} bypass groups");
+        let max = (2 * spots.min(bypass)).min(20);
+        let b = balanced_subset(all.clone(), max, 0.5, 9)?;
+        assert_eq!(b.len(), max);
+        assert_eq!(b.iter().filter(|s| !s.is_bypass()).count(), max / 2);
+        // Deterministic, and a share beyond the available spot groups takes them all.
+        assert_eq!(b, balanced_subset(all.clone(), max, 0.5, 9)?);
+        let all_spots = balanced_subset(all.clone(), all.len(), 1.0, 9)?;
+        assert_eq!(all_spots.iter().filter(|s| !s.is_bypass()).count(), spots);
+        assert!(balanced_subset(all, 4, 1.5, 9).is_err());
+        std::fs::remove_dir_all(&root)?;
+        Ok(())
     }
 
     #[test]
