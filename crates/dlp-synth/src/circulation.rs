@@ -185,8 +185,7 @@ impl Circulation {
         let mut circ = Circulation::two_way_everywhere(lot);
         let bridges = bridges(lot);
         let is_bridge = |a: usize, b: usize| bridges.binary_search(&(a.min(b), a.max(b))).is_ok();
-        let mut best_score = circ.score(gate, aisles);
-        if !best_score.is_finite() {
+        if !circ.score(gate, aisles).is_finite() {
             return circ;
         }
         let chains: Vec<Vec<usize>> = segments.iter().cloned().chain(link_chains(lot, segments)).collect();
@@ -211,12 +210,10 @@ impl Circulation {
                     choice = Some((sc, trial));
                 }
             }
-            if let Some((sc, trial)) = choice {
+            if let Some((_, trial)) = choice {
                 circ = trial;
-                best_score = sc;
             }
         }
-        let _ = best_score;
         circ
     }
 

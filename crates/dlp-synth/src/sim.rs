@@ -1813,6 +1813,15 @@ impl<'a> World<'a> {
         let controls: Vec<Control> = (0..self.vehicles.len()).map(|i| self.control(i)).collect();
         for (vi, c) in controls.into_iter().enumerate() {
             let Control::Drive { accel, steer, reverse } = c else {
+                // An active vehicle with nothing to follow stands: count it in the statistics' waits.
+                let v = &mut self.vehicles[vi];
+                if v.active() {
+                    v.wait_s += DT_S;
+                    if v.wait_s > v.outcome.longest_wait_s {
+                        v.outcome.longest_wait_s = v.wait_s;
+                        v.outcome.longest_wait_at = v.obb().center_m;
+                    }
+                }
                 continue;
             };
             let body = self.vehicles[vi].body.clone();
