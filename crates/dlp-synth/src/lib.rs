@@ -2,6 +2,9 @@
 //! spots, Poisson arrivals through the entrance, drivers who search the aisles and choose spots progressively and
 //! stochastically, kinematic-bicycle vehicles tracking lane paths with pure pursuit, car following with
 //! reservations, nose-in and reverse-in parking along curvature-bounded paths, and parked vehicles that leave.
+//! Traffic keeps flowing because the lot is driven as a one-way circulation derived from its lane graph (through
+//! aisles and their links oriented so that every aisle stays reachable; dead-end spurs two-way, entered only with a
+//! claimed spot), with first-come-first-served junction reservations on top.
 //! Scenes are built as dlp-data records with the official token scheme and validated before they are returned.
 //!
 //! ```
