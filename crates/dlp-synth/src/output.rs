@@ -192,7 +192,7 @@ pub(crate) fn build(out: SimOutput, name: &str, timestamp: &str, noise_m: f64, n
                 next: (i + 1 < n).then(|| toks[i + 1]),
             });
         }
-        if o.parked && !o.left {
+        if o.parked && o.in_spot {
             if let (Some(spot_id), Some(style)) = (o.spot, o.style) {
                 parked_at_end.push(ParkedAtEnd {
                     agent: token,

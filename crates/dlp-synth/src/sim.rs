@@ -215,6 +215,8 @@ pub(crate) struct Outcome {
     pub(crate) parked: bool,
     pub(crate) passed_free: bool,
     pub(crate) left: bool,
+    /// Standing in its spot (parked, not yet unparking).
+    pub(crate) in_spot: bool,
     pub(crate) mind_changes: u32,
     /// The longest time the vehicle stood still while driving or maneuvering (not counting planned pauses), s.
     pub(crate) longest_wait_s: f64,
@@ -1644,6 +1646,7 @@ impl<'a> World<'a> {
             let v = &mut self.vehicles[vi];
             v.reservation = region;
             v.goal = Goal::Exit;
+            v.outcome.in_spot = false;
             v.mode = Mode::Maneuver {
                 pieces,
                 idx: 0,
@@ -1912,6 +1915,7 @@ impl<'a> World<'a> {
                 v.outcome.spot = Some(id);
                 v.outcome.style = Some(style);
                 v.outcome.parked = true;
+                v.outcome.in_spot = true;
                 v.target = None;
                 v.mode = Mode::Parked {
                     leave_at: v.will_leave.then_some(t + v.dwell_s),
