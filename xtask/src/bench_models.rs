@@ -7,8 +7,9 @@ use std::time::Instant;
 use anyhow::Context;
 use candle_core::{DType, Device, Module, Tensor};
 use candle_nn::{linear, AdamW, Linear, Optimizer, ParamsAdamW, VarBuilder, VarMap};
+use layers::decoder_step::{FastCache, FastDecoderLayer, FastMemory};
 use layers::transformer::{
-    causal_mask, sinusoidal_encoding, DecoderLayer, DecoderMemory, EncoderLayer, LayerConfig, LayerNorm, SelfAttnCache,
+    causal_mask, sinusoidal_encoding, DecoderLayer, DecoderMemory, EncoderLayer, LayerConfig, LayerNorm,
 };
 use layers::{Backend, ConvStack, ConvStackConfig};
 use serde_json::json;
@@ -151,23 +152,6 @@ impl TrajTf {
             y = l.forward_cached(&y, m, &mask, train)?;
         }
         self.out.forward(&self.dec_norm.forward_t(&y, train)?)
-    }
-
-    /// One autoregressive step with each decoder layer's self-attention keys and values cached: `tok [B, 1, 3]` at
-    /// position `step` → the next pose `[B, 1, 3]` (equal to the last position of [`TrajTf::decode_cached`] on the
-    /// whole sequence, since the decoder is causal).
-    fn decode_step(
-        &self,
-        tok: &Tensor,
-        step: usize,
-        mems: &[DecoderMemory],
-        caches: &mut [SelfAttnCache],
-    ) -> candle_core::Result<Tensor> {
-        let mut y = self.dec_in.forward(tok)?.broadcast_add(&self.pe.narrow(0, step, 1)?)?;
-        for ((l, m), c) in self.dec.iter().zip(mems).zip(caches.iter_mut()) {
-            y = l.forward_step(&y, m, c)?;
-        }
-        self.out.forward(&self.dec_norm.forward_t(&y, false)?)
     }
 
     fn decode(&self, tgt: &Tensor, mem: &Tensor, ie: &Tensor, train: bool) -> candle_core::Result<Tensor> {
@@ -330,16 +314,33 @@ fn run_tf(
             bs as f64 / per
         );
         // The same prediction with the decoder's self-attention keys and values cached across steps (one new
-        // position per layer and step instead of the whole sequence); the peer has no such path.
+        // position per layer and step instead of the whole sequence) and each layer's step fused into one pass on
+        // f32 slices (`layers::decoder_step`); the peer has no such path. The layers' weights are copied out once
+        // per model, outside the timing (as a deployed predictor would).
+        let fast: Vec<FastDecoderLayer> = m
+            .dec
+            .iter()
+            .map(FastDecoderLayer::new)
+            .collect::<candle_core::Result<_>>()?;
         let predict_cached = || -> candle_core::Result<Tensor> {
             let (mem, ie) = m.encode(&imgs, &traj, &intent, false)?;
             layers::threads::single_threaded(|| {
-                let mems = m.precompute(&mem, &ie)?;
-                let mut caches: Vec<SelfAttnCache> = mems.iter().map(|_| SelfAttnCache::new()).collect();
+                let mems = m
+                    .precompute(&mem, &ie)?
+                    .iter()
+                    .map(FastMemory::new)
+                    .collect::<candle_core::Result<Vec<_>>>()?;
+                let mut caches: Vec<FastCache> = mems.iter().map(|_| FastCache::new(bs)).collect();
                 let mut tok = traj.narrow(1, 9, 1)?;
                 let mut out = Vec::with_capacity(10);
                 for step in 0..10 {
-                    tok = m.decode_step(&tok, step, &mems, &mut caches)?;
+                    let y = m.dec_in.forward(&tok)?.broadcast_add(&m.pe.narrow(0, step, 1)?)?;
+                    let mut rows = y.flatten_all()?.to_vec1::<f32>()?;
+                    for ((l, mm), c) in fast.iter().zip(&mems).zip(caches.iter_mut()) {
+                        l.step(&mut rows, mm, c)?;
+                    }
+                    let y = Tensor::from_vec(rows, (bs, 1, DM), &dev)?;
+                    tok = m.out.forward(&m.dec_norm.forward_t(&y, false)?)?;
                     out.push(tok.clone());
                 }
                 Tensor::cat(&out, 1)

@@ -18,6 +18,7 @@
 
 pub mod checkpoint;
 pub mod conv_stack;
+pub mod decoder_step;
 mod gemm;
 pub mod loader;
 pub mod ops;

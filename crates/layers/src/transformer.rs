@@ -27,6 +27,11 @@ impl LayerNorm {
 }
 
 impl LayerNorm {
+    /// Weight, bias and eps (for [`crate::decoder_step`]).
+    pub(crate) fn parts(&self) -> (&Tensor, &Tensor, f32) {
+        (&self.weight, &self.bias, self.eps)
+    }
+
     /// Normalises over the last dimension. Training uses differentiable ops; inference uses candle's fused
     /// kernel, which has no backward but is much faster on the small tensors of autoregressive decoding.
     pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
@@ -69,6 +74,11 @@ impl MultiHeadAttention {
         x.reshape((b, t, self.heads, d / self.heads))?
             .transpose(1, 2)?
             .contiguous()
+    }
+
+    /// The projections and head count (for [`crate::decoder_step`]).
+    pub(crate) fn parts(&self) -> (&Linear, &Linear, &Linear, &Linear, usize) {
+        (&self.q, &self.k, &self.v, &self.out, self.heads)
     }
 
     /// Projects `memory` to split-head keys and values `[B, H, Tk, D/H]`, for reuse over several queries.
@@ -228,6 +238,28 @@ impl DecoderLayer {
         })
     }
 
+    /// The sub-layers (for [`crate::decoder_step`]).
+    #[allow(clippy::type_complexity)]
+    pub(crate) fn parts(
+        &self,
+    ) -> (
+        &MultiHeadAttention,
+        &MultiHeadAttention,
+        &MultiHeadAttention,
+        &Linear,
+        &Linear,
+        &[LayerNorm; 4],
+    ) {
+        (
+            &self.self_attn,
+            &self.cross_attn,
+            &self.intent_attn,
+            &self.ff1,
+            &self.ff2,
+            &self.norms,
+        )
+    }
+
     /// Keys and values of the encoder output and the intent embedding for every decoding step of one prediction
     /// (they do not depend on the decoder input, so autoregressive decoding computes them once).
     pub fn precompute(&self, memory: &Tensor, intent: &Tensor) -> Result<DecoderMemory> {
@@ -341,4 +373,11 @@ pub struct DecoderMemory {
     cross_v: Tensor,
     intent_k: Tensor,
     intent_v: Tensor,
+}
+
+impl DecoderMemory {
+    /// Cross keys, cross values, intent keys, intent values (for [`crate::decoder_step`]).
+    pub(crate) fn parts(&self) -> (&Tensor, &Tensor, &Tensor, &Tensor) {
+        (&self.cross_k, &self.cross_v, &self.intent_k, &self.intent_v)
+    }
 }

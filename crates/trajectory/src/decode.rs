@@ -9,7 +9,7 @@
 //! whole sequence at every step, one intent at a time; the two agree to float rounding (a test checks ≤ 1e-5).
 
 use candle_core::Tensor;
-use layers::transformer::SelfAttnCache;
+use layers::decoder_step::{FastCache, FastDecoderLayer, FastMemory};
 
 use crate::error::{shape_error, Error, Result};
 use crate::model::{all_finite, wrap_headings, ModelInput, TrajectoryModel};
@@ -65,26 +65,36 @@ impl TrajectoryModel {
         let intent_tokens = self.intent_tokens(intents)?;
         // The decoder's tensors are tiny: candle splitting each op over threads costs more than it saves.
         let out = layers::threads::single_threaded(|| -> Result<Tensor> {
+            // Each layer's step runs fused on f32 slices (`layers::decoder_step`, equal to `forward_step`): a step
+            // is a few tiny products, which candle's per-op cost would dominate. Weights are copied per call, so
+            // a prediction always uses the model's current weights.
+            let fast = self
+                .decoder
+                .iter()
+                .map(FastDecoderLayer::new)
+                .collect::<candle_core::Result<Vec<_>>>()?;
             let mems = self
                 .decoder
                 .iter()
-                .map(|l| l.precompute(memory, &intent_tokens))
+                .map(|l| l.precompute(memory, &intent_tokens).and_then(|p| FastMemory::new(&p)))
                 .collect::<candle_core::Result<Vec<_>>>()?;
-            let mut caches: Vec<SelfAttnCache> = self.decoder.iter().map(|_| SelfAttnCache::new()).collect();
+            let mut caches: Vec<FastCache> = self.decoder.iter().map(|_| FastCache::new(m)).collect();
+            let d = self.config().d_model;
+            let run_layers = |y: Tensor, caches: &mut [FastCache]| -> Result<Tensor> {
+                let mut rows = y.flatten_all()?.to_vec1::<f32>()?;
+                for ((layer, mem), cache) in fast.iter().zip(&mems).zip(caches.iter_mut()) {
+                    layer.step(&mut rows, mem, cache)?;
+                }
+                Ok(Tensor::from_vec(rows, (m, 1, d), memory.device())?)
+            };
             // The prefix only fills the self-attention caches; its outputs are not predictions.
             for pos in 0..prefix {
-                let mut y = self.embed_tokens(&history.narrow(1, pos, 1)?, pos)?;
-                for ((layer, mem), cache) in self.decoder.iter().zip(&mems).zip(caches.iter_mut()) {
-                    y = layer.forward_step(&y, mem, cache)?;
-                }
+                run_layers(self.embed_tokens(&history.narrow(1, pos, 1)?, pos)?, &mut caches)?;
             }
             let mut fed = Tensor::zeros((m, 1, 3), memory.dtype(), memory.device())?;
             let mut steps = Vec::with_capacity(n);
             for step in 0..n {
-                let mut y = self.embed_tokens(&fed, prefix + step)?;
-                for ((layer, mem), cache) in self.decoder.iter().zip(&mems).zip(caches.iter_mut()) {
-                    y = layer.forward_step(&y, mem, cache)?;
-                }
+                let y = run_layers(self.embed_tokens(&fed, prefix + step)?, &mut caches)?;
                 let next = wrap_headings(&self.head_out(&y, &fed, false)?)?;
                 steps.push(next.clone());
                 fed = next;
