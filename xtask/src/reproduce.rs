@@ -30,6 +30,10 @@ pub(crate) struct Args {
     /// Where RESULTS.md and its images go (default `docs/`).
     #[arg(long)]
     docs: Option<PathBuf>,
+    /// Only write RESULTS.md and its plots from `DIR/eval-intent.json` and `DIR/eval-trajectory.json` (the
+    /// evaluations' `--json` lines, e.g. of the shipped weights), with `DIR/SOURCE.md` saying where they came from.
+    #[arg(long, value_name = "DIR")]
+    report_from: Option<PathBuf>,
 }
 
 /// How big the reproduction is.
@@ -91,6 +95,25 @@ pub(crate) const VARIANTS: [&str; 3] = ["full", "no-intent", "no-image"];
 pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     let plan = Plan::of(args.scale);
     let root = workspace_root();
+    if let Some(dir) = &args.report_from {
+        let read = |name: &str| -> anyhow::Result<Value> {
+            let p = dir.join(name);
+            let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+            serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))
+        };
+        let (intent_json, traj_json) = (read("eval-intent.json")?, read("eval-trajectory.json")?);
+        let source_path = dir.join("SOURCE.md");
+        let source = std::fs::read_to_string(&source_path)
+            .with_context(|| format!("reading {} (where the evaluations came from)", source_path.display()))?;
+        let docs = args.docs.clone().unwrap_or_else(|| root.join("docs"));
+        write_plots(&docs.join("img"), &intent_json, &traj_json)?;
+        write_atomic(
+            &docs.join("RESULTS.md"),
+            results_markdown(source.trim(), &intent_json, &traj_json)?.as_bytes(),
+        )?;
+        println!("wrote {}", docs.join("RESULTS.md").display());
+        return Ok(());
+    }
     let scale_name = format!("{:?}", args.scale).to_lowercase();
     let work = args
         .work
@@ -180,7 +203,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
 
     let img = docs.join("img");
     write_plots(&img, &intent_json, &traj_json)?;
-    let md = results_markdown(&plan, args.seed, &intent_json, &traj_json)?;
+    let md = results_markdown(&plan_source(&plan, args.seed), &intent_json, &traj_json)?;
     write_atomic(&docs.join("RESULTS.md"), md.as_bytes())?;
     println!(
         "wrote {} and plots under {}",
@@ -295,8 +318,21 @@ fn f64s(v: &Value, what: &str) -> anyhow::Result<Vec<f64>> {
         .collect()
 }
 
+/// Where the figures came from, for a full reproduction.
+pub(crate) fn plan_source(plan: &Plan, seed: u64) -> String {
+    format!(
+        "Produced by `cargo xtask reproduce --scale {scale}` (seed {seed}): {n} generated scenes of {m} minutes from \
+         `dlp-synth`, intent preset `{ip}`, trajectory preset `{tp}`.",
+        scale = format!("{:?}", plan.scale).to_lowercase(),
+        n = plan.scenes,
+        m = plan.minutes,
+        ip = plan.intent_preset,
+        tp = plan.trajectory_preset,
+    )
+}
+
 /// RESULTS.md from the two evaluation outputs (the `--json` lines of eval-intent and eval-trajectory).
-pub(crate) fn results_markdown(plan: &Plan, seed: u64, intent: &Value, traj: &Value) -> anyhow::Result<String> {
+pub(crate) fn results_markdown(source: &str, intent: &Value, traj: &Value) -> anyhow::Result<String> {
     use std::fmt::Write;
     let mut md = String::new();
     let cnn = f64s(&intent["models"]["cnn"], "models.cnn")?;
@@ -308,15 +344,9 @@ pub(crate) fn results_markdown(plan: &Plan, seed: u64, intent: &Value, traj: &Va
     writeln!(md, "# Results\n")?;
     writeln!(
         md,
-        "Produced by `cargo xtask reproduce --scale {scale}` (seed {seed}): {n} generated scenes of {m} minutes from \
-         `dlp-synth`, intent preset `{ip}`, trajectory preset `{tp}`. **The data is synthetic** (real DLP data is \
-         licensed and not used here), so our numbers and the paper's (real DLP, one held-out scene) measure \
-         different things; they are shown side by side only for orientation.\n",
-        scale = format!("{:?}", plan.scale).to_lowercase(),
-        n = plan.scenes,
-        m = plan.minutes,
-        ip = plan.intent_preset,
-        tp = plan.trajectory_preset,
+        "{source} **The data is synthetic** (real DLP data is licensed and not used here), so our numbers and the \
+         paper's (real DLP, one held-out scene) measure different things; they are shown side by side only for \
+         orientation.\n"
     )?;
     writeln!(md, "## Intent: top-k accuracy\n")?;
     writeln!(
@@ -446,7 +476,7 @@ mod tests {
     #[test]
     fn markdown_holds_our_numbers_and_the_papers_labelled() -> anyhow::Result<()> {
         let (intent, traj) = sample_outputs();
-        let md = results_markdown(&Plan::of(Scale::Small), 3, &intent, &traj)?;
+        let md = results_markdown(&plan_source(&Plan::of(Scale::Small), 3), &intent, &traj)?;
         assert!(
             md.contains("| CNN (ours, synthetic) | 0.800 | 0.900 | 1.000 | 1.000 | 1.000 |"),
             "{md}"
@@ -458,7 +488,7 @@ mod tests {
         // A malformed evaluation output is an error, not a half-written file.
         let mut bad = intent.clone();
         bad["models"]["cnn"] = serde_json::json!([0.8, "x"]);
-        assert!(results_markdown(&Plan::of(Scale::Small), 3, &bad, &traj).is_err());
+        assert!(results_markdown(&plan_source(&Plan::of(Scale::Small), 3), &bad, &traj).is_err());
         Ok(())
     }
 
