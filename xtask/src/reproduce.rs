@@ -44,6 +44,8 @@ pub(crate) enum Scale {
     Small,
     /// Paper-sized: the paper presets on enough generated scenes for ~50k samples (for a GPU).
     Full,
+    /// A few minutes' check that every stage runs (figures meaningless; never written to docs/ unless asked).
+    Smoke,
 }
 
 /// The knobs of one scale.
@@ -73,6 +75,17 @@ impl Plan {
                 trajectory_preset: "small",
                 trajectory_epochs: 6,
                 trajectory_max_samples: Some(4000),
+            },
+            Scale::Smoke => Plan {
+                scale,
+                scenes: 5,
+                minutes: 1.5,
+                intent_preset: "cpu",
+                intent_epochs: 1,
+                intent_max_samples: Some(60),
+                trajectory_preset: "small",
+                trajectory_epochs: 1,
+                trajectory_max_samples: Some(60),
             },
             Scale::Full => Plan {
                 scale,
@@ -119,7 +132,11 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         .work
         .clone()
         .unwrap_or_else(|| root.join("target/reproduce").join(&scale_name));
-    let docs = args.docs.clone().unwrap_or_else(|| root.join("docs"));
+    let docs = match (&args.docs, args.scale) {
+        (Some(d), _) => d.clone(),
+        (None, Scale::Smoke) => work.join("docs"),
+        (None, _) => root.join("docs"),
+    };
     std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
     crate::runlog::write_config(&work, &serde_json::json!({"plan": plan, "seed": args.seed}))?;
     let data = work.join("data");
