@@ -8,6 +8,8 @@ mod eval_intent;
 mod eval_trajectory;
 mod fsio;
 mod inspect;
+#[cfg(test)]
+mod regression;
 mod render;
 mod reproduce;
 // Used by the training pipelines (train-intent, train-trajectory).

@@ -1,0 +1,129 @@
+//! The shipped weights' figures on a fixed generated scene, checked against `fixtures/models/regression.json`:
+//! a re-shipped model (or a change in the code around it) that does worse than the recorded figures by more than
+//! the stated tolerance fails the test. After re-shipping weights on purpose, print the new figures with
+//! `cargo test -p xtask shipped_weights -- --nocapture` and update the file.
+
+use std::path::Path;
+
+use anyhow::Context;
+use candle_core::Device;
+use dlp_data::{Lot, Scene};
+use metrics::TrajectoryErrors;
+use raster::Renderer;
+use serde::{Deserialize, Serialize};
+use trajectory::sample::{extract_samples, make_batch, SampleConfig};
+
+/// The recorded figures and their tolerances.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(crate) struct Regression {
+    /// dlp-synth seed of the scene.
+    pub(crate) seed: u64,
+    /// Its length, s.
+    pub(crate) duration_s: f64,
+    /// Its arrivals per minute.
+    pub(crate) arrivals_per_min: f64,
+    /// The intent CNN's top-3 accuracy on the scene (eval-intent), and how much lower it may go.
+    pub(crate) intent_top3: f64,
+    pub(crate) intent_top3_tolerance: f64,
+    /// The full trajectory model's mean position error at the last step with the ground-truth intent, m, and how
+    /// much higher it may go.
+    pub(crate) trajectory_full_final_error_m: f64,
+    pub(crate) trajectory_full_final_error_tolerance_m: f64,
+}
+
+/// The scene of `r`, written as DLP files under `dir` (named `REG_0001`, never a training scene's name).
+fn scene(r: &Regression, dir: &Path) -> anyhow::Result<Scene> {
+    let cfg = dlp_synth::SynthConfig {
+        duration_s: r.duration_s,
+        arrivals_per_min: r.arrivals_per_min,
+        name_prefix: "REG".into(),
+        ..dlp_synth::SynthConfig::with_seed(r.seed)
+    };
+    let out = dlp_synth::generate_scene(&cfg, &Lot::dlp(), 1)?;
+    std::fs::create_dir_all(dir)?;
+    out.scene.save_json(dir.join(&out.stats.name))?;
+    Ok(out.scene)
+}
+
+/// (intent top-3, full model's final-step error) of the shipped weights on the scene of `r`.
+pub(crate) fn measure(r: &Regression, dir: &Path) -> anyhow::Result<(f64, f64)> {
+    let root = crate::workspace_root();
+    let scene = scene(r, &dir.join("scene"))?;
+    let v = crate::eval_intent::evaluate(
+        &dir.join("scene"),
+        &root.join("fixtures/models/intent"),
+        &dir.join("eval"),
+        None,
+    )?;
+    let top3 = v["models"]["cnn"][2].as_f64().context("eval-intent top-3")?;
+
+    let (cfg, _, _, model) = crate::train_trajectory::load_model(&root.join("fixtures/models/trajectory-full"))?;
+    let lot = Lot::dlp();
+    let renderer = if cfg.uses_images() {
+        Some(Renderer::new(&lot, cfg.raster_config())?)
+    } else {
+        None
+    };
+    let samples = extract_samples(
+        &scene,
+        0,
+        &lot,
+        &cfg,
+        &SampleConfig {
+            every_frames: 25,
+            ..SampleConfig::default()
+        },
+    )?;
+    anyhow::ensure!(!samples.is_empty(), "the regression scene has no trajectory samples");
+    let mut errors = TrajectoryErrors::new(cfg.future_steps);
+    for chunk in samples.chunks(32) {
+        let refs: Vec<_> = chunk.iter().collect();
+        let batch = make_batch(&cfg, renderer.as_ref(), &[&scene], &refs, &Device::Cpu)?;
+        let pred = model.predict_batch(&batch.input)?.to_vec3::<f32>()?;
+        let truth = batch.future.to_vec3::<f32>()?;
+        for (p, t) in pred.iter().zip(&truth) {
+            let f = |v: &Vec<Vec<f32>>| {
+                v.iter()
+                    .map(|q| [f64::from(q[0]), f64::from(q[1]), f64::from(q[2])])
+                    .collect::<Vec<_>>()
+            };
+            errors.push(&f(p), &f(t))?;
+        }
+    }
+    let last = errors
+        .summary()
+        .position_error_m
+        .last()
+        .map(|m| m.mean)
+        .context("no steps")?;
+    Ok((top3, last))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_weights_do_not_regress_on_the_fixed_scene() -> anyhow::Result<()> {
+        let root = crate::workspace_root();
+        let path = root.join("fixtures/models/regression.json");
+        let r: Regression = serde_json::from_str(&std::fs::read_to_string(&path)?)?;
+        let dir = std::env::temp_dir().join(format!("xtask-regression-{}", std::process::id()));
+        let (top3, final_err) = measure(&r, &dir)?;
+        println!("intent top-3 {top3:.4}, trajectory-full e_p(last) {final_err:.4} m");
+        assert!(
+            top3 >= r.intent_top3 - r.intent_top3_tolerance,
+            "intent top-3 {top3} < recorded {} - {}",
+            r.intent_top3,
+            r.intent_top3_tolerance
+        );
+        assert!(
+            final_err <= r.trajectory_full_final_error_m + r.trajectory_full_final_error_tolerance_m,
+            "trajectory final error {final_err} > recorded {} + {}",
+            r.trajectory_full_final_error_m,
+            r.trajectory_full_final_error_tolerance_m
+        );
+        std::fs::remove_dir_all(&dir)?;
+        Ok(())
+    }
+}
