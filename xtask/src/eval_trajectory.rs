@@ -6,7 +6,8 @@
 //! (`full_zeroed_intent`, `full_zeroed_images`: the reference's ablations), and for the EKF baseline (physics
 //! crate: CTRV filter over the history, propagated over the horizon); as a diagnostic, each run teacher-forced
 //! (`<variant>_teacher_forced`: fed the true previous poses, as in training). With predicted intents, k = 3: the intents
-//! are the EKF intent baseline's top 3 over the raster's candidates (free spots and lane exits; temperature fitted
+//! are the intent CNN's top 3 (`--intent-run`, default the shipped
+//! weights; `--intent-run ekf`: the EKF intent baseline's top 3 over the raster's candidates, temperature fitted
 //! on the runs' training scenes), decoded by the full model as 3 modes through [`MultimodalPredictor`]; the EKF
 //! itself predicts one trajectory (probability 1), so its minADE_3 is its ADE. Writes `per_step.csv`,
 //! `position_error.png`, `heading_error.png` (CI bands) and `summary.json` to `--out`; with `--json` the last
@@ -55,6 +56,10 @@ pub(crate) struct Args {
     /// Seed of the test subset.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Intent run for the k-mode figures (default: the shipped `fixtures/models/intent/`; `ekf` uses the EKF
+    /// intent baseline's scores instead).
+    #[arg(long)]
+    intent_run: Option<String>,
     /// Print the summary as one JSON object on the last line.
     #[arg(long)]
     json: bool,
@@ -416,6 +421,34 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             renderer: &cand_renderer,
             model_cfg: cfg,
         };
+        // The model's modes follow the intent CNN's top k (ParkPredict+'s multimodality); `--intent-run ekf`
+        // decodes the EKF intent baseline's instead.
+        let intent_dir = match args.intent_run.as_deref() {
+            Some("ekf") => None,
+            Some(d) => Some(PathBuf::from(d)),
+            None => Some(crate::workspace_root().join("fixtures/models/intent")),
+        };
+        let intent_predictor = match &intent_dir {
+            Some(d) => {
+                let (_, m) = crate::train_intent::load_run(d)?;
+                Some(intent::IntentPredictor::new(m, &lot)?)
+            }
+            None => None,
+        };
+        let model_intents = intent_predictor.as_ref().map(realtime::ModelIntents);
+        let (model_source, source_name): (&dyn IntentSource, String) = match &model_intents {
+            Some(m) => (
+                m,
+                format!(
+                    "intent CNN {}: top-k of free spots and lane exits",
+                    intent_dir.as_ref().map_or(String::new(), |d| d.display().to_string())
+                ),
+            ),
+            None => (
+                &source,
+                "EKF intent baseline (distance softmax), top-k of free spots and lane exits".into(),
+            ),
+        };
         let mut acc_model = MultimodalAccumulator::new(args.k)?;
         let mut acc_ekf = MultimodalAccumulator::new(args.k)?;
         let mut top1 = (0usize, 0usize);
@@ -424,7 +457,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         for (s, ekf_path) in samples.iter().zip(&ekf_paths) {
             bar.inc(1);
             let scene = scene_refs[s.scene];
-            let intents = match source.top_k(scene, s.instance, args.k) {
+            let intents = match model_source.top_k(scene, s.instance, args.k) {
                 Ok(i) if !i.is_empty() => i,
                 _ => continue,
             };
@@ -473,7 +506,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         multimodal.insert(
             "intents".into(),
             serde_json::json!({
-                "source": "EKF intent baseline (distance softmax), top-k of free spots and lane exits",
+                "source": source_name,
                 "temperature_m": source.baseline.temperature_m,
                 "top1_is_ground_truth_spot": top1.0 as f64 / top1.1.max(1) as f64,
             }),
