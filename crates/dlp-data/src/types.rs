@@ -65,6 +65,15 @@ impl AgentType {
     pub fn is_vehicle(&self) -> bool {
         !matches!(self, AgentType::Bicycle | AgentType::Pedestrian | AgentType::Undefined)
     }
+
+    /// Whether this is one of DLP's four named road-vehicle types (car, medium vehicle, bus, motorcycle): the agents
+    /// the prediction models are trained and evaluated on (unknown strings are not).
+    pub fn is_known_vehicle(&self) -> bool {
+        matches!(
+            self,
+            AgentType::Car | AgentType::MediumVehicle | AgentType::Bus | AgentType::Motorcycle
+        )
+    }
 }
 
 impl fmt::Display for AgentType {

@@ -3,7 +3,6 @@
 
 use dlp_data::mode::InstanceMode;
 use dlp_data::token::InstanceToken;
-use dlp_data::types::AgentType;
 use dlp_data::Scene;
 use raster::{BevImage, Renderer, SpotCandidate};
 use serde::{Deserialize, Serialize};
@@ -88,14 +87,6 @@ impl Sample {
     }
 }
 
-/// Whether an agent type is a vehicle the intent model predicts for.
-pub fn is_vehicle(t: &AgentType) -> bool {
-    matches!(
-        t,
-        AgentType::Car | AgentType::MediumVehicle | AgentType::Bus | AgentType::Motorcycle
-    )
-}
-
 /// The label of a vehicle at `inst` with candidate `spots`, or `None` while its future does not resolve it.
 ///
 /// Walking the future track from the current instance, the first position within `hit_radius_m` of a candidate's
@@ -148,7 +139,7 @@ pub fn scene_samples(
     let limit = renderer.config().sensing_limit_m();
     let mut incoming = std::collections::HashSet::new();
     for agent in scene.agents() {
-        if !is_vehicle(&agent.agent_type) {
+        if !agent.agent_type.is_known_vehicle() {
             continue;
         }
         for (tok, mode) in scene.agent_modes(agent.token, lot, cfg.static_threshold_mps)? {

@@ -13,7 +13,6 @@
 use candle_core::{Device, Tensor};
 use dlp_data::geometry::Pose;
 use dlp_data::token::InstanceToken;
-use dlp_data::types::AgentType;
 use dlp_data::{Lot, Scene};
 use glam::DVec2;
 use raster::{BevImage, Renderer};
@@ -105,13 +104,6 @@ pub fn body_to_world(origin: &Pose, poses: &[[f32; 3]]) -> Vec<Pose> {
         .collect()
 }
 
-fn is_vehicle(t: &AgentType) -> bool {
-    matches!(
-        t,
-        AgentType::Car | AgentType::MediumVehicle | AgentType::Bus | AgentType::Motorcycle
-    )
-}
-
 /// The samples of `scene` (index `scene_index`) for the model's grid, in frame order then agent order.
 pub fn extract_samples(
     scene: &Scene,
@@ -131,7 +123,7 @@ pub fn extract_samples(
         let Some(frame) = scene.frame_by_index(k) else { break };
         for &token in &frame.instances {
             let inst = scene.instance(token)?;
-            if !is_vehicle(&scene.agent(inst.agent)?.agent_type) {
+            if !scene.agent(inst.agent)?.agent_type.is_known_vehicle() {
                 continue;
             }
             if let Some(s) = sample_at(scene, scene_index, lot, cfg, sc, token)? {
