@@ -1,10 +1,10 @@
-//! `cargo xtask synth --out DIR [--scenes N] [--minutes M] [--seed S] [--lot FILE] [--json]`.
+//! `cargo xtask synth --out DIR [--scenes N] [--minutes M] [--seed S] [--lot FILE] [--audit] [--json]`.
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 use dlp_data::Lot;
-use dlp_synth::{generate_scene, SynthConfig};
+use dlp_synth::{audit_scene, generate_scene, AuditLimits, SynthConfig};
 
 /// Arguments of `synth`.
 #[derive(clap::Args)]
@@ -24,6 +24,10 @@ pub(crate) struct Args {
     /// Lot file in the `parking_map.yml` format (default: the bundled DLP lot).
     #[arg(long)]
     lot: Option<PathBuf>,
+    /// Audit every scene's physical plausibility (overlaps on every frame, speed, acceleration, heading steps,
+    /// pavement) against the acceptance-test bounds; the report is printed and, with `--json`, added per scene.
+    #[arg(long)]
+    audit: bool,
     /// Print the figures as one JSON object on the last line.
     #[arg(long)]
     json: bool,
@@ -66,7 +70,31 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             s.p95_speed_mps,
             started.elapsed().as_secs_f64()
         );
-        all.push(out.stats);
+        let mut stats = serde_json::to_value(&out.stats)?;
+        if args.audit {
+            let limits = AuditLimits {
+                frame_stride: 1,
+                ..AuditLimits::default()
+            };
+            let report = audit_scene(&out.scene, &lot, &limits);
+            eprintln!(
+                "{}: audit {}: {} of {} frames with an overlap over {} m (vehicle pairs {}, vehicle-obstacle {}); \
+                 speeding {}, hard acceleration {}, heading jumps {}, off pavement {}",
+                s.name,
+                if report.is_clean() { "clean" } else { "FAILED" },
+                report.frames_with_overlap,
+                report.frames_checked,
+                limits.overlap_m,
+                report.vehicle_overlaps.count,
+                report.obstacle_overlaps.count,
+                report.speeding.count,
+                report.hard_acceleration.count,
+                report.heading_jumps.count,
+                report.off_pavement.count,
+            );
+            stats["audit"] = serde_json::to_value(&report)?;
+        }
+        all.push(stats);
     }
     if args.json {
         println!(

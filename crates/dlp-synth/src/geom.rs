@@ -83,7 +83,20 @@ impl Obb {
 pub(crate) struct Path {
     pts: Vec<DVec2>,
     cum: Vec<f64>,
+    /// The corners: arc length where each starts and ends, and its whole turn angle (rad, absolute). A sharp
+    /// vertex starts and ends at its own arc length; a rounded corner spans its arc.
+    corners: Vec<(f64, f64, f64)>,
 }
+
+/// The absolute turn angle between unit directions `a` and `b`, rad.
+fn turn_angle(a: DVec2, b: DVec2) -> f64 {
+    signed_turn(a, b).abs()
+}
+
+/// Arc samples are at most this far apart, m.
+const ARC_STEP_M: f64 = 0.3;
+/// Vertices turning less than this keep their sharp corner, rad.
+const ROUND_MIN_TURN_RAD: f64 = 0.02;
 
 impl Path {
     /// A path through `pts` (points closer than 1 mm to their predecessor are dropped); `None` with fewer than
@@ -101,14 +114,108 @@ impl Path {
         if out.len() < 2 {
             return None;
         }
-        let mut cum = Vec::with_capacity(out.len());
-        let mut acc = 0.0;
-        cum.push(0.0);
-        for w in out.windows(2) {
-            acc += w[0].distance(w[1]);
-            cum.push(acc);
+        let cum = cumulative(&out);
+        let corners = (1..out.len() - 1)
+            .map(|k| {
+                let a = (out[k] - out[k - 1]).normalize_or(DVec2::X);
+                let b = (out[k + 1] - out[k]).normalize_or(DVec2::X);
+                (cum[k], cum[k], turn_angle(a, b))
+            })
+            .collect();
+        Some(Path { pts: out, cum, corners })
+    }
+
+    /// The polyline through `pts` (distinct points, at least two) with each corner replaced by a circular arc of
+    /// radius `radius_m` tangent to both legs, so that a vehicle whose turning radius is below `radius_m` can track
+    /// it without running wide. Where the legs are too short for the arc's tangent lengths, the arc's radius shrinks
+    /// until they fit (neighbouring arcs share a leg in proportion to what they need). The arcs are sampled every
+    /// [`ARC_STEP_M`] at most. Returns the path and, for each of its segments, the index of the segment of `pts`
+    /// it belongs to; an arc belongs to the segment that enters its corner.
+    pub(crate) fn rounded(pts: &[DVec2], radius_m: f64) -> Option<(Path, Vec<usize>)> {
+        if pts.len() < 2 || pts.iter().any(|p| !p.is_finite()) || pts.windows(2).any(|w| w[0].distance(w[1]) <= 1e-3) {
+            return None;
         }
-        Some(Path { pts: out, cum })
+        let (pts, input_seg) = merge_short_legs(pts, radius_m);
+        let pts = pts.as_slice();
+        let n = pts.len();
+        let len: Vec<f64> = pts.windows(2).map(|w| w[0].distance(w[1])).collect();
+        let dir: Vec<DVec2> = pts.windows(2).map(|w| (w[1] - w[0]) / w[0].distance(w[1])).collect();
+        let angle: Vec<f64> = (0..n)
+            .map(|k| {
+                if k == 0 || k == n - 1 {
+                    0.0
+                } else {
+                    turn_angle(dir[k - 1], dir[k])
+                }
+            })
+            .collect();
+        let wanted: Vec<f64> = angle
+            .iter()
+            .map(|&t| {
+                if t > ROUND_MIN_TURN_RAD {
+                    radius_m * (t / 2.0).tan()
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        // Per segment: the share of both ends' tangent lengths that fits on it.
+        let fit: Vec<f64> = (0..n - 1)
+            .map(|k| {
+                let need = wanted[k] + wanted[k + 1];
+                if need > len[k] {
+                    len[k] / need
+                } else {
+                    1.0
+                }
+            })
+            .collect();
+        let mut out = vec![pts[0]];
+        let mut seg_of = Vec::new();
+        let mut corners = Vec::new();
+        let mut cur = 0usize;
+        let mut acc = 0.0;
+        // Appends `p` (unless it repeats the last point) as the end of a segment of input segment `seg`.
+        fn push(out: &mut Vec<DVec2>, seg_of: &mut Vec<usize>, p: DVec2, seg: usize, acc: &mut f64) {
+            let last = *out.last().unwrap_or(&p);
+            if last.distance(p) > 1e-3 {
+                *acc += last.distance(p);
+                out.push(p);
+                seg_of.push(seg);
+            }
+        }
+        for k in 1..n - 1 {
+            let t = wanted[k] * fit[k - 1].min(fit[k]);
+            if t <= 1e-3 {
+                push(&mut out, &mut seg_of, pts[k], input_seg[cur], &mut acc);
+                corners.push((acc, acc, angle[k]));
+                cur = k;
+                continue;
+            }
+            let (a, b) = (dir[k - 1], dir[k]);
+            let start = pts[k] - a * t;
+            push(&mut out, &mut seg_of, start, input_seg[cur], &mut acc);
+            let s_start = acc;
+            let r = t / (angle[k] / 2.0).tan();
+            let left = a.perp_dot(b) > 0.0;
+            let normal = if left { a.perp() } else { -a.perp() };
+            let centre = start + normal * r;
+            let from = start - centre;
+            let sweep = if left { angle[k] } else { -angle[k] };
+            let steps = ((angle[k] * r / ARC_STEP_M).ceil() as usize).max(2);
+            for j in 1..=steps {
+                let p = centre + DVec2::from_angle(sweep * j as f64 / steps as f64).rotate(from);
+                push(&mut out, &mut seg_of, p, input_seg[cur], &mut acc);
+            }
+            corners.push((s_start, acc, angle[k]));
+            cur = k;
+        }
+        push(&mut out, &mut seg_of, pts[n - 1], input_seg[cur], &mut acc);
+        if out.len() < 2 {
+            return None;
+        }
+        let cum = cumulative(&out);
+        Some((Path { pts: out, cum, corners }, seg_of))
     }
 
     pub(crate) fn points(&self) -> &[DVec2] {
@@ -172,18 +279,70 @@ impl Path {
         best.1
     }
 
-    /// The turn angle (absolute, rad) at each interior vertex within `[s0, s1]`, with its arc length.
+    /// The corners that reach into `[s0, s1]`: the arc length where each starts, with its whole turn angle
+    /// (absolute, rad). A sharp vertex is a corner of its own; a rounded corner is one corner over its arc.
     pub(crate) fn corners_between(&self, s0: f64, s1: f64) -> impl Iterator<Item = (f64, f64)> + '_ {
-        (1..self.pts.len() - 1).filter_map(move |k| {
-            let s = self.cum[k];
-            if s < s0 || s > s1 {
-                return None;
-            }
-            let a = (self.pts[k] - self.pts[k - 1]).normalize_or(DVec2::X);
-            let b = (self.pts[k + 1] - self.pts[k]).normalize_or(DVec2::X);
-            Some((s, a.perp_dot(b).atan2(a.dot(b)).abs()))
-        })
+        self.corners
+            .iter()
+            .filter(move |c| c.1 >= s0 && c.0 <= s1)
+            .map(|c| (c.0, c.2))
     }
+}
+
+/// The signed turn angle from unit direction `a` to `b` (positive to the left), rad.
+fn signed_turn(a: DVec2, b: DVec2) -> f64 {
+    a.perp_dot(b).atan2(a.dot(b))
+}
+
+/// Merges the two ends of each leg that is too short for the arcs its corners want (both corners turning the
+/// same way, together by less than 2.4 rad) into the one vertex where the neighbouring legs meet, so that a
+/// corner drawn as a cluster of short zig-zags is rounded as one corner with its full radius. Returns the points
+/// and, for each of their segments, the index of the segment of `pts` it continues.
+fn merge_short_legs(pts: &[DVec2], radius_m: f64) -> (Vec<DVec2>, Vec<usize>) {
+    let mut p = pts.to_vec();
+    let mut seg: Vec<usize> = (0..pts.len().saturating_sub(1)).collect();
+    let unit = |a: DVec2, b: DVec2| (b - a).normalize_or(DVec2::X);
+    'again: loop {
+        for k in 1..p.len().saturating_sub(2) {
+            let (a, m, b) = (unit(p[k - 1], p[k]), unit(p[k], p[k + 1]), unit(p[k + 1], p[k + 2]));
+            let (t1, t2) = (signed_turn(a, m), signed_turn(m, b));
+            if t1 * t2 <= 0.0 || (t1 + t2).abs() >= 2.4 {
+                continue;
+            }
+            let want = radius_m * ((t1.abs() / 2.0).tan() + (t2.abs() / 2.0).tan());
+            if p[k].distance(p[k + 1]) >= want {
+                continue;
+            }
+            let denom = a.perp_dot(b);
+            if denom.abs() < 1e-9 {
+                continue;
+            }
+            // p[k-1] + a·s = p[k+2] − b·u.
+            let x = p[k - 1] + a * ((p[k + 2] - p[k - 1]).perp_dot(b) / denom);
+            let ahead_of_first = (x - p[k]).dot(a) >= -1e-9 && (x - p[k - 1]).dot(a) > 1e-3;
+            let short_of_last = (p[k + 1] - x).dot(b) >= -1e-9 && (p[k + 2] - x).dot(b) > 1e-3;
+            if !(ahead_of_first && short_of_last) || x.distance(p[k]) > 2.0 * want {
+                continue;
+            }
+            p[k] = x;
+            p.remove(k + 1);
+            seg.remove(k);
+            continue 'again;
+        }
+        return (p, seg);
+    }
+}
+
+/// Cumulative arc length at each point of a polyline.
+fn cumulative(pts: &[DVec2]) -> Vec<f64> {
+    let mut cum = Vec::with_capacity(pts.len());
+    let mut acc = 0.0;
+    cum.push(0.0);
+    for w in pts.windows(2) {
+        acc += w[0].distance(w[1]);
+        cum.push(acc);
+    }
+    cum
 }
 
 /// `pts` offset by `d` metres to the right of the direction of travel (mitred, mitre capped at 2·d).
@@ -257,5 +416,60 @@ mod tests {
         assert!((p.project(DVec2::new(4.0, 1.0), 0.0, 30.0) - 4.0).abs() < 1e-12);
         let off = offset_right(&[DVec2::ZERO, DVec2::new(10.0, 0.0)], 1.0);
         assert!(off[0].distance(DVec2::new(0.0, -1.0)) < 1e-12);
+    }
+
+    #[test]
+    fn rounded_corners_are_tangent_arcs_that_shrink_to_fit() {
+        use std::f64::consts::FRAC_PI_2;
+        // A left turn with long legs: a 4 m arc from (6, 0) to (10, 4) around (6, 4), one corner of 90 degrees.
+        let pts = [DVec2::ZERO, DVec2::new(10.0, 0.0), DVec2::new(10.0, 10.0)];
+        let (p, seg) = Path::rounded(&pts, 4.0).expect("path");
+        let corners: Vec<_> = p.corners_between(0.0, 100.0).collect();
+        assert_eq!(corners.len(), 1);
+        assert!((corners[0].0 - 6.0).abs() < 1e-9 && (corners[0].1 - FRAC_PI_2).abs() < 1e-9);
+        let centre = DVec2::new(6.0, 4.0);
+        for q in p.points().iter().filter(|q| q.x > 6.0 + 1e-9 && q.y < 4.0 - 1e-9) {
+            assert!((q.distance(centre) - 4.0).abs() < 1e-9, "{q:?} off the arc");
+        }
+        assert!((p.length() - (6.0 + 2.0 * std::f64::consts::PI + 6.0)).abs() < 0.01);
+        assert_eq!(seg.len(), p.points().len() - 1);
+        assert_eq!(seg.first(), Some(&0));
+        assert_eq!(seg.last(), Some(&1));
+        // The arc belongs to the segment entering its corner.
+        let k = p.segment_index(6.0 + FRAC_PI_2 * 4.0 * 0.9);
+        assert_eq!(seg[k], 0);
+        // Legs of 2 m leave room for a 2 m arc only; a right turn curves the other way.
+        let short = [DVec2::ZERO, DVec2::new(2.0, 0.0), DVec2::new(2.0, -2.0)];
+        let (q, _) = Path::rounded(&short, 4.0).expect("path");
+        let c = DVec2::new(0.0, -2.0);
+        assert!(q.points().iter().all(|x| (x.distance(c) - 2.0).abs() < 1e-9));
+        // No shortcut turns sharper than the steps of the arc.
+        for w in q.points().windows(3) {
+            let a = (w[1] - w[0]).normalize();
+            let b = (w[2] - w[1]).normalize();
+            assert!(turn_angle(a, b) < 0.2);
+        }
+        // A corner drawn as two 45-degree bends 1 m apart is rounded as one 90-degree corner at the legs' meeting
+        // point (10, 0) with the full radius; the arc belongs to the first input segment.
+        let cluster = [
+            DVec2::ZERO,
+            DVec2::new(9.5, 0.0),
+            DVec2::new(10.0, 0.5),
+            DVec2::new(10.0, 10.0),
+        ];
+        let (m, mseg) = Path::rounded(&cluster, 4.0).expect("path");
+        let mc: Vec<_> = m.corners_between(0.0, 100.0).collect();
+        assert_eq!(mc.len(), 1);
+        assert!(
+            (mc[0].0 - 6.0).abs() < 1e-9 && (mc[0].1 - FRAC_PI_2).abs() < 1e-9,
+            "{mc:?}"
+        );
+        assert_eq!(mseg.first(), Some(&0));
+        assert_eq!(mseg.last(), Some(&2));
+        assert!(!mseg.contains(&1));
+        // Straight lines stay as they are; repeated points are refused.
+        let (s, _) = Path::rounded(&[DVec2::ZERO, DVec2::X, DVec2::new(2.0, 0.0)], 4.0).expect("path");
+        assert_eq!(s.points().len(), 3);
+        assert!(Path::rounded(&[DVec2::ZERO, DVec2::ZERO], 4.0).is_none());
     }
 }

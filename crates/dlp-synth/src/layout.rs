@@ -242,27 +242,50 @@ impl Layout {
     }
 }
 
-/// A cruising path: the centre-line points and the lane (offset) path through them, point for point.
+/// Radius of the arcs that round a cruising lane's corners, m: above the turning radius of the longest moving
+/// vehicle (medium vehicles up to 5.3 m long, wheelbase 0.6 of that, road-wheel angle up to 0.68 rad: 3.9 m), with
+/// room for the steering-rate lag, so that pure pursuit tracks the arc instead of running wide of a sharp corner.
+pub(crate) const LANE_CORNER_RADIUS_M: f64 = 4.5;
+
+/// Left turns sharper than this (rad) take the corner closer to the centre line.
+const LEFT_TURN_TIGHT_RAD: f64 = 1.0;
+/// The share of the lane offset kept at the vertex of a sharp left turn.
+const LEFT_TURN_OFFSET_SHARE: f64 = 0.5;
+
+/// A cruising path: the centre-line points and the lane through them (offset to the right, corners rounded by
+/// [`LANE_CORNER_RADIUS_M`] arcs), with the centre-line segment each lane segment belongs to.
 #[derive(Debug, Clone)]
 pub(crate) struct LanePath {
     pub(crate) raw: Vec<DVec2>,
     pub(crate) path: Path,
+    raw_segment: Vec<usize>,
 }
 
 impl LanePath {
     pub(crate) fn new(mut raw: Vec<DVec2>, offset_m: f64) -> Option<LanePath> {
         remove_reversals(&mut raw, 2.2);
-        let offs = offset_right(&raw, offset_m);
-        let path = Path::new(offs.iter().copied())?;
-        if path.points().len() != raw.len() {
+        let mut offs = offset_right(&raw, offset_m);
+        // At a sharp left turn the lane's offset lies on the outside of the turn, where the vehicle's front
+        // swings out beyond its rear axle's arc: cut that corner's offset so the swing stays off the spots.
+        for k in 1..raw.len().saturating_sub(1) {
+            let a = (raw[k] - raw[k - 1]).normalize_or_zero();
+            let b = (raw[k + 1] - raw[k]).normalize_or_zero();
+            if a.perp_dot(b).atan2(a.dot(b)) > LEFT_TURN_TIGHT_RAD {
+                offs[k] = raw[k] + (offs[k] - raw[k]) * LEFT_TURN_OFFSET_SHARE;
+            }
+        }
+        // Offset points that collapse onto their predecessor would leave the centre line and the lane unpaired.
+        if Path::new(offs.iter().copied())?.points().len() != raw.len() {
             return None;
         }
-        Some(LanePath { raw, path })
+        let (path, raw_segment) = Path::rounded(&offs, LANE_CORNER_RADIUS_M)?;
+        Some(LanePath { raw, path, raw_segment })
     }
 
-    /// The centre-line points from the segment holding arc length `s` onwards.
+    /// The centre-line points from the segment holding arc length `s` onwards (from the segment entering the
+    /// corner when `s` is on a corner's arc, so that a lane rebuilt from them rounds that corner again).
     pub(crate) fn raw_from(&self, s: f64) -> Vec<DVec2> {
-        let k = self.path.segment_index(s);
+        let k = self.raw_segment[self.path.segment_index(s)];
         self.raw[k..].to_vec()
     }
 }

@@ -24,6 +24,7 @@
 //! Units: metres, radians, seconds, in the lot's local frame. The same config, lot and scene index give the same
 //! records (and so byte-identical files through [`dlp_data::Scene::save_json`]).
 
+pub mod audit;
 mod circulation;
 pub mod config;
 pub mod error;
@@ -37,6 +38,7 @@ mod vehicle;
 
 use dlp_data::Lot;
 
+pub use audit::{audit_scene, AuditLimits, AuditReport};
 pub use config::{Range, SynthConfig};
 pub use error::{Error, Result};
 pub use geom::Obb;

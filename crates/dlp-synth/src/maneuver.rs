@@ -116,12 +116,12 @@ fn s_curve_len(db: f64, r: f64) -> f64 {
     }
 }
 
-/// Rear-axle `b` of a parked body in the spot.
+/// Rear-axle `b` of a parked body in the spot: the body centred in the spot's depth, so that both ends keep
+/// the spot's slack (in double rows the vehicle nose to nose across the divide gets the other half).
 fn final_b(spot: &SpotInfo, body: &Body, style: ParkStyle) -> f64 {
-    let slack = ((spot.depth - body.length) / 2.0 - 0.1).clamp(0.0, 0.3);
     let center_b = -spot.depth / 2.0;
     match style {
-        ParkStyle::NoseIn => center_b - slack + body.rear_to_center,
+        ParkStyle::NoseIn => center_b + body.rear_to_center,
         ParkStyle::ReverseIn => center_b - body.rear_to_center,
     }
 }

@@ -7,7 +7,7 @@ use glam::DVec2;
 
 use crate::config::SynthConfig;
 use crate::geom::{Obb, Path};
-use crate::layout::{LanePath, Layout, SpotInfo};
+use crate::layout::{LanePath, Layout, SpotInfo, LANE_CORNER_RADIUS_M};
 use crate::maneuver::{parked_pose, plan_park, plan_turnaround, plan_unpark, Checker, ParkStyle, Piece};
 use crate::rng::{hash_normal, SimRng};
 use crate::vehicle::{pursuit_steer, Body, Kin};
@@ -36,6 +36,10 @@ const PULL_CHORD_MAX_M: f64 = 9.0;
 const GATE_KEEP_M: f64 = 4.0;
 /// How long a driver waits short of its claimed spot for the maneuver region to clear before giving it up, s.
 const SPOT_WAIT_MAX_S: f64 = 10.0;
+/// A leaving vehicle is gone when its centre comes this close to the end of the paved gate road, m.
+const GATE_LEAVE_MARGIN_M: f64 = 0.3;
+/// Largest angle between a leaving vehicle's heading and the start of its way out, rad.
+const EXIT_START_MAX_TURN_RAD: f64 = 0.6;
 /// Radius of a junction area around each lane-graph node of degree three or more (or sharp bend), m.
 const JUNCTION_RADIUS_M: f64 = 4.0;
 /// A queued vehicle that has stood this long at a junction is overtaken by no later arrival, s.
@@ -1753,13 +1757,21 @@ impl<'a> World<'a> {
         let mut v_des = cap;
         let exiting = cruise && v.goal == Goal::Exit;
         if !exiting {
+            // A cruising driver still undecided about the next aisle waits where the arc of the next corner could
+            // begin, not at the junction node (from there the turn would run wide).
+            let hold = if cruise && !v.route_dead {
+                LANE_CORNER_RADIUS_M
+            } else {
+                0.0
+            };
+            let rem = rem - hold;
             let stop = (2.0 * 1.2 * (rem - 0.03).max(0.0)).sqrt();
             v_des = v_des.min(if rem > 0.04 { stop.max(0.05) } else { 0.0 });
         }
         if cruise {
             for (sc, ang) in path.corners_between(s - CORNER_LEAD_M, s + 25.0) {
                 if ang > 0.15 {
-                    let vc = (3.2 - 2.0 * ang).clamp(1.4, 5.0);
+                    let vc = (3.2 - 2.0 * ang).clamp(1.0, 5.0);
                     v_des = v_des.min((vc * vc + 2.0 * 1.5 * (sc - s - CORNER_LEAD_M).max(0.0)).sqrt());
                 }
             }
@@ -1860,9 +1872,11 @@ impl<'a> World<'a> {
             Mode::Cruise => {
                 let Some(l) = &v.lane else { return };
                 v.lane_s = l.path.project(ra, v.lane_s, 3.0 + speed * DT_S);
-                // Out at the end of the way out, or where the centre leaves the paved gate road.
+                // Out at the end of the way out, or where the centre is about to leave the paved gate road (a
+                // margin ahead, so that the recorded centre, annotation noise included, stays on the pavement).
                 let c = v.body.obb(ra, v.kin.heading).center_m;
-                let out_of_gate = self.lot.inside_entrance(c) && !self.lot.is_drivable(c);
+                let next = c + DVec2::from_angle(v.kin.heading) * GATE_LEAVE_MARGIN_M;
+                let out_of_gate = self.lot.inside_entrance(c) && !self.lot.is_drivable(next);
                 if v.goal == Goal::Exit && (l.path.length() - v.lane_s < 0.8 || out_of_gate) {
                     v.mode = Mode::Gone;
                     v.outcome.left = true;
@@ -2039,6 +2053,9 @@ impl<'a> World<'a> {
             self.pull_string(&mut raw);
             LanePath::new(raw, self.cfg.lane_offset_m)
         });
+        // A way out that starts across the vehicle's heading (it stands in a junction, past the turn) would be
+        // taken at full lock and run wide into the spots beyond: turn round instead.
+        let lane = lane.filter(|l| l.path.tangent(0.0).dot(dir) > EXIT_START_MAX_TURN_RAD.cos());
         if lane.is_none() {
             // Facing the wrong way (into a dead end): turn round first, then leave (see `finish_maneuver`).
             let statics = self.statics_for(vi);

@@ -5,7 +5,7 @@
 use std::collections::HashMap;
 
 use dlp_data::{wrap_angle, Lot, Scene};
-use dlp_synth::{generate_scene, Obb, Range, SynthConfig, SynthScene};
+use dlp_synth::{audit_scene, generate_scene, AuditLimits, Range, SynthConfig, SynthScene};
 
 fn short_scene(seed: u64, seconds: f64) -> (SynthConfig, SynthScene) {
     let cfg = SynthConfig {
@@ -180,13 +180,6 @@ fn every_config_field_changes_the_output() {
             },
         ),
         (
-            "utility_noise",
-            SynthConfig {
-                utility_noise: 5.0,
-                ..base.clone()
-            },
-        ),
-        (
             "pickiness",
             SynthConfig {
                 pickiness: Range { min: 3.0, max: 4.0 },
@@ -246,52 +239,31 @@ fn physical_plausibility() {
         let err = wrap_angle(2.0 * (last.heading_rad - spot.heading_rad())).abs() / 2.0;
         assert!(err < 0.09, "{p:?} heading error {err}");
     }
-    // Per-instance bounds and continuity.
-    for a in scene.agents() {
-        let chain = scene.agent_instances(a.token).expect("chain");
-        for w in chain.windows(2) {
-            let dh = wrap_angle(w[1].heading_rad - w[0].heading_rad).abs();
-            assert!(dh <= 0.2, "heading jump {dh}");
-        }
-        for i in &chain {
-            assert!(i.speed_mps <= 6.0, "speed {}", i.speed_mps);
-            let acc = i.acceleration.lateral_mps2.hypot(i.acceleration.tangential_mps2);
-            assert!(acc <= 3.5, "acceleration {acc} at {:?}", i.coords_m);
-            let p = i.coords_m;
-            assert!(
-                dlp_synth::on_pavement(&lot, p) || lot.spots().iter().any(|s| s.contains(p)),
-                "off the drivable area at {p:?}"
-            );
-        }
-    }
-    // No overlaps between vehicles, nor with obstacles, beyond 10 cm of penetration (noise included).
-    let obstacles: Vec<Obb> = scene
-        .obstacles()
-        .iter()
-        .map(|o| Obb::new(o.coords_m, o.heading_rad, o.size.length_m, o.size.width_m))
-        .collect();
-    let sizes: HashMap<_, _> = scene.agents().iter().map(|a| (a.token, a.size)).collect();
-    let mut worst = (0.0f64, String::new());
-    for f in scene.frames().step_by(5) {
-        let boxes: Vec<Obb> = f
-            .instances
-            .iter()
-            .map(|&t| {
-                let i = scene.instance(t).expect("instance");
-                let sz = sizes[&i.agent];
-                Obb::new(i.coords_m, i.heading_rad, sz.length_m, sz.width_m)
-            })
-            .collect();
-        for (k, b) in boxes.iter().enumerate() {
-            for o in boxes[k + 1..].iter().chain(&obstacles) {
-                let p = b.penetration_m(o);
-                if p > worst.0 {
-                    worst = (p, format!("at t = {} s between {b:?} and {o:?}", f.timestamp_s));
-                }
-            }
-        }
-    }
-    assert!(worst.0 <= 0.1, "overlap of {} m {}", worst.0, worst.1);
+    // Bounds, continuity, pavement and no overlaps (every 5th frame, 10 cm of penetration with noise).
+    let report = audit_scene(scene, &lot, &AuditLimits::default());
+    assert!(report.frames_checked == 600, "{report:?}");
+    assert!(report.is_clean(), "{report:#?}");
+}
+
+/// A full busy 10-minute scene, every frame: the corners of the lane paths are arcs a vehicle can track, drivers
+/// still undecided wait short of the junction, and a way out never starts across the heading. Before those, this
+/// scene had overlaps in 1,009 of its 15,000 frames (worst 2.3 m, cars running wide into parked ones at corners).
+#[test]
+fn full_length_scene_is_physically_plausible() {
+    let cfg = SynthConfig {
+        duration_s: 600.0,
+        ..SynthConfig::with_seed(1)
+    };
+    let lot = Lot::dlp();
+    let out = generate_scene(&cfg, &lot, 1).expect("scene generates");
+    assert!(out.stats.agents >= 40, "{:?}", out.stats);
+    let limits = AuditLimits {
+        frame_stride: 1,
+        ..AuditLimits::default()
+    };
+    let report = audit_scene(&out.scene, &lot, &limits);
+    assert_eq!(report.frames_checked, 15_000);
+    assert!(report.is_clean(), "{report:#?}");
 }
 
 #[test]
@@ -349,8 +321,51 @@ fn parking_dependent_config_fields_change_the_output() {
                 ..base.clone()
             },
         ),
+        // Acts only where drivers weigh spots against each other.
+        (
+            "utility_noise",
+            SynthConfig {
+                utility_noise: 5.0,
+                ..base.clone()
+            },
+        ),
     ] {
         let out = generate_scene(&cfg, &lot, 1).expect("scene");
         assert_ne!(out.scene.parts(), &reference, "{name} has no effect");
     }
+}
+
+/// The audit finds what it is for: one instance moved onto an obstacle, another made to speed, a heading flipped
+/// and a centre put off the pavement are each reported, with the instance's place.
+#[test]
+fn audit_reports_planted_violations() {
+    let (_, out) = short_scene(5, 20.0);
+    let lot = Lot::dlp();
+    let clean = audit_scene(&out.scene, &lot, &AuditLimits::default());
+    assert!(clean.is_clean(), "{clean:#?}");
+    let mut parts = out.scene.parts().clone();
+    let obstacle = parts.obstacles[0].clone();
+    let n = parts.instances.len();
+    // Every instance of the first vehicle sits on the obstacle, so a checked frame holds the overlap.
+    let first = parts.instances[0].agent;
+    for i in parts.instances.iter_mut().filter(|i| i.agent == first) {
+        i.coords_m = obstacle.coords_m;
+        i.heading_rad = obstacle.heading_rad;
+    }
+    parts.instances[n - 1].speed_mps = 9.0;
+    parts.instances[n - 2].coords_m = glam::DVec2::new(-5.0, -5.0);
+    parts.instances[n - 4].heading_rad = wrap_angle(parts.instances[n - 4].heading_rad + 3.0);
+    let paths = dlp_data::ScenePaths::from_prefix(std::path::Path::new("/tmp/AUDIT"));
+    let scene = Scene::from_parts(parts, paths).expect("scene");
+    let r = audit_scene(&scene, &lot, &AuditLimits::default());
+    assert!(!r.is_clean());
+    assert!(r.obstacle_overlaps.count >= 1, "{r:#?}");
+    let worst = r.obstacle_overlaps.worst.as_ref().expect("worst");
+    assert_eq!(worst.tokens[1], obstacle.token.to_string());
+    assert!(worst.value > 1.0);
+    assert_eq!(r.speeding.count, 1);
+    assert_eq!(r.off_pavement.count, 1);
+    assert_eq!(r.off_pavement.worst.as_ref().map(|v| v.at_m), Some([-5.0, -5.0]));
+    // The flipped heading is a jump into it and one out of it.
+    assert_eq!(r.heading_jumps.count, 2);
 }
