@@ -136,6 +136,7 @@ impl Path {
             return None;
         }
         let (pts, input_seg) = merge_short_legs(pts, radius_m);
+        let (pts, input_seg) = drop_kinks(&pts, &input_seg);
         let pts = pts.as_slice();
         let n = pts.len();
         let len: Vec<f64> = pts.windows(2).map(|w| w[0].distance(w[1])).collect();
@@ -331,6 +332,36 @@ fn merge_short_legs(pts: &[DVec2], radius_m: f64) -> (Vec<DVec2>, Vec<usize>) {
         }
         return (p, seg);
     }
+}
+
+/// Vertices bending less than this are kinks [`drop_kinks`] may remove, rad.
+const KINK_MAX_TURN_RAD: f64 = 0.5;
+/// ... when they lie this close to the chord between their neighbours, m.
+const KINK_MAX_OFFSET_M: f64 = 0.35;
+
+/// Removes the slight bends (between [`ROUND_MIN_TURN_RAD`] and [`KINK_MAX_TURN_RAD`], within
+/// [`KINK_MAX_OFFSET_M`] of the chord between their neighbours) that would otherwise cut a leg short and shrink the
+/// arc of the corner next to them; straight runs keep their points. `seg` maps each segment of `pts` to an input
+/// segment; a merged segment keeps the first one's.
+fn drop_kinks(pts: &[DVec2], seg: &[usize]) -> (Vec<DVec2>, Vec<usize>) {
+    let mut p = pts.to_vec();
+    let mut seg = seg.to_vec();
+    let mut k = 1;
+    while k + 1 < p.len() {
+        let a = (p[k] - p[k - 1]).normalize_or(DVec2::X);
+        let b = (p[k + 1] - p[k]).normalize_or(DVec2::X);
+        let turn = turn_angle(a, b);
+        let chord = p[k + 1] - p[k - 1];
+        let offset = chord.normalize_or(DVec2::X).perp_dot(p[k] - p[k - 1]).abs();
+        if turn > ROUND_MIN_TURN_RAD && turn < KINK_MAX_TURN_RAD && offset < KINK_MAX_OFFSET_M {
+            p.remove(k);
+            seg.remove(k);
+            k = k.saturating_sub(1).max(1);
+        } else {
+            k += 1;
+        }
+    }
+    (p, seg)
 }
 
 /// Cumulative arc length at each point of a polyline.

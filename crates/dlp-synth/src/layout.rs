@@ -242,7 +242,7 @@ impl Layout {
     }
 }
 
-/// Radius of the arcs that round a cruising lane's corners, m: above the turning radius of the longest moving
+/// Smallest radius of the arcs that round a cruising lane's corners, m (see `Body::lane_corner_radius_m`): above the turning radius of the longest moving
 /// vehicle (medium vehicles up to 5.3 m long, wheelbase 0.6 of that, road-wheel angle up to 0.68 rad: 3.9 m), with
 /// room for the steering-rate lag, so that pure pursuit tracks the arc instead of running wide of a sharp corner.
 pub(crate) const LANE_CORNER_RADIUS_M: f64 = 4.5;
@@ -253,7 +253,7 @@ const LEFT_TURN_TIGHT_RAD: f64 = 1.0;
 const LEFT_TURN_OFFSET_SHARE: f64 = 0.5;
 
 /// A cruising path: the centre-line points and the lane through them (offset to the right, corners rounded by
-/// [`LANE_CORNER_RADIUS_M`] arcs), with the centre-line segment each lane segment belongs to.
+/// arcs of the vehicle's corner radius), with the centre-line segment each lane segment belongs to.
 #[derive(Debug, Clone)]
 pub(crate) struct LanePath {
     pub(crate) raw: Vec<DVec2>,
@@ -262,7 +262,7 @@ pub(crate) struct LanePath {
 }
 
 impl LanePath {
-    pub(crate) fn new(mut raw: Vec<DVec2>, offset_m: f64) -> Option<LanePath> {
+    pub(crate) fn new(mut raw: Vec<DVec2>, offset_m: f64, corner_radius_m: f64) -> Option<LanePath> {
         remove_reversals(&mut raw, 2.2);
         let mut offs = offset_right(&raw, offset_m);
         // At a sharp left turn the lane's offset lies on the outside of the turn, where the vehicle's front
@@ -278,7 +278,7 @@ impl LanePath {
         if Path::new(offs.iter().copied())?.points().len() != raw.len() {
             return None;
         }
-        let (path, raw_segment) = Path::rounded(&offs, LANE_CORNER_RADIUS_M)?;
+        let (path, raw_segment) = Path::rounded(&offs, corner_radius_m)?;
         Some(LanePath { raw, path, raw_segment })
     }
 

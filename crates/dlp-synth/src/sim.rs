@@ -571,7 +571,13 @@ impl<'a> World<'a> {
 
     /// A route from `from_node` through aisle `a`, as centre-line points after `prefix`, driving the circulation's
     /// directions (no U-turn where the route meets the aisle).
-    fn route_through_aisle(&self, prefix: Vec<DVec2>, from_node: usize, a: usize) -> Option<(LanePath, usize, bool)> {
+    fn route_through_aisle(
+        &self,
+        vi: usize,
+        prefix: Vec<DVec2>,
+        from_node: usize,
+        a: usize,
+    ) -> Option<(LanePath, usize, bool)> {
         let aisle = &self.layout.aisles[a];
         let circ = &self.layout.circ;
         let first = aisle.nodes[0];
@@ -619,7 +625,8 @@ impl<'a> World<'a> {
             }
         }
         self.pull_string(&mut raw);
-        let lane = LanePath::new(raw, self.cfg.lane_offset_m)?;
+        let radius = self.vehicles[vi].body.lane_corner_radius_m();
+        let lane = LanePath::new(raw, self.cfg.lane_offset_m, radius)?;
         Some((lane, end_node, dead))
     }
 
@@ -769,7 +776,8 @@ impl<'a> World<'a> {
             self.vehicles.pop();
             return;
         };
-        let Some((lane, end_node, dead)) = self.route_through_aisle(vec![spawn_raw], self.layout.gate_node, a) else {
+        let Some((lane, end_node, dead)) = self.route_through_aisle(vi, vec![spawn_raw], self.layout.gate_node, a)
+        else {
             self.vehicles.pop();
             return;
         };
@@ -1365,7 +1373,7 @@ impl<'a> World<'a> {
         let prefix = lane.raw_from(v.lane_s);
         let from = v.lane_last_node;
         let Some(a) = self.choose_aisle(vi) else { return };
-        let Some((new_lane, end_node, dead)) = self.route_through_aisle(prefix, from, a) else {
+        let Some((new_lane, end_node, dead)) = self.route_through_aisle(vi, prefix, from, a) else {
             return;
         };
         // Into a dead-end aisle only with a spot claimed there.
@@ -1373,7 +1381,7 @@ impl<'a> World<'a> {
             return;
         }
         let v = &mut self.vehicles[vi];
-        v.lane_s = new_lane.path.project(v.kin.rear_axle, 0.0, 6.0);
+        v.lane_s = new_lane.path.project(v.kin.rear_axle, 0.0, 15.0);
         v.lane = Some(new_lane);
         v.lane_last_node = end_node;
         v.route_aisle = Some(a);
@@ -2012,10 +2020,17 @@ impl<'a> World<'a> {
                 .map(|&n| self.node_pos(n))
                 .filter(|p| (*p - center_line).dot(dir) > 2.0),
         );
-        let lane = LanePath::new(raw, self.cfg.lane_offset_m);
+        let radius = v.body.lane_corner_radius_m();
+        let lane = LanePath::new(raw, self.cfg.lane_offset_m, radius);
         // No aisle node ahead to drive to: roll on a little and turn round again.
         let retry = lane.is_none();
-        let lane = lane.or_else(|| LanePath::new(vec![center_line, center_line + dir * 1.5], self.cfg.lane_offset_m));
+        let lane = lane.or_else(|| {
+            LanePath::new(
+                vec![center_line, center_line + dir * 1.5],
+                self.cfg.lane_offset_m,
+                radius,
+            )
+        });
         let v = &mut self.vehicles[vi];
         v.mode = Mode::Cruise;
         v.lane_s = lane.as_ref().map_or(0.0, |l| l.path.project(v.kin.rear_axle, 0.0, 5.0));
@@ -2051,7 +2066,7 @@ impl<'a> World<'a> {
             raw.extend(r.0.iter().map(|&n| self.node_pos(n)));
             raw.push(gate_pos + self.layout.gate_out * 3.2);
             self.pull_string(&mut raw);
-            LanePath::new(raw, self.cfg.lane_offset_m)
+            LanePath::new(raw, self.cfg.lane_offset_m, v.body.lane_corner_radius_m())
         });
         // A way out that starts across the vehicle's heading (it stands in a junction, past the turn) would be
         // taken at full lock and run wide into the spots beyond: turn round instead.

@@ -11,6 +11,9 @@ pub(crate) const MAX_STEER_RAD: f64 = 0.68;
 /// Largest steering rate, rad/s.
 pub(crate) const MAX_STEER_RATE_RPS: f64 = 1.2;
 
+/// Largest outward swing of a vehicle's front corner beyond its side in a lane corner, m.
+pub(crate) const FRONT_SWING_MAX_M: f64 = 1.2;
+
 /// A vehicle's footprint and axle geometry.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct Body {
@@ -40,6 +43,19 @@ impl Body {
             wheelbase,
             rear_to_center: length / 2.0 - rear_overhang,
         }
+    }
+
+    /// The radius of the arcs that round this vehicle's lane corners, m: at least
+    /// [`crate::layout::LANE_CORNER_RADIUS_M`], and wide enough that the outer front corner swings out at most
+    /// [`FRONT_SWING_MAX_M`] beyond the body's side while the rear axle follows the arc (for a front overhang `f`
+    /// from the rear axle and half width `w`, the swing is `sqrt((R + w)^2 + f^2) - (R + w)`): long vehicles take
+    /// corners wider, as their drivers do.
+    pub(crate) fn lane_corner_radius_m(&self) -> f64 {
+        let f = self.rear_to_center + self.length / 2.0;
+        let w = self.width / 2.0;
+        let s = FRONT_SWING_MAX_M;
+        let needed = (f * f - s * s) / (2.0 * s) - w;
+        needed.max(crate::layout::LANE_CORNER_RADIUS_M)
     }
 
     /// The box of this body with its rear axle at `rear_axle` and heading `heading`.
