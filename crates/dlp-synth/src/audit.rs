@@ -196,28 +196,24 @@ pub fn audit_scene(scene: &Scene, lot: &Lot, limits: &AuditLimits) -> AuditRepor
             })
             .collect();
         let before = r.vehicle_overlaps.count + r.obstacle_overlaps.count;
-        for (k, (b, tb)) in boxes.iter().enumerate() {
-            for (o, to) in &boxes[k + 1..] {
-                let p = b.penetration_m(o);
-                if p > limits.overlap_m {
-                    r.vehicle_overlaps.add(Violation {
-                        time_s: f.timestamp_s,
-                        at_m: at(b.center_m),
-                        value: p,
-                        tokens: vec![tb.clone(), to.clone()],
-                    });
-                }
+        // Records the overlap of `a` with `b` in `set` when it is deeper than the limit.
+        let check = |set: &mut ViolationSet, (a, ta): &(Obb, String), (b, tb): &(Obb, String)| {
+            let p = a.penetration_m(b);
+            if p > limits.overlap_m {
+                set.add(Violation {
+                    time_s: f.timestamp_s,
+                    at_m: at(a.center_m),
+                    value: p,
+                    tokens: vec![ta.clone(), tb.clone()],
+                });
             }
-            for (o, to) in &obstacles {
-                let p = b.penetration_m(o);
-                if p > limits.overlap_m {
-                    r.obstacle_overlaps.add(Violation {
-                        time_s: f.timestamp_s,
-                        at_m: at(b.center_m),
-                        value: p,
-                        tokens: vec![tb.clone(), to.clone()],
-                    });
-                }
+        };
+        for (k, a) in boxes.iter().enumerate() {
+            for b in &boxes[k + 1..] {
+                check(&mut r.vehicle_overlaps, a, b);
+            }
+            for o in &obstacles {
+                check(&mut r.obstacle_overlaps, a, o);
             }
         }
         if r.vehicle_overlaps.count + r.obstacle_overlaps.count > before {
