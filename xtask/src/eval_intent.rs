@@ -13,7 +13,7 @@ use plotters::prelude::*;
 use raster::Renderer;
 
 use crate::fsio::write_atomic;
-use crate::runlog::{ensure_font, write_png, PALETTE};
+use crate::runlog::{chart_png, draw_legend, PALETTE};
 use crate::train_intent::{baseline_distances, load_run, load_scenes, mix, rank_groups, samples_of, subset};
 
 /// Arguments of `eval-intent`.
@@ -157,14 +157,8 @@ pub(crate) fn evaluate(
 
 /// Grouped bars of top-k accuracy (k = 1..5) with 95% interval whiskers, 800 × 500 PNG.
 fn bar_chart(path: &Path, models: &[(&str, &Vec<metrics::Proportion>)]) -> anyhow::Result<()> {
-    ensure_font()?;
-    let (w, h) = (800u32, 500u32);
-    let mut buf = vec![0u8; (w * h * 3) as usize];
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-        let draw = |e: &dyn std::fmt::Display| anyhow::anyhow!("{}: drawing failed: {e}", path.display());
-        root.fill(&WHITE).map_err(|e| draw(&e))?;
-        let mut chart = ChartBuilder::on(&root)
+    chart_png(path, |root, draw| {
+        let mut chart = ChartBuilder::on(root)
             .caption("intent top-k accuracy (95% Wilson intervals)", ("sans-serif", 22))
             .margin(12)
             .x_label_area_size(40)
@@ -201,15 +195,6 @@ fn bar_chart(path: &Path, models: &[(&str, &Vec<metrics::Proportion>)]) -> anyho
                 }))
                 .map_err(|e| draw(&e))?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 14))
-            .draw()
-            .map_err(|e| draw(&e))?;
-        root.present().map_err(|e| draw(&e))?;
-    }
-    write_png(path, w, h, buf)
+        draw_legend(&mut chart, SeriesLabelPosition::LowerRight, draw)
+    })
 }

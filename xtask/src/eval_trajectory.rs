@@ -29,7 +29,7 @@ use trajectory::sample::{make_batch, Sample};
 use trajectory::{InputMask, TrajectoryConfig, TrajectoryModel, Variant};
 
 use crate::fsio::write_atomic;
-use crate::runlog::{ensure_font, progress_bar, PALETTE};
+use crate::runlog::{chart_png, draw_legend, progress_bar, PALETTE};
 use crate::train_trajectory::{load_model, load_scenes, samples_of, scene_prefixes, RunConfig};
 
 /// Arguments of `eval-trajectory`.
@@ -86,6 +86,18 @@ fn candidates(
         .collect())
 }
 
+/// The candidates' positions in the body frame of `origin` (+x forward, +y left), m.
+fn in_body_frame(cands: &[(glam::DVec2, Option<u32>)], origin: &dlp_data::Pose) -> Vec<[f64; 2]> {
+    let e = origin.ego_from_world();
+    cands
+        .iter()
+        .map(|(p, _)| {
+            let q = e.transform_point2(*p);
+            [q.x, q.y]
+        })
+        .collect()
+}
+
 impl EkfIntents<'_> {
     /// Candidates and their probabilities for the agent of `inst`, in the body frame at t = 0.
     fn scored(
@@ -98,14 +110,7 @@ impl EkfIntents<'_> {
         if cands.is_empty() {
             bail!("no intent candidates");
         }
-        let e = h.origin.ego_from_world();
-        let body: Vec<[f64; 2]> = cands
-            .iter()
-            .map(|(p, _)| {
-                let q = e.transform_point2(*p);
-                [q.x, q.y]
-            })
-            .collect();
+        let body = in_body_frame(&cands, &h.origin);
         let hist: Vec<[f64; 3]> = h.poses.iter().map(|p| p.map(f64::from)).collect();
         let scores = self.baseline.score(&hist, &body)?;
         Ok(cands
@@ -179,8 +184,6 @@ fn plot_errors(
     dt_s: f64,
     series: &[(String, Vec<metrics::MeanCi>)],
 ) -> anyhow::Result<()> {
-    ensure_font()?;
-    let (w, h) = (800u32, 500u32);
     let ymax = series
         .iter()
         .flat_map(|(_, v)| v.iter().map(|m| m.ci95_hi.max(m.mean)))
@@ -188,12 +191,8 @@ fn plot_errors(
         .fold(0.0f64, f64::max)
         * 1.05;
     let n = series.iter().map(|(_, v)| v.len()).max().unwrap_or(1);
-    let mut buf = vec![0u8; (w * h * 3) as usize];
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-        let draw = |e: &dyn std::fmt::Display| anyhow::anyhow!("{}: drawing failed: {e}", path.display());
-        root.fill(&WHITE).map_err(|e| draw(&e))?;
-        let mut chart = ChartBuilder::on(&root)
+    chart_png(path, |root, draw| {
+        let mut chart = ChartBuilder::on(root)
             .caption(title, ("sans-serif", 22))
             .margin(12)
             .x_label_area_size(40)
@@ -226,17 +225,8 @@ fn plot_errors(
                 .label(label.as_str())
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 14))
-            .draw()
-            .map_err(|e| draw(&e))?;
-        root.present().map_err(|e| draw(&e))?;
-    }
-    crate::runlog::write_png(path, w, h, buf)
+        draw_legend(&mut chart, SeriesLabelPosition::UpperLeft, draw)
+    })
 }
 
 fn variant_key(v: Variant) -> &'static str {
@@ -396,14 +386,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             let scene = &train_scenes[s.scene];
             let cands = candidates(&cand_renderer, scene, s.instance)?;
             let Some(label) = label_of(&cands, s) else { continue };
-            let e = s.origin.ego_from_world();
-            let body: Vec<[f64; 2]> = cands
-                .iter()
-                .map(|(p, _)| {
-                    let q = e.transform_point2(*p);
-                    [q.x, q.y]
-                })
-                .collect();
+            let body = in_body_frame(&cands, &s.origin);
             groups.push((baseline.distances(&to_f64(&s.history), &body)?, label));
         }
         baseline.temperature_m = if groups.is_empty() {
@@ -608,6 +591,31 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn error_plot_draws_each_series_with_its_band() -> anyhow::Result<()> {
+        let d = std::env::temp_dir().join(format!("xtask-eval-plot-{}", std::process::id()));
+        let path = d.join("e_p.png");
+        let step = |mean: f64| metrics::MeanCi {
+            n: 10,
+            mean,
+            std_dev: 0.1,
+            ci95_lo: mean - 0.05,
+            ci95_hi: mean + 0.05,
+        };
+        let series = vec![
+            ("model".to_string(), vec![step(0.1), step(0.4), step(0.9)]),
+            ("EKF".to_string(), vec![step(0.2), step(0.6), step(1.3)]),
+        ];
+        plot_errors(&path, "e_p(t)", "m", 0.4, &series)?;
+        let img = image::open(&path)?.to_rgb8();
+        assert_eq!(img.dimensions(), crate::runlog::CHART_PX);
+        for c in &PALETTE[..2] {
+            assert!(img.pixels().any(|p| p.0 == [c.0, c.1, c.2]), "no line of {c:?}");
+        }
+        std::fs::remove_dir_all(&d)?;
+        Ok(())
+    }
 
     #[test]
     fn shipped_models_load_and_predict_three_modes_on_the_fixture_scene() {

@@ -141,7 +141,6 @@ pub(crate) fn plot_curves(
     x_label: &str,
     series: &[(&str, Vec<(f64, f64)>)],
 ) -> anyhow::Result<()> {
-    ensure_font()?;
     let pts = series
         .iter()
         .flat_map(|(_, s)| s.iter())
@@ -160,13 +159,8 @@ pub(crate) fn plot_curves(
         x1 = x0 + 1.0;
     }
     let pad = ((y1 - y0) * 0.05).max(1e-6);
-    let (w, h) = (800u32, 500u32);
-    let mut buf = vec![0u8; (w * h * 3) as usize];
-    {
-        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
-        let draw = |e: &dyn std::fmt::Display| anyhow::anyhow!("{}: drawing failed: {e}", path.display());
-        root.fill(&WHITE).map_err(|e| draw(&e))?;
-        let mut chart = ChartBuilder::on(&root)
+    chart_png(path, |root, draw| {
+        let mut chart = ChartBuilder::on(root)
             .caption(title, ("sans-serif", 24))
             .margin(12)
             .x_label_area_size(40)
@@ -190,16 +184,49 @@ pub(crate) fn plot_curves(
                 .label(*label)
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 14))
-            .draw()
-            .map_err(|e| draw(&e))?;
+        draw_legend(&mut chart, SeriesLabelPosition::MiddleRight, draw)
+    })
+}
+
+/// Width and height of the project's chart PNGs, px.
+pub(crate) const CHART_PX: (u32, u32) = (800, 500);
+
+/// Maps a failed plotters call to an error naming the file being drawn.
+pub(crate) type DrawError<'a> = &'a dyn Fn(&dyn std::fmt::Display) -> anyhow::Error;
+
+/// Draws one chart with `body` on a white [`CHART_PX`] bitmap (the embedded font registered) and writes it as PNG
+/// at `path`, atomically. `body` gets the drawing area and the mapper of plotters errors.
+pub(crate) fn chart_png(
+    path: &Path,
+    body: impl FnOnce(&DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>, DrawError<'_>) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    ensure_font()?;
+    let (w, h) = CHART_PX;
+    let mut buf = vec![0u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        let draw = |e: &dyn std::fmt::Display| anyhow::anyhow!("{}: drawing failed: {e}", path.display());
+        root.fill(&WHITE).map_err(|e| draw(&e))?;
+        body(&root, &draw)?;
         root.present().map_err(|e| draw(&e))?;
     }
     write_png(path, w, h, buf)
+}
+
+/// Draws the series legend of `chart` at `position`, boxed on translucent white.
+pub(crate) fn draw_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+    draw: DrawError<'_>,
+) -> anyhow::Result<()> {
+    chart
+        .configure_series_labels()
+        .position(position)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(|e| draw(&e))
 }
 
 /// Encodes an RGB buffer as PNG and writes it atomically.
@@ -269,7 +296,7 @@ mod tests {
             ],
         )?;
         let img = image::open(&path)?.to_rgb8();
-        assert_eq!(img.dimensions(), (800, 500));
+        assert_eq!(img.dimensions(), CHART_PX);
         // Lines in the first two palette colours were drawn.
         for c in &PALETTE[..2] {
             assert!(img.pixels().any(|p| p.0 == [c.0, c.1, c.2]), "no pixel of {c:?}");
