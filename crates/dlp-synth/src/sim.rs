@@ -38,6 +38,8 @@ const GATE_KEEP_M: f64 = 4.0;
 const SPOT_WAIT_MAX_S: f64 = 10.0;
 /// A leaving vehicle is gone when its centre comes this close to the end of the paved gate road, m.
 const GATE_LEAVE_MARGIN_M: f64 = 0.3;
+/// How much of a way out must lie on the drivable area (from 1 m on), m.
+const EXIT_START_CHECK_M: f64 = 8.0;
 /// Largest angle between a leaving vehicle's heading and the start of its way out, rad.
 const EXIT_START_MAX_TURN_RAD: f64 = 0.6;
 /// Radius of a junction area around each lane-graph node of degree three or more (or sharp bend), m.
@@ -1764,6 +1766,8 @@ impl<'a> World<'a> {
         let rem = path.length() - s;
         let mut v_des = cap;
         let exiting = cruise && v.goal == Goal::Exit;
+        // The deceleration that stops the vehicle at the end of its path (or short of it, see `hold`), m/s².
+        let mut stop_decel = 0.0;
         if !exiting {
             // A cruising driver still undecided about the next aisle waits where the arc of the next corner could
             // begin, not at the junction node (from there the turn would run wide).
@@ -1775,6 +1779,9 @@ impl<'a> World<'a> {
             let rem = rem - hold;
             let stop = (2.0 * 1.2 * (rem - 0.03).max(0.0)).sqrt();
             v_des = v_des.min(if rem > 0.04 { stop.max(0.05) } else { 0.0 });
+            if speed > stop && rem > 0.04 {
+                stop_decel = speed * speed / (2.0 * (rem - 0.03).max(0.01));
+            }
         }
         if cruise {
             for (sc, ang) in path.corners_between(s - CORNER_LEAD_M, s + 25.0) {
@@ -1823,7 +1830,13 @@ impl<'a> World<'a> {
         let budget = (MAX_TOTAL_ACCEL_MPS2 * MAX_TOTAL_ACCEL_MPS2 - lat * lat)
             .max(0.5)
             .sqrt();
-        let mut accel = (2.5 * (v_des - speed))
+        // The speed loop lags its target by about 0.4 s; where the stopping profile binds, brake as hard as the
+        // remaining distance needs, so manoeuvres end on their final pose instead of ~0.2 m past it.
+        let mut p_term = 2.5 * (v_des - speed);
+        if stop_decel > 0.0 {
+            p_term = p_term.min(-stop_decel);
+        }
+        let mut accel = p_term
             .clamp(-cfg.max_decel_mps2, cfg.max_accel_mps2)
             .clamp(-budget, budget);
         if v_des < 0.05 && speed < 0.06 {
@@ -1975,7 +1988,21 @@ impl<'a> World<'a> {
         let statics = self.statics_for(vi);
         let plan = plan_turnaround(self.lot, &statics, &v.body, v.kin.rear_axle, v.kin.heading);
         let t = self.t;
-        let Some(pieces) = plan else {
+        // The turn must end in the aisle, facing along it (a turn that swings out through a junction into another
+        // aisle would leave the vehicle off the lane it cruises back on).
+        let ends_in_aisle = plan.as_ref().is_some_and(|pieces| {
+            pieces.last().is_some_and(|last| {
+                let end = last.path.length();
+                let mut dir = last.path.tangent(end);
+                if last.reverse {
+                    dir = -dir;
+                }
+                let heading = dir.y.atan2(dir.x);
+                let center = v.body.obb(last.path.point(end), heading).center_m;
+                self.layout.aisle_at(center, dir).is_some_and(|(k, _, _)| k == a)
+            })
+        });
+        let Some(pieces) = plan.filter(|_| ends_in_aisle) else {
             self.vehicles[vi].next_turn_try = t + 2.0;
             return;
         };
@@ -2070,7 +2097,12 @@ impl<'a> World<'a> {
         });
         // A way out that starts across the vehicle's heading (it stands in a junction, past the turn) would be
         // taken at full lock and run wide into the spots beyond: turn round instead.
-        let lane = lane.filter(|l| l.path.tangent(0.0).dot(dir) > EXIT_START_MAX_TURN_RAD.cos());
+        // Nor may it start across spots: its first metres (the rear axle's way) stay on the drivable area.
+        let drivable_start = |l: &LanePath| {
+            let end = l.path.length().min(EXIT_START_CHECK_M);
+            (2..=(end / 0.5) as usize).all(|k| self.lot.is_drivable(l.path.point(0.5 * k as f64)))
+        };
+        let lane = lane.filter(|l| l.path.tangent(0.0).dot(dir) > EXIT_START_MAX_TURN_RAD.cos() && drivable_start(l));
         if lane.is_none() {
             // Facing the wrong way (into a dead end): turn round first, then leave (see `finish_maneuver`).
             let statics = self.statics_for(vi);
