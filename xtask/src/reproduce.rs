@@ -60,6 +60,8 @@ pub(crate) struct Plan {
     trajectory_preset: &'static str,
     trajectory_epochs: usize,
     trajectory_max_samples: Option<usize>,
+    /// Wall-clock cap of each trajectory variant's training (the small plan's hour holds on a slower machine).
+    trajectory_max_minutes: Option<f64>,
 }
 
 impl Plan {
@@ -70,11 +72,12 @@ impl Plan {
                 scenes: 8,
                 minutes: 6.0,
                 intent_preset: "cpu",
-                intent_epochs: 8,
-                intent_max_samples: Some(6000),
+                intent_epochs: 5,
+                intent_max_samples: Some(3500),
                 trajectory_preset: "small",
-                trajectory_epochs: 6,
+                trajectory_epochs: 5,
                 trajectory_max_samples: Some(4000),
+                trajectory_max_minutes: Some(8.0),
             },
             Scale::Smoke => Plan {
                 scale,
@@ -86,6 +89,7 @@ impl Plan {
                 trajectory_preset: "small",
                 trajectory_epochs: 1,
                 trajectory_max_samples: Some(60),
+                trajectory_max_minutes: None,
             },
             Scale::Full => Plan {
                 scale,
@@ -97,6 +101,7 @@ impl Plan {
                 trajectory_preset: "paper",
                 trajectory_epochs: 60,
                 trajectory_max_samples: None,
+                trajectory_max_minutes: None,
             },
         }
     }
@@ -198,6 +203,9 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         ];
         if let Some(k) = plan.trajectory_max_samples {
             cmd.extend([s("--max-samples"), k.to_string()]);
+        }
+        if let Some(m) = plan.trajectory_max_minutes {
+            cmd.extend([s("--max-minutes"), m.to_string()]);
         }
         train_stage(&run, cmd)?;
         traj_runs.push(run);
