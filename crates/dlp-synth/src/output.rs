@@ -46,6 +46,8 @@ pub struct SceneStats {
     pub mind_changes: usize,
     /// The longest time any moving vehicle stood still while driving or maneuvering, s.
     pub longest_wait_s: f64,
+    /// Where that vehicle stood (box centre, lot frame, m).
+    pub longest_wait_at_m: [f64; 2],
 }
 
 /// A vehicle parked when the scene ends: its agent token and spot.
@@ -106,6 +108,7 @@ pub(crate) fn build(out: SimOutput, name: &str, timestamp: &str, noise_m: f64, n
     let (mut nose_in, mut reverse_in, mut passed, mut mind) = (0, 0, 0, 0);
     let mut parked_at_end = Vec::new();
     let mut longest_wait = 0.0f64;
+    let mut longest_wait_at = glam::DVec2::ZERO;
     let size_of = |b: &crate::vehicle::Body| Size {
         length_m: b.length,
         width_m: b.width,
@@ -163,7 +166,10 @@ pub(crate) fn build(out: SimOutput, name: &str, timestamp: &str, noise_m: f64, n
             left += 1;
         }
         mind += o.mind_changes as usize;
-        longest_wait = longest_wait.max(o.longest_wait_s);
+        if o.longest_wait_s > longest_wait {
+            longest_wait = o.longest_wait_s;
+            longest_wait_at = o.longest_wait_at;
+        }
         let token = scheme.agent(v.id);
         let n = v.track.len();
         let k0 = v.first_frame;
@@ -260,6 +266,7 @@ pub(crate) fn build(out: SimOutput, name: &str, timestamp: &str, noise_m: f64, n
         passed_free_spot: passed,
         mind_changes: mind,
         longest_wait_s: round_to(longest_wait, 0.01),
+        longest_wait_at_m: [round_to(longest_wait_at.x, 0.01), round_to(longest_wait_at.y, 0.01)],
     };
     let parts = SceneParts {
         record,

@@ -637,6 +637,11 @@ impl<'a> World<'a> {
     /// side) on the drivable area. This irons out the zig-zags of corner connectors whose waypoints sit on the far
     /// side of a junction, which would otherwise swing the offset lane off the pavement.
     fn pull_string(&self, raw: &mut Vec<DVec2>) {
+        self.pull_string_from(raw, 1);
+    }
+
+    /// [`Self::pull_string`] keeping the points before index `first` as they are.
+    fn pull_string_from(&self, raw: &mut Vec<DVec2>, first: usize) {
         let off = self.cfg.lane_offset_m;
         let clear = |a: DVec2, b: DVec2| {
             let d = b - a;
@@ -653,7 +658,8 @@ impl<'a> World<'a> {
                     .all(|&w| self.lot.is_drivable(p + right * w))
             })
         };
-        let mut k = 1;
+        let first = first.max(1);
+        let mut k = first;
         while k + 1 < raw.len() {
             let a = (raw[k] - raw[k - 1]).normalize_or_zero();
             let b = (raw[k + 1] - raw[k]).normalize_or_zero();
@@ -668,7 +674,7 @@ impl<'a> World<'a> {
             let short = raw[k - 1].distance(raw[k + 1]) <= PULL_CHORD_MAX_M;
             if bend > 0.05 && !near_gate && short && clear(raw[k - 1], raw[k + 1]) {
                 raw.remove(k);
-                k = k.saturating_sub(1).max(1);
+                k = k.saturating_sub(1).max(first);
             } else {
                 k += 1;
             }
@@ -2092,7 +2098,8 @@ impl<'a> World<'a> {
             let mut raw = vec![center_line];
             raw.extend(r.0.iter().map(|&n| self.node_pos(n)));
             raw.push(gate_pos + self.layout.gate_out * 3.2);
-            self.pull_string(&mut raw);
+            // The first node ahead stays: the way out leaves straight on, not across the heading.
+            self.pull_string_from(&mut raw, 2);
             LanePath::new(raw, self.cfg.lane_offset_m, v.body.lane_corner_radius_m())
         });
         // A way out that starts across the vehicle's heading (it stands in a junction, past the turn) would be
@@ -2102,6 +2109,7 @@ impl<'a> World<'a> {
             let end = l.path.length().min(EXIT_START_CHECK_M);
             (2..=(end / 0.5) as usize).all(|k| self.lot.is_drivable(l.path.point(0.5 * k as f64)))
         };
+        let any_lane = lane.clone();
         let lane = lane.filter(|l| l.path.tangent(0.0).dot(dir) > EXIT_START_MAX_TURN_RAD.cos() && drivable_start(l));
         if lane.is_none() {
             // Facing the wrong way (into a dead end): turn round first, then leave (see `finish_maneuver`).
@@ -2126,6 +2134,8 @@ impl<'a> World<'a> {
                 return;
             }
         }
+        // With no room to turn round either, take the way out as it is rather than stand for good.
+        let lane = lane.or(any_lane);
         let v = &mut self.vehicles[vi];
         v.goal = Goal::Exit;
         v.mode = Mode::Cruise;
