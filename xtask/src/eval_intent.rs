@@ -14,7 +14,7 @@ use raster::Renderer;
 
 use crate::fsio::write_atomic;
 use crate::runlog::{chart_png, draw_legend, PALETTE};
-use crate::train_intent::{baseline_distances, load_run, load_scenes, mix, rank_groups, samples_of, subset};
+use crate::train_intent::{baseline_distances, load_run, load_scenes, mix, rank_groups_by_label, samples_of, subset};
 
 /// Arguments of `eval-intent`.
 #[derive(clap::Args, Clone, Debug)]
@@ -53,6 +53,17 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         }
         println!("{line}");
     }
+    let spots = &v["spot_labelled"];
+    let top = |m: &str, k: usize| spots[m][k].as_f64().unwrap_or(f64::NAN);
+    println!(
+        "  spot-labelled groups ({}): CNN top-1 {:.3} top-3 {:.3}, EKF top-1 {:.3} top-3 {:.3}; always-bypass top-1 {:.3}",
+        spots["samples"],
+        top("cnn", 0),
+        top("cnn", 2),
+        top("ekf", 0),
+        top("ekf", 2),
+        v["always_bypass_top1"].as_f64().unwrap_or(f64::NAN)
+    );
     println!(
         "wrote {} and {}",
         out.join("topk.csv").display(),
@@ -112,12 +123,15 @@ pub(crate) fn evaluate(
     if samples.is_empty() {
         bail!("the test scenes {test:?} hold no samples");
     }
-    let cnn = rank_groups(&model, &scenes, &renderer, &samples)?;
-    let mut ekf = TopKAccumulator::new(5);
+    let (cnn, cnn_spots) = rank_groups_by_label(&model, &scenes, &renderer, &samples)?;
+    let (mut ekf, mut ekf_spots) = (TopKAccumulator::new(5), TopKAccumulator::new(5));
     for s in &samples {
         let d = baseline_distances(&run.baseline, &scenes[s.scene].1, s, run.samples.stride_frames)?;
         let p = physics::softmax_probabilities(&d, run.baseline.temperature_m)?;
         ekf.push(&p, s.label)?;
+        if !s.is_bypass() {
+            ekf_spots.push(&p, s.label)?;
+        }
     }
     let (a_cnn, a_ekf) = (cnn.accuracies(), ekf.accuracies());
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
@@ -147,6 +161,14 @@ pub(crate) fn evaluate(
         "models": {"cnn": values(&a_cnn), "ekf": values(&a_ekf)},
         "ci95": {"cnn": cis(&a_cnn), "ekf": cis(&a_ekf)},
         "ci_method": "Wilson score, 95%",
+        // Top-1 of a predictor that always says "bypass": the floor any top-1 must be read against.
+        "always_bypass_top1": bypass as f64 / samples.len() as f64,
+        // The same top-k over the groups whose label is a spot: how well the free spot a driver takes is ranked.
+        "spot_labelled": {
+            "samples": samples.len() - bypass,
+            "cnn": values(&cnn_spots.accuracies()),
+            "ekf": values(&ekf_spots.accuracies()),
+        },
         "test_scenes": test,
         "bypass_labels": bypass,
         "mean_candidates": mean_group,

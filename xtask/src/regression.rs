@@ -45,8 +45,9 @@ fn scene(r: &Regression, dir: &Path) -> anyhow::Result<Scene> {
     Ok(out.scene)
 }
 
-/// (intent top-3, full model's final-step error) of the shipped weights on the scene of `r`.
-pub(crate) fn measure(r: &Regression, dir: &Path) -> anyhow::Result<(f64, f64)> {
+/// (intent top-3, full model's final-step error, the whole intent evaluation) of the shipped weights on the scene
+/// of `r`.
+pub(crate) fn measure(r: &Regression, dir: &Path) -> anyhow::Result<(f64, f64, serde_json::Value)> {
     let root = crate::workspace_root();
     let scene = scene(r, &dir.join("scene"))?;
     let v = crate::eval_intent::evaluate(
@@ -96,7 +97,7 @@ pub(crate) fn measure(r: &Regression, dir: &Path) -> anyhow::Result<(f64, f64)> 
         .last()
         .map(|m| m.mean)
         .context("no steps")?;
-    Ok((top3, last))
+    Ok((top3, last, v))
 }
 
 #[cfg(test)]
@@ -109,7 +110,15 @@ mod tests {
         let path = root.join("fixtures/models/regression.json");
         let r: Regression = serde_json::from_str(&std::fs::read_to_string(&path)?)?;
         let dir = std::env::temp_dir().join(format!("xtask-regression-{}", std::process::id()));
-        let (top3, final_err) = measure(&r, &dir)?;
+        let (top3, final_err, intent) = measure(&r, &dir)?;
+        // The intent evaluation splits its groups by label: spot-labelled plus bypass-labelled are all of them,
+        // and the always-bypass floor is the bypass share.
+        let n = intent["samples"].as_f64().expect("samples");
+        let bypass = intent["bypass_labels"].as_f64().expect("bypass_labels");
+        assert_eq!(intent["spot_labelled"]["samples"].as_f64(), Some(n - bypass));
+        assert!((intent["always_bypass_top1"].as_f64().expect("floor") - bypass / n).abs() < 1e-12);
+        let spot_top = |k: usize| intent["spot_labelled"]["cnn"][k].as_f64().expect("spot top-k");
+        assert!(spot_top(0) <= spot_top(2) && spot_top(2) <= spot_top(4), "{intent}");
         println!("intent top-3 {top3:.4}, trajectory-full e_p(last) {final_err:.4} m");
         assert!(
             top3 >= r.intent_top3 - r.intent_top3_tolerance,

@@ -400,6 +400,38 @@ pub(crate) fn results_markdown(source: &str, intent: &Value, traj: &Value) -> an
         md,
         "| \"EKF\" (paper, constants typed into a notebook) | {e1:.3} | | {e3:.3} | | {e5:.3} |\n"
     )?;
+    // Top-1 is read against the share of bypass labels (what always answering "bypass" scores), and beside it the
+    // ranking of the spot a driver takes, on the spot-labelled groups alone (evaluations that carry them).
+    if let Some(floor) = intent["always_bypass_top1"].as_f64() {
+        writeln!(
+            md,
+            "{:.1}% of the groups are labelled bypass, so a predictor that always answers \"bypass\" scores top-1 \
+             {floor:.3}.",
+            100.0 * floor
+        )?;
+        let spots = &intent["spot_labelled"];
+        if let (Ok(c), Ok(e)) = (
+            f64s(&spots["cnn"], "spot_labelled.cnn"),
+            f64s(&spots["ekf"], "spot_labelled.ekf"),
+        ) {
+            if c.len() >= 5 && e.len() >= 5 {
+                writeln!(
+                    md,
+                    "On the {} spot-labelled groups alone:\n\n| model | top-1 | top-2 | top-3 | top-4 | top-5 |\n\
+                     |---|---|---|---|---|---|",
+                    spots["samples"]
+                )?;
+                for (name, v) in [("CNN (ours, synthetic)", &c), ("EKF (ours, synthetic)", &e)] {
+                    writeln!(
+                        md,
+                        "| {name} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
+                        v[0], v[1], v[2], v[3], v[4]
+                    )?;
+                }
+            }
+        }
+        writeln!(md)?;
+    }
     writeln!(md, "![top-k](img/intent_topk.png)\n")?;
 
     writeln!(md, "## Trajectory: mean position error per step, ground-truth intent\n")?;
@@ -510,6 +542,20 @@ mod tests {
         assert!(md.contains("| full (paper) | 0.054 |"));
         assert!(md.contains("**The data is synthetic**"));
         assert!(md.contains("| model | 0.500 | 1.000 | 0.100 | 1.200 |"));
+        // Without the label split (older evaluations) there is no floor line; with it, the floor and the
+        // spot-labelled table.
+        assert!(!md.contains("always answers"));
+        let mut split = intent.clone();
+        split["always_bypass_top1"] = serde_json::json!(0.75);
+        split["spot_labelled"] =
+            serde_json::json!({"samples": 3, "cnn": [0.33, 0.66, 1.0, 1.0, 1.0], "ekf": [0.0, 0.33, 0.66, 1.0, 1.0]});
+        let md = results_markdown(&plan_source(&Plan::of(Scale::Small), 3), &split, &traj)?;
+        assert!(md.contains("75.0% of the groups are labelled bypass"), "{md}");
+        assert!(md.contains("On the 3 spot-labelled groups alone"), "{md}");
+        assert!(
+            md.contains("| EKF (ours, synthetic) | 0.000 | 0.330 | 0.660 | 1.000 | 1.000 |"),
+            "{md}"
+        );
         // A malformed evaluation output is an error, not a half-written file.
         let mut bad = intent.clone();
         bad["models"]["cnn"] = serde_json::json!([0.8, "x"]);

@@ -321,14 +321,28 @@ pub(crate) fn rank_groups(
     renderer: &Renderer<'_>,
     samples: &[Sample],
 ) -> anyhow::Result<TopKAccumulator> {
-    let mut acc = TopKAccumulator::new(5);
+    Ok(rank_groups_by_label(model, scenes, renderer, samples)?.0)
+}
+
+/// [`rank_groups`] over all groups, and over the groups whose label is a spot (not the bypass candidate).
+pub(crate) fn rank_groups_by_label(
+    model: &IntentModel,
+    scenes: &[(String, Scene)],
+    renderer: &Renderer<'_>,
+    samples: &[Sample],
+) -> anyhow::Result<(TopKAccumulator, TopKAccumulator)> {
+    let (mut all, mut spots) = (TopKAccumulator::new(5), TopKAccumulator::new(5));
     for s in samples {
         let g = group_inputs(&scenes[s.scene].1, renderer, model.config(), s)?;
         let logits = model.score_group_shared(&g.base, &g.painted, &g.features)?;
         let logits: Vec<f64> = logits.iter().map(|&x| f64::from(x)).collect();
-        acc.push(&intent::probs::normalised_scores(&logits), s.label)?;
+        let p = intent::probs::normalised_scores(&logits);
+        all.push(&p, s.label)?;
+        if !s.is_bypass() {
+            spots.push(&p, s.label)?;
+        }
     }
-    Ok(acc)
+    Ok((all, spots))
 }
 
 /// A model built on `vm` with the dropout seed of `epoch`.
