@@ -358,6 +358,23 @@ pub(crate) fn plan_source(plan: &Plan, seed: u64) -> String {
 }
 
 /// RESULTS.md from the two evaluation outputs (the `--json` lines of eval-intent and eval-trajectory).
+/// The header and our two rows (CNN, EKF) of a top-1..5 table; `cnn` and `ekf` hold at least 5 values.
+fn topk_table(md: &mut String, cnn: &[f64], ekf: &[f64]) -> std::fmt::Result {
+    use std::fmt::Write;
+    writeln!(
+        md,
+        "| model | top-1 | top-2 | top-3 | top-4 | top-5 |\n|---|---|---|---|---|---|"
+    )?;
+    for (name, v) in [("CNN (ours, synthetic)", cnn), ("EKF (ours, synthetic)", ekf)] {
+        writeln!(
+            md,
+            "| {name} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
+            v[0], v[1], v[2], v[3], v[4]
+        )?;
+    }
+    Ok(())
+}
+
 pub(crate) fn results_markdown(source: &str, intent: &Value, traj: &Value) -> anyhow::Result<String> {
     use std::fmt::Write;
     let mut md = String::new();
@@ -380,17 +397,7 @@ pub(crate) fn results_markdown(source: &str, intent: &Value, traj: &Value) -> an
         "Held-out test scenes, {} (vehicle, frame) groups.\n",
         intent["samples"]
     )?;
-    writeln!(
-        md,
-        "| model | top-1 | top-2 | top-3 | top-4 | top-5 |\n|---|---|---|---|---|---|"
-    )?;
-    for (name, v) in [("CNN (ours, synthetic)", &cnn), ("EKF (ours, synthetic)", &ekf)] {
-        writeln!(
-            md,
-            "| {name} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
-            v[0], v[1], v[2], v[3], v[4]
-        )?;
-    }
+    topk_table(&mut md, &cnn, &ekf)?;
     let [c1, c3, c5] = paper::TOPK_CNN;
     let [e1, e3, e5] = paper::TOPK_EKF;
     writeln!(
@@ -416,19 +423,8 @@ pub(crate) fn results_markdown(source: &str, intent: &Value, traj: &Value) -> an
             f64s(&spots["ekf"], "spot_labelled.ekf"),
         ) {
             if c.len() >= 5 && e.len() >= 5 {
-                writeln!(
-                    md,
-                    "On the {} spot-labelled groups alone:\n\n| model | top-1 | top-2 | top-3 | top-4 | top-5 |\n\
-                     |---|---|---|---|---|---|",
-                    spots["samples"]
-                )?;
-                for (name, v) in [("CNN (ours, synthetic)", &c), ("EKF (ours, synthetic)", &e)] {
-                    writeln!(
-                        md,
-                        "| {name} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |",
-                        v[0], v[1], v[2], v[3], v[4]
-                    )?;
-                }
+                writeln!(md, "On the {} spot-labelled groups alone:\n", spots["samples"])?;
+                topk_table(&mut md, &c, &e)?;
             }
         }
         writeln!(md)?;
