@@ -89,7 +89,7 @@ pub(crate) struct Path {
 }
 
 /// The absolute turn angle between unit directions `a` and `b`, rad.
-fn turn_angle(a: DVec2, b: DVec2) -> f64 {
+pub(crate) fn turn_angle(a: DVec2, b: DVec2) -> f64 {
     signed_turn(a, b).abs()
 }
 
@@ -219,6 +219,8 @@ impl Path {
         Some((Path { pts: out, cum, corners }, seg_of))
     }
 
+    /// The path's points (the unit tests inspect arcs through them).
+    #[cfg(test)]
     pub(crate) fn points(&self) -> &[DVec2] {
         &self.pts
     }
@@ -291,7 +293,7 @@ impl Path {
 }
 
 /// The signed turn angle from unit direction `a` to `b` (positive to the left), rad.
-fn signed_turn(a: DVec2, b: DVec2) -> f64 {
+pub(crate) fn signed_turn(a: DVec2, b: DVec2) -> f64 {
     a.perp_dot(b).atan2(a.dot(b))
 }
 
@@ -409,7 +411,7 @@ pub(crate) fn remove_reversals(pts: &mut Vec<DVec2>, max_turn_rad: f64) {
         while k + 1 < pts.len() {
             let a = (pts[k] - pts[k - 1]).normalize_or(DVec2::X);
             let b = (pts[k + 1] - pts[k]).normalize_or(DVec2::X);
-            let turn = a.perp_dot(b).atan2(a.dot(b)).abs();
+            let turn = turn_angle(a, b);
             if turn > max_turn_rad || pts[k].distance(pts[k - 1]) < 0.3 {
                 pts.remove(k);
                 removed = true;

@@ -5,7 +5,7 @@ use dlp_data::Lot;
 use glam::DVec2;
 
 use crate::circulation::{AisleNodes, Circulation};
-use crate::geom::{offset_right, remove_reversals, Path};
+use crate::geom::{offset_right, remove_reversals, signed_turn, Path};
 use crate::{Error, Result};
 
 /// A spot that opens onto an aisle, in the frame of its mouth.
@@ -270,14 +270,12 @@ impl LanePath {
         for k in 1..raw.len().saturating_sub(1) {
             let a = (raw[k] - raw[k - 1]).normalize_or_zero();
             let b = (raw[k + 1] - raw[k]).normalize_or_zero();
-            if a.perp_dot(b).atan2(a.dot(b)) > LEFT_TURN_TIGHT_RAD {
+            if signed_turn(a, b) > LEFT_TURN_TIGHT_RAD {
                 offs[k] = raw[k] + (offs[k] - raw[k]) * LEFT_TURN_OFFSET_SHARE;
             }
         }
-        // Offset points that collapse onto their predecessor would leave the centre line and the lane unpaired.
-        if Path::new(offs.iter().copied())?.points().len() != raw.len() {
-            return None;
-        }
+        // `rounded` refuses offset points that collapse onto their predecessor (they would leave the centre line
+        // and the lane unpaired).
         let (path, raw_segment) = Path::rounded(&offs, corner_radius_m)?;
         Some(LanePath { raw, path, raw_segment })
     }

@@ -6,7 +6,7 @@ use dlp_data::Lot;
 use glam::DVec2;
 
 use crate::config::SynthConfig;
-use crate::geom::{Obb, Path};
+use crate::geom::{turn_angle, Obb, Path};
 use crate::layout::{LanePath, Layout, SpotInfo, LANE_CORNER_RADIUS_M};
 use crate::maneuver::{parked_pose, plan_park, plan_turnaround, plan_unpark, Checker, ParkStyle, Piece};
 use crate::rng::{hash_normal, SimRng};
@@ -663,7 +663,7 @@ impl<'a> World<'a> {
         while k + 1 < raw.len() {
             let a = (raw[k] - raw[k - 1]).normalize_or_zero();
             let b = (raw[k + 1] - raw[k]).normalize_or_zero();
-            let bend = a.perp_dot(b).atan2(a.dot(b)).abs();
+            let bend = turn_angle(a, b);
             // The gate road and the bends into it stay as they are: arrivals and leavers pass there side by side.
             let ent = self.lot.entrance_area();
             let near_gate = raw[k].x > ent.min_m.x - GATE_KEEP_M
@@ -1998,14 +1998,10 @@ impl<'a> World<'a> {
         // aisle would leave the vehicle off the lane it cruises back on).
         let ends_in_aisle = plan.as_ref().is_some_and(|pieces| {
             pieces.last().is_some_and(|last| {
-                let end = last.path.length();
-                let mut dir = last.path.tangent(end);
-                if last.reverse {
-                    dir = -dir;
-                }
-                let heading = dir.y.atan2(dir.x);
-                let center = v.body.obb(last.path.point(end), heading).center_m;
-                self.layout.aisle_at(center, dir).is_some_and(|(k, _, _)| k == a)
+                let end = self.sample_box(v, &last.path, last.path.length(), last.reverse);
+                self.layout
+                    .aisle_at(end.center_m, end.axis)
+                    .is_some_and(|(k, _, _)| k == a)
             })
         });
         let Some(pieces) = plan.filter(|_| ends_in_aisle) else {
@@ -2109,9 +2105,10 @@ impl<'a> World<'a> {
             let end = l.path.length().min(EXIT_START_CHECK_M);
             (2..=(end / 0.5) as usize).all(|k| self.lot.is_drivable(l.path.point(0.5 * k as f64)))
         };
-        let any_lane = lane.clone();
-        let lane = lane.filter(|l| l.path.tangent(0.0).dot(dir) > EXIT_START_MAX_TURN_RAD.cos() && drivable_start(l));
-        if lane.is_none() {
+        let usable = lane
+            .as_ref()
+            .is_some_and(|l| l.path.tangent(0.0).dot(dir) > EXIT_START_MAX_TURN_RAD.cos() && drivable_start(l));
+        if !usable {
             // Facing the wrong way (into a dead end): turn round first, then leave (see `finish_maneuver`).
             let statics = self.statics_for(vi);
             let aisle = self.layout.aisle_at(v.center(), dir).map(|(k, _, _)| k);
@@ -2135,7 +2132,6 @@ impl<'a> World<'a> {
             }
         }
         // With no room to turn round either, take the way out as it is rather than stand for good.
-        let lane = lane.or(any_lane);
         let v = &mut self.vehicles[vi];
         v.goal = Goal::Exit;
         v.mode = Mode::Cruise;
