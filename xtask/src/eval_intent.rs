@@ -8,13 +8,14 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use dlp_data::Lot;
-use metrics::topk::TopKAccumulator;
 use plotters::prelude::*;
 use raster::Renderer;
 
 use crate::fsio::write_atomic;
 use crate::runlog::{chart_png, draw_legend, PALETTE};
-use crate::train_intent::{baseline_distances, load_run, load_scenes, mix, rank_groups_by_label, samples_of, subset};
+use crate::train_intent::{
+    baseline_distances, load_run, load_scenes, mix, rank_groups_by_label, samples_of, subset, TopKByLabel,
+};
 
 /// Arguments of `eval-intent`.
 #[derive(clap::Args, Clone, Debug)]
@@ -123,17 +124,13 @@ pub(crate) fn evaluate(
     if samples.is_empty() {
         bail!("the test scenes {test:?} hold no samples");
     }
-    let (cnn, cnn_spots) = rank_groups_by_label(&model, &scenes, &renderer, &samples)?;
-    let (mut ekf, mut ekf_spots) = (TopKAccumulator::new(5), TopKAccumulator::new(5));
+    let cnn = rank_groups_by_label(&model, &scenes, &renderer, &samples)?;
+    let mut ekf = TopKByLabel::new();
     for s in &samples {
         let d = baseline_distances(&run.baseline, &scenes[s.scene].1, s, run.samples.stride_frames)?;
-        let p = physics::softmax_probabilities(&d, run.baseline.temperature_m)?;
-        ekf.push(&p, s.label)?;
-        if !s.is_bypass() {
-            ekf_spots.push(&p, s.label)?;
-        }
+        ekf.push(&physics::softmax_probabilities(&d, run.baseline.temperature_m)?, s)?;
     }
-    let (a_cnn, a_ekf) = (cnn.accuracies(), ekf.accuracies());
+    let (a_cnn, a_ekf) = (cnn.all.accuracies(), ekf.all.accuracies());
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let mut csv = String::from("model,k,successes,trials,value,ci95_lo,ci95_hi\n");
     for (name, acc) in [("cnn", &a_cnn), ("ekf", &a_ekf)] {
@@ -166,8 +163,8 @@ pub(crate) fn evaluate(
         // The same top-k over the groups whose label is a spot: how well the free spot a driver takes is ranked.
         "spot_labelled": {
             "samples": samples.len() - bypass,
-            "cnn": values(&cnn_spots.accuracies()),
-            "ekf": values(&ekf_spots.accuracies()),
+            "cnn": values(&cnn.spots.accuracies()),
+            "ekf": values(&ekf.spots.accuracies()),
         },
         "test_scenes": test,
         "bypass_labels": bypass,

@@ -321,28 +321,50 @@ pub(crate) fn rank_groups(
     renderer: &Renderer<'_>,
     samples: &[Sample],
 ) -> anyhow::Result<TopKAccumulator> {
-    Ok(rank_groups_by_label(model, scenes, renderer, samples)?.0)
+    Ok(rank_groups_by_label(model, scenes, renderer, samples)?.all)
 }
 
-/// [`rank_groups`] over all groups, and over the groups whose label is a spot (not the bypass candidate).
+/// Top-1..5 over all groups, and over the groups whose label is a spot (not the bypass candidate).
+pub(crate) struct TopKByLabel {
+    /// Every group.
+    pub(crate) all: TopKAccumulator,
+    /// The spot-labelled groups.
+    pub(crate) spots: TopKAccumulator,
+}
+
+impl TopKByLabel {
+    pub(crate) fn new() -> Self {
+        TopKByLabel {
+            all: TopKAccumulator::new(5),
+            spots: TopKAccumulator::new(5),
+        }
+    }
+
+    /// Adds the candidate probabilities `p` of group `s`.
+    pub(crate) fn push(&mut self, p: &[f64], s: &Sample) -> anyhow::Result<()> {
+        self.all.push(p, s.label)?;
+        if !s.is_bypass() {
+            self.spots.push(p, s.label)?;
+        }
+        Ok(())
+    }
+}
+
+/// [`rank_groups`], split by label kind.
 pub(crate) fn rank_groups_by_label(
     model: &IntentModel,
     scenes: &[(String, Scene)],
     renderer: &Renderer<'_>,
     samples: &[Sample],
-) -> anyhow::Result<(TopKAccumulator, TopKAccumulator)> {
-    let (mut all, mut spots) = (TopKAccumulator::new(5), TopKAccumulator::new(5));
+) -> anyhow::Result<TopKByLabel> {
+    let mut acc = TopKByLabel::new();
     for s in samples {
         let g = group_inputs(&scenes[s.scene].1, renderer, model.config(), s)?;
         let logits = model.score_group_shared(&g.base, &g.painted, &g.features)?;
         let logits: Vec<f64> = logits.iter().map(|&x| f64::from(x)).collect();
-        let p = intent::probs::normalised_scores(&logits);
-        all.push(&p, s.label)?;
-        if !s.is_bypass() {
-            spots.push(&p, s.label)?;
-        }
+        acc.push(&intent::probs::normalised_scores(&logits), s)?;
     }
-    Ok((all, spots))
+    Ok(acc)
 }
 
 /// A model built on `vm` with the dropout seed of `epoch`.
