@@ -129,45 +129,32 @@ pub fn audit_scene(scene: &Scene, lot: &Lot, limits: &AuditLimits) -> AuditRepor
         let Ok(chain) = scene.agent_instances(a.token) else {
             continue;
         };
-        let tok = || vec![a.token.to_string()];
+        // Records instance `i` of this agent in `set`, with the measured `value`.
+        let flag = |set: &mut ViolationSet, i: &Instance, value: f64| {
+            set.add(Violation {
+                time_s: time_of(scene, i),
+                at_m: at(i.coords_m),
+                value,
+                tokens: vec![a.token.to_string()],
+            })
+        };
         for w in chain.windows(2) {
             let dh = wrap_angle(w[1].heading_rad - w[0].heading_rad).abs();
             if dh > limits.heading_step_rad {
-                r.heading_jumps.add(Violation {
-                    time_s: time_of(scene, w[1]),
-                    at_m: at(w[1].coords_m),
-                    value: dh,
-                    tokens: tok(),
-                });
+                flag(&mut r.heading_jumps, w[1], dh);
             }
         }
-        for i in &chain {
-            let time_s = time_of(scene, i);
+        for &i in &chain {
             if i.speed_mps > limits.speed_mps {
-                r.speeding.add(Violation {
-                    time_s,
-                    at_m: at(i.coords_m),
-                    value: i.speed_mps,
-                    tokens: tok(),
-                });
+                flag(&mut r.speeding, i, i.speed_mps);
             }
             let acc = i.acceleration.lateral_mps2.hypot(i.acceleration.tangential_mps2);
             if acc > limits.acceleration_mps2 {
-                r.hard_acceleration.add(Violation {
-                    time_s,
-                    at_m: at(i.coords_m),
-                    value: acc,
-                    tokens: tok(),
-                });
+                flag(&mut r.hard_acceleration, i, acc);
             }
             let p = i.coords_m;
             if !(crate::on_pavement(lot, p) || lot.spots().iter().any(|s| s.contains(p))) {
-                r.off_pavement.add(Violation {
-                    time_s,
-                    at_m: at(p),
-                    value: 0.0,
-                    tokens: tok(),
-                });
+                flag(&mut r.off_pavement, i, 0.0);
             }
         }
     }
