@@ -1,6 +1,6 @@
 //! `cargo xtask train-trajectory --data DIR --out RUN_DIR [--preset P] [--variant full|no-intent|no-image]
-//! [--epochs N] [--max-samples K] [--resume]`: trains the trajectory model with teacher forcing (wrapped L1, SGD
-//! with momentum, early stopping on the validation loss), images rendered on the fly in the fixed t = 0 window,
+//! [--epochs N] [--max-samples K] [--optimizer sgd|adam] [--resume]`: trains the trajectory model with teacher
+//! forcing (wrapped L1, SGD with momentum as the paper or Adam, early stopping on the validation loss), images rendered on the fly in the fixed t = 0 window,
 //! on a scene-level split of DIR (the scenes left out of training and validation are the test scenes of
 //! `eval-trajectory`).
 //!
@@ -19,13 +19,13 @@ use dlp_data::split::{SceneSplit, SplitConfig};
 use dlp_data::{Lot, Scene};
 use layers::checkpoint::{load_tensors, load_varmap, save_tensors, save_varmap};
 use layers::loader::Prefetcher;
-use layers::optim::{named_vars, Optimizer, SgdMomentum};
+use layers::optim::{named_vars, Adam, AdamConfig, Optimizer, SgdMomentum};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use raster::Renderer;
 use serde::{Deserialize, Serialize};
 use trajectory::sample::{extract_samples, make_batch, Batch, Sample, SampleConfig};
-use trajectory::train::{batch_loss, epoch_order, EarlyStopping, TrainSettings, Verdict};
+use trajectory::train::{batch_loss, epoch_order, EarlyStopping, OptimizerKind, TrainSettings, Verdict};
 use trajectory::{TrajectoryConfig, TrajectoryModel, Variant};
 
 use crate::fsio::write_atomic;
@@ -55,9 +55,12 @@ pub(crate) struct Args {
     /// Samples per batch.
     #[arg(long, default_value_t = 32)]
     batch: usize,
-    /// SGD learning rate.
-    #[arg(long, default_value_t = 0.0025)]
-    lr: f64,
+    /// Optimizer: sgd (SGD with momentum 0.9, the paper's) or adam.
+    #[arg(long, default_value = "sgd")]
+    optimizer: String,
+    /// Learning rate (default: 0.0025 for sgd, the paper's; 0.001 for adam).
+    #[arg(long)]
+    lr: Option<f64>,
     /// Early-stopping patience, epochs.
     #[arg(long, default_value_t = 5)]
     patience: usize,
@@ -278,6 +281,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             decoder_history_prefix: args.decoder_history_prefix,
             ..preset.with_variant(variant)
         };
+        let optimizer = OptimizerKind::parse(&args.optimizer)?;
         let names: Vec<String> = scene_prefixes(&args.data)?.into_iter().map(|(n, _)| n).collect();
         let split_config = SplitConfig {
             val_fraction: args.val_fraction,
@@ -296,7 +300,11 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             },
             model,
             train: TrainSettings {
-                learning_rate: args.lr,
+                optimizer,
+                learning_rate: args.lr.unwrap_or(match optimizer {
+                    OptimizerKind::Sgd => 0.0025,
+                    OptimizerKind::Adam => AdamConfig::default().lr,
+                }),
                 batch_size: args.batch,
                 max_epochs: args.epochs,
                 patience: args.patience,
@@ -352,7 +360,16 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     });
 
     let (varmap, model) = TrajectoryModel::fresh(cfg)?;
-    let mut opt = SgdMomentum::new(named_vars(&varmap), ts.learning_rate, ts.momentum);
+    let mut opt: Box<dyn Optimizer> = match ts.optimizer {
+        OptimizerKind::Sgd => Box::new(SgdMomentum::new(named_vars(&varmap), ts.learning_rate, ts.momentum)),
+        OptimizerKind::Adam => Box::new(Adam::new(
+            named_vars(&varmap),
+            AdamConfig {
+                lr: ts.learning_rate,
+                ..AdamConfig::default()
+            },
+        )?),
+    };
     let ckpt = out.join("checkpoint");
     let log_path = out.join("log.csv");
     let mut state = LoopState {

@@ -10,13 +10,42 @@ use crate::error::{Error, Result};
 use crate::model::{l1_loss_wrapped, TrajectoryModel};
 use crate::sample::Batch;
 
-/// The paper's optimisation settings (SGD, learning rate 0.0025, momentum 0.9 as the reference, batch 32).
+/// Which optimizer a run uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OptimizerKind {
+    /// SGD with momentum (the paper's and the reference code's choice).
+    #[default]
+    Sgd,
+    /// Adam (PyTorch semantics, betas 0.9 / 0.999); `momentum` is then unused.
+    Adam,
+}
+
+impl OptimizerKind {
+    /// Parses `sgd` or `adam`.
+    pub fn parse(s: &str) -> Result<OptimizerKind> {
+        match s {
+            "sgd" => Ok(OptimizerKind::Sgd),
+            "adam" => Ok(OptimizerKind::Adam),
+            other => Err(Error::InvalidConfig {
+                field: "optimizer",
+                reason: format!("unknown optimizer {other:?} (expected sgd or adam)"),
+            }),
+        }
+    }
+}
+
+/// The optimisation settings; the defaults are the paper's (SGD, learning rate 0.0025, momentum 0.9 as the
+/// reference, batch 32).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainSettings {
-    /// SGD learning rate.
+    /// The optimizer (absent in configs written before the choice existed: SGD).
+    #[serde(default)]
+    pub optimizer: OptimizerKind,
+    /// Learning rate.
     pub learning_rate: f64,
-    /// SGD momentum.
+    /// SGD momentum (unused by Adam).
     pub momentum: f64,
     /// Samples per batch.
     pub batch_size: usize,
@@ -31,6 +60,7 @@ pub struct TrainSettings {
 impl Default for TrainSettings {
     fn default() -> Self {
         TrainSettings {
+            optimizer: OptimizerKind::Sgd,
             learning_rate: 0.0025,
             momentum: 0.9,
             batch_size: 32,
@@ -166,6 +196,18 @@ mod tests {
         assert_eq!(e.update(4, 0.4), Verdict::Wait);
         assert_eq!(e.update(5, 0.9), Verdict::Stop);
         assert_eq!((e.best, e.best_epoch), (Some(0.4), 3));
+    }
+
+    #[test]
+    fn optimizer_kind_parses_and_old_configs_default_to_sgd() {
+        assert_eq!(OptimizerKind::parse("adam").expect("adam"), OptimizerKind::Adam);
+        assert!(matches!(
+            OptimizerKind::parse("lbfgs"),
+            Err(Error::InvalidConfig { field: "optimizer", .. })
+        ));
+        let old = r#"{"learning_rate":0.0025,"momentum":0.9,"batch_size":32,"max_epochs":5,"patience":3,"seed":1}"#;
+        let s: TrainSettings = serde_json::from_str(old).expect("old config");
+        assert_eq!(s.optimizer, OptimizerKind::Sgd);
     }
 
     #[test]
