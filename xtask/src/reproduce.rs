@@ -59,6 +59,9 @@ pub(crate) struct Plan {
     intent_epochs: usize,
     intent_max_samples: Option<usize>,
     trajectory_preset: &'static str,
+    /// `train-trajectory --optimizer`: Adam in every plan. On the same data and budget (4,000 samples, 5 epochs,
+    /// no-image variant) the paper's SGD left e_p(4 s) at 2.65 m and Adam reached 1.90 m.
+    trajectory_optimizer: &'static str,
     trajectory_epochs: usize,
     trajectory_max_samples: Option<usize>,
     /// Wall-clock cap of each trajectory variant's training (the small plan's hour holds on a slower machine).
@@ -76,6 +79,7 @@ impl Plan {
                 intent_epochs: 5,
                 intent_max_samples: Some(3500),
                 trajectory_preset: "small",
+                trajectory_optimizer: "adam",
                 trajectory_epochs: 5,
                 trajectory_max_samples: Some(4000),
                 trajectory_max_minutes: Some(8.0),
@@ -88,6 +92,7 @@ impl Plan {
                 intent_epochs: 1,
                 intent_max_samples: Some(60),
                 trajectory_preset: "small",
+                trajectory_optimizer: "adam",
                 trajectory_epochs: 1,
                 trajectory_max_samples: Some(60),
                 trajectory_max_minutes: None,
@@ -100,6 +105,7 @@ impl Plan {
                 intent_epochs: 60,
                 intent_max_samples: None,
                 trajectory_preset: "paper",
+                trajectory_optimizer: "adam",
                 trajectory_epochs: 60,
                 trajectory_max_samples: None,
                 trajectory_max_minutes: None,
@@ -197,6 +203,8 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             s(plan.trajectory_preset),
             s("--variant"),
             s(v),
+            s("--optimizer"),
+            s(plan.trajectory_optimizer),
             s("--epochs"),
             plan.trajectory_epochs.to_string(),
             s("--seed"),
@@ -348,12 +356,13 @@ fn f64s(v: &Value, what: &str) -> anyhow::Result<Vec<f64>> {
 pub(crate) fn plan_source(plan: &Plan, seed: u64) -> String {
     format!(
         "Produced by `cargo xtask reproduce --scale {scale}` (seed {seed}): {n} generated scenes of {m} minutes from \
-         `dlp-synth`, intent preset `{ip}`, trajectory preset `{tp}`.",
+         `dlp-synth`, intent preset `{ip}`, trajectory preset `{tp}` trained with `{opt}`.",
         scale = format!("{:?}", plan.scale).to_lowercase(),
         n = plan.scenes,
         m = plan.minutes,
         ip = plan.intent_preset,
         tp = plan.trajectory_preset,
+        opt = plan.trajectory_optimizer,
     )
 }
 

@@ -496,6 +496,7 @@ mod tests {
 
     fn args(data: &Path, out: &Path, epochs: usize, resume: bool) -> Args {
         Args {
+            optimizer: "sgd".into(),
             data: data.to_path_buf(),
             out: out.to_path_buf(),
             preset: "tiny".into(),
@@ -503,7 +504,7 @@ mod tests {
             epochs,
             max_samples: Some(12),
             batch: 4,
-            lr: 0.01,
+            lr: Some(0.01),
             patience: 10,
             val_fraction: 0.5,
             test_fraction: 0.0,
@@ -525,18 +526,20 @@ mod tests {
         v
     }
 
-    #[test]
-    fn resumed_training_equals_an_uninterrupted_run() {
-        let data = data_dir();
-        let out = tempfile::tempdir().expect("out");
-        let straight = out.path().join("straight");
-        let split = out.path().join("split");
-        run(&args(data.path(), &straight, 3, false)).expect("straight run");
-        run(&args(data.path(), &split, 1, false)).expect("first epoch");
+    /// Trains 3 epochs straight into `straight` and 1 + 2 resumed epochs into `split`, both with `optimizer`
+    /// (learning rate: the optimizer's default when `lr` is `None`), and checks that they end identical.
+    fn assert_resume_is_exact(data: &Path, straight: &Path, split: &Path, optimizer: &str, lr: Option<f64>) {
+        let with = |out: &Path, epochs: usize, resume: bool| Args {
+            optimizer: optimizer.into(),
+            lr,
+            ..args(data, out, epochs, resume)
+        };
+        run(&with(straight, 3, false)).expect("straight run");
+        run(&with(split, 1, false)).expect("first epoch");
         // A second run into the same folder without --resume is refused.
-        assert!(run(&args(data.path(), &split, 1, false)).is_err());
-        run(&args(data.path(), &split, 3, true)).expect("resumed");
-        let (a, b) = (weights_of(&straight), weights_of(&split));
+        assert!(run(&with(split, 1, false)).is_err());
+        run(&with(split, 3, true)).expect("resumed");
+        let (a, b) = (weights_of(straight), weights_of(split));
         assert_eq!(a.len(), b.len());
         for ((na, wa), (nb, wb)) in a.iter().zip(&b) {
             assert_eq!(na, nb);
@@ -551,6 +554,15 @@ mod tests {
         };
         assert_eq!(losses(&log_a), losses(&log_b));
         assert_eq!(log_a.lines().count(), 4, "header + 3 epochs");
+    }
+
+    #[test]
+    fn resumed_training_equals_an_uninterrupted_run() {
+        let data = data_dir();
+        let out = tempfile::tempdir().expect("out");
+        let straight = out.path().join("straight");
+        let split = out.path().join("split");
+        assert_resume_is_exact(data.path(), &straight, &split, "sgd", Some(0.01));
         for f in ["model.safetensors", "config.json", "curves.png", "provenance.json"] {
             assert!(split.join(f).exists(), "{f}");
         }
@@ -568,5 +580,27 @@ mod tests {
             (split_cfg.train.len(), split_cfg.val.len(), split_cfg.test.len()),
             (1, 1, 0)
         );
+    }
+
+    #[test]
+    fn adam_runs_resume_exactly_and_record_their_optimizer() {
+        let data = data_dir();
+        let out = tempfile::tempdir().expect("out");
+        let straight = out.path().join("straight");
+        let split = out.path().join("split");
+        assert_resume_is_exact(data.path(), &straight, &split, "adam", None);
+        let (_, run_cfg, _, _) = load_model(&split).expect("load");
+        let train = run_cfg.expect("run config").train;
+        assert_eq!(train.optimizer, OptimizerKind::Adam);
+        assert_eq!(train.learning_rate, AdamConfig::default().lr);
+        // An unknown optimizer is refused before anything is written.
+        let bad = out.path().join("bad");
+        let err = run(&Args {
+            optimizer: "rmsprop".into(),
+            ..args(data.path(), &bad, 1, false)
+        })
+        .expect_err("unknown optimizer");
+        assert!(format!("{err:#}").contains("rmsprop"), "{err:#}");
+        assert!(!bad.join("config.json").exists());
     }
 }
