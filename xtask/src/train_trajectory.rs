@@ -25,7 +25,7 @@ use rand::SeedableRng;
 use raster::Renderer;
 use serde::{Deserialize, Serialize};
 use trajectory::sample::{extract_samples, make_batch, Batch, Sample, SampleConfig};
-use trajectory::train::{batch_loss, epoch_order, EarlyStopping, OptimizerKind, TrainSettings, Verdict};
+use trajectory::train::{batch_loss, epoch_order, EarlyStopping, LrDecay, OptimizerKind, TrainSettings, Verdict};
 use trajectory::{TrajectoryConfig, TrajectoryModel, Variant};
 
 use crate::fsio::write_atomic;
@@ -61,6 +61,16 @@ pub(crate) struct Args {
     /// Learning rate (default: 0.0025 for sgd, the paper's; 0.001 for adam).
     #[arg(long)]
     lr: Option<f64>,
+    /// Step decay of the learning rate: multiply it by this factor every --lr-decay-every epochs from epoch
+    /// --lr-decay-from (1-based) on; 1.0 keeps it constant.
+    #[arg(long, default_value_t = 1.0)]
+    lr_decay_factor: f64,
+    /// First epoch (1-based) with a decayed learning rate.
+    #[arg(long, default_value_t = 1)]
+    lr_decay_from: usize,
+    /// Epochs between decay steps.
+    #[arg(long, default_value_t = 1)]
+    lr_decay_every: usize,
     /// Early-stopping patience, epochs.
     #[arg(long, default_value_t = 5)]
     patience: usize,
@@ -309,6 +319,11 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
                 max_epochs: args.epochs,
                 patience: args.patience,
                 seed: args.seed,
+                lr_decay: LrDecay {
+                    factor: args.lr_decay_factor,
+                    from_epoch: args.lr_decay_from.saturating_sub(1),
+                    every_epochs: args.lr_decay_every,
+                },
                 ..TrainSettings::default()
             },
             max_samples: args.max_samples,
@@ -395,6 +410,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     let budget_s = args.max_minutes.map(|m| m * 60.0);
     while !state.stopped && state.epochs_done < ts.max_epochs {
         let epoch = state.epochs_done;
+        opt.set_learning_rate(ts.lr_decay.rate(ts.learning_rate, epoch));
         let order = epoch_order(n_train, ts.seed, epoch);
         let n_batches = order.len().div_ceil(ts.batch_size);
         let bar = progress_bar(n_batches as u64, &format!("epoch {}", epoch + 1));
@@ -505,6 +521,9 @@ mod tests {
             max_samples: Some(12),
             batch: 4,
             lr: Some(0.01),
+            lr_decay_factor: 1.0,
+            lr_decay_from: 1,
+            lr_decay_every: 1,
             patience: 10,
             val_fraction: 0.5,
             test_fraction: 0.0,
@@ -532,6 +551,9 @@ mod tests {
         let with = |out: &Path, epochs: usize, resume: bool| Args {
             optimizer: optimizer.into(),
             lr,
+            // A decay step between the first epoch and the resumed ones: the resumed run must follow it too.
+            lr_decay_factor: 0.5,
+            lr_decay_from: 2,
             ..args(data, out, epochs, resume)
         };
         run(&with(straight, 3, false)).expect("straight run");
@@ -602,5 +624,32 @@ mod tests {
         .expect_err("unknown optimizer");
         assert!(format!("{err:#}").contains("rmsprop"), "{err:#}");
         assert!(!bad.join("config.json").exists());
+    }
+
+    #[test]
+    fn the_learning_rate_decays_from_its_epoch() {
+        let data = data_dir();
+        let out = tempfile::tempdir().expect("out");
+        let (constant, decayed) = (out.path().join("constant"), out.path().join("decayed"));
+        run(&args(data.path(), &constant, 2, false)).expect("constant rate");
+        run(&Args {
+            lr_decay_factor: 0.1,
+            lr_decay_from: 2,
+            ..args(data.path(), &decayed, 2, false)
+        })
+        .expect("decayed rate");
+        let first_epoch = |dir: &Path| {
+            let log = std::fs::read_to_string(dir.join("log.csv")).expect("log");
+            log.lines()
+                .nth(1)
+                .expect("epoch 1")
+                .split(',')
+                .take(3)
+                .collect::<Vec<_>>()
+                .join(",")
+        };
+        // Epoch 1 runs at the base rate in both; epoch 2 at a tenth of it in one of them.
+        assert_eq!(first_epoch(&constant), first_epoch(&decayed));
+        assert_ne!(weights_of(&constant), weights_of(&decayed));
     }
 }

@@ -55,6 +55,44 @@ pub struct TrainSettings {
     pub patience: usize,
     /// Seed of the sample order (epoch `e` shuffles with a generator seeded from it and `e`).
     pub seed: u64,
+    /// Step decay of the learning rate (absent in configs written before it existed: none).
+    #[serde(default)]
+    pub lr_decay: LrDecay,
+}
+
+/// Step decay of the learning rate, a function of the epoch alone (so a resumed run follows it exactly): epochs
+/// before `from_epoch` use the base rate; from there on it is multiplied by `factor` once every `every_epochs`
+/// epochs, starting with epoch `from_epoch` itself. `factor` 1.0 (the default) keeps the rate constant.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LrDecay {
+    /// Multiplier applied at each decay step, in (0, 1].
+    pub factor: f64,
+    /// The first (0-based) epoch with a decayed rate.
+    pub from_epoch: usize,
+    /// Epochs between decay steps (at least 1).
+    pub every_epochs: usize,
+}
+
+impl Default for LrDecay {
+    fn default() -> Self {
+        LrDecay {
+            factor: 1.0,
+            from_epoch: 0,
+            every_epochs: 1,
+        }
+    }
+}
+
+impl LrDecay {
+    /// The learning rate of the (0-based) `epoch` for base rate `base`.
+    pub fn rate(&self, base: f64, epoch: usize) -> f64 {
+        if epoch < self.from_epoch {
+            return base;
+        }
+        let steps = (epoch - self.from_epoch) / self.every_epochs.max(1) + 1;
+        base * self.factor.powi(i32::try_from(steps).unwrap_or(i32::MAX))
+    }
 }
 
 impl Default for TrainSettings {
@@ -67,6 +105,7 @@ impl Default for TrainSettings {
             max_epochs: 50,
             patience: 5,
             seed: 0,
+            lr_decay: LrDecay::default(),
         }
     }
 }
@@ -86,6 +125,13 @@ impl TrainSettings {
         }
         if self.max_epochs == 0 {
             return bad("max_epochs", "must be positive".into());
+        }
+        let d = &self.lr_decay;
+        if !(d.factor > 0.0 && d.factor <= 1.0) {
+            return bad("lr_decay.factor", format!("{} is not in (0, 1]", d.factor));
+        }
+        if d.every_epochs == 0 {
+            return bad("lr_decay.every_epochs", "must be positive".into());
         }
         Ok(())
     }
@@ -208,6 +254,29 @@ mod tests {
         let old = r#"{"learning_rate":0.0025,"momentum":0.9,"batch_size":32,"max_epochs":5,"patience":3,"seed":1}"#;
         let s: TrainSettings = serde_json::from_str(old).expect("old config");
         assert_eq!(s.optimizer, OptimizerKind::Sgd);
+    }
+
+    #[test]
+    fn lr_decay_steps_from_its_epoch() {
+        let d = LrDecay {
+            factor: 0.5,
+            from_epoch: 8,
+            every_epochs: 2,
+        };
+        let rates: Vec<f64> = (6..13).map(|e| d.rate(1e-3, e)).collect();
+        assert_eq!(rates, vec![1e-3, 1e-3, 5e-4, 5e-4, 2.5e-4, 2.5e-4, 1.25e-4]);
+        assert_eq!(LrDecay::default().rate(0.1, 40), 0.1);
+        let bad = TrainSettings {
+            lr_decay: LrDecay { factor: 0.0, ..d },
+            ..TrainSettings::default()
+        };
+        assert!(matches!(
+            bad.validate(),
+            Err(Error::InvalidConfig {
+                field: "lr_decay.factor",
+                ..
+            })
+        ));
     }
 
     #[test]
