@@ -62,6 +62,8 @@ pub(crate) struct Plan {
     /// `train-trajectory --optimizer`: Adam in every plan. On the same data and budget (4,000 samples, 5 epochs,
     /// no-image variant) the paper's SGD left e_p(4 s) at 2.65 m and Adam reached 1.90 m.
     trajectory_optimizer: &'static str,
+    /// `train-trajectory --lr-decay-factor/--lr-decay-from/--lr-decay-every` (1-based first decayed epoch).
+    trajectory_lr_decay: Option<(f64, usize, usize)>,
     trajectory_epochs: usize,
     trajectory_max_samples: Option<usize>,
     /// Wall-clock cap of each trajectory variant's training (the small plan's hour holds on a slower machine).
@@ -80,9 +82,10 @@ impl Plan {
                 intent_max_samples: Some(3500),
                 trajectory_preset: "small",
                 trajectory_optimizer: "adam",
-                trajectory_epochs: 5,
-                trajectory_max_samples: Some(4000),
-                trajectory_max_minutes: Some(8.0),
+                trajectory_lr_decay: Some((0.5, 6, 1)),
+                trajectory_epochs: 10,
+                trajectory_max_samples: Some(6000),
+                trajectory_max_minutes: Some(12.0),
             },
             Scale::Smoke => Plan {
                 scale,
@@ -93,6 +96,7 @@ impl Plan {
                 intent_max_samples: Some(60),
                 trajectory_preset: "small",
                 trajectory_optimizer: "adam",
+                trajectory_lr_decay: None,
                 trajectory_epochs: 1,
                 trajectory_max_samples: Some(60),
                 trajectory_max_minutes: None,
@@ -106,6 +110,7 @@ impl Plan {
                 intent_max_samples: None,
                 trajectory_preset: "paper",
                 trajectory_optimizer: "adam",
+                trajectory_lr_decay: Some((0.5, 31, 5)),
                 trajectory_epochs: 60,
                 trajectory_max_samples: None,
                 trajectory_max_minutes: None,
@@ -205,6 +210,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             s(v),
             s("--optimizer"),
             s(plan.trajectory_optimizer),
+            s("--decoder-history-prefix"),
             s("--epochs"),
             plan.trajectory_epochs.to_string(),
             s("--seed"),
@@ -215,6 +221,16 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         }
         if let Some(m) = plan.trajectory_max_minutes {
             cmd.extend([s("--max-minutes"), m.to_string()]);
+        }
+        if let Some((factor, from, every)) = plan.trajectory_lr_decay {
+            cmd.extend([
+                s("--lr-decay-factor"),
+                factor.to_string(),
+                s("--lr-decay-from"),
+                from.to_string(),
+                s("--lr-decay-every"),
+                every.to_string(),
+            ]);
         }
         train_stage(&run, cmd)?;
         traj_runs.push(run);
