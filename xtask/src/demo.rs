@@ -47,6 +47,11 @@ pub(crate) fn run() -> anyhow::Result<()> {
     let t0 = Instant::now();
     let root = workspace_root();
     let out = root.join("target/demo");
+    // Start from an empty folder, so that no figure of an earlier run (other weights, other code) is left beside
+    // this run's.
+    if out.exists() {
+        std::fs::remove_dir_all(&out).with_context(|| format!("clearing {}", out.display()))?;
+    }
     let lot = Lot::dlp();
 
     // 1. The scene.

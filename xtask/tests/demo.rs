@@ -5,6 +5,11 @@ use std::process::Command;
 
 #[test]
 fn demo_runs_and_writes_figures_gif_and_summary() {
+    // A figure left by an earlier run must not survive this one.
+    let demo_dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/demo");
+    std::fs::create_dir_all(&demo_dir).expect("demo dir");
+    let stale = demo_dir.join("lot_t999.9.png");
+    std::fs::write(&stale, b"stale").expect("stale file");
     let out = Command::new(env!("CARGO_BIN_EXE_xtask"))
         .arg("demo")
         .output()
@@ -34,4 +39,5 @@ fn demo_runs_and_writes_figures_gif_and_summary() {
     assert!(png >= 4, "{stdout}");
     assert_eq!((gif, md), (1, 1), "{stdout}");
     assert!(stdout.contains("predicted "), "{stdout}");
+    assert!(!stale.exists(), "a stale figure survived the demo");
 }
