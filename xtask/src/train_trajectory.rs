@@ -545,9 +545,13 @@ mod tests {
         v
     }
 
-    /// Trains 3 epochs straight into `straight` and 1 + 2 resumed epochs into `split`, both with `optimizer`
-    /// (learning rate: the optimizer's default when `lr` is `None`), and checks that they end identical.
-    fn assert_resume_is_exact(data: &Path, straight: &Path, split: &Path, optimizer: &str, lr: Option<f64>) {
+    /// Trains 3 epochs straight and 1 + 2 resumed epochs on the fixture data, both with `optimizer` (learning
+    /// rate: the optimizer's default when `lr` is `None`), checks that they end identical, and returns the data
+    /// folder, the output folder and the resumed run's folder.
+    fn resumed_run(optimizer: &str, lr: Option<f64>) -> (tempfile::TempDir, tempfile::TempDir, PathBuf) {
+        let data_dir = data_dir();
+        let out = tempfile::tempdir().expect("out");
+        let (data, straight, split) = (data_dir.path(), &out.path().join("straight"), &out.path().join("split"));
         let with = |out: &Path, epochs: usize, resume: bool| Args {
             optimizer: optimizer.into(),
             lr,
@@ -576,15 +580,13 @@ mod tests {
         };
         assert_eq!(losses(&log_a), losses(&log_b));
         assert_eq!(log_a.lines().count(), 4, "header + 3 epochs");
+        let split = split.clone();
+        (data_dir, out, split)
     }
 
     #[test]
     fn resumed_training_equals_an_uninterrupted_run() {
-        let data = data_dir();
-        let out = tempfile::tempdir().expect("out");
-        let straight = out.path().join("straight");
-        let split = out.path().join("split");
-        assert_resume_is_exact(data.path(), &straight, &split, "sgd", Some(0.01));
+        let (_data, _out, split) = resumed_run("sgd", Some(0.01));
         for f in ["model.safetensors", "config.json", "curves.png", "provenance.json"] {
             assert!(split.join(f).exists(), "{f}");
         }
@@ -606,11 +608,7 @@ mod tests {
 
     #[test]
     fn adam_runs_resume_exactly_and_record_their_optimizer() {
-        let data = data_dir();
-        let out = tempfile::tempdir().expect("out");
-        let straight = out.path().join("straight");
-        let split = out.path().join("split");
-        assert_resume_is_exact(data.path(), &straight, &split, "adam", None);
+        let (data, out, split) = resumed_run("adam", None);
         let (_, run_cfg, _, _) = load_model(&split).expect("load");
         let train = run_cfg.expect("run config").train;
         assert_eq!(train.optimizer, OptimizerKind::Adam);
