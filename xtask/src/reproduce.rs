@@ -18,8 +18,8 @@ use crate::workspace_root;
 /// Arguments of `cargo xtask reproduce`.
 #[derive(clap::Args)]
 pub(crate) struct Args {
-    /// `small` ran end to end in 34.5 min on 2 CPU cores (dev machine, 87937a7); `full` is the paper-scale run (a GPU
-    /// build).
+    /// `small` ran end to end in 46.6 min on 2 CPU cores (dev machine, 2d20ff1, with a CI run beside it for its
+    /// first 20 min); `full` is the paper-scale run (a GPU build).
     #[arg(long, default_value = "small")]
     scale: Scale,
     /// Working folder for data and runs (default `target/reproduce/<scale>`).
