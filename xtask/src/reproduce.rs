@@ -382,7 +382,6 @@ pub(crate) fn plan_source(plan: &Plan, seed: u64) -> String {
     )
 }
 
-/// RESULTS.md from the two evaluation outputs (the `--json` lines of eval-intent and eval-trajectory).
 /// The header and our two rows (CNN, EKF) of a top-1..5 table; `cnn` and `ekf` hold at least 5 values.
 fn topk_table(md: &mut String, cnn: &[f64], ekf: &[f64]) -> std::fmt::Result {
     use std::fmt::Write;
@@ -400,6 +399,7 @@ fn topk_table(md: &mut String, cnn: &[f64], ekf: &[f64]) -> std::fmt::Result {
     Ok(())
 }
 
+/// RESULTS.md from the two evaluation outputs (the `--json` lines of eval-intent and eval-trajectory).
 pub(crate) fn results_markdown(source: &str, intent: &Value, traj: &Value) -> anyhow::Result<String> {
     use std::fmt::Write;
     let mut md = String::new();

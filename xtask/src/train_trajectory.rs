@@ -1,7 +1,7 @@
 //! `cargo xtask train-trajectory --data DIR --out RUN_DIR [--preset P] [--variant full|no-intent|no-image]
 //! [--epochs N] [--max-samples K] [--optimizer sgd|adam] [--resume]`: trains the trajectory model with teacher
-//! forcing (wrapped L1, SGD with momentum as the paper or Adam, early stopping on the validation loss), images rendered on the fly in the fixed t = 0 window,
-//! on a scene-level split of DIR (the scenes left out of training and validation are the test scenes of
+//! forcing (wrapped L1, SGD with momentum as the paper or Adam, early stopping on the validation loss), images
+//! rendered on the fly in the fixed t = 0 window, on a scene-level split of DIR (the scenes left out of training and validation are the test scenes of
 //! `eval-trajectory`).
 //!
 //! RUN_DIR gets `config.json` (model, sample and training settings, seed, split), `model.safetensors` (the best
@@ -312,7 +312,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             train: TrainSettings {
                 optimizer,
                 learning_rate: args.lr.unwrap_or(match optimizer {
-                    OptimizerKind::Sgd => 0.0025,
+                    OptimizerKind::Sgd => TrainSettings::default().learning_rate,
                     OptimizerKind::Adam => AdamConfig::default().lr,
                 }),
                 batch_size: args.batch,
@@ -551,7 +551,7 @@ mod tests {
     fn resumed_run(optimizer: &str, lr: Option<f64>) -> (tempfile::TempDir, tempfile::TempDir, PathBuf) {
         let data_dir = data_dir();
         let out = tempfile::tempdir().expect("out");
-        let (data, straight, split) = (data_dir.path(), &out.path().join("straight"), &out.path().join("split"));
+        let (data, straight, split) = (data_dir.path(), out.path().join("straight"), out.path().join("split"));
         let with = |out: &Path, epochs: usize, resume: bool| Args {
             optimizer: optimizer.into(),
             lr,
@@ -560,12 +560,12 @@ mod tests {
             lr_decay_from: 2,
             ..args(data, out, epochs, resume)
         };
-        run(&with(straight, 3, false)).expect("straight run");
-        run(&with(split, 1, false)).expect("first epoch");
+        run(&with(&straight, 3, false)).expect("straight run");
+        run(&with(&split, 1, false)).expect("first epoch");
         // A second run into the same folder without --resume is refused.
-        assert!(run(&with(split, 1, false)).is_err());
-        run(&with(split, 3, true)).expect("resumed");
-        let (a, b) = (weights_of(straight), weights_of(split));
+        assert!(run(&with(&split, 1, false)).is_err());
+        run(&with(&split, 3, true)).expect("resumed");
+        let (a, b) = (weights_of(&straight), weights_of(&split));
         assert_eq!(a.len(), b.len());
         for ((na, wa), (nb, wb)) in a.iter().zip(&b) {
             assert_eq!(na, nb);
@@ -580,7 +580,6 @@ mod tests {
         };
         assert_eq!(losses(&log_a), losses(&log_b));
         assert_eq!(log_a.lines().count(), 4, "header + 3 epochs");
-        let split = split.clone();
         (data_dir, out, split)
     }
 
