@@ -1,6 +1,7 @@
 //! `cargo xtask eval-intent --data DIR [--run RUN_DIR] [--json]`: top-1..5 intent accuracy with 95% Wilson
 //! intervals for the CNN and the physics (EKF) baseline on the test scenes of `DIR`: every scene the run neither
-//! trained nor validated on. Writes `topk.csv` and a bar chart `topk.png` (like the paper's figure) to `--out`.
+//! trained nor validated on. Writes `topk.csv`, a bar chart `topk.png` (like the paper's figure) and `groups.csv`
+//! (one row per group: label, its distance and bearing, each model's rank of it) to `--out`.
 //! With `--json` the last stdout line is `{"samples": N, "models": {"cnn": [A1..A5], "ekf": [A1..A5]}, ...}`.
 
 use std::fmt::Write as _;
@@ -148,6 +149,10 @@ pub(crate) fn evaluate(
         }
     }
     write_atomic(&out.join("topk.csv"), csv.as_bytes())?;
+    write_atomic(
+        &out.join("groups.csv"),
+        groups_csv(&scenes, &samples, &cnn.ranks, &ekf.ranks)?.as_bytes(),
+    )?;
     bar_chart(&out.join("topk.png"), &[("CNN", &a_cnn), ("EKF", &a_ekf)])?;
     let values = |a: &[metrics::Proportion]| a.iter().map(|p| p.value).collect::<Vec<_>>();
     let cis = |a: &[metrics::Proportion]| a.iter().map(|p| [p.ci95_lo, p.ci95_hi]).collect::<Vec<_>>();
@@ -172,6 +177,48 @@ pub(crate) fn evaluate(
         "ekf_temperature_m": run.baseline.temperature_m,
         "ekf_bypass_distance_m": run.baseline.bypass_distance_m,
     }))
+}
+
+/// One row per test group: where and who, the candidates, the label and its place relative to the vehicle, and the
+/// 0-based rank each model gave the label (ties pessimistic). The rows are what the top-k figures count, so any
+/// breakdown (by distance to the spot, by speed, by scene) can be drawn from them.
+fn groups_csv(
+    scenes: &[(String, dlp_data::Scene)],
+    samples: &[intent::dataset::Sample],
+    cnn_ranks: &[usize],
+    ekf_ranks: &[usize],
+) -> anyhow::Result<String> {
+    if cnn_ranks.len() != samples.len() || ekf_ranks.len() != samples.len() {
+        bail!(
+            "{} groups but {} CNN and {} EKF ranks",
+            samples.len(),
+            cnn_ranks.len(),
+            ekf_ranks.len()
+        );
+    }
+    let mut csv = String::from(
+        "scene,frame_index,instance,speed_mps,candidates,label,label_distance_m,label_bearing_abs_rad,cnn_rank,ekf_rank\n",
+    );
+    for ((s, cnn), ekf) in samples.iter().zip(cnn_ranks).zip(ekf_ranks) {
+        let (name, scene) = &scenes[s.scene];
+        let speed = scene.instance(s.instance)?.speed_mps;
+        let (label, dist, bearing) = match s.spots.get(s.label) {
+            Some(c) => (
+                c.spot_id.to_string(),
+                format!("{:.3}", c.distance_m),
+                format!("{:.4}", c.bearing_abs_rad),
+            ),
+            None => ("bypass".to_string(), String::new(), String::new()),
+        };
+        writeln!(
+            csv,
+            "{name},{},{},{speed:.3},{},{label},{dist},{bearing},{cnn},{ekf}",
+            s.frame_index,
+            s.instance,
+            s.group_size()
+        )?;
+    }
+    Ok(csv)
 }
 
 /// Grouped bars of top-k accuracy (k = 1..5) with 95% interval whiskers, 800 × 500 PNG.

@@ -20,7 +20,7 @@ use candle_nn::{VarBuilder, VarMap};
 use dlp_data::split::{SceneSplit, SplitConfig};
 use dlp_data::{Lot, Scene};
 use intent::dataset::{candidate_item, group_inputs, pose_history, scene_samples, Sample, SampleConfig};
-use intent::{bce_with_logits, IntentConfig, IntentModel};
+use intent::{bce_with_logits, group_softmax_loss, GroupSpan, IntentConfig, IntentModel};
 use layers::checkpoint::{load_tensors, load_varmap, save_tensors, save_varmap};
 use layers::loader::Prefetcher;
 use layers::optim::{named_vars, Adam, AdamConfig, Optimizer};
@@ -66,6 +66,10 @@ pub(crate) struct Args {
     /// Adam learning rate.
     #[arg(long, default_value_t = 1e-3)]
     pub(crate) lr: f64,
+    /// Loss: `bce` (the paper's: each candidate image alone, batches of shuffled images) or `group-softmax`
+    /// (listwise: softmax cross-entropy over each group's candidates, batches of whole groups).
+    #[arg(long, default_value = "bce")]
+    pub(crate) loss: String,
     /// Stop after this many epochs without a better validation top-1.
     #[arg(long, default_value_t = 5)]
     pub(crate) patience: usize,
@@ -97,9 +101,34 @@ pub(crate) struct TrainSettings {
     #[serde(default)]
     pub(crate) spot_share: Option<f64>,
     pub(crate) batch_size: usize,
+    /// The loss (runs written before it existed read as BCE).
+    #[serde(default)]
+    pub(crate) loss: IntentLoss,
     pub(crate) adam: AdamConfig,
     pub(crate) patience: usize,
     pub(crate) seed: u64,
+}
+
+/// The training loss of the intent CNN.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub(crate) enum IntentLoss {
+    /// Binary cross-entropy of each candidate image against 1 (taken) or 0 (the paper's).
+    #[default]
+    Bce,
+    /// Softmax cross-entropy over each group's candidates ([`intent::group_softmax_loss`]).
+    GroupSoftmax,
+}
+
+impl IntentLoss {
+    /// Parses a `--loss` value.
+    pub(crate) fn parse(name: &str) -> anyhow::Result<Self> {
+        match name {
+            "bce" => Ok(IntentLoss::Bce),
+            "group-softmax" => Ok(IntentLoss::GroupSoftmax),
+            _ => bail!("unknown --loss `{name}` (known: bce, group-softmax)"),
+        }
+    }
 }
 
 /// The physics baseline of the evaluation, fitted on the training groups.
@@ -330,6 +359,8 @@ pub(crate) struct TopKByLabel {
     pub(crate) all: TopKAccumulator,
     /// The spot-labelled groups.
     pub(crate) spots: TopKAccumulator,
+    /// The 0-based rank of the label in each group, in push order (ties pessimistic, as `metrics::rank_of_label`).
+    pub(crate) ranks: Vec<usize>,
 }
 
 impl TopKByLabel {
@@ -337,12 +368,14 @@ impl TopKByLabel {
         TopKByLabel {
             all: TopKAccumulator::new(5),
             spots: TopKAccumulator::new(5),
+            ranks: Vec::new(),
         }
     }
 
     /// Adds the candidate probabilities `p` of group `s`.
     pub(crate) fn push(&mut self, p: &[f64], s: &Sample) -> anyhow::Result<()> {
         self.all.push(p, s.label)?;
+        self.ranks.push(metrics::rank_of_label(p, s.label)?);
         if !s.is_bypass() {
             self.spots.push(p, s.label)?;
         }
@@ -362,7 +395,7 @@ pub(crate) fn rank_groups_by_label(
         let g = group_inputs(&scenes[s.scene].1, renderer, model.config(), s)?;
         let logits = model.score_group_shared(&g.base, &g.painted, &g.features)?;
         let logits: Vec<f64> = logits.iter().map(|&x| f64::from(x)).collect();
-        acc.push(&intent::probs::normalised_scores(&logits), s)?;
+        acc.push(&intent::probs::probabilities(&logits, model.config().normalisation), s)?;
     }
     Ok(acc)
 }
@@ -393,6 +426,96 @@ struct Batch {
     images: Vec<f32>,
     features: Vec<f32>,
     targets: Vec<f32>,
+    /// The whole groups in the batch (consecutive candidates of one sample covering its group).
+    spans: Vec<GroupSpan>,
+}
+
+/// One epoch's batches of `(sample, candidate)` items, shuffled from `seed`.
+///
+/// - BCE: every candidate image of every group, shuffled, in batches of `batch_size` (a last batch of one image is
+///   dropped: batch norm needs two).
+/// - Group softmax: the groups shuffled, then packed whole and in order into batches of at most `batch_size`
+///   images (a group larger than that makes a batch alone; every group has at least two candidates).
+fn epoch_batches(samples: &[Sample], loss: IntentLoss, batch_size: usize, seed: u64) -> Vec<Vec<(usize, usize)>> {
+    let group = |i: usize| (0..samples[i].group_size()).map(move |k| (i, k));
+    match loss {
+        IntentLoss::Bce => {
+            let mut order: Vec<(usize, usize)> = (0..samples.len()).flat_map(group).collect();
+            shuffle(&mut order, seed);
+            order
+                .chunks(batch_size)
+                .filter(|c| c.len() > 1)
+                .map(<[(usize, usize)]>::to_vec)
+                .collect()
+        }
+        IntentLoss::GroupSoftmax => {
+            let mut order: Vec<usize> = (0..samples.len()).collect();
+            shuffle(&mut order, seed);
+            let mut out: Vec<Vec<(usize, usize)>> = Vec::new();
+            let mut cur: Vec<(usize, usize)> = Vec::new();
+            for i in order {
+                if !cur.is_empty() && cur.len() + samples[i].group_size() > batch_size {
+                    out.push(std::mem::take(&mut cur));
+                }
+                cur.extend(group(i));
+            }
+            if !cur.is_empty() {
+                out.push(cur);
+            }
+            out
+        }
+    }
+}
+
+/// Renders a batch: each run of consecutive items of one sample from one rendering of its group (a single item
+/// alone); a run that covers its whole group becomes a [`GroupSpan`].
+fn render_batch(
+    scenes: &[(String, Scene)],
+    renderer: &Renderer<'_>,
+    cfg: &IntentConfig,
+    samples: &[Sample],
+    items: &[(usize, usize)],
+) -> anyhow::Result<Batch> {
+    let (s_px, f_len) = (cfg.image_size_px(), cfg.features.len());
+    let mut batch = Batch {
+        images: Vec::with_capacity(items.len() * 3 * s_px * s_px),
+        features: Vec::with_capacity(items.len() * f_len),
+        targets: Vec::with_capacity(items.len()),
+        spans: Vec::new(),
+    };
+    let mut start = 0;
+    while start < items.len() {
+        let i = items[start].0;
+        let len = items[start..].iter().take_while(|it| it.0 == i).count();
+        let run = &items[start..start + len];
+        let s = &samples[i];
+        let scene = &scenes[s.scene].1;
+        if len == 1 {
+            let (img, f, y) = candidate_item(scene, renderer, cfg, s, run[0].1)?;
+            batch.images.extend_from_slice(&img);
+            batch.features.extend_from_slice(&f);
+            batch.targets.push(y);
+        } else {
+            let g = group_inputs(scene, renderer, cfg, s)?;
+            for &(_, k) in run {
+                let img = g.painted.get(k).unwrap_or(&g.base);
+                batch.images.extend_from_slice(&img.to_chw_f32());
+                batch
+                    .features
+                    .extend_from_slice(&g.features[k * f_len..(k + 1) * f_len]);
+                batch.targets.push(if k == s.label { 1.0 } else { 0.0 });
+            }
+        }
+        if run.iter().map(|it| it.1).eq(0..s.group_size()) {
+            batch.spans.push(GroupSpan {
+                start,
+                len,
+                label: s.label,
+            });
+        }
+        start += len;
+    }
+    Ok(batch)
 }
 
 pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
@@ -418,12 +541,18 @@ pub(crate) fn train(args: &Args) -> anyhow::Result<serde_json::Value> {
         run.train.epochs = args.epochs;
         run
     } else {
-        let model = match &args.config {
+        let mut model: IntentConfig = match &args.config {
             Some(p) => {
                 let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
                 serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))?
             }
             None => IntentConfig::preset(&args.preset)?,
+        };
+        let loss = IntentLoss::parse(&args.loss)?;
+        // The loss decides how the trained logits are read as probabilities.
+        model.normalisation = match loss {
+            IntentLoss::Bce => intent::Normalisation::Sigmoid,
+            IntentLoss::GroupSoftmax => intent::Normalisation::Softmax,
         };
         model.validate()?;
         if args.batch_size < 2 {
@@ -445,6 +574,7 @@ pub(crate) fn train(args: &Args) -> anyhow::Result<serde_json::Value> {
                 max_val_samples: args.max_val_samples,
                 spot_share: args.spot_share,
                 batch_size: args.batch_size,
+                loss,
                 adam: AdamConfig {
                     lr: args.lr,
                     ..AdamConfig::default()
@@ -539,42 +669,27 @@ pub(crate) fn train(args: &Args) -> anyhow::Result<serde_json::Value> {
         )
     };
 
-    let items: Vec<(usize, usize)> = train_samples
-        .iter()
-        .enumerate()
-        .flat_map(|(i, s)| (0..s.group_size()).map(move |k| (i, k)))
-        .collect();
     let (s_px, f_len, bsz) = (cfg.image_size_px(), cfg.features.len(), run.train.batch_size);
+    let loss_kind = run.train.loss;
     while state.epochs_done < run.train.epochs && !state.stopped_early {
         let epoch = state.epochs_done + 1;
         let model = model_for_epoch(&cfg, &vm, seed, epoch)?;
-        let mut order = items.clone();
-        shuffle(&mut order, mix(seed, 0xE0 + epoch as u64));
-        // Drop a last batch of one image (batch norm needs two).
-        let n_batches = order.len() / bsz + usize::from(order.len() % bsz > 1);
-        let order = Arc::new(order);
-        let (sc, rd, ts, cf, ord) = (
+        let batches = Arc::new(epoch_batches(
+            &train_samples,
+            loss_kind,
+            bsz,
+            mix(seed, 0xE0 + epoch as u64),
+        ));
+        let n_batches = batches.len();
+        let (sc, rd, ts, cf, bs) = (
             scenes.clone(),
             renderer.clone(),
             train_samples.clone(),
             cfg.clone(),
-            order.clone(),
+            batches.clone(),
         );
         let loader = Prefetcher::new(n_batches, args.workers.max(1), 4, move |b| -> anyhow::Result<Batch> {
-            let chunk = &ord[b * bsz..((b + 1) * bsz).min(ord.len())];
-            let mut batch = Batch {
-                images: Vec::with_capacity(chunk.len() * 3 * s_px * s_px),
-                features: Vec::with_capacity(chunk.len() * f_len),
-                targets: Vec::with_capacity(chunk.len()),
-            };
-            for &(i, k) in chunk {
-                let s = &ts[i];
-                let (img, f, y) = candidate_item(&sc[s.scene].1, &rd, &cf, s, k)?;
-                batch.images.extend_from_slice(&img);
-                batch.features.extend_from_slice(&f);
-                batch.targets.push(y);
-            }
-            Ok(batch)
+            render_batch(&sc, &rd, &cf, &ts, &bs[b])
         });
         let pb = progress_bar(n_batches as u64, &format!("epoch {epoch}/{}", run.train.epochs));
         let started = Instant::now();
@@ -586,7 +701,11 @@ pub(crate) fn train(args: &Args) -> anyhow::Result<serde_json::Value> {
             let x = Tensor::from_vec(batch.images, (n, 3, s_px, s_px), &dev)?;
             let f = Tensor::from_vec(batch.features, (n, f_len), &dev)?;
             let y = Tensor::from_vec(batch.targets, n, &dev)?;
-            let loss = bce_with_logits(&model.forward_t(&x, &f, true)?, &y)?;
+            let logits = model.forward_t(&x, &f, true)?;
+            let loss = match loss_kind {
+                IntentLoss::Bce => bce_with_logits(&logits, &y)?,
+                IntentLoss::GroupSoftmax => group_softmax_loss(&logits, &batch.spans)?,
+            };
             let grads = loss.backward()?;
             opt.step(&grads)?;
             loss_sum += f64::from(loss.to_scalar::<f32>()?) * n as f64;
@@ -677,6 +796,7 @@ pub(crate) fn train(args: &Args) -> anyhow::Result<serde_json::Value> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::collections::HashMap;
 
     fn tmp(tag: &str) -> PathBuf {
         let d = std::env::temp_dir().join(format!("xtask-train-intent-{tag}-{}", std::process::id()));
@@ -710,6 +830,7 @@ mod tests {
             spot_share: Some(0.5),
             batch_size: 8,
             lr: 1e-3,
+            loss: "bce".into(),
             patience: 10,
             seed: 5,
             val_fraction: 0.34,
@@ -745,18 +866,78 @@ mod tests {
         Ok(())
     }
 
-    #[test]
-    fn resumed_run_equals_uninterrupted_run() -> anyhow::Result<()> {
-        let root = tmp("resume");
-        let d = root.join("data");
-        data(&d)?;
+    /// Asserts that runs `a` and `b` hold bit-identical weights after `epoch`; returns `a`'s.
+    fn same_weights(a: &Path, b: &Path, epoch: usize) -> anyhow::Result<HashMap<String, Tensor>> {
+        let file = format!("ckpt/weights-{epoch}.safetensors");
+        let wa = load_tensors(&a.join(&file), &Device::Cpu)?;
+        let wb = load_tensors(&b.join(&file), &Device::Cpu)?;
+        assert_eq!(wa.len(), wb.len());
+        for (name, t) in &wa {
+            let u = wb.get(name).ok_or_else(|| anyhow::anyhow!("{name} missing"))?;
+            let diff = (t - u)?.abs()?.flatten_all()?.max(0)?.to_scalar::<f32>()?;
+            assert_eq!(diff, 0.0, "{name} differs by {diff}");
+        }
+        Ok(wa)
+    }
+
+    /// A tiny model config (32 px pictures) written to `root/tiny.json`.
+    fn tiny_config(root: &Path) -> anyhow::Result<(IntentConfig, PathBuf)> {
         let mut cfg = IntentConfig::preset("cpu")?;
         cfg.raster.size_px = 32;
         cfg.raster.resolution_m_per_px = 1.25;
         cfg.raster.spot_window_half_px = 1;
         cfg.raster.tail_steps = 2;
-        let cfg_path = root.join("tiny.json");
-        std::fs::write(&cfg_path, serde_json::to_string(&cfg)?)?;
+        let path = root.join("tiny.json");
+        std::fs::write(&path, serde_json::to_string(&cfg)?)?;
+        Ok((cfg, path))
+    }
+
+    #[test]
+    fn group_softmax_run_resumes_exactly_and_reads_its_logits_as_softmax() -> anyhow::Result<()> {
+        let root = tmp("group-loss");
+        let d = root.join("data");
+        data(&d)?;
+        let (_, cfg_path) = tiny_config(&root)?;
+        let args = |out: &Path, epochs: usize| Args {
+            loss: "group-softmax".into(),
+            ..tiny_args(&d, out, &cfg_path, epochs)
+        };
+        layers::threads::single_threaded(|| -> anyhow::Result<()> {
+            let (a, b) = (root.join("a"), root.join("b"));
+            train(&args(&a, 2))?;
+            train(&args(&b, 1))?;
+            train(&Args {
+                resume: true,
+                ..args(&b, 2)
+            })?;
+            same_weights(&a, &b, 2)?;
+            let (run, model) = load_run(&a)?;
+            assert_eq!(run.train.loss, IntentLoss::GroupSoftmax);
+            assert_eq!(model.config().normalisation, intent::Normalisation::Softmax);
+            // The same run under BCE trains other weights.
+            let c = root.join("c");
+            train(&Args {
+                loss: "bce".into(),
+                ..args(&c, 2)
+            })?;
+            let wc = load_tensors(&c.join("ckpt/weights-2.safetensors"), &Device::Cpu)?;
+            let wb = load_tensors(&b.join("ckpt/weights-2.safetensors"), &Device::Cpu)?;
+            let w = "fc1.weight";
+            let diff = (&wc[w] - &wb[w])?.abs()?.flatten_all()?.max(0)?.to_scalar::<f32>()?;
+            assert!(diff > 0.0, "the loss changed nothing");
+            assert_eq!(load_run(&c)?.1.config().normalisation, intent::Normalisation::Sigmoid);
+            Ok(())
+        })?;
+        let _ = std::fs::remove_dir_all(&root);
+        Ok(())
+    }
+
+    #[test]
+    fn resumed_run_equals_uninterrupted_run() -> anyhow::Result<()> {
+        let root = tmp("resume");
+        let d = root.join("data");
+        data(&d)?;
+        let (cfg, cfg_path) = tiny_config(&root)?;
         layers::threads::single_threaded(|| -> anyhow::Result<()> {
             let a = root.join("a");
             train(&tiny_args(&d, &a, &cfg_path, 2))?;
@@ -765,14 +946,7 @@ mod tests {
             let mut resume = tiny_args(&d, &b, &cfg_path, 2);
             resume.resume = true;
             train(&resume)?;
-            let wa = load_tensors(&a.join("ckpt/weights-2.safetensors"), &Device::Cpu)?;
-            let wb = load_tensors(&b.join("ckpt/weights-2.safetensors"), &Device::Cpu)?;
-            assert_eq!(wa.len(), wb.len());
-            for (name, t) in &wa {
-                let u = wb.get(name).ok_or_else(|| anyhow::anyhow!("{name} missing"))?;
-                let diff = (t - u)?.abs()?.flatten_all()?.max(0)?.to_scalar::<f32>()?;
-                assert_eq!(diff, 0.0, "{name} differs by {diff}");
-            }
+            let wa = same_weights(&a, &b, 2)?;
             let la = std::fs::read_to_string(a.join("log.csv"))?;
             let lb = std::fs::read_to_string(b.join("log.csv"))?;
             let strip = |s: &str| -> Vec<String> {
@@ -815,10 +989,100 @@ mod tests {
                 assert!(a.iter().all(|x| (0.0..=1.0).contains(x)), "{a:?}");
             }
             assert!(root.join("eval/topk.csv").exists() && root.join("eval/topk.png").exists());
+            // groups.csv: a row per group, whose ranks give back the top-k figures.
+            let groups = std::fs::read_to_string(root.join("eval/groups.csv"))?;
+            let rows: Vec<Vec<&str>> = groups.lines().skip(1).map(|l| l.split(',').collect()).collect();
+            assert_eq!(Some(rows.len() as u64), v["samples"].as_u64(), "{groups}");
+            for (m, col) in [("cnn", 8), ("ekf", 9)] {
+                for k in 1..=5usize {
+                    let hits = rows
+                        .iter()
+                        .filter(|r| r[col].parse::<usize>().is_ok_and(|x| x < k))
+                        .count();
+                    let want = v["models"][m][k - 1].as_f64().unwrap_or(f64::NAN);
+                    assert!((hits as f64 / rows.len() as f64 - want).abs() < 1e-12, "{m} top-{k}");
+                }
+            }
+            let bypass = rows.iter().filter(|r| r[5] == "bypass").count();
+            assert_eq!(Some(bypass as u64), v["bypass_labels"].as_u64());
             Ok(())
         })?;
         let _ = std::fs::remove_dir_all(&root);
         Ok(())
+    }
+
+    /// Samples with the given group sizes (spots + bypass), labelled bypass.
+    fn fake_samples(sizes: &[usize]) -> Vec<Sample> {
+        let spot = |id: u32| raster::SpotCandidate {
+            spot_id: id,
+            position_m: glam::DVec2::ZERO,
+            ego_position_m: glam::DVec2::ZERO,
+            heading_rad: 0.0,
+            distance_m: 1.0,
+            bearing_abs_rad: 0.0,
+        };
+        sizes
+            .iter()
+            .enumerate()
+            .map(|(i, &n)| Sample {
+                scene: 0,
+                instance: dlp_data::token::InstanceToken::parse_hex(&"0".repeat(40)).expect("40 hex digits"),
+                frame_index: i,
+                spots: (1..n as u32).map(spot).collect(),
+                lane_positions_m: Vec::new(),
+                label: n - 1,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn epoch_batches_cover_every_item_once_and_keep_groups_whole() {
+        let samples = fake_samples(&[3, 5, 2, 12, 4, 7, 2, 9]);
+        let total: usize = samples.iter().map(Sample::group_size).sum();
+        let sorted = |b: &[Vec<(usize, usize)>]| {
+            let mut v: Vec<(usize, usize)> = b.concat();
+            v.sort_unstable();
+            v
+        };
+        let every: Vec<(usize, usize)> = (0..samples.len())
+            .flat_map(|i| (0..samples[i].group_size()).map(move |k| (i, k)))
+            .collect();
+
+        // BCE: shuffled images; full batches, the last one kept unless it holds one image.
+        let bce = epoch_batches(&samples, IntentLoss::Bce, 8, 3);
+        assert_eq!(bce, epoch_batches(&samples, IntentLoss::Bce, 8, 3));
+        assert_ne!(bce, epoch_batches(&samples, IntentLoss::Bce, 8, 4));
+        assert_eq!(bce.len(), total / 8 + usize::from(total % 8 > 1));
+        assert!(bce.iter().all(|b| b.len() <= 8 && b.len() > 1));
+        if total % 8 != 1 {
+            assert_eq!(sorted(&bce), every);
+        }
+
+        // Group softmax: whole groups, at most 8 images unless one group is larger, every group once.
+        let grouped = epoch_batches(&samples, IntentLoss::GroupSoftmax, 8, 3);
+        assert_eq!(grouped, epoch_batches(&samples, IntentLoss::GroupSoftmax, 8, 3));
+        assert_eq!(sorted(&grouped), every);
+        for b in &grouped {
+            let mut seen = Vec::new();
+            let mut j = 0;
+            while j < b.len() {
+                let i = b[j].0;
+                let n = samples[i].group_size();
+                assert!(b[j..j + n].iter().map(|it| it.1).eq(0..n), "{b:?}: group {i} not whole");
+                seen.push(i);
+                j += n;
+            }
+            assert!(b.len() <= 8 || seen.len() == 1, "{b:?}");
+        }
+        // The 12-candidate group makes a batch alone.
+        assert!(grouped.iter().any(|b| b.len() == 12));
+    }
+
+    #[test]
+    fn unknown_loss_is_refused() {
+        assert_eq!(IntentLoss::parse("group-softmax").ok(), Some(IntentLoss::GroupSoftmax));
+        let e = IntentLoss::parse("hinge").map(|_| ()).unwrap_err().to_string();
+        assert!(e.contains("hinge") && e.contains("group-softmax"), "{e}");
     }
 
     #[test]

@@ -35,6 +35,19 @@ impl FeatureSet {
     }
 }
 
+/// How a group's logits `x_0 … x_M` (spots, then bypass) become probabilities.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Normalisation {
+    /// `p_i = σ(x_i) / Σ_j σ(x_j)`: the paper's, for a model trained with binary cross-entropy (each score is that
+    /// candidate's own probability of being taken).
+    #[default]
+    Sigmoid,
+    /// `p_i = exp(x_i) / Σ_j exp(x_j)`: for a model trained with the listwise
+    /// [`group_softmax_loss`](crate::group_softmax_loss), whose logits are calibrated against each other.
+    Softmax,
+}
+
 /// Everything that defines an intent model: its input pictures, conv stack, head and feature scaling. Saved as
 /// `config.json` next to the weights.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -53,6 +66,10 @@ pub struct IntentConfig {
     pub feature_scale: Vec<f64>,
     /// Width of the hidden linear layer (Table I: 100).
     pub hidden: usize,
+    /// How the logits of a group become probabilities (configs written before it existed read as the paper's
+    /// sigmoid normalisation).
+    #[serde(default)]
+    pub normalisation: Normalisation,
 }
 
 impl IntentConfig {
@@ -79,6 +96,7 @@ impl IntentConfig {
                 conv: ConvStackConfig::table_i(),
                 features: FeatureSet::Paper,
                 hidden: 100,
+                normalisation: Normalisation::Sigmoid,
             },
             "reference" => {
                 let l = intent.sensing_limit_m();
@@ -89,6 +107,7 @@ impl IntentConfig {
                     conv: ConvStackConfig::table_i(),
                     features: FeatureSet::Reference,
                     hidden: 100,
+                    normalisation: Normalisation::Sigmoid,
                 }
             }
             "cpu" => {
@@ -105,6 +124,7 @@ impl IntentConfig {
                     conv: ConvStackConfig::table_i(),
                     features: FeatureSet::Paper,
                     hidden: 100,
+                    normalisation: Normalisation::Sigmoid,
                 }
             }
             _ => {

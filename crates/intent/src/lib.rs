@@ -4,7 +4,8 @@
 //! rendered on the fly.
 //!
 //! - [`IntentConfig`] (presets `paper`, `reference`, `cpu`) and [`IntentModel`] (candle pattern: `new(cfg, vb)`,
-//!   [`IntentModel::forward_t`]) on the fast conv stack of the `layers` crate; [`bce_with_logits`] is the loss.
+//!   [`IntentModel::forward_t`]) on the fast conv stack of the `layers` crate; the losses are [`bce_with_logits`]
+//!   (the paper's) and the listwise [`group_softmax_loss`].
 //! - [`features`]: the candidates' scalar features, raw and scaled; [`probs`]: scores to probabilities.
 //! - [`shared`]: all candidates of a group scored with shared computation (the base image's feature maps once,
 //!   then only the receptive field of each painted spot), equal to scoring each image from scratch.
@@ -37,8 +38,8 @@ pub mod predictor;
 pub mod probs;
 pub mod shared;
 
-pub use config::{FeatureSet, IntentConfig};
+pub use config::{FeatureSet, IntentConfig, Normalisation};
 pub use error::{Error, Result};
-pub use model::{bce_with_logits, seeded_init, sigmoid, IntentModel};
+pub use model::{bce_with_logits, group_softmax_loss, seeded_init, sigmoid, GroupSpan, IntentModel};
 pub use predictor::{IntentKind, IntentPrediction, IntentPredictor, ScoredIntent};
 pub use probs::{lane_weights, IntentDistribution};

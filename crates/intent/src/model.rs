@@ -119,6 +119,50 @@ pub fn bce_with_logits(logits: &Tensor, targets: &Tensor) -> Result<Tensor> {
     Ok(loss.mean_all()?)
 }
 
+/// One group's place in a batch of logits: candidates `start..start + len`, the taken one at `start + label`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct GroupSpan {
+    /// Index of the group's first candidate in the batch.
+    pub start: usize,
+    /// Number of candidates (spots and bypass).
+    pub len: usize,
+    /// The label, relative to `start`.
+    pub label: usize,
+}
+
+/// Mean over groups of the softmax cross-entropy of each group's logits against its label:
+/// `logsumexp(x_g) − x_g[label]`. A listwise loss: it trains the taken candidate's logit against the others of its
+/// own group (the ranking the top-k counts), where [`bce_with_logits`] trains each candidate alone. The max of
+/// each group is subtracted before `exp` (a constant, so the gradient is unchanged).
+///
+/// # Shapes
+/// `logits`: `[B]`; `groups`: disjoint spans inside `0..B`, each with `len ≥ 1` and `label < len` → scalar.
+pub fn group_softmax_loss(logits: &Tensor, groups: &[GroupSpan]) -> Result<Tensor> {
+    let n = logits.dims1()?;
+    if groups.is_empty() {
+        return Err(Error::Shape {
+            what: "groups",
+            expected: "at least one group".into(),
+            got: "none".into(),
+        });
+    }
+    let mut losses = Vec::with_capacity(groups.len());
+    for g in groups {
+        if g.len == 0 || g.label >= g.len || g.start + g.len > n {
+            return Err(Error::Shape {
+                what: "group span",
+                expected: format!("a non-empty span inside 0..{n} with its label inside it"),
+                got: format!("start {}, len {}, label {}", g.start, g.len, g.label),
+            });
+        }
+        let x = logits.narrow(0, g.start, g.len)?;
+        let m = x.max(0)?.to_scalar::<f32>()?;
+        let lse = ((&x - f64::from(m))?.exp()?.sum_all()?.log()? + f64::from(m))?;
+        losses.push((lse - x.get(g.label)?)?);
+    }
+    Ok(Tensor::stack(&losses, 0)?.mean_all()?)
+}
+
 /// The logistic function of a logit.
 pub fn sigmoid(logit: f64) -> f64 {
     if logit >= 0.0 {

@@ -90,7 +90,7 @@ impl<'a> IntentPredictor<'a> {
         let (spot_logits, bypass) = logits.split_at(cands.spots.len());
         let spot_logits: Vec<f64> = spot_logits.iter().map(|&x| f64::from(x)).collect();
         let bypass_logit = bypass.first().map_or(0.0, |&x| f64::from(x));
-        let d = IntentDistribution::from_logits(&spot_logits, bypass_logit, cands.lanes.len());
+        let d = IntentDistribution::from_logits(&spot_logits, bypass_logit, cands.lanes.len(), cfg.normalisation);
         let mut intents: Vec<ScoredIntent> = cands
             .spots
             .iter()

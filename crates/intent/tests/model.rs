@@ -2,7 +2,7 @@
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
-use intent::{bce_with_logits, IntentConfig, IntentModel};
+use intent::{bce_with_logits, group_softmax_loss, GroupSpan, IntentConfig, IntentModel};
 
 fn tiny() -> IntentConfig {
     let mut cfg = IntentConfig::preset("cpu").expect("cpu");
@@ -79,6 +79,110 @@ fn bce_is_stable_and_matches_the_formula() -> anyhow::Result<()> {
     assert!((f64::from(got) - want).abs() < 1e-5, "{got} vs {want}");
     let bad = bce_with_logits(&x, &Tensor::new(&[0f32, 1.0], &dev)?);
     assert!(bad.is_err());
+    Ok(())
+}
+
+#[test]
+fn group_softmax_loss_matches_the_formula_and_its_gradient() -> anyhow::Result<()> {
+    let dev = Device::Cpu;
+    // Two groups: [0.5, -1, 2] taken 0, and [60, -60] taken 1 (exp overflows f32 without the max shift).
+    let raw = [0.5f32, -1.0, 2.0, 60.0, -60.0];
+    let x = candle_core::Var::new(&raw, &dev)?;
+    let spans = [
+        GroupSpan {
+            start: 0,
+            len: 3,
+            label: 0,
+        },
+        GroupSpan {
+            start: 3,
+            len: 2,
+            label: 1,
+        },
+    ];
+    let loss = group_softmax_loss(x.as_tensor(), &spans)?;
+    let lse = |v: &[f64]| {
+        let m = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        m + v.iter().map(|a| (a - m).exp()).sum::<f64>().ln()
+    };
+    let g1 = lse(&[0.5, -1.0, 2.0]) - 0.5;
+    let g2 = lse(&[60.0, -60.0]) + 60.0;
+    let got = f64::from(loss.to_scalar::<f32>()?);
+    assert!((got - (g1 + g2) / 2.0).abs() < 1e-4, "{got} vs {}", (g1 + g2) / 2.0);
+    // d loss / d x = (softmax(x_g) - onehot(label)) / groups.
+    let grad = loss
+        .backward()?
+        .get(x.as_tensor())
+        .expect("a gradient")
+        .to_vec1::<f32>()?;
+    let z = lse(&[0.5, -1.0, 2.0]);
+    let want = [
+        ((0.5 - z).exp() - 1.0) / 2.0,
+        (-1.0 - z).exp() / 2.0,
+        (2.0 - z).exp() / 2.0,
+        1.0 / 2.0,
+        -1.0 / 2.0,
+    ];
+    for (g, w) in grad.iter().zip(want) {
+        assert!((f64::from(*g) - w).abs() < 1e-5, "{grad:?} vs {want:?}");
+    }
+    // Spans outside the batch, empty spans, labels outside their span, and no span at all are refused.
+    for bad in [
+        vec![GroupSpan {
+            start: 4,
+            len: 2,
+            label: 0,
+        }],
+        vec![GroupSpan {
+            start: 0,
+            len: 0,
+            label: 0,
+        }],
+        vec![GroupSpan {
+            start: 0,
+            len: 2,
+            label: 2,
+        }],
+        vec![],
+    ] {
+        assert!(group_softmax_loss(x.as_tensor(), &bad).is_err(), "{bad:?}");
+    }
+    Ok(())
+}
+
+#[test]
+fn every_parameter_gets_a_gradient_through_the_group_loss() -> anyhow::Result<()> {
+    let cfg = tiny();
+    let dev = Device::Cpu;
+    let vm = VarMap::new();
+    let model = IntentModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &dev))?;
+    let x = Tensor::rand(0f32, 1.0, (5, 3, 48, 48), &dev)?;
+    let f = Tensor::rand(0f32, 1.0, (5, 2), &dev)?;
+    let spans = [
+        GroupSpan {
+            start: 0,
+            len: 3,
+            label: 2,
+        },
+        GroupSpan {
+            start: 3,
+            len: 2,
+            label: 0,
+        },
+    ];
+    let grads = group_softmax_loss(&model.forward_t(&x, &f, true)?, &spans)?.backward()?;
+    let data = vm.data().lock().map_err(|_| anyhow::anyhow!("lock"))?;
+    for (name, var) in data.iter() {
+        if name.contains("running") || name == "fc2.bias" {
+            // A bias shared by every candidate of a group cancels out of a softmax: its gradient is zero.
+            continue;
+        }
+        let g = grads
+            .get(var.as_tensor())
+            .ok_or_else(|| anyhow::anyhow!("{name}: no gradient"))?;
+        let norm = g.sqr()?.sum_all()?.to_scalar::<f32>()?;
+        assert!(norm > 0.0 && norm.is_finite(), "{name}: gradient norm {norm}");
+    }
     Ok(())
 }
 
