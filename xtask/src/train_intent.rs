@@ -1081,7 +1081,10 @@ mod tests {
     #[test]
     fn unknown_loss_is_refused() {
         assert_eq!(IntentLoss::parse("group-softmax").ok(), Some(IntentLoss::GroupSoftmax));
-        let e = IntentLoss::parse("hinge").map(|_| ()).unwrap_err().to_string();
+        let e = match IntentLoss::parse("hinge") {
+            Ok(l) => panic!("`hinge` parsed as {l:?}"),
+            Err(e) => e.to_string(),
+        };
         assert!(e.contains("hinge") && e.contains("group-softmax"), "{e}");
     }
 
