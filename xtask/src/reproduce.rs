@@ -58,6 +58,10 @@ pub(crate) struct Plan {
     intent_preset: &'static str,
     intent_epochs: usize,
     intent_max_samples: Option<usize>,
+    /// `train-intent --loss`: the listwise group softmax in every plan. On the same data and budget (2,000 groups,
+    /// 3 epochs, preset `cpu`, the shipped trajectory data) it gave test top-1 0.642 / top-3 0.814 against BCE's
+    /// 0.614 / 0.776.
+    intent_loss: &'static str,
     trajectory_preset: &'static str,
     /// `train-trajectory --optimizer`: Adam in every plan. On the same data and budget (4,000 samples, 5 epochs,
     /// no-image variant) the paper's SGD left e_p(4 s) at 2.65 m and Adam reached 1.90 m.
@@ -80,6 +84,7 @@ impl Plan {
                 intent_preset: "cpu",
                 intent_epochs: 5,
                 intent_max_samples: Some(3500),
+                intent_loss: "group-softmax",
                 trajectory_preset: "small",
                 trajectory_optimizer: "adam",
                 trajectory_lr_decay: Some((0.5, 6, 1)),
@@ -94,6 +99,7 @@ impl Plan {
                 intent_preset: "cpu",
                 intent_epochs: 1,
                 intent_max_samples: Some(60),
+                intent_loss: "group-softmax",
                 trajectory_preset: "small",
                 trajectory_optimizer: "adam",
                 trajectory_lr_decay: None,
@@ -108,6 +114,7 @@ impl Plan {
                 intent_preset: "paper",
                 intent_epochs: 60,
                 intent_max_samples: None,
+                intent_loss: "group-softmax",
                 trajectory_preset: "paper",
                 trajectory_optimizer: "adam",
                 trajectory_lr_decay: Some((0.5, 31, 5)),
@@ -193,6 +200,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     if let Some(k) = plan.intent_max_samples {
         cmd.extend([s("--max-samples"), k.to_string()]);
     }
+    cmd.extend([s("--loss"), s(plan.intent_loss)]);
     train_stage(&intent_run, cmd)?;
 
     let mut traj_runs = Vec::new();
@@ -372,11 +380,12 @@ fn f64s(v: &Value, what: &str) -> anyhow::Result<Vec<f64>> {
 pub(crate) fn plan_source(plan: &Plan, seed: u64) -> String {
     format!(
         "Produced by `cargo xtask reproduce --scale {scale}` (seed {seed}): {n} generated scenes of {m} minutes from \
-         `dlp-synth`, intent preset `{ip}`, trajectory preset `{tp}` trained with `{opt}`.",
+         `dlp-synth`, intent preset `{ip}` trained with the `{il}` loss, trajectory preset `{tp}` trained with `{opt}`.",
         scale = format!("{:?}", plan.scale).to_lowercase(),
         n = plan.scenes,
         m = plan.minutes,
         ip = plan.intent_preset,
+        il = plan.intent_loss,
         tp = plan.trajectory_preset,
         opt = plan.trajectory_optimizer,
     )
