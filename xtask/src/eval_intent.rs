@@ -171,12 +171,51 @@ pub(crate) fn evaluate(
             "cnn": values(&cnn.spots.accuracies()),
             "ekf": values(&ekf.spots.accuracies()),
         },
+        // The spot-labelled groups by the distance from the vehicle to the spot it takes: where the ranking fails.
+        "spot_labelled_by_distance": by_distance(&samples, &cnn.ranks, &ekf.ranks),
         "test_scenes": test,
         "bypass_labels": bypass,
         "mean_candidates": mean_group,
         "ekf_temperature_m": run.baseline.temperature_m,
         "ekf_bypass_distance_m": run.baseline.bypass_distance_m,
     }))
+}
+
+/// Upper edges of the distance bins of `spot_labelled_by_distance`, m (the last bin is open).
+const DISTANCE_BINS_M: [f64; 4] = [5.0, 8.0, 11.0, 14.0];
+
+/// Top-1 and top-3 of both models over the spot-labelled groups, binned by the distance to the taken spot:
+/// `[{"from_m", "to_m" (null: open), "samples", "cnn": [top-1, top-3], "ekf": [top-1, top-3]}, ...]`.
+fn by_distance(samples: &[intent::dataset::Sample], cnn: &[usize], ekf: &[usize]) -> serde_json::Value {
+    let mut lo = 0.0;
+    let mut bins = Vec::new();
+    for hi in DISTANCE_BINS_M.iter().copied().map(Some).chain([None]) {
+        let inside: Vec<usize> = (0..samples.len())
+            .filter(|&i| {
+                samples[i]
+                    .spots
+                    .get(samples[i].label)
+                    .is_some_and(|c| c.distance_m >= lo && hi.is_none_or(|h| c.distance_m < h))
+            })
+            .collect();
+        let share = |ranks: &[usize], k: usize| {
+            let n = inside.iter().filter(|&&i| ranks.get(i).is_some_and(|&r| r < k)).count();
+            if inside.is_empty() {
+                serde_json::Value::Null
+            } else {
+                serde_json::json!(n as f64 / inside.len() as f64)
+            }
+        };
+        bins.push(serde_json::json!({
+            "from_m": lo,
+            "to_m": hi,
+            "samples": inside.len(),
+            "cnn": [share(cnn, 1), share(cnn, 3)],
+            "ekf": [share(ekf, 1), share(ekf, 3)],
+        }));
+        lo = hi.unwrap_or(f64::INFINITY);
+    }
+    serde_json::Value::Array(bins)
 }
 
 /// One row per test group: where and who, the candidates, the label and its place relative to the vehicle, and the

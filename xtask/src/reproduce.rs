@@ -461,6 +461,30 @@ pub(crate) fn results_markdown(source: &str, intent: &Value, traj: &Value) -> an
                 topk_table(&mut md, &c, &e)?;
             }
         }
+        if let Some(bins) = intent["spot_labelled_by_distance"].as_array() {
+            writeln!(
+                md,
+                "\nThe same groups by the distance from the vehicle to the spot it takes:\n\n\
+                 | distance | groups | CNN top-1 | CNN top-3 | EKF top-1 | EKF top-3 |\n|---|---|---|---|---|---|"
+            )?;
+            let cell = |v: &serde_json::Value| v.as_f64().map_or("–".to_string(), |x| format!("{x:.3}"));
+            for b in bins {
+                let from = b["from_m"].as_f64().unwrap_or(f64::NAN);
+                let range = match b["to_m"].as_f64() {
+                    Some(to) => format!("{from:.0}–{to:.0} m"),
+                    None => format!("≥ {from:.0} m"),
+                };
+                writeln!(
+                    md,
+                    "| {range} | {} | {} | {} | {} | {} |",
+                    b["samples"],
+                    cell(&b["cnn"][0]),
+                    cell(&b["cnn"][1]),
+                    cell(&b["ekf"][0]),
+                    cell(&b["ekf"][1])
+                )?;
+            }
+        }
         writeln!(md)?;
     }
     writeln!(md, "![top-k](img/intent_topk.png)\n")?;
@@ -580,7 +604,13 @@ mod tests {
         split["always_bypass_top1"] = serde_json::json!(0.75);
         split["spot_labelled"] =
             serde_json::json!({"samples": 3, "cnn": [0.33, 0.66, 1.0, 1.0, 1.0], "ekf": [0.0, 0.33, 0.66, 1.0, 1.0]});
+        split["spot_labelled_by_distance"] = serde_json::json!([
+            {"from_m": 0.0, "to_m": 5.0, "samples": 2, "cnn": [0.5, 1.0], "ekf": [0.0, 1.0]},
+            {"from_m": 5.0, "to_m": null, "samples": 0, "cnn": [null, null], "ekf": [null, null]},
+        ]);
         let md = results_markdown(&plan_source(&Plan::of(Scale::Small), 3), &split, &traj)?;
+        assert!(md.contains("| 0–5 m | 2 | 0.500 | 1.000 | 0.000 | 1.000 |"), "{md}");
+        assert!(md.contains("| ≥ 5 m | 0 | – | – | – | – |"), "{md}");
         assert!(md.contains("75.0% of the groups are labelled bypass"), "{md}");
         assert!(md.contains("On the 3 spot-labelled groups alone"), "{md}");
         assert!(

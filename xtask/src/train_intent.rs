@@ -1005,6 +1005,12 @@ mod tests {
             }
             let bypass = rows.iter().filter(|r| r[5] == "bypass").count();
             assert_eq!(Some(bypass as u64), v["bypass_labels"].as_u64());
+            // The distance bins partition the spot-labelled groups.
+            let bins = v["spot_labelled_by_distance"]
+                .as_array()
+                .ok_or_else(|| anyhow::anyhow!("bins"))?;
+            let binned: u64 = bins.iter().filter_map(|b| b["samples"].as_u64()).sum();
+            assert_eq!(Some(binned), v["spot_labelled"]["samples"].as_u64(), "{bins:?}");
             Ok(())
         })?;
         let _ = std::fs::remove_dir_all(&root);
