@@ -47,10 +47,19 @@ fn every_parameter_gets_a_gradient() -> anyhow::Result<()> {
     let f = Tensor::rand(0f32, 1.0, (4, 2), &dev)?;
     let y = Tensor::new(&[1f32, 0.0, 0.0, 1.0], &dev)?;
     let loss = bce_with_logits(&model.forward_t(&x, &f, true)?, &y)?;
-    let grads = loss.backward()?;
+    assert_every_parameter_has_a_gradient(&vm, &loss.backward()?, &[])
+}
+
+/// Every trainable variable of `vm` (all but the batch-norm running statistics and `skip`) has a finite, non-zero
+/// gradient in `grads`.
+fn assert_every_parameter_has_a_gradient(
+    vm: &VarMap,
+    grads: &candle_core::backprop::GradStore,
+    skip: &[&str],
+) -> anyhow::Result<()> {
     let data = vm.data().lock().map_err(|_| anyhow::anyhow!("lock"))?;
     for (name, var) in data.iter() {
-        if name.contains("running") {
+        if name.contains("running") || skip.contains(&name.as_str()) {
             continue;
         }
         let g = grads
@@ -60,6 +69,11 @@ fn every_parameter_gets_a_gradient() -> anyhow::Result<()> {
         assert!(norm > 0.0 && norm.is_finite(), "{name}: gradient norm {norm}");
     }
     Ok(())
+}
+
+/// A group of `len` candidates from `start`, label `label`.
+fn span(start: usize, len: usize, label: usize) -> GroupSpan {
+    GroupSpan { start, len, label }
 }
 
 #[test]
@@ -88,18 +102,7 @@ fn group_softmax_loss_matches_the_formula_and_its_gradient() -> anyhow::Result<(
     // Two groups: [0.5, -1, 2] taken 0, and [60, -60] taken 1 (exp overflows f32 without the max shift).
     let raw = [0.5f32, -1.0, 2.0, 60.0, -60.0];
     let x = candle_core::Var::new(&raw, &dev)?;
-    let spans = [
-        GroupSpan {
-            start: 0,
-            len: 3,
-            label: 0,
-        },
-        GroupSpan {
-            start: 3,
-            len: 2,
-            label: 1,
-        },
-    ];
+    let spans = [span(0, 3, 0), span(3, 2, 1)];
     let loss = group_softmax_loss(x.as_tensor(), &spans)?;
     let lse = |v: &[f64]| {
         let m = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
@@ -127,24 +130,7 @@ fn group_softmax_loss_matches_the_formula_and_its_gradient() -> anyhow::Result<(
         assert!((f64::from(*g) - w).abs() < 1e-5, "{grad:?} vs {want:?}");
     }
     // Spans outside the batch, empty spans, labels outside their span, and no span at all are refused.
-    for bad in [
-        vec![GroupSpan {
-            start: 4,
-            len: 2,
-            label: 0,
-        }],
-        vec![GroupSpan {
-            start: 0,
-            len: 0,
-            label: 0,
-        }],
-        vec![GroupSpan {
-            start: 0,
-            len: 2,
-            label: 2,
-        }],
-        vec![],
-    ] {
+    for bad in [vec![span(4, 2, 0)], vec![span(0, 0, 0)], vec![span(0, 2, 2)], vec![]] {
         assert!(group_softmax_loss(x.as_tensor(), &bad).is_err(), "{bad:?}");
     }
     Ok(())
@@ -158,32 +144,10 @@ fn every_parameter_gets_a_gradient_through_the_group_loss() -> anyhow::Result<()
     let model = IntentModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &dev))?;
     let x = Tensor::rand(0f32, 1.0, (5, 3, 48, 48), &dev)?;
     let f = Tensor::rand(0f32, 1.0, (5, 2), &dev)?;
-    let spans = [
-        GroupSpan {
-            start: 0,
-            len: 3,
-            label: 2,
-        },
-        GroupSpan {
-            start: 3,
-            len: 2,
-            label: 0,
-        },
-    ];
+    let spans = [span(0, 3, 2), span(3, 2, 0)];
     let grads = group_softmax_loss(&model.forward_t(&x, &f, true)?, &spans)?.backward()?;
-    let data = vm.data().lock().map_err(|_| anyhow::anyhow!("lock"))?;
-    for (name, var) in data.iter() {
-        if name.contains("running") || name == "fc2.bias" {
-            // A bias shared by every candidate of a group cancels out of a softmax: its gradient is zero.
-            continue;
-        }
-        let g = grads
-            .get(var.as_tensor())
-            .ok_or_else(|| anyhow::anyhow!("{name}: no gradient"))?;
-        let norm = g.sqr()?.sum_all()?.to_scalar::<f32>()?;
-        assert!(norm > 0.0 && norm.is_finite(), "{name}: gradient norm {norm}");
-    }
-    Ok(())
+    // A bias shared by every candidate of a group cancels out of a softmax: its gradient is zero.
+    assert_every_parameter_has_a_gradient(&vm, &grads, &["fc2.bias"])
 }
 
 #[test]
