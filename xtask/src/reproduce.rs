@@ -18,8 +18,8 @@ use crate::workspace_root;
 /// Arguments of `cargo xtask reproduce`.
 #[derive(clap::Args)]
 pub(crate) struct Args {
-    /// `small` ran end to end in 46.6 min on 2 CPU cores (dev machine, 2d20ff1, with a CI run beside it for its
-    /// first 20 min); `full` is the paper-scale run (a GPU build).
+    /// `small` ran end to end in 33.3 min on 2 otherwise idle CPU cores (dev machine, b1ba6cf); `full` is the
+    /// paper-scale run (a GPU build).
     #[arg(long, default_value = "small")]
     scale: Scale,
     /// Working folder for data and runs (default `target/reproduce/<scale>`).
