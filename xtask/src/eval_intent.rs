@@ -198,20 +198,26 @@ fn by_distance(samples: &[intent::dataset::Sample], cnn: &[usize], ekf: &[usize]
                     .is_some_and(|c| c.distance_m >= lo && hi.is_none_or(|h| c.distance_m < h))
             })
             .collect();
-        let share = |ranks: &[usize], k: usize| {
-            let n = inside.iter().filter(|&&i| ranks.get(i).is_some_and(|&r| r < k)).count();
+        // [top-1, top-3] of the bin, null for an empty bin.
+        let top = |ranks: &[usize]| {
+            let mut acc = metrics::TopKAccumulator::new(3);
+            inside
+                .iter()
+                .filter_map(|&i| ranks.get(i))
+                .for_each(|&r| acc.push_rank(r));
             if inside.is_empty() {
-                serde_json::Value::Null
+                serde_json::json!([null, null])
             } else {
-                serde_json::json!(n as f64 / inside.len() as f64)
+                let a = acc.accuracies();
+                serde_json::json!([a[0].value, a[2].value])
             }
         };
         bins.push(serde_json::json!({
             "from_m": lo,
             "to_m": hi,
             "samples": inside.len(),
-            "cnn": [share(cnn, 1), share(cnn, 3)],
-            "ekf": [share(ekf, 1), share(ekf, 3)],
+            "cnn": top(cnn),
+            "ekf": top(ekf),
         }));
         lo = hi.unwrap_or(f64::INFINITY);
     }

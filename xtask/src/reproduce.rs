@@ -380,7 +380,8 @@ fn f64s(v: &Value, what: &str) -> anyhow::Result<Vec<f64>> {
 pub(crate) fn plan_source(plan: &Plan, seed: u64) -> String {
     format!(
         "Produced by `cargo xtask reproduce --scale {scale}` (seed {seed}): {n} generated scenes of {m} minutes from \
-         `dlp-synth`, intent preset `{ip}` trained with the `{il}` loss, trajectory preset `{tp}` trained with `{opt}`.",
+         `dlp-synth`, intent preset `{ip}` trained with the `{il}` loss, trajectory preset `{tp}` trained with \
+         `{opt}`.",
         scale = format!("{:?}", plan.scale).to_lowercase(),
         n = plan.scenes,
         m = plan.minutes,

@@ -374,10 +374,10 @@ impl TopKByLabel {
 
     /// Adds the candidate probabilities `p` of group `s`.
     pub(crate) fn push(&mut self, p: &[f64], s: &Sample) -> anyhow::Result<()> {
-        self.all.push(p, s.label)?;
-        self.ranks.push(metrics::rank_of_label(p, s.label)?);
+        let rank = self.all.push(p, s.label)?;
+        self.ranks.push(rank);
         if !s.is_bypass() {
-            self.spots.push(p, s.label)?;
+            self.spots.push_rank(rank);
         }
         Ok(())
     }

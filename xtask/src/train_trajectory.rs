@@ -1,8 +1,8 @@
 //! `cargo xtask train-trajectory --data DIR --out RUN_DIR [--preset P] [--variant full|no-intent|no-image]
 //! [--epochs N] [--max-samples K] [--optimizer sgd|adam] [--resume]`: trains the trajectory model with teacher
 //! forcing (wrapped L1, SGD with momentum as the paper or Adam, early stopping on the validation loss), images
-//! rendered on the fly in the fixed t = 0 window, on a scene-level split of DIR (the scenes left out of training and validation are the test scenes of
-//! `eval-trajectory`).
+//! rendered on the fly in the fixed t = 0 window, on a scene-level split of DIR (the scenes left out of training
+//! and validation are the test scenes of `eval-trajectory`).
 //!
 //! RUN_DIR gets `config.json` (model, sample and training settings, seed, split), `model.safetensors` (the best
 //! validation weights), `checkpoint/` (last epoch's weights, optimizer state and loop state, for `--resume`),

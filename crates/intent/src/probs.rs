@@ -3,9 +3,9 @@
 //!
 //! With logits `x_0 … x_{M−1}` of the spot candidates and `x_M` of the bypass candidate, scores are
 //! `s_i = σ(x_i)` and probabilities `p_i = s_i / Σ_{j=0..M} s_j` (the paper's normalisation, for BCE-trained
-//! models), or `p = softmax(x)` for models trained with the listwise group loss ([`Normalisation`]). The bypass mass
-//! `p_M` is split over the `n` lane intents, ordered by increasing steering `|Δψ|` then increasing route length
-//! (the order [`raster::IntentCandidates::lanes`] holds), with the arithmetic sequence
+//! models), or `p = softmax(x)` for models trained with the listwise group loss ([`Normalisation`]). The bypass
+//! mass `p_M` is split over the `n` lane intents, ordered by increasing steering `|Δψ|` then increasing route
+//! length (the order [`raster::IntentCandidates::lanes`] holds), with the arithmetic sequence
 //! `w_j = 2·(n − j) / (n·(n + 1))`, `j = 0 … n − 1` (weights `n, n − 1, …, 1` normalised to sum to one; n = 3:
 //! 1/2, 1/3, 1/6): more steering, then a longer route, gives a lower weight. Without lane intents the bypass mass
 //! stays on the bypass candidate.

@@ -62,16 +62,22 @@ impl TopKAccumulator {
 
     /// Adds one group (vehicle, frame): the scores of all its candidates and the index of the true one. Hit at `k`
     /// if the label is among the top `min(k, n)` by score; ties are broken pessimistically (a candidate with a
-    /// score equal to the label's ranks ahead of it). A NaN score, an empty group or a label out of range is an
-    /// error and leaves the accumulator unchanged.
-    pub fn push(&mut self, scores: &[f64], label: usize) -> Result<()> {
+    /// score equal to the label's ranks ahead of it). Returns the label's 0-based rank ([`rank_of_label`]). A NaN
+    /// score, an empty group or a label out of range is an error and leaves the accumulator unchanged.
+    pub fn push(&mut self, scores: &[f64], label: usize) -> Result<usize> {
         let rank = rank_of_label(scores, label)?;
+        self.push_rank(rank);
+        Ok(rank)
+    }
+
+    /// Adds one group by the 0-based rank of its label (as [`rank_of_label`] gives it): a hit at `k` if
+    /// `rank < k`.
+    pub fn push_rank(&mut self, rank: usize) {
         if self.rank_counts.len() <= rank {
             self.rank_counts.resize(rank + 1, 0);
         }
         self.rank_counts[rank] += 1;
         self.groups += 1;
-        Ok(())
     }
 
     /// `A_k` for k = 1..=`max_k`, each with its Wilson 95% interval (see [`Proportion`]); trials = groups pushed.
@@ -156,12 +162,21 @@ mod tests {
     fn sample() -> TopKAccumulator {
         // Ranks 0, 1, 2, 1 (tie), and 0 in a one-candidate group.
         let mut acc = TopKAccumulator::new(3);
-        acc.push(&[0.8, 0.1, 0.1], 0).expect("valid");
-        acc.push(&[0.2, 0.7, 0.1], 0).expect("valid");
-        acc.push(&[0.5, 0.3, 0.2, 0.0], 2).expect("valid");
-        acc.push(&[0.4, 0.4, 0.2], 1).expect("valid");
-        acc.push(&[0.3], 0).expect("valid");
+        assert_eq!(acc.push(&[0.8, 0.1, 0.1], 0), Ok(0));
+        assert_eq!(acc.push(&[0.2, 0.7, 0.1], 0), Ok(1));
+        assert_eq!(acc.push(&[0.5, 0.3, 0.2, 0.0], 2), Ok(2));
+        assert_eq!(acc.push(&[0.4, 0.4, 0.2], 1), Ok(1));
+        assert_eq!(acc.push(&[0.3], 0), Ok(0));
         acc
+    }
+
+    #[test]
+    fn pushing_ranks_equals_pushing_scores() {
+        let mut by_rank = TopKAccumulator::new(3);
+        for r in [0, 1, 2, 1, 0] {
+            by_rank.push_rank(r);
+        }
+        assert_eq!(by_rank, sample());
     }
 
     #[test]
