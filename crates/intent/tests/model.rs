@@ -2,13 +2,43 @@
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
-use intent::{bce_with_logits, group_softmax_loss, GroupSpan, IntentConfig, IntentModel};
+use intent::{bce_with_logits, group_softmax_loss, seeded_init, GroupSpan, IntentConfig, IntentModel};
 
 fn tiny() -> IntentConfig {
     let mut cfg = IntentConfig::preset("cpu").expect("cpu");
     cfg.raster.size_px = 48;
     cfg.raster.resolution_m_per_px = 40.0 / 48.0;
     cfg
+}
+
+/// A tensor of `shape` with values uniform in [0, 1) drawn from a SplitMix64 stream started at `seed`, so that
+/// a test sees the same inputs on every machine and every run (candle's CPU generator cannot be seeded).
+fn seeded_uniform(shape: &[usize], seed: u64) -> anyhow::Result<Tensor> {
+    let mut state = seed;
+    let n: usize = shape.iter().product();
+    let values: Vec<f32> = (0..n)
+        .map(|_| {
+            state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = state;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^= z >> 31;
+            ((z >> 40) as f32) / (1u64 << 24) as f32
+        })
+        .collect();
+    Ok(Tensor::from_vec(values, shape, &Device::Cpu)?)
+}
+
+/// A batch of `n` candidate images that differ from each other in brightness as well as in noise (the
+/// candidates of one group must not all switch the same ReLUs on, or a group-wise loss cancels their gradients
+/// exactly), with `n` feature rows.
+fn seeded_batch(n: usize, seed: u64) -> anyhow::Result<(Tensor, Tensor)> {
+    let noise = seeded_uniform(&[n, 3, 48, 48], seed)?;
+    let level: Vec<f32> = (0..n).map(|i| i as f32 / n as f32).collect();
+    let level = Tensor::from_vec(level, (n, 1, 1, 1), &Device::Cpu)?;
+    let x = (noise * 0.5)?.broadcast_add(&level)?;
+    let f = seeded_uniform(&[n, 2], seed + 1)?;
+    Ok((x, f))
 }
 
 #[test]
@@ -43,8 +73,8 @@ fn every_parameter_gets_a_gradient() -> anyhow::Result<()> {
     let dev = Device::Cpu;
     let vm = VarMap::new();
     let model = IntentModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &dev))?;
-    let x = Tensor::rand(0f32, 1.0, (4, 3, 48, 48), &dev)?;
-    let f = Tensor::rand(0f32, 1.0, (4, 2), &dev)?;
+    seeded_init(&vm, 7)?;
+    let (x, f) = seeded_batch(4, 11)?;
     let y = Tensor::new(&[1f32, 0.0, 0.0, 1.0], &dev)?;
     let loss = bce_with_logits(&model.forward_t(&x, &f, true)?, &y)?;
     assert_every_parameter_has_a_gradient(&vm, &loss.backward()?, &[])
@@ -142,8 +172,8 @@ fn every_parameter_gets_a_gradient_through_the_group_loss() -> anyhow::Result<()
     let dev = Device::Cpu;
     let vm = VarMap::new();
     let model = IntentModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &dev))?;
-    let x = Tensor::rand(0f32, 1.0, (5, 3, 48, 48), &dev)?;
-    let f = Tensor::rand(0f32, 1.0, (5, 2), &dev)?;
+    seeded_init(&vm, 7)?;
+    let (x, f) = seeded_batch(5, 13)?;
     let spans = [span(0, 3, 2), span(3, 2, 0)];
     let grads = group_softmax_loss(&model.forward_t(&x, &f, true)?, &spans)?.backward()?;
     // A bias shared by every candidate of a group cancels out of a softmax: its gradient is zero.
