@@ -16,13 +16,20 @@ fn tiny(size: u32) -> IntentConfig {
 /// A model with non-trivial running statistics (so the test sees them used).
 fn model(cfg: &IntentConfig, vm: &VarMap) -> anyhow::Result<IntentModel> {
     let m = IntentModel::new(cfg, VarBuilder::from_varmap(vm, DType::F32, &Device::Cpu))?;
+    intent::seeded_init(vm, 9)?;
     let data = vm.data().lock().map_err(|_| anyhow::anyhow!("lock"))?;
     for (name, var) in data.iter() {
         let n = var.elem_count();
+        // Fixed values spread over the ranges, so every run and machine checks the same model.
+        let spread = |lo: f32, hi: f32| -> Vec<f32> {
+            (0..n)
+                .map(|i| lo + (hi - lo) * (0.5 + 0.5 * (i as f32 * 1.7 + 0.3).sin()))
+                .collect()
+        };
         if name.ends_with("running_mean") {
-            var.set(&Tensor::rand(-0.3f32, 0.3, n, &Device::Cpu)?)?;
+            var.set(&Tensor::from_vec(spread(-0.3, 0.3), n, &Device::Cpu)?)?;
         } else if name.ends_with("running_var") {
-            var.set(&Tensor::rand(0.5f32, 2.0, n, &Device::Cpu)?)?;
+            var.set(&Tensor::from_vec(spread(0.5, 2.0), n, &Device::Cpu)?)?;
         }
     }
     Ok(m)
