@@ -11,6 +11,8 @@ use std::process::Command;
 use anyhow::{bail, Context};
 use serde_json::Value;
 
+use layers::device::DeviceSpec;
+
 use crate::fsio::write_atomic;
 use crate::runlog::plot_curves;
 use crate::workspace_root;
@@ -31,6 +33,11 @@ pub(crate) struct Args {
     /// Where RESULTS.md and its images go (default `docs/`).
     #[arg(long)]
     docs: Option<PathBuf>,
+    /// Device the training stages run on: cpu, cuda or cuda:N (CUDA needs a build with `--features cuda`: the
+    /// stages run as child processes of this same binary). Evaluations run on the CPU. Not part of a stage's
+    /// `.done` marker, so a reproduce may be resumed on another device.
+    #[arg(long, default_value = "cpu")]
+    device: DeviceSpec,
     /// Only write RESULTS.md and its plots from `DIR/eval-intent.json` and `DIR/eval-trajectory.json` (the
     /// evaluations' `--json` lines, e.g. of the shipped weights), with `DIR/SOURCE.md` saying where they came from.
     #[arg(long, value_name = "DIR")]
@@ -151,6 +158,9 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         println!("wrote {}", docs.join("RESULTS.md").display());
         return Ok(());
     }
+    // A device this build or machine cannot open stops the run before the first stage.
+    args.device.open()?;
+    let on_device = [String::from("--device"), args.device.to_string()];
     let scale_name = format!("{:?}", args.scale).to_lowercase();
     let work = args
         .work
@@ -201,7 +211,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         cmd.extend([s("--max-samples"), k.to_string()]);
     }
     cmd.extend([s("--loss"), s(plan.intent_loss)]);
-    train_stage(&intent_run, cmd)?;
+    train_stage(&intent_run, cmd, &on_device)?;
 
     let mut traj_runs = Vec::new();
     for v in VARIANTS {
@@ -240,7 +250,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
                 every.to_string(),
             ]);
         }
-        train_stage(&run, cmd)?;
+        train_stage(&run, cmd, &on_device)?;
         traj_runs.push(run);
     }
 
@@ -287,14 +297,16 @@ fn stage(out: &Path, args: &[String]) -> anyhow::Result<()> {
     write_atomic(&marker, line.as_bytes())
 }
 
-/// A training stage: resumes an interrupted run (its folder exists without a `.done` marker).
-fn train_stage(out: &Path, mut args: Vec<String>) -> anyhow::Result<()> {
+/// A training stage: resumes an interrupted run (its folder exists without a `.done` marker). `extra` (the
+/// device) is passed on but left out of the marker: it is not part of the run's config.
+fn train_stage(out: &Path, mut args: Vec<String>, extra: &[String]) -> anyhow::Result<()> {
     let marker = out.join(".done");
     let line = args.join(" ");
     if std::fs::read_to_string(&marker).ok().as_deref() == Some(line.as_str()) {
         println!("reproduce: {} already done", args[0]);
         return Ok(());
     }
+    args.extend_from_slice(extra);
     if out.join("config.json").exists() {
         args.push("--resume".into());
     }

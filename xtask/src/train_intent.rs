@@ -22,6 +22,7 @@ use dlp_data::{Lot, Scene};
 use intent::dataset::{candidate_item, group_inputs, pose_history, scene_samples, Sample, SampleConfig};
 use intent::{bce_with_logits, group_softmax_loss, GroupSpan, IntentConfig, IntentModel};
 use layers::checkpoint::{load_tensors, load_varmap, save_tensors, save_varmap};
+use layers::device::DeviceSpec;
 use layers::loader::Prefetcher;
 use layers::optim::{named_vars, Adam, AdamConfig, Optimizer};
 use metrics::topk::TopKAccumulator;
@@ -85,6 +86,10 @@ pub(crate) struct Args {
     /// Image-rendering worker threads.
     #[arg(long, default_value_t = 1)]
     pub(crate) workers: usize,
+    /// Device to train on: cpu, cuda or cuda:N (CUDA needs a build with `--features cuda`). Not part of the
+    /// run's config: a run may be resumed on another device. Images are rendered on the CPU either way.
+    #[arg(long, default_value = "cpu")]
+    pub(crate) device: DeviceSpec,
     /// Continue the run in `--out` from its last finished epoch (its config.json wins over the other flags, except
     /// `--epochs`).
     #[arg(long)]
@@ -400,14 +405,17 @@ pub(crate) fn rank_groups_by_label(
     Ok(acc)
 }
 
-/// A model built on `vm` with the dropout seed of `epoch`.
-fn model_for_epoch(cfg: &IntentConfig, vm: &VarMap, seed: u64, epoch: usize) -> anyhow::Result<IntentModel> {
+/// A model built on `vm` (its variables on `device`) with the dropout seed of `epoch`.
+fn model_for_epoch(
+    cfg: &IntentConfig,
+    vm: &VarMap,
+    seed: u64,
+    epoch: usize,
+    device: &Device,
+) -> anyhow::Result<IntentModel> {
     let mut c = cfg.clone();
     c.conv.dropout_seed = mix(seed, 0xD50 + epoch as u64);
-    Ok(IntentModel::new(
-        &c,
-        VarBuilder::from_varmap(vm, DType::F32, &Device::Cpu),
-    )?)
+    Ok(IntentModel::new(&c, VarBuilder::from_varmap(vm, DType::F32, device))?)
 }
 
 /// Loads the model of a run folder (its `config.json` and `model.safetensors`).
@@ -526,6 +534,8 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
 
 /// Trains; returns a summary (best epoch, its validation top-1, epochs run).
 pub(crate) fn train(args: &Args) -> anyhow::Result<serde_json::Value> {
+    // Before anything is written: a device this build or machine cannot open stops the run here.
+    let device = args.device.open()?;
     std::fs::create_dir_all(args.out.join("ckpt")).with_context(|| format!("creating {}", args.out.display()))?;
     let scenes = Arc::new(load_scenes(&args.data)?);
     let names: Vec<String> = scenes.iter().map(|(n, _)| n.clone()).collect();
@@ -638,7 +648,7 @@ pub(crate) fn train(args: &Args) -> anyhow::Result<serde_json::Value> {
 
     let vm = VarMap::new();
     // Creates the variables (each epoch rebuilds the model on them with its own dropout seed).
-    model_for_epoch(&cfg, &vm, seed, 0)?;
+    model_for_epoch(&cfg, &vm, seed, 0, &device)?;
     intent::seeded_init(&vm, mix(seed, 0x1417))?;
     let mut opt = Adam::new(named_vars(&vm), run.train.adam)?;
     let log_path = args.out.join("log.csv");
@@ -673,7 +683,7 @@ pub(crate) fn train(args: &Args) -> anyhow::Result<serde_json::Value> {
     let loss_kind = run.train.loss;
     while state.epochs_done < run.train.epochs && !state.stopped_early {
         let epoch = state.epochs_done + 1;
-        let model = model_for_epoch(&cfg, &vm, seed, epoch)?;
+        let model = model_for_epoch(&cfg, &vm, seed, epoch, &device)?;
         let batches = Arc::new(epoch_batches(
             &train_samples,
             loss_kind,
@@ -697,10 +707,9 @@ pub(crate) fn train(args: &Args) -> anyhow::Result<serde_json::Value> {
         for batch in loader {
             let batch = batch?;
             let n = batch.targets.len();
-            let dev = Device::Cpu;
-            let x = Tensor::from_vec(batch.images, (n, 3, s_px, s_px), &dev)?;
-            let f = Tensor::from_vec(batch.features, (n, f_len), &dev)?;
-            let y = Tensor::from_vec(batch.targets, n, &dev)?;
+            let x = Tensor::from_vec(batch.images, (n, 3, s_px, s_px), &device)?;
+            let f = Tensor::from_vec(batch.features, (n, f_len), &device)?;
+            let y = Tensor::from_vec(batch.targets, n, &device)?;
             let logits = model.forward_t(&x, &f, true)?;
             let loss = match loss_kind {
                 IntentLoss::Bce => bce_with_logits(&logits, &y)?,
@@ -790,6 +799,7 @@ pub(crate) fn train(args: &Args) -> anyhow::Result<serde_json::Value> {
         "stopped_early": state.stopped_early,
         "train_groups": train_samples.len(),
         "val_groups": val_samples.len(),
+        "device": args.device.to_string(),
     }))
 }
 
@@ -836,6 +846,7 @@ mod tests {
             val_fraction: 0.34,
             test_fraction: 0.0,
             workers: 1,
+            device: DeviceSpec::Cpu,
             resume: false,
         }
     }
@@ -1082,6 +1093,21 @@ mod tests {
         }
         // The 12-candidate group makes a batch alone.
         assert!(grouped.iter().any(|b| b.len() == 12));
+    }
+
+    #[cfg(not(feature = "cuda"))]
+    #[test]
+    fn a_cuda_device_without_a_cuda_build_is_refused_before_anything_is_written() {
+        let root = tmp("cuda");
+        let out = root.join("run");
+        let args = Args {
+            device: DeviceSpec::Cuda(0),
+            ..tiny_args(&root.join("data"), &out, &root.join("cfg.json"), 1)
+        };
+        let err = train(&args).expect_err("no CUDA in this build");
+        assert!(format!("{err:#}").contains("--features cuda"), "{err:#}");
+        assert!(!out.exists(), "the run folder was created");
+        let _ = std::fs::remove_dir_all(&root);
     }
 
     #[test]

@@ -18,6 +18,7 @@ use candle_nn::VarMap;
 use dlp_data::split::{SceneSplit, SplitConfig};
 use dlp_data::{Lot, Scene};
 use layers::checkpoint::{load_tensors, load_varmap, save_tensors, save_varmap};
+use layers::device::DeviceSpec;
 use layers::loader::Prefetcher;
 use layers::optim::{named_vars, Adam, AdamConfig, Optimizer, SgdMomentum};
 use rand::seq::SliceRandom;
@@ -92,6 +93,10 @@ pub(crate) struct Args {
     /// Feed the decoder the history poses before z(0) (see `TrajectoryConfig::decoder_history_prefix`).
     #[arg(long)]
     decoder_history_prefix: bool,
+    /// Device to train on: cpu, cuda or cuda:N (CUDA needs a build with `--features cuda`). Not part of the
+    /// run's config: a run may be resumed on another device.
+    #[arg(long, default_value = "cpu")]
+    device: DeviceSpec,
     /// Continue the run in RUN_DIR from its last checkpoint (its config.json wins over these flags, except
     /// --epochs and --max-minutes).
     #[arg(long)]
@@ -252,10 +257,15 @@ impl BatchSource {
 }
 
 /// Mean teacher-forced loss over all samples of `src` (inference mode), weighted by batch size.
-fn mean_loss(model: &TrajectoryModel, src: &Arc<BatchSource>, batch_size: usize) -> anyhow::Result<f64> {
+fn mean_loss(
+    model: &TrajectoryModel,
+    src: &Arc<BatchSource>,
+    batch_size: usize,
+    device: &Device,
+) -> anyhow::Result<f64> {
     let (mut sum, mut n) = (0.0, 0usize);
     for batch in src.loader((0..src.samples.len()).collect(), batch_size) {
-        let batch = batch?;
+        let batch = batch?.to_device(device)?;
         let b = batch.future.dim(0)?;
         sum += f64::from(batch_loss(model, &batch, false)?.to_scalar::<f32>()?) * b as f64;
         n += b;
@@ -264,6 +274,8 @@ fn mean_loss(model: &TrajectoryModel, src: &Arc<BatchSource>, batch_size: usize)
 }
 
 pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
+    // Before anything is written: a device this build or machine cannot open stops the run here.
+    let device = args.device.open()?;
     let out = &args.out;
     // The code that trains: HEAD when the run starts (HEAD may move while a long run goes on).
     let commit = git_commit();
@@ -374,7 +386,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         samples: val,
     });
 
-    let (varmap, model) = TrajectoryModel::fresh(cfg)?;
+    let (varmap, model) = TrajectoryModel::fresh_on(cfg, &device)?;
     let mut opt: Box<dyn Optimizer> = match ts.optimizer {
         OptimizerKind::Sgd => Box::new(SgdMomentum::new(named_vars(&varmap), ts.learning_rate, ts.momentum)),
         OptimizerKind::Adam => Box::new(Adam::new(
@@ -417,7 +429,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         let t0 = Instant::now();
         let (mut sum, mut n) = (0.0, 0usize);
         for batch in train_src.loader(order, ts.batch_size) {
-            let batch = batch?;
+            let batch = batch?.to_device(&device)?;
             let b = batch.future.dim(0)?;
             let loss = batch_loss(&model, &batch, true)?;
             opt.step(&loss.backward()?)?;
@@ -430,7 +442,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         let epoch_s = t0.elapsed().as_secs_f64();
         state.train_s += epoch_s;
         state.samples_seen += n;
-        let val_loss = mean_loss(&model, &val_src, ts.batch_size)?;
+        let val_loss = mean_loss(&model, &val_src, ts.batch_size, &device)?;
         let train_loss = sum / n.max(1) as f64;
         let rate = n as f64 / epoch_s.max(1e-9);
         eprintln!(
@@ -481,6 +493,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         "train_seconds": state.train_s,
         "train_samples_per_s": state.samples_seen as f64 / state.train_s.max(1e-9),
         "threads": rayon::current_num_threads(),
+        "device": args.device.to_string(),
     });
     write_atomic(
         &out.join("provenance.json"),
@@ -531,6 +544,7 @@ mod tests {
             max_minutes: None,
             seed: 3,
             decoder_history_prefix: false,
+            device: DeviceSpec::Cpu,
             resume,
         }
     }
@@ -621,6 +635,21 @@ mod tests {
         .expect_err("unknown optimizer");
         assert!(format!("{err:#}").contains("rmsprop"), "{err:#}");
         assert!(!bad.join("config.json").exists());
+    }
+
+    #[cfg(not(feature = "cuda"))]
+    #[test]
+    fn a_cuda_device_without_a_cuda_build_is_refused_before_anything_is_written() {
+        let data = data_dir();
+        let out = tempfile::tempdir().expect("out");
+        let dir = out.path().join("run");
+        let err = run(&Args {
+            device: DeviceSpec::Cuda(0),
+            ..args(data.path(), &dir, 1, false)
+        })
+        .expect_err("no CUDA in this build");
+        assert!(format!("{err:#}").contains("--features cuda"), "{err:#}");
+        assert!(!dir.join("config.json").exists());
     }
 
     #[test]

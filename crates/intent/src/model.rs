@@ -1,6 +1,6 @@
 //! The Table I intent CNN: the shared conv stack, then `Linear(flat + F → hidden) → Linear(hidden → 1)`, a logit.
 
-use candle_core::{Module, Tensor};
+use candle_core::{Device, Module, Tensor};
 use candle_nn::{Linear, VarBuilder};
 use layers::ConvStack;
 
@@ -64,6 +64,11 @@ impl IntentModel {
     /// The configuration.
     pub fn config(&self) -> &IntentConfig {
         &self.cfg
+    }
+
+    /// The device the model's variables live on (inputs go there too).
+    pub fn device(&self) -> &Device {
+        self.fc2.weight().device()
     }
 
     /// Logits of `B` candidate images with their (already scaled) features. `train` selects batch statistics and

@@ -146,7 +146,7 @@ impl IntentModel {
         self.check_group(base, painted, features)?;
         let mut all: Vec<BevImage> = painted.to_vec();
         all.push(base.clone());
-        let dev = Device::Cpu;
+        let dev = self.device().clone();
         let images = raster::stack(&all)?.to_candle(&dev)?;
         let f = Tensor::from_slice(features, (all.len(), self.config().features.len()), &dev)?;
         Ok(self.forward_t(&images, &f, false)?.to_vec1::<f32>()?)
@@ -154,7 +154,12 @@ impl IntentModel {
 
     /// [`IntentModel::score_group_full`] with shared computation (see the module doc): the same logits, computed
     /// from the base image's feature maps and, per candidate, only the rectangles its painted spot can change.
+    /// On a device other than the CPU it scores the group from scratch in one batch instead: there the many small
+    /// patch computations would cost more in launches and copies than they save.
     pub fn score_group_shared(&self, base: &BevImage, painted: &[BevImage], features: &[f32]) -> Result<Vec<f32>> {
+        if !self.device().is_cpu() {
+            return self.score_group_full(base, painted, features);
+        }
         self.check_group(base, painted, features)?;
         let dev = Device::Cpu;
         let params = self.eval_params()?;

@@ -19,6 +19,7 @@
 pub mod checkpoint;
 pub mod conv_stack;
 pub mod decoder_step;
+pub mod device;
 mod gemm;
 pub mod loader;
 pub mod ops;

@@ -165,7 +165,11 @@ impl Optimizer for Adam {
         for s in &self.slots {
             let m = state_entry(state, &format!("adam.m.{}", s.name), s.m.dims())?;
             let v = state_entry(state, &format!("adam.v.{}", s.name), s.v.dims())?;
-            staged.push((m.to_dtype(s.m.dtype())?, v.to_dtype(s.v.dtype())?));
+            // The file is read onto any device; the moments live where their variables do.
+            staged.push((
+                m.to_dtype(s.m.dtype())?.to_device(s.m.device())?,
+                v.to_dtype(s.v.dtype())?.to_device(s.v.device())?,
+            ));
         }
         for (s, (m, v)) in self.slots.iter_mut().zip(staged) {
             s.m = m;
@@ -254,7 +258,11 @@ impl Optimizer for SgdMomentum {
             let key = format!("sgd.buf.{}", s.name);
             staged.push(match state.get(&key) {
                 None => None,
-                Some(_) => Some(state_entry(state, &key, s.var.dims())?.to_dtype(s.var.dtype())?),
+                Some(_) => Some(
+                    state_entry(state, &key, s.var.dims())?
+                        .to_dtype(s.var.dtype())?
+                        .to_device(s.var.device())?,
+                ),
             });
         }
         for (s, b) in self.slots.iter_mut().zip(staged) {

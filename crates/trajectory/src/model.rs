@@ -36,6 +36,17 @@ pub struct ModelInput {
     pub intent: Tensor,
 }
 
+impl ModelInput {
+    /// The same input with every tensor on `device` (a no-op for tensors already there).
+    pub fn to_device(&self, device: &Device) -> Result<ModelInput> {
+        Ok(ModelInput {
+            images: self.images.as_ref().map(|t| t.to_device(device)).transpose()?,
+            history: self.history.to_device(device)?,
+            intent: self.intent.to_device(device)?,
+        })
+    }
+}
+
 /// Test-time zeroing of inputs, as the reference's ablations do with one trained model (for comparison only;
 /// the ablation variants proper are trained separately).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -132,8 +143,14 @@ impl TrajectoryModel {
     /// A model with fresh weights on the CPU: its variables (in `VarMap`) initialised from `cfg.seed`
     /// ([`init_seeded`]).
     pub fn fresh(cfg: &TrajectoryConfig) -> Result<(VarMap, TrajectoryModel)> {
+        TrajectoryModel::fresh_on(cfg, &Device::Cpu)
+    }
+
+    /// [`TrajectoryModel::fresh`] with the variables on `device`; the same seed gives the same initial weights
+    /// on every device (they are drawn on the host).
+    pub fn fresh_on(cfg: &TrajectoryConfig, device: &Device) -> Result<(VarMap, TrajectoryModel)> {
         let varmap = VarMap::new();
-        let model = TrajectoryModel::new(cfg, VarBuilder::from_varmap(&varmap, DType::F32, &Device::Cpu))?;
+        let model = TrajectoryModel::new(cfg, VarBuilder::from_varmap(&varmap, DType::F32, device))?;
         init_seeded(&varmap, cfg.seed)?;
         Ok((varmap, model))
     }

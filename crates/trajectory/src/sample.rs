@@ -249,6 +249,16 @@ pub struct Batch {
     pub future: Tensor,
 }
 
+impl Batch {
+    /// The same batch on `device` (batches are built on the host by the loader's workers).
+    pub fn to_device(&self, device: &Device) -> Result<Batch> {
+        Ok(Batch {
+            input: self.input.to_device(device)?,
+            future: self.future.to_device(device)?,
+        })
+    }
+}
+
 /// Builds a batch of `samples` (their `scene` indices point into `scenes`). Images are rendered when the config
 /// uses them, with the ground-truth spot painted when [`TrajectoryConfig::paint_intent_spot`] is set.
 pub fn make_batch(
