@@ -50,7 +50,8 @@ pub(crate) struct Args {
 pub(crate) enum Scale {
     /// CPU-sized: a handful of generated scenes, the CPU presets, capped samples and epochs.
     Small,
-    /// Paper-sized: the paper presets on enough generated scenes for ~50k samples (for a GPU).
+    /// Paper-sized: the paper presets on enough generated scenes for ~50k samples (for a GPU: a build with
+    /// `--features cuda`, run with `--device cuda`).
     Full,
     /// A few minutes' check that every stage runs (figures meaningless; never written to docs/ unless asked).
     Smoke,
@@ -299,19 +300,27 @@ fn stage(out: &Path, args: &[String]) -> anyhow::Result<()> {
 
 /// A training stage: resumes an interrupted run (its folder exists without a `.done` marker). `extra` (the
 /// device) is passed on but left out of the marker: it is not part of the run's config.
-fn train_stage(out: &Path, mut args: Vec<String>, extra: &[String]) -> anyhow::Result<()> {
-    let marker = out.join(".done");
-    let line = args.join(" ");
-    if std::fs::read_to_string(&marker).ok().as_deref() == Some(line.as_str()) {
+fn train_stage(out: &Path, args: Vec<String>, extra: &[String]) -> anyhow::Result<()> {
+    let Some(command) = train_stage_command(out, &args, extra) else {
         println!("reproduce: {} already done", args[0]);
         return Ok(());
+    };
+    run_xtask(&command)?;
+    write_atomic(&out.join(".done"), args.join(" ").as_bytes())
+}
+
+/// The command line a training stage in `out` runs, `None` when its `.done` marker records `args` (whatever
+/// `extra` is): `args`, then `extra`, then `--resume` when the run folder already holds a config.
+fn train_stage_command(out: &Path, args: &[String], extra: &[String]) -> Option<Vec<String>> {
+    let line = args.join(" ");
+    if std::fs::read_to_string(out.join(".done")).ok().as_deref() == Some(line.as_str()) {
+        return None;
     }
-    args.extend_from_slice(extra);
+    let mut command = [args, extra].concat();
     if out.join("config.json").exists() {
-        args.push("--resume".into());
+        command.push("--resume".into());
     }
-    run_xtask(&args)?;
-    write_atomic(&marker, line.as_bytes())
+    Some(command)
 }
 
 /// Runs an evaluation with `--json`, keeps its last stdout line as `out`, and returns it parsed.
@@ -634,6 +643,39 @@ mod tests {
         let mut bad = intent.clone();
         bad["models"]["cnn"] = serde_json::json!([0.8, "x"]);
         assert!(results_markdown(&plan_source(&Plan::of(Scale::Small), 3), &bad, &traj).is_err());
+        Ok(())
+    }
+
+    #[test]
+    fn training_stages_pass_the_device_on_resume_and_keep_it_out_of_their_marker() -> anyhow::Result<()> {
+        let dir = std::env::temp_dir().join(format!("xtask-reproduce-stage-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir)?;
+        let args: Vec<String> = ["train-intent", "--data", "d", "--seed", "1"]
+            .map(String::from)
+            .to_vec();
+        let cpu = ["--device", "cpu"].map(String::from);
+        let cuda = ["--device", "cuda:0"].map(String::from);
+        let line = |c: Option<Vec<String>>| c.map(|c| c.join(" "));
+        // A fresh stage runs with the device; an interrupted one (config written, no marker) resumes.
+        assert_eq!(
+            line(train_stage_command(&dir, &args, &cpu)).as_deref(),
+            Some("train-intent --data d --seed 1 --device cpu")
+        );
+        std::fs::write(dir.join("config.json"), "{}")?;
+        assert_eq!(
+            line(train_stage_command(&dir, &args, &cuda)).as_deref(),
+            Some("train-intent --data d --seed 1 --device cuda:0 --resume")
+        );
+        // Done with the same arguments: skipped on any device; other arguments run again.
+        std::fs::write(dir.join(".done"), args.join(" "))?;
+        assert_eq!(train_stage_command(&dir, &args, &cuda), None);
+        assert_eq!(train_stage_command(&dir, &args, &cpu), None);
+        let other: Vec<String> = ["train-intent", "--data", "d", "--seed", "2"]
+            .map(String::from)
+            .to_vec();
+        assert!(train_stage_command(&dir, &other, &cpu).is_some());
+        std::fs::remove_dir_all(&dir)?;
         Ok(())
     }
 
