@@ -51,6 +51,7 @@ pub use cache::{CacheOutcome, CachePolicy};
 pub use dataset::{Dataset, LoadOptions, LoadReport};
 pub use error::{Error, Result};
 pub use geometry::{wrap_angle, Pose};
+pub use json::raw::{MAX_ABS_COORD_M, MAX_SIZE_M};
 pub use lot::Lot;
 pub use paths::ScenePaths;
 pub use query::{FRAME_TIME_TOL_S, LOCATION_EXCLUDED_TYPES, STATIC_THRESHOLD_MPS};

@@ -191,3 +191,56 @@ fn not_a_file_path() {
     let err = Scene::load_json(Path::new("/nonexistent/dir/X")).expect_err("no files");
     assert!(err.to_string().contains("/nonexistent/dir/X_scene.json"), "{err}");
 }
+
+#[test]
+fn coordinates_and_sizes_beyond_any_lot_are_rejected() {
+    // Finite but absurd values (a corrupt file) would overflow pixel arithmetic in the rasterizer.
+    for (suffix, from, to, field) in [
+        (
+            "_instances.json",
+            "\"coords\": [",
+            "\"coords\": [1e9, 0.0], \"c\": [",
+            "coords",
+        ),
+        (
+            "_instances.json",
+            "\"coords\": [",
+            "\"coords\": [3.0, -123456789.0], \"c\": [",
+            "coords",
+        ),
+        (
+            "_obstacles.json",
+            "\"coords\": [",
+            "\"coords\": [1e300, 0.0], \"c\": [",
+            "coords",
+        ),
+        (
+            "_agents.json",
+            "\"size\": [",
+            "\"size\": [1e300, 1.0], \"s\": [",
+            "size",
+        ),
+        (
+            "_obstacles.json",
+            "\"size\": [",
+            "\"size\": [4.0, 2e3], \"s\": [",
+            "size",
+        ),
+    ] {
+        let (_d, err) = load_edited(suffix, |t| t.replacen(from, to, 1));
+        names_file(&err, suffix);
+        match &err {
+            Error::InvalidField {
+                field: f,
+                reason,
+                token,
+                ..
+            } => {
+                assert_eq!(f, field, "{err}");
+                assert!(reason.contains("plausible"), "{err}");
+                assert_eq!(token.len(), 40, "{err}");
+            }
+            other => panic!("{suffix} {to}: {other:?}"),
+        }
+    }
+}

@@ -144,31 +144,8 @@ impl IntentConfig {
         if let Err(e) = self.raster.validate() {
             return bad("raster", e.to_string());
         }
-        let Some(first) = self.conv.blocks.first() else {
-            return bad("conv.blocks", "no blocks".into());
-        };
-        if first.in_channels != 3 {
-            return bad(
-                "conv.blocks",
-                format!("the first block takes {} channels, images have 3", first.in_channels),
-            );
-        }
-        for w in self.conv.blocks.windows(2) {
-            if w[0].out_channels != w[1].in_channels {
-                return bad(
-                    "conv.blocks",
-                    format!(
-                        "{} output channels feed a block of {} inputs",
-                        w[0].out_channels, w[1].in_channels
-                    ),
-                );
-            }
-        }
-        if self.conv.blocks.iter().any(|b| b.kernel == 0 || b.out_channels == 0) {
-            return bad("conv.blocks", "a kernel or channel count is 0".into());
-        }
-        if !(0.0..1.0).contains(&self.conv.dropout) {
-            return bad("conv.dropout", format!("{} is not in [0, 1)", self.conv.dropout));
+        if let Err((field, reason)) = self.conv.check() {
+            return bad(conv_field(field), reason);
         }
         if self.flat_dim().is_none() {
             return bad(
@@ -210,6 +187,17 @@ impl IntentConfig {
     /// Inputs of the first linear layer: flattened conv output plus the features.
     pub fn head_input_dim(&self) -> Option<usize> {
         self.flat_dim().map(|f| f + self.features.len())
+    }
+}
+
+/// The config field of a conv-stack field named by [`layers::ConvStackConfig::check`].
+fn conv_field(field: &str) -> &'static str {
+    match field {
+        "blocks" => "conv.blocks",
+        "dropout" => "conv.dropout",
+        "bn_eps" => "conv.bn_eps",
+        "bn_momentum" => "conv.bn_momentum",
+        _ => "conv.leaky_slope",
     }
 }
 

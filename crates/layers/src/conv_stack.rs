@@ -71,13 +71,56 @@ impl ConvStackConfig {
         }
     }
 
+    /// Checks the stack for RGB input: at least one block, the first taking 3 channels, each block's inputs equal
+    /// to the previous block's outputs, no zero kernel or channel count, dropout in [0, 1), a positive finite
+    /// batch-norm epsilon, a momentum in [0, 1] and a finite slope. The error is `(field, reason)`, the field
+    /// named relative to the stack (`blocks`, `dropout`, `bn_eps`, `bn_momentum`, `leaky_slope`).
+    pub fn check(&self) -> std::result::Result<(), (&'static str, String)> {
+        let Some(first) = self.blocks.first() else {
+            return Err(("blocks", "no blocks".into()));
+        };
+        if first.in_channels != 3 {
+            return Err((
+                "blocks",
+                format!("the first block takes {} channels, images have 3", first.in_channels),
+            ));
+        }
+        for w in self.blocks.windows(2) {
+            if w[0].out_channels != w[1].in_channels {
+                return Err((
+                    "blocks",
+                    format!(
+                        "{} output channels feed a block of {} inputs",
+                        w[0].out_channels, w[1].in_channels
+                    ),
+                ));
+            }
+        }
+        if self.blocks.iter().any(|b| b.kernel == 0 || b.out_channels == 0) {
+            return Err(("blocks", "a kernel or channel count is 0".into()));
+        }
+        if !(0.0..1.0).contains(&self.dropout) {
+            return Err(("dropout", format!("{} is not in [0, 1)", self.dropout)));
+        }
+        if !(self.bn_eps.is_finite() && self.bn_eps > 0.0) {
+            return Err(("bn_eps", format!("{} is not positive and finite", self.bn_eps)));
+        }
+        if !(0.0..=1.0).contains(&self.bn_momentum) {
+            return Err(("bn_momentum", format!("{} is not in [0, 1]", self.bn_momentum)));
+        }
+        if !self.leaky_slope.is_finite() {
+            return Err(("leaky_slope", format!("{} is not finite", self.leaky_slope)));
+        }
+        Ok(())
+    }
+
     /// `(channels, height, width)` of the last block's output for an input of `height × width` pixels, or `None`
-    /// if the image is too small.
+    /// if the image is too small (or a kernel is 0).
     pub fn output_dims(&self, height: usize, width: usize) -> Option<(usize, usize, usize)> {
         let (mut h, mut w, mut c) = (height, width, self.blocks.first()?.in_channels);
         for b in &self.blocks {
-            h = h.checked_sub(b.kernel - 1)? / 2;
-            w = w.checked_sub(b.kernel - 1)? / 2;
+            h = h.checked_sub(b.kernel.checked_sub(1)?)? / 2;
+            w = w.checked_sub(b.kernel.checked_sub(1)?)? / 2;
             c = b.out_channels;
             if h == 0 || w == 0 {
                 return None;
@@ -258,5 +301,33 @@ impl ConvStack {
 impl Module for ConvStack {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
         self.forward_t(x, false)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn check_names_the_bad_field() {
+        assert_eq!(ConvStackConfig::table_i().check(), Ok(()));
+        let field = |edit: &dyn Fn(&mut ConvStackConfig)| {
+            let mut c = ConvStackConfig::table_i();
+            edit(&mut c);
+            c.check().map_err(|(f, _)| f)
+        };
+        assert_eq!(field(&|c| c.blocks.clear()), Err("blocks"));
+        assert_eq!(field(&|c| c.blocks[0].in_channels = 1), Err("blocks"));
+        assert_eq!(field(&|c| c.blocks[1].in_channels = 4), Err("blocks"));
+        assert_eq!(field(&|c| c.blocks[2].kernel = 0), Err("blocks"));
+        assert_eq!(field(&|c| c.dropout = 1.0), Err("dropout"));
+        assert_eq!(field(&|c| c.bn_eps = 0.0), Err("bn_eps"));
+        assert_eq!(field(&|c| c.bn_eps = f64::NAN), Err("bn_eps"));
+        assert_eq!(field(&|c| c.bn_momentum = 1.5), Err("bn_momentum"));
+        assert_eq!(field(&|c| c.leaky_slope = f64::INFINITY), Err("leaky_slope"));
+        // A zero kernel has no output size (instead of an overflow).
+        let mut c = ConvStackConfig::table_i();
+        c.blocks[0].kernel = 0;
+        assert_eq!(c.output_dims(100, 100), None);
     }
 }

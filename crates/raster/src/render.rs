@@ -219,7 +219,7 @@ impl<'a> Renderer<'a> {
                 let (x0, x1, y0, y1) = (cx - h, cx + h, cy - h, cy + h);
                 for occ in occupants {
                     let (lo, hi) = (occ.lo, occ.hi);
-                    if hi[0] + 2 < x0 || lo[0] - 2 >= x1 || hi[1] < y0 || lo[1] >= y1 {
+                    if hi[0].saturating_add(2) < x0 || lo[0].saturating_sub(2) >= x1 || hi[1] < y0 || lo[1] >= y1 {
                         continue;
                     }
                     let mut hit = false;

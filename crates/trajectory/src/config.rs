@@ -297,8 +297,8 @@ impl TrajectoryConfig {
                 field: "image_size_px",
                 reason: e.to_string(),
             })?;
-            if self.conv.blocks.first().map(|b| b.in_channels) != Some(3) {
-                return bad("conv", "the first block must take 3 (RGB) channels".into());
+            if let Err((field, reason)) = self.conv.check() {
+                return bad("conv", format!("{field}: {reason}"));
             }
             if self.image_features() == 0 {
                 return bad(
@@ -386,6 +386,13 @@ mod tests {
             },
             "position_scale_m",
         );
+        // The conv stack is checked as a whole (a zero kernel used to panic computing the image features).
+        let mut zero_kernel = TrajectoryConfig::tiny();
+        zero_kernel.conv.blocks[0].kernel = 0;
+        check(zero_kernel, "conv");
+        let mut bad_eps = TrajectoryConfig::tiny();
+        bad_eps.conv.bn_eps = -1e-5;
+        check(bad_eps, "conv");
         // Without images the image size is not used.
         TrajectoryConfig {
             image_size_px: 16,

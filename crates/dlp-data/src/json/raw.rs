@@ -49,6 +49,13 @@ impl<'de> Deserialize<'de> for RawToken {
     }
 }
 
+/// Largest accepted coordinate magnitude, m: 100 km from the lot's origin (DLP coordinates lie within about
+/// 0–150 m); anything beyond is a corrupt file, and would overflow pixel arithmetic downstream.
+pub const MAX_ABS_COORD_M: f64 = 1.0e5;
+
+/// Largest accepted agent or obstacle length or width, m.
+pub const MAX_SIZE_M: f64 = 1.0e3;
+
 /// Context for validating the records of one file.
 pub(crate) struct Check<'p> {
     pub(crate) path: &'p Path,
@@ -97,14 +104,28 @@ impl Check<'_> {
         }
     }
 
+    /// A finite value of magnitude at most `max` (a plausibility bound: no lot is that big, and pixel maths on
+    /// larger values overflows).
+    fn bounded(&self, field: &str, v: f64, max: f64, unit: &str) -> Result<f64> {
+        let v = self.finite(field, v)?;
+        if v.abs() > max {
+            Err(self.invalid(field, format!("{v} is beyond the plausible ±{max} {unit}")))
+        } else {
+            Ok(v)
+        }
+    }
+
     fn point(&self, field: &str, v: [f64; 2]) -> Result<DVec2> {
-        Ok(DVec2::new(self.finite(field, v[0])?, self.finite(field, v[1])?))
+        Ok(DVec2::new(
+            self.bounded(field, v[0], MAX_ABS_COORD_M, "m")?,
+            self.bounded(field, v[1], MAX_ABS_COORD_M, "m")?,
+        ))
     }
 
     fn size(&self, v: [f64; 2]) -> Result<Size> {
         Ok(Size {
-            length_m: self.non_negative("size", v[0])?,
-            width_m: self.non_negative("size", v[1])?,
+            length_m: self.bounded("size", self.non_negative("size", v[0])?, MAX_SIZE_M, "m")?,
+            width_m: self.bounded("size", self.non_negative("size", v[1])?, MAX_SIZE_M, "m")?,
         })
     }
 
