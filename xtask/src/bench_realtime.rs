@@ -89,7 +89,23 @@ fn fresh_intent(preset: &str) -> anyhow::Result<IntentModel> {
     Ok(model)
 }
 
+/// Traffic before this time is warm-up (the lot fills) and is not timed, s.
+const WARMUP_S: f64 = 60.0;
+
 pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
+    if !(args.minutes.is_finite() && args.minutes * 60.0 > WARMUP_S + 1.0) {
+        anyhow::bail!(
+            "--minutes {} leaves no timed frames: the first {WARMUP_S} s are warm-up, so replay more than {:.2} minutes",
+            args.minutes,
+            (WARMUP_S + 1.0) / 60.0
+        );
+    }
+    if let (Some(_), Some(p)) = (&args.untrained, args.intent.as_ref().or(args.trajectory.as_ref())) {
+        anyhow::bail!(
+            "--untrained uses fresh models: drop --intent/--trajectory ({}), or drop --untrained",
+            p.display()
+        );
+    }
     let lot = Lot::dlp();
     let root = workspace_root();
     let (intent_model, traj_model, label) = match &args.untrained {
@@ -144,7 +160,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             ..RealtimeConfig::default()
         },
     )?;
-    let warmup_frames = (60.0 / 0.04) as usize;
+    let warmup_frames = (WARMUP_S / 0.04) as usize;
     let (mut lat, mut veh) = (Vec::new(), Vec::new());
     for idx in (0..scene.frame_count()).step_by(stride) {
         let frame = scene.frame_by_index(idx).context("frame index")?.token;

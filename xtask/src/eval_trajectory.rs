@@ -45,13 +45,13 @@ pub(crate) struct Args {
     #[arg(long, default_value = "target/eval-trajectory")]
     out: PathBuf,
     /// Cap on test samples (a seeded subset).
-    #[arg(long, default_value_t = 2000)]
+    #[arg(long, default_value_t = 2000, value_parser = crate::cli::positive_count)]
     max_samples: usize,
     /// Number of modes of the multimodal figures.
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 3, value_parser = crate::cli::positive_count)]
     k: usize,
     /// Samples per model batch.
-    #[arg(long, default_value_t = 32)]
+    #[arg(long, default_value_t = 32, value_parser = crate::cli::positive_count)]
     batch: usize,
     /// Seed of the test subset.
     #[arg(long, default_value_t = 1)]

@@ -3,6 +3,7 @@
 mod bench_models;
 mod bench_realtime;
 mod ci;
+mod cli;
 mod demo;
 mod eval_intent;
 mod eval_trajectory;
@@ -80,5 +81,65 @@ fn main() -> anyhow::Result<()> {
         Command::TrainIntent(args) => train_intent::run(&args),
         Command::EvalIntent(args) => eval_intent::run(&args),
         Command::EvalTrajectory(args) => eval_trajectory::run(&args),
+    }
+}
+
+#[cfg(test)]
+mod cli_tests {
+    use super::*;
+
+    fn parse(args: &[&str]) -> Result<Command, String> {
+        Cli::try_parse_from(std::iter::once("xtask").chain(args.iter().copied()))
+            .map(|c| c.command)
+            .map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn nonsense_flag_values_are_refused_with_the_flag_named() {
+        let base_ti = ["train-intent", "--data", "d", "--out", "o"];
+        let base_tt = ["train-trajectory", "--data", "d", "--out", "o"];
+        let base_et = ["eval-trajectory", "--data", "d"];
+        for (base, flag, value) in [
+            (&base_ti[..], "--lr", "NaN"),
+            (&base_ti[..], "--lr", "-1"),
+            (&base_ti[..], "--epochs", "0"),
+            (&base_ti[..], "--val-fraction", "2"),
+            (&base_ti[..], "--test-fraction", "-0.5"),
+            (&base_ti[..], "--batch-size", "0"),
+            (&base_tt[..], "--val-fraction", "1.5"),
+            (&base_tt[..], "--every-frames", "0"),
+            (&base_tt[..], "--batch", "0"),
+            (&base_et[..], "--batch", "0"),
+            (&base_et[..], "--k", "0"),
+        ] {
+            // `--flag=value`, so that clap reads a negative value as the flag's (not as another flag).
+            let pair = format!("{flag}={value}");
+            let mut args = base.to_vec();
+            args.push(&pair);
+            let err = match parse(&args) {
+                Ok(_) => panic!("{args:?} was accepted"),
+                Err(e) => e,
+            };
+            assert!(err.contains(flag), "{args:?}: {err}");
+        }
+        // The defaults and sensible values still parse.
+        assert!(parse(&base_ti).is_ok());
+        assert!(parse(&[&base_tt[..], &["--val-fraction", "0.3", "--every-frames", "5"]].concat()).is_ok());
+    }
+
+    #[test]
+    fn bench_realtime_refuses_a_replay_with_no_timed_frames_and_ignored_paths() {
+        for args in [
+            &["bench-realtime", "--minutes", "1"][..],
+            &["bench-realtime", "--minutes", "NaN"][..],
+            &["bench-realtime", "--untrained", "cpu,tiny", "--intent", "/nonexistent"][..],
+        ] {
+            let Ok(Command::BenchRealtime(a)) = parse(args) else {
+                panic!("{args:?} did not parse as bench-realtime");
+            };
+            let err = bench_realtime::run(&a).expect_err("must be refused");
+            let msg = err.to_string();
+            assert!(msg.contains("--minutes") || msg.contains("--untrained"), "{msg}");
+        }
     }
 }

@@ -49,23 +49,23 @@ pub(crate) struct Args {
     #[arg(long)]
     pub(crate) config: Option<PathBuf>,
     /// Maximum number of epochs.
-    #[arg(long, default_value_t = 30)]
+    #[arg(long, default_value_t = 30, value_parser = crate::cli::positive_count)]
     pub(crate) epochs: usize,
     /// At most this many training groups (a seeded random subset).
     #[arg(long)]
     pub(crate) max_samples: Option<usize>,
     /// At most this many validation groups (a seeded random subset).
-    #[arg(long, default_value_t = 1500)]
+    #[arg(long, default_value_t = 1500, value_parser = crate::cli::positive_count)]
     pub(crate) max_val_samples: usize,
     /// With `--max-samples`, the share of the training groups drawn from groups labelled with a spot (as far as
     /// there are): rebalances the data when most groups are "bypass" (validation and test keep their natural mix).
     #[arg(long)]
     pub(crate) spot_share: Option<f64>,
     /// Batch size (candidate images).
-    #[arg(long, default_value_t = 32)]
+    #[arg(long, default_value_t = 32, value_parser = crate::cli::positive_count)]
     pub(crate) batch_size: usize,
     /// Adam learning rate.
-    #[arg(long, default_value_t = 1e-3)]
+    #[arg(long, default_value_t = 1e-3, value_parser = crate::cli::positive_finite)]
     pub(crate) lr: f64,
     /// Loss: `bce` (the paper's: each candidate image alone, batches of shuffled images) or `group-softmax`
     /// (listwise: softmax cross-entropy over each group's candidates, batches of whole groups).
@@ -78,13 +78,13 @@ pub(crate) struct Args {
     #[arg(long, default_value_t = 1)]
     pub(crate) seed: u64,
     /// Share of scenes for validation.
-    #[arg(long, default_value_t = 0.2)]
+    #[arg(long, default_value_t = 0.2, value_parser = crate::cli::fraction)]
     pub(crate) val_fraction: f64,
     /// Share of scenes held out for testing.
-    #[arg(long, default_value_t = 0.2)]
+    #[arg(long, default_value_t = 0.2, value_parser = crate::cli::fraction)]
     pub(crate) test_fraction: f64,
     /// Image-rendering worker threads.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = crate::cli::positive_count)]
     pub(crate) workers: usize,
     /// Device to train on: cpu, cuda or cuda:N (CUDA needs a build with `--features cuda`). Not part of the
     /// run's config: a run may be resumed on another device. Images are rendered on the CPU either way.
@@ -629,6 +629,13 @@ pub(crate) fn train(args: &Args) -> anyhow::Result<serde_json::Value> {
     if train_samples.is_empty() {
         bail!("the training scenes hold no samples");
     }
+    if val_samples.is_empty() {
+        bail!(
+            "the validation scenes {:?} hold no groups: early stopping and the best epoch need them (more scenes, \
+             or a larger --val-fraction)",
+            run.split.val
+        );
+    }
     if !resuming {
         run.baseline = fit_baseline(&scenes, &train_samples, &run)?;
         write_config(&args.out, &run)?;
@@ -1108,6 +1115,24 @@ mod tests {
         assert!(format!("{err:#}").contains("--features cuda"), "{err:#}");
         assert!(!out.exists(), "the run folder was created");
         let _ = std::fs::remove_dir_all(&root);
+    }
+
+    #[test]
+    fn a_run_without_validation_groups_is_refused() -> anyhow::Result<()> {
+        let root = tmp("noval");
+        let d = root.join("data");
+        data(&d)?;
+        std::fs::create_dir_all(&root)?;
+        let (_, cfg) = tiny_config(&root)?;
+        let args = Args {
+            val_fraction: 0.0,
+            ..tiny_args(&d, &root.join("run"), &cfg, 1)
+        };
+        let err = train(&args).expect_err("no validation scene");
+        assert!(format!("{err:#}").contains("validation scenes"), "{err:#}");
+        assert!(!root.join("run/model.safetensors").exists());
+        let _ = std::fs::remove_dir_all(&root);
+        Ok(())
     }
 
     #[test]

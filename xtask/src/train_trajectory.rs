@@ -48,13 +48,13 @@ pub(crate) struct Args {
     #[arg(long, default_value = "full")]
     variant: String,
     /// Most epochs.
-    #[arg(long, default_value_t = 30)]
+    #[arg(long, default_value_t = 30, value_parser = crate::cli::positive_count)]
     epochs: usize,
     /// Cap on training samples (a seeded subset); validation is capped at a quarter of it.
     #[arg(long)]
     max_samples: Option<usize>,
     /// Samples per batch.
-    #[arg(long, default_value_t = 32)]
+    #[arg(long, default_value_t = 32, value_parser = crate::cli::positive_count)]
     batch: usize,
     /// Optimizer: sgd (SGD with momentum 0.9, the paper's) or adam.
     #[arg(long, default_value = "sgd")]
@@ -76,13 +76,13 @@ pub(crate) struct Args {
     #[arg(long, default_value_t = 5)]
     patience: usize,
     /// Fraction of the scenes for validation (at least one scene).
-    #[arg(long, default_value_t = 0.2)]
+    #[arg(long, default_value_t = 0.2, value_parser = crate::cli::fraction)]
     val_fraction: f64,
     /// Fraction of the scenes held out as test scenes (never loaded here).
-    #[arg(long, default_value_t = 0.2)]
+    #[arg(long, default_value_t = 0.2, value_parser = crate::cli::fraction)]
     test_fraction: f64,
     /// Frames between the t = 0 instants of consecutive samples of one agent.
-    #[arg(long, default_value_t = 25)]
+    #[arg(long, default_value_t = 25, value_parser = crate::cli::positive_count)]
     every_frames: usize,
     /// Stop after the first epoch that ends past this many minutes of training (checkpointed; `--resume` goes on).
     #[arg(long)]
