@@ -181,6 +181,21 @@ impl Scene {
         if let Some(o) = r.obstacles.iter().find(|o| !self.obstacle_ix.contains_key(o)) {
             return Err(dangling(r.token, "obstacles", "obstacle", o, path));
         }
+        // The record lists every agent and obstacle of the scene's files.
+        let omitted = |field: &str, token: String| Error::InvalidField {
+            token: r.token.to_string(),
+            field: field.into(),
+            reason: format!("omits {token}, which the scene's files hold"),
+            path: path.to_path_buf(),
+        };
+        let agents: std::collections::HashSet<_> = r.agents.iter().collect();
+        if let Some(a) = self.parts.agents.iter().find(|a| !agents.contains(&a.token)) {
+            return Err(omitted("agents", format!("agent {}", a.token)));
+        }
+        let obstacles: std::collections::HashSet<_> = r.obstacles.iter().collect();
+        if let Some(o) = self.parts.obstacles.iter().find(|o| !obstacles.contains(&o.token)) {
+            return Err(omitted("obstacles", format!("obstacle {}", o.token)));
+        }
         Ok(())
     }
 
@@ -310,22 +325,104 @@ impl Scene {
                 }
             }
         }
-        // With links mutually inverse, a chain can only loop as a ring; walk each agent's chain to rule that out.
+        // Each frame lists exactly the instances that say they are in it, each once.
+        let mut listed = vec![false; self.parts.instances.len()];
+        for f in &self.parts.frames {
+            for &i in &f.instances {
+                let k = self.instance_ix[&i] as usize;
+                let inst = &self.parts.instances[k];
+                let reason = if inst.frame != f.token {
+                    format!("lists instance {i}, whose frame_token is {}", inst.frame)
+                } else if listed[k] {
+                    format!("lists instance {i} twice")
+                } else {
+                    listed[k] = true;
+                    continue;
+                };
+                return Err(Error::InvalidField {
+                    token: f.token.to_string(),
+                    field: "instances".into(),
+                    reason,
+                    path: self.paths.frames.clone(),
+                });
+            }
+        }
+        if let Some(k) = listed.iter().position(|&l| !l) {
+            let inst = &self.parts.instances[k];
+            return Err(Error::InvalidField {
+                token: inst.token.to_string(),
+                field: "frame_token".into(),
+                reason: format!("frame {} does not list this instance", inst.frame),
+                path: path.to_path_buf(),
+            });
+        }
+        // With links mutually inverse, a chain can only loop as a ring; walk each agent's chain to rule that out,
+        // and check that it is the agent's own, runs forward in time (one instance per frame), and ends at the
+        // agent's last_instance unless a dangling link (a gap in the track, tolerated) cuts it short.
+        let agent_err = |a: &crate::types::Agent, field: &str, reason: String| Error::InvalidField {
+            token: a.token.to_string(),
+            field: field.into(),
+            reason,
+            path: self.paths.agents.clone(),
+        };
         for a in &self.parts.agents {
             let mut steps = 0usize;
             let mut cur = Some(a.first_instance);
+            let mut last: Option<(InstanceToken, u32)> = None;
+            let mut cut_short = false;
             while let Some(t) = cur {
-                let Some(&j) = self.instance_ix.get(&t) else { break };
+                let Some(&j) = self.instance_ix.get(&t) else {
+                    cut_short = true;
+                    break;
+                };
                 steps += 1;
                 if steps > self.parts.instances.len() {
-                    return Err(Error::InvalidField {
-                        token: a.token.to_string(),
-                        field: "first_instance".into(),
-                        reason: "the agent's instance chain is a cycle".into(),
-                        path: self.paths.agents.clone(),
-                    });
+                    return Err(agent_err(
+                        a,
+                        "first_instance",
+                        "the agent's instance chain is a cycle".into(),
+                    ));
                 }
-                cur = self.parts.instances[j as usize].next;
+                let inst = &self.parts.instances[j as usize];
+                if last.is_none() && inst.prev.is_some_and(|p| self.instance_ix.contains_key(&p)) {
+                    return Err(agent_err(
+                        a,
+                        "first_instance",
+                        format!("{t} is not the start of the agent's chain (its prev is an instance)"),
+                    ));
+                }
+                if inst.agent != a.token {
+                    return Err(agent_err(
+                        a,
+                        "first_instance",
+                        format!("the agent's chain reaches instance {t} of agent {}", inst.agent),
+                    ));
+                }
+                let pos = self.chain_pos[self.frame_ix[&inst.frame] as usize];
+                if let Some((prev, prev_pos)) = last {
+                    if pos <= prev_pos {
+                        return Err(Error::InvalidField {
+                            token: t.to_string(),
+                            field: "frame_token".into(),
+                            reason: format!(
+                                "frame {} is not after the frame of the previous instance {prev} of agent {}",
+                                inst.frame, a.token
+                            ),
+                            path: path.to_path_buf(),
+                        });
+                    }
+                }
+                last = Some((t, pos));
+                cur = inst.next;
+            }
+            if let (false, Some((end, _))) = (cut_short, last) {
+                if end != a.last_instance {
+                    return Err(agent_err(
+                        a,
+                        "last_instance",
+                        format!("is {}, but the agent's chain ends at {end}", a.last_instance),
+                    ));
+                }
             }
         }
         self.dangling_links = dangling_links;

@@ -102,10 +102,70 @@ fn inconsistent_or_cyclic_instance_links_are_rejected() {
     let (first, last) = (ring.instances[0].token, ring.instances[n - 1].token);
     ring.instances[n - 1].next = Some(first);
     ring.instances[0].prev = Some(last);
+    // (The ring gives the first instance a prev, so the walk stops there before it could loop.)
     match Scene::from_parts(ring, paths()) {
-        Err(Error::InvalidField { reason, .. }) => assert!(reason.contains("cycle"), "{reason}"),
+        Err(Error::InvalidField { reason, .. }) => assert!(reason.contains("not the start"), "{reason}"),
         other => panic!("{other:?}"),
     }
+}
+
+#[test]
+fn agent_chains_must_be_their_own_run_forward_and_end_at_last_instance() {
+    let parts = random_walk_scene("SYN", 30, 2, 0, 8).expect("valid").into_parts();
+    let field_of = |p: dlp_data::SceneParts| match Scene::from_parts(p, paths()) {
+        Err(Error::InvalidField { field, reason, .. }) => (field, reason),
+        other => panic!("{other:?}"),
+    };
+    let of_agent = |p: &dlp_data::SceneParts, k: usize| -> Vec<usize> {
+        (0..p.instances.len())
+            .filter(|&i| p.instances[i].agent == p.agents[k].token)
+            .collect()
+    };
+    let (a0, a1) = (of_agent(&parts, 0), of_agent(&parts, 1));
+    // first_instance of agent 0 set to agent 1's first instance.
+    let mut bad = parts.clone();
+    bad.agents[0].first_instance = parts.instances[a1[0]].token;
+    let (field, reason) = field_of(bad);
+    assert_eq!(field, "first_instance");
+    assert!(reason.contains("of agent"), "{reason}");
+    // first_instance set to the middle of the agent's own chain.
+    let mut bad = parts.clone();
+    bad.agents[0].first_instance = parts.instances[a0[3]].token;
+    assert_eq!(field_of(bad).0, "first_instance");
+    // last_instance set to the middle of the chain.
+    let mut bad = parts.clone();
+    bad.agents[0].last_instance = parts.instances[a0[3]].token;
+    let (field, reason) = field_of(bad);
+    assert_eq!(field, "last_instance");
+    assert!(reason.contains("chain ends"), "{reason}");
+    // Two consecutive instances swap frames: the chain goes back in time.
+    let mut bad = parts.clone();
+    let (i, j) = (a0[2], a0[3]);
+    let (fi, fj) = (bad.instances[i].frame, bad.instances[j].frame);
+    bad.instances[i].frame = fj;
+    bad.instances[j].frame = fi;
+    for f in &mut bad.frames {
+        for t in &mut f.instances {
+            if *t == parts.instances[i].token {
+                *t = parts.instances[j].token;
+            } else if *t == parts.instances[j].token {
+                *t = parts.instances[i].token;
+            }
+        }
+    }
+    assert_eq!(field_of(bad).0, "frame_token");
+    // A frame listing an instance whose frame_token names another frame.
+    let mut bad = parts.clone();
+    let stray = parts.instances[a0[5]].token;
+    let other = bad
+        .frames
+        .iter()
+        .position(|f| !f.instances.contains(&stray))
+        .expect("a frame without it");
+    bad.frames[other].instances.push(stray);
+    let (field, reason) = field_of(bad);
+    assert_eq!(field, "instances");
+    assert!(reason.contains("frame_token"), "{reason}");
 }
 
 #[test]
@@ -162,4 +222,36 @@ fn chain_walks_equal_agent_past_and_future_on_the_fixture_scenes() {
             }
         }
     }
+}
+
+#[test]
+fn frames_list_every_instance_once_and_the_record_every_agent() {
+    let parts = random_walk_scene("SYN", 20, 2, 1, 9).expect("valid").into_parts();
+    let err_of = |p: dlp_data::SceneParts| match Scene::from_parts(p, paths()) {
+        Err(Error::InvalidField { field, reason, .. }) => (field, reason),
+        other => panic!("{other:?}"),
+    };
+    // A frame that forgets one of its instances.
+    let mut bad = parts.clone();
+    let k = bad
+        .frames
+        .iter()
+        .position(|f| !f.instances.is_empty())
+        .expect("a frame with instances");
+    bad.frames[k].instances.pop();
+    let (field, reason) = err_of(bad);
+    assert_eq!(field, "frame_token");
+    assert!(reason.contains("does not list"), "{reason}");
+    // A frame that lists an instance twice.
+    let mut bad = parts.clone();
+    let first = bad.frames[k].instances[0];
+    bad.frames[k].instances.push(first);
+    assert!(err_of(bad).1.contains("twice"));
+    // The scene record leaves out an agent, or an obstacle.
+    let mut bad = parts.clone();
+    bad.record.agents.pop();
+    assert_eq!(err_of(bad).0, "agents");
+    let mut bad = parts.clone();
+    bad.record.obstacles.pop();
+    assert_eq!(err_of(bad).0, "obstacles");
 }
