@@ -56,16 +56,16 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         println!("{line}");
     }
     let spots = &v["spot_labelled"];
-    let top = |m: &str, k: usize| spots[m][k].as_f64().unwrap_or(f64::NAN);
-    println!(
-        "  spot-labelled groups ({}): CNN top-1 {:.3} top-3 {:.3}, EKF top-1 {:.3} top-3 {:.3}; always-bypass top-1 {:.3}",
-        spots["samples"],
-        top("cnn", 0),
-        top("cnn", 2),
-        top("ekf", 0),
-        top("ekf", 2),
-        v["always_bypass_top1"].as_f64().unwrap_or(f64::NAN)
-    );
+    let top = |m: &str, k: usize| spots[m][k].as_f64();
+    match (top("cnn", 0), top("cnn", 2), top("ekf", 0), top("ekf", 2)) {
+        (Some(c1), Some(c3), Some(e1), Some(e3)) => println!(
+            "  spot-labelled groups ({}): CNN top-1 {c1:.3} top-3 {c3:.3}, EKF top-1 {e1:.3} top-3 {e3:.3}; \
+             always-bypass top-1 {:.3}",
+            spots["samples"],
+            v["always_bypass_top1"].as_f64().unwrap_or(f64::NAN)
+        ),
+        _ => println!("  spot-labelled groups: none (every test group is labelled bypass)"),
+    }
     println!(
         "wrote {} and {}",
         out.join("topk.csv").display(),

@@ -24,8 +24,8 @@ pub(crate) struct Args {
     /// Print the figures as one JSON object on the last line.
     #[arg(long)]
     json: bool,
-    /// Steps of the past/future token lists.
-    #[arg(long, default_value_t = 5)]
+    /// Steps of the past/future token lists (with `--instance`).
+    #[arg(long, default_value_t = 5, requires = "instance")]
     steps: usize,
 }
 

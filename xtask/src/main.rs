@@ -111,6 +111,7 @@ mod cli_tests {
             (&base_tt[..], "--batch", "0"),
             (&base_et[..], "--batch", "0"),
             (&base_et[..], "--k", "0"),
+            (&["synth", "--out", "o"][..], "--scenes", "0"),
         ] {
             // `--flag=value`, so that clap reads a negative value as the flag's (not as another flag).
             let pair = format!("{flag}={value}");
@@ -122,6 +123,12 @@ mod cli_tests {
             };
             assert!(err.contains(flag), "{args:?}: {err}");
         }
+        // --steps shapes the --instance report only: alone it is refused, naming the flag it needs.
+        let err = match parse(&["inspect", "fixtures/scenes/FIX_0001", "--steps", "7"]) {
+            Ok(_) => panic!("--steps without --instance was accepted"),
+            Err(e) => e,
+        };
+        assert!(err.contains("--instance"), "{err}");
         // The defaults and sensible values still parse.
         assert!(parse(&base_ti).is_ok());
         assert!(parse(&[&base_tt[..], &["--val-fraction", "0.3", "--every-frames", "5"]].concat()).is_ok());

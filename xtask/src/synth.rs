@@ -13,7 +13,7 @@ pub(crate) struct Args {
     #[arg(long)]
     out: PathBuf,
     /// Number of scenes (named SYN_0001, SYN_0002, ...).
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     scenes: u64,
     /// Simulated minutes per scene.
     #[arg(long, default_value_t = 10.0)]

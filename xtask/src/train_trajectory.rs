@@ -207,6 +207,7 @@ pub(crate) fn load_model(dir: &Path) -> anyhow::Result<(TrajectoryConfig, Option
             serde_json::from_value(value).with_context(|| format!("parsing {}", path.display()))?;
         (cfg, None)
     };
+    cfg.validate().with_context(|| format!("{}", path.display()))?;
     let weights = load_tensors(&dir.join("model.safetensors"), &Device::Cpu)?;
     let (varmap, model) = TrajectoryModel::from_weights(&cfg, &weights)
         .with_context(|| format!("loading the weights of {}", dir.display()))?;
@@ -635,6 +636,27 @@ mod tests {
         .expect_err("unknown optimizer");
         assert!(format!("{err:#}").contains("rmsprop"), "{err:#}");
         assert!(!bad.join("config.json").exists());
+    }
+
+    #[test]
+    fn a_model_folder_with_an_invalid_config_names_its_config_file() {
+        let shipped = crate::workspace_root().join("fixtures/models/trajectory-full");
+        let dir = tempfile::tempdir().expect("dir");
+        std::fs::copy(shipped.join("model.safetensors"), dir.path().join("model.safetensors")).expect("copy");
+        let text = std::fs::read_to_string(shipped.join("config.json")).expect("config");
+        let mut v: serde_json::Value = serde_json::from_str(&text).expect("json");
+        let model = if v.get("model").is_some() {
+            &mut v["model"]
+        } else {
+            &mut v
+        };
+        model["conv"]["blocks"][0]["kernel"] = serde_json::json!(0);
+        std::fs::write(dir.path().join("config.json"), v.to_string()).expect("write");
+        let err = match load_model(dir.path()) {
+            Ok(_) => panic!("a zero kernel was accepted"),
+            Err(e) => format!("{e:#}"),
+        };
+        assert!(err.contains("config.json") && err.contains("kernel"), "{err}");
     }
 
     #[cfg(not(feature = "cuda"))]
