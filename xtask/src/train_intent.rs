@@ -153,6 +153,30 @@ pub(crate) struct BaselineSettings {
     pub(crate) fitted_on_groups: usize,
 }
 
+impl BaselineSettings {
+    /// Checks every field (a hand-edited config must not give a silent or unnamed failure later).
+    pub(crate) fn validate(&self) -> anyhow::Result<()> {
+        self.ekf.validate().context("baseline.ekf")?;
+        if self.history_steps == 0 || self.horizon_steps == 0 {
+            bail!(
+                "baseline: history_steps ({}) and horizon_steps ({}) must be at least 1",
+                self.history_steps,
+                self.horizon_steps
+            );
+        }
+        for (field, v) in [
+            ("dt_s", self.dt_s),
+            ("temperature_m", self.temperature_m),
+            ("bypass_distance_m", self.bypass_distance_m),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                bail!("baseline.{field}: {v} is not positive and finite");
+            }
+        }
+        Ok(())
+    }
+}
+
 /// `config.json` of a run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub(crate) struct RunConfig {
@@ -424,6 +448,7 @@ pub(crate) fn load_run(run_dir: &Path) -> anyhow::Result<(RunConfig, IntentModel
     let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
     let run: RunConfig = serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
     run.model.validate().with_context(|| format!("{}", path.display()))?;
+    run.baseline.validate().with_context(|| format!("{}", path.display()))?;
     let vm = VarMap::new();
     let model = IntentModel::new(&run.model, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))?;
     load_varmap(&vm, &run_dir.join("model.safetensors"))?;
@@ -1132,6 +1157,34 @@ mod tests {
         assert!(format!("{err:#}").contains("validation scenes"), "{err:#}");
         assert!(!root.join("run/model.safetensors").exists());
         let _ = std::fs::remove_dir_all(&root);
+        Ok(())
+    }
+
+    #[test]
+    fn a_hand_edited_run_config_is_refused_naming_file_and_field() -> anyhow::Result<()> {
+        let shipped = crate::workspace_root().join("fixtures/models/intent");
+        let text = std::fs::read_to_string(shipped.join("config.json"))?;
+        let edits: [(&str, fn(&mut serde_json::Value)); 3] = [
+            ("dt_s", |v| v["baseline"]["dt_s"] = serde_json::json!(0.0)),
+            ("horizon_steps", |v| {
+                v["baseline"]["horizon_steps"] = serde_json::json!(0)
+            }),
+            ("feature_scale", |v| {
+                v["model"]["feature_scale"][0] = serde_json::json!(0.0)
+            }),
+        ];
+        for (field, edit) in edits {
+            let dir = tempfile::tempdir()?;
+            std::fs::copy(shipped.join("model.safetensors"), dir.path().join("model.safetensors"))?;
+            let mut v: serde_json::Value = serde_json::from_str(&text)?;
+            edit(&mut v);
+            std::fs::write(dir.path().join("config.json"), v.to_string())?;
+            let err = match load_run(dir.path()) {
+                Ok(_) => panic!("{field} edit accepted"),
+                Err(e) => format!("{e:#}"),
+            };
+            assert!(err.contains("config.json") && err.contains(field), "{field}: {err}");
+        }
         Ok(())
     }
 

@@ -201,6 +201,7 @@ pub(crate) fn load_model(dir: &Path) -> anyhow::Result<(TrajectoryConfig, Option
         serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
     let (cfg, run) = if value.get("model").is_some() {
         let run: RunConfig = serde_json::from_value(value).with_context(|| format!("parsing {}", path.display()))?;
+        run.samples.validate().with_context(|| format!("{}", path.display()))?;
         (run.model.clone(), Some(run))
     } else {
         let cfg: TrajectoryConfig =
@@ -346,6 +347,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         }
     };
     run_cfg.model.validate()?;
+    run_cfg.samples.validate()?;
     run_cfg.train.validate()?;
     write_config(out, &run_cfg)?;
     let cfg = &run_cfg.model;

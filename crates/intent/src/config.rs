@@ -164,8 +164,8 @@ impl IntentConfig {
                 ),
             );
         }
-        if let Some(s) = self.feature_scale.iter().find(|s| !s.is_finite()) {
-            return bad("feature_scale", format!("{s} is not finite"));
+        if let Some(s) = self.feature_scale.iter().find(|s| !s.is_finite() || **s == 0.0) {
+            return bad("feature_scale", format!("{s} is not a finite, non-zero factor"));
         }
         if self.hidden == 0 {
             return bad("hidden", "0".into());

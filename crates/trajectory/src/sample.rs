@@ -47,6 +47,32 @@ impl Default for SampleConfig {
     }
 }
 
+impl SampleConfig {
+    /// Checks every field: a positive stride, and non-negative finite distances (the radius and the sensing
+    /// window positive).
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &'static str, reason: String| Err(Error::InvalidConfig { field, reason });
+        if self.every_frames == 0 {
+            return bad("samples.every_frames", "must be at least 1".into());
+        }
+        if !(self.min_displacement_m.is_finite() && self.min_displacement_m >= 0.0) {
+            return bad(
+                "samples.min_displacement_m",
+                format!("{} is not finite and non-negative", self.min_displacement_m),
+            );
+        }
+        for (field, v) in [
+            ("samples.spot_radius_m", self.spot_radius_m),
+            ("samples.sensing_limit_m", self.sensing_limit_m),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(field, format!("{v} is not positive and finite"));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// What the agent heads for.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Intent {
@@ -330,4 +356,41 @@ pub fn make_batch(
         },
         future: Tensor::from_vec(fut, (b, n, 3), device)?,
     })
+}
+
+#[cfg(test)]
+mod config_tests {
+    use super::*;
+
+    #[test]
+    fn sample_config_fields_are_checked() {
+        SampleConfig::default().validate().expect("default");
+        let field = |c: SampleConfig| match c.validate() {
+            Err(Error::InvalidConfig { field, .. }) => field,
+            other => panic!("{other:?}"),
+        };
+        let d = SampleConfig::default;
+        assert_eq!(field(SampleConfig { every_frames: 0, ..d() }), "samples.every_frames");
+        assert_eq!(
+            field(SampleConfig {
+                min_displacement_m: -1.0,
+                ..d()
+            }),
+            "samples.min_displacement_m"
+        );
+        assert_eq!(
+            field(SampleConfig {
+                spot_radius_m: f64::NAN,
+                ..d()
+            }),
+            "samples.spot_radius_m"
+        );
+        assert_eq!(
+            field(SampleConfig {
+                sensing_limit_m: -5.0,
+                ..d()
+            }),
+            "samples.sensing_limit_m"
+        );
+    }
 }
