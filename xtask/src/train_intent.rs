@@ -1164,20 +1164,15 @@ mod tests {
     fn a_hand_edited_run_config_is_refused_naming_file_and_field() -> anyhow::Result<()> {
         let shipped = crate::workspace_root().join("fixtures/models/intent");
         let text = std::fs::read_to_string(shipped.join("config.json"))?;
-        let edits: [(&str, fn(&mut serde_json::Value)); 3] = [
-            ("dt_s", |v| v["baseline"]["dt_s"] = serde_json::json!(0.0)),
-            ("horizon_steps", |v| {
-                v["baseline"]["horizon_steps"] = serde_json::json!(0)
-            }),
-            ("feature_scale", |v| {
-                v["model"]["feature_scale"][0] = serde_json::json!(0.0)
-            }),
-        ];
-        for (field, edit) in edits {
+        for (field, pointer, value) in [
+            ("dt_s", "/baseline/dt_s", serde_json::json!(0.0)),
+            ("horizon_steps", "/baseline/horizon_steps", serde_json::json!(0)),
+            ("feature_scale", "/model/feature_scale/0", serde_json::json!(0.0)),
+        ] {
             let dir = tempfile::tempdir()?;
             std::fs::copy(shipped.join("model.safetensors"), dir.path().join("model.safetensors"))?;
             let mut v: serde_json::Value = serde_json::from_str(&text)?;
-            edit(&mut v);
+            *v.pointer_mut(pointer).ok_or_else(|| anyhow::anyhow!("{pointer}"))? = value;
             std::fs::write(dir.path().join("config.json"), v.to_string())?;
             let err = match load_run(dir.path()) {
                 Ok(_) => panic!("{field} edit accepted"),
