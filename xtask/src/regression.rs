@@ -105,6 +105,20 @@ mod tests {
     use super::*;
 
     #[test]
+    fn shipped_weights_record_the_configs_they_ship_with() -> anyhow::Result<()> {
+        let models = crate::workspace_root().join("fixtures/models");
+        let (run, _) = crate::train_intent::load_run(&models.join("intent"))?;
+        let weights = models.join("intent/model.safetensors");
+        assert!(layers::checkpoint::check_config(&weights, &run.model)?, "intent records no config");
+        for v in ["trajectory-full", "trajectory-no-intent", "trajectory-no-image"] {
+            let (cfg, _, _, _) = crate::train_trajectory::load_model(&models.join(v))?;
+            let weights = models.join(v).join("model.safetensors");
+            assert!(layers::checkpoint::check_config(&weights, &cfg)?, "{v} records no config");
+        }
+        Ok(())
+    }
+
+    #[test]
     fn shipped_weights_do_not_regress_on_the_fixed_scene() -> anyhow::Result<()> {
         let root = crate::workspace_root();
         let path = root.join("fixtures/models/regression.json");

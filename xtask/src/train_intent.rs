@@ -21,7 +21,7 @@ use dlp_data::split::{SceneSplit, SplitConfig};
 use dlp_data::{Lot, Scene};
 use intent::dataset::{candidate_item, group_inputs, pose_history, scene_samples, Sample, SampleConfig};
 use intent::{bce_with_logits, group_softmax_loss, GroupSpan, IntentConfig, IntentModel};
-use layers::checkpoint::{load_tensors, load_varmap, save_tensors, save_varmap};
+use layers::checkpoint::{check_config, load_tensors, load_varmap, save_tensors, save_varmap, save_varmap_with_config};
 use layers::device::DeviceSpec;
 use layers::loader::Prefetcher;
 use layers::optim::{named_vars, Adam, AdamConfig, Optimizer};
@@ -451,7 +451,9 @@ pub(crate) fn load_run(run_dir: &Path) -> anyhow::Result<(RunConfig, IntentModel
     run.baseline.validate().with_context(|| format!("{}", path.display()))?;
     let vm = VarMap::new();
     let model = IntentModel::new(&run.model, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))?;
-    load_varmap(&vm, &run_dir.join("model.safetensors"))?;
+    let weights = run_dir.join("model.safetensors");
+    check_config(&weights, &run.model)?;
+    load_varmap(&vm, &weights)?;
     Ok((run, model))
 }
 
@@ -790,7 +792,7 @@ pub(crate) fn train(args: &Args) -> anyhow::Result<serde_json::Value> {
             state.best_val_top1 = score;
             state.best_epoch = epoch;
             state.bad_epochs = 0;
-            save_varmap(&vm, &args.out.join("model.safetensors"))?;
+            save_varmap_with_config(&vm, &run.model, &args.out.join("model.safetensors"))?;
         } else {
             state.bad_epochs += 1;
             state.stopped_early = state.bad_epochs >= run.train.patience;
@@ -969,6 +971,16 @@ mod tests {
             let diff = (&wc[w] - &wb[w])?.abs()?.flatten_all()?.max(0)?.to_scalar::<f32>()?;
             assert!(diff > 0.0, "the loss changed nothing");
             assert_eq!(load_run(&c)?.1.config().normalisation, intent::Normalisation::Sigmoid);
+            // The weights record their config: read under the other normalisation, they are refused.
+            let path = c.join("config.json");
+            let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&path)?)?;
+            v["model"]["normalisation"] = serde_json::json!("softmax");
+            std::fs::write(&path, v.to_string())?;
+            let err = match load_run(&c) {
+                Ok(_) => panic!("another normalisation was accepted"),
+                Err(e) => format!("{e:#}"),
+            };
+            assert!(err.contains("normalisation: \"sigmoid\" (weights)"), "{err}");
             Ok(())
         })?;
         let _ = std::fs::remove_dir_all(&root);

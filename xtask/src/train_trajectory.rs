@@ -17,7 +17,7 @@ use candle_core::Device;
 use candle_nn::VarMap;
 use dlp_data::split::{SceneSplit, SplitConfig};
 use dlp_data::{Lot, Scene};
-use layers::checkpoint::{load_tensors, load_varmap, save_tensors, save_varmap};
+use layers::checkpoint::{check_config, load_tensors, load_varmap, save_tensors, save_varmap, save_varmap_with_config};
 use layers::device::DeviceSpec;
 use layers::loader::Prefetcher;
 use layers::optim::{named_vars, Adam, AdamConfig, Optimizer, SgdMomentum};
@@ -209,6 +209,7 @@ pub(crate) fn load_model(dir: &Path) -> anyhow::Result<(TrajectoryConfig, Option
         (cfg, None)
     };
     cfg.validate().with_context(|| format!("{}", path.display()))?;
+    check_config(&dir.join("model.safetensors"), &cfg)?;
     let weights = load_tensors(&dir.join("model.safetensors"), &Device::Cpu)?;
     let (varmap, model) = TrajectoryModel::from_weights(&cfg, &weights)
         .with_context(|| format!("loading the weights of {}", dir.display()))?;
@@ -455,7 +456,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         log.push(vec![(epoch + 1) as f64, train_loss, val_loss, rate, state.train_s])?;
         state.epochs_done += 1;
         match state.early.update(epoch, val_loss) {
-            Verdict::Improved => save_varmap(&varmap, &out.join("model.safetensors"))?,
+            Verdict::Improved => save_varmap_with_config(&varmap, cfg, &out.join("model.safetensors"))?,
             Verdict::Wait => {}
             Verdict::Stop => state.stopped = true,
         }
@@ -638,6 +639,30 @@ mod tests {
         .expect_err("unknown optimizer");
         assert!(format!("{err:#}").contains("rmsprop"), "{err:#}");
         assert!(!bad.join("config.json").exists());
+    }
+
+    #[test]
+    fn weights_refuse_a_config_they_were_not_trained_with() {
+        let data = data_dir();
+        let out = tempfile::tempdir().expect("out");
+        let dir = out.path().join("run");
+        run(&args(data.path(), &dir, 1, false)).expect("train");
+        load_model(&dir).expect("its own config loads");
+        // Valid, same tensor shapes, another meaning: the recorded config says so.
+        let path = dir.join("config.json");
+        let text = std::fs::read_to_string(&path).expect("config");
+        let mut v: serde_json::Value = serde_json::from_str(&text).expect("json");
+        let steps = v["model"]["future_steps"].as_u64().expect("future_steps");
+        v["model"]["future_steps"] = serde_json::json!(steps * 3);
+        std::fs::write(&path, v.to_string()).expect("write");
+        let err = match load_model(&dir) {
+            Ok(_) => panic!("a config with another horizon was accepted"),
+            Err(e) => format!("{e:#}"),
+        };
+        assert!(
+            err.contains("model.safetensors") && err.contains(&format!("future_steps: {steps} (weights)")),
+            "{err}"
+        );
     }
 
     #[test]

@@ -88,6 +88,15 @@ pub enum CheckpointError {
         /// The tensor's name.
         name: String,
     },
+    /// The file records the model config it was trained with, and it differs from the config it is loaded
+    /// under (an edited or swapped `config.json`: same tensor shapes, different meaning).
+    #[error("{path}: the weights were trained with another config: {differences}")]
+    ConfigMismatch {
+        /// The file.
+        path: PathBuf,
+        /// The differing fields, `field: <in the weights> (weights) vs <given> (config)`.
+        differences: String,
+    },
     /// A candle operation failed (dtype conversion, device copy).
     #[error("{path}: {source}")]
     Candle {
@@ -105,9 +114,108 @@ fn candle_err(path: &Path) -> impl Fn(candle_core::Error) -> CheckpointError + '
     }
 }
 
+/// The safetensors metadata key under which a weight file records the model config it was trained with (JSON).
+pub const CONFIG_METADATA_KEY: &str = "model_config";
+
 /// Writes named tensors to `path` as safetensors, atomically (temporary file, then rename), creating the folder.
 /// Names are written in sorted order, so equal tensors give byte-identical files.
 pub fn save_tensors(tensors: &[(String, Tensor)], path: &Path) -> Result<(), CheckpointError> {
+    save_tensors_with_metadata(tensors, None, path)
+}
+
+/// [`save_varmap`], recording `config` (as JSON, under [`CONFIG_METADATA_KEY`]) in the file's metadata, so that
+/// [`check_config`] can later tell the weights from those of another config with the same shapes.
+pub fn save_varmap_with_config<C: serde::Serialize>(
+    varmap: &VarMap,
+    config: &C,
+    path: &Path,
+) -> Result<(), CheckpointError> {
+    let json = serde_json::to_string(config).map_err(|e| CheckpointError::Format {
+        path: path.to_path_buf(),
+        message: format!("cannot record the config: {e}"),
+    })?;
+    let meta = HashMap::from([(CONFIG_METADATA_KEY.to_string(), json)]);
+    save_tensors_with_metadata(&varmap_tensors(varmap), Some(meta), path)
+}
+
+/// Checks the config recorded in the weight file at `path` (if any) against `config`. `Ok(true)`: recorded and
+/// equal; `Ok(false)`: the file records none (written before configs were recorded, or by another tool);
+/// [`CheckpointError::ConfigMismatch`] naming each differing field otherwise. The recorded JSON is read into `C`
+/// first, so fields added to `C` since the file was written take their serde defaults on both sides.
+pub fn check_config<C>(path: &Path, config: &C) -> Result<bool, CheckpointError>
+where
+    C: serde::Serialize + serde::de::DeserializeOwned + PartialEq,
+{
+    let bytes = std::fs::read(path).map_err(|source| CheckpointError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let format = |message: String| CheckpointError::Format {
+        path: path.to_path_buf(),
+        message,
+    };
+    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| format(e.to_string()))?;
+    let Some(json) = meta.metadata().as_ref().and_then(|m| m.get(CONFIG_METADATA_KEY)) else {
+        return Ok(false);
+    };
+    let recorded: serde_json::Value =
+        serde_json::from_str(json).map_err(|e| format(format!("recorded config is not JSON: {e}")))?;
+    let given = serde_json::to_value(config).map_err(|e| format(format!("cannot compare the config: {e}")))?;
+    // Read as `C` when it still parses (defaults fill fields added since); as plain JSON when `C` has changed.
+    let recorded = match serde_json::from_value::<C>(recorded.clone()) {
+        Ok(trained) if trained == *config => return Ok(true),
+        Ok(trained) => serde_json::to_value(&trained).unwrap_or(recorded),
+        Err(_) => recorded,
+    };
+    let mut differences = Vec::new();
+    json_differences("", &recorded, &given, &mut differences);
+    if differences.is_empty() {
+        return Ok(true);
+    }
+    Err(CheckpointError::ConfigMismatch {
+        path: path.to_path_buf(),
+        differences: differences.join("; "),
+    })
+}
+
+/// Appends `field: a (weights) vs b (config)` for every leaf where `a` and `b` differ.
+fn json_differences(prefix: &str, a: &serde_json::Value, b: &serde_json::Value, out: &mut Vec<String>) {
+    use serde_json::Value;
+    let join = |k: &str| {
+        if prefix.is_empty() {
+            k.to_string()
+        } else {
+            format!("{prefix}.{k}")
+        }
+    };
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            let mut keys: Vec<&String> = x.keys().chain(y.keys()).collect();
+            keys.sort();
+            keys.dedup();
+            for k in keys {
+                let null = Value::Null;
+                json_differences(&join(k), x.get(k).unwrap_or(&null), y.get(k).unwrap_or(&null), out);
+            }
+        }
+        (Value::Array(x), Value::Array(y)) if x.len() == y.len() => {
+            for (i, (u, v)) in x.iter().zip(y).enumerate() {
+                json_differences(&join(&i.to_string()), u, v, out);
+            }
+        }
+        _ if a != b => out.push(format!(
+            "{}: {a} (weights) vs {b} (config)",
+            if prefix.is_empty() { "config" } else { prefix }
+        )),
+        _ => {}
+    }
+}
+
+fn save_tensors_with_metadata(
+    tensors: &[(String, Tensor)],
+    metadata: Option<HashMap<String, String>>,
+    path: &Path,
+) -> Result<(), CheckpointError> {
     let mut sorted: Vec<(&str, &Tensor)> = tensors.iter().map(|(n, t)| (n.as_str(), t)).collect();
     sorted.sort_by(|a, b| a.0.cmp(b.0));
     // `View::data` on a non-contiguous or GPU tensor copies; make each contiguous on the CPU first so the copy
@@ -120,7 +228,7 @@ pub fn save_tensors(tensors: &[(String, Tensor)], path: &Path) -> Result<(), Che
             .map_err(candle_err(path))?;
         owned.push((name.to_string(), t));
     }
-    let bytes = safetensors::serialize(owned.iter().map(|(n, t)| (n.as_str(), t)), None).map_err(|e| {
+    let bytes = safetensors::serialize(owned.iter().map(|(n, t)| (n.as_str(), t)), metadata).map_err(|e| {
         CheckpointError::Format {
             path: path.to_path_buf(),
             message: e.to_string(),
@@ -258,6 +366,55 @@ mod tests {
         let d = std::env::temp_dir().join(format!("layers-ckpt-{tag}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&d);
         d
+    }
+
+    #[derive(Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+    struct Cfg {
+        steps: u32,
+        scale: Vec<f64>,
+        #[serde(default)]
+        added_later: Option<u32>,
+    }
+
+    #[test]
+    fn a_recorded_config_is_checked_and_its_differences_named() -> Result<(), Box<dyn std::error::Error>> {
+        let dir = tmpdir("cfg");
+        let (a, path) = model(&dir, 4);
+        let cfg = Cfg {
+            steps: 10,
+            scale: vec![1.0, 0.5],
+            added_later: None,
+        };
+        save_varmap_with_config(&a, &cfg, &path)?;
+        // The weights still load as ever, and the same config passes.
+        let (b, _) = model(&dir, 4);
+        load_varmap(&b, &path)?;
+        assert!(check_config(&path, &cfg)?);
+        // Same shapes, another config: refused, each differing leaf named.
+        let other = Cfg {
+            steps: 30,
+            scale: vec![1.0, 0.25],
+            added_later: None,
+        };
+        match check_config(&path, &other) {
+            Err(CheckpointError::ConfigMismatch { differences, .. }) => {
+                assert!(
+                    differences.contains("steps: 10 (weights) vs 30 (config)"),
+                    "{differences}"
+                );
+                assert!(
+                    differences.contains("scale.1: 0.5 (weights) vs 0.25 (config)"),
+                    "{differences}"
+                );
+                assert!(!differences.contains("scale.0"), "{differences}");
+            }
+            other => panic!("{other:?}"),
+        }
+        // A file without a recorded config (older, or another tool's) is not refused.
+        save_varmap(&a, &path)?;
+        assert!(!check_config(&path, &other)?);
+        std::fs::remove_dir_all(&dir)?;
+        Ok(())
     }
 
     #[test]
