@@ -109,11 +109,17 @@ mod tests {
         let models = crate::workspace_root().join("fixtures/models");
         let (run, _) = crate::train_intent::load_run(&models.join("intent"))?;
         let weights = models.join("intent/model.safetensors");
-        assert!(layers::checkpoint::check_config(&weights, &run.model)?, "intent records no config");
+        assert!(
+            layers::checkpoint::check_config(&weights, &run.model)?,
+            "intent records no config"
+        );
         for v in ["trajectory-full", "trajectory-no-intent", "trajectory-no-image"] {
             let (cfg, _, _, _) = crate::train_trajectory::load_model(&models.join(v))?;
             let weights = models.join(v).join("model.safetensors");
-            assert!(layers::checkpoint::check_config(&weights, &cfg)?, "{v} records no config");
+            assert!(
+                layers::checkpoint::check_config(&weights, &cfg)?,
+                "{v} records no config"
+            );
         }
         Ok(())
     }
