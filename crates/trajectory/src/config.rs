@@ -293,9 +293,22 @@ impl TrajectoryConfig {
             return bad("position_scale_m", format!("{} is not positive", self.position_scale_m));
         }
         if self.uses_images() {
-            self.raster_config().validate().map_err(|e| Error::InvalidConfig {
-                field: "image_size_px",
-                reason: e.to_string(),
+            self.raster_config().validate().map_err(|e| {
+                // Name the field of this config that the rasterizer's field comes from.
+                let field = match &e {
+                    raster::Error::InvalidConfig { field, .. } => match *field {
+                        "resolution_m_per_px" => "image_resolution_m_per_px",
+                        "tail_steps" => "image_tail_steps",
+                        "tail_stride" => "stride_frames",
+                        "spot_test" => "image_spot_test",
+                        _ => "image_size_px",
+                    },
+                    _ => "image_size_px",
+                };
+                Error::InvalidConfig {
+                    field,
+                    reason: e.to_string(),
+                }
             })?;
             if let Err((field, reason)) = self.conv.check() {
                 return bad("conv", format!("{field}: {reason}"));
@@ -385,6 +398,13 @@ mod tests {
                 ..TrajectoryConfig::tiny()
             },
             "position_scale_m",
+        );
+        check(
+            TrajectoryConfig {
+                image_resolution_m_per_px: -1.0,
+                ..TrajectoryConfig::tiny()
+            },
+            "image_resolution_m_per_px",
         );
         // The conv stack is checked as a whole (a zero kernel used to panic computing the image features).
         let mut zero_kernel = TrajectoryConfig::tiny();
