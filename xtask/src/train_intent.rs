@@ -326,7 +326,14 @@ pub(crate) fn baseline_distances(
         temperature_m: b.temperature_m,
     };
     let spots: Vec<[f64; 2]> = sample.spots.iter().map(|s| [s.position_m.x, s.position_m.y]).collect();
-    let mut d = baseline.distances(&history, &spots)?;
+    let mut d = baseline.distances(&history, &spots).with_context(|| {
+        format!(
+            "EKF baseline of instance {} (frame {}) of scene {}",
+            sample.instance,
+            sample.frame_index,
+            scene.paths().scene.display()
+        )
+    })?;
     d.push(b.bypass_distance_m);
     Ok(d)
 }
