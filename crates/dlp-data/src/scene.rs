@@ -356,9 +356,10 @@ impl Scene {
                 path: path.to_path_buf(),
             });
         }
-        // With links mutually inverse, a chain can only loop as a ring; walk each agent's chain to rule that out,
-        // and check that it is the agent's own, runs forward in time (one instance per frame), and ends at the
-        // agent's last_instance unless a dangling link (a gap in the track, tolerated) cuts it short.
+        // Walk each agent's chain: it must start at an instance without a (present) prev, be the agent's own, run
+        // forward in time (one instance per frame), and end at the agent's last_instance unless a dangling link
+        // (a gap in the track, tolerated) cuts it short. With links mutually inverse (checked above) and a start
+        // without a prev, no instance can be reached twice, so the walk ends.
         let agent_err = |a: &crate::types::Agent, field: &str, reason: String| Error::InvalidField {
             token: a.token.to_string(),
             field: field.into(),
@@ -366,7 +367,6 @@ impl Scene {
             path: self.paths.agents.clone(),
         };
         for a in &self.parts.agents {
-            let mut steps = 0usize;
             let mut cur = Some(a.first_instance);
             let mut last: Option<(InstanceToken, u32)> = None;
             let mut cut_short = false;
@@ -375,14 +375,6 @@ impl Scene {
                     cut_short = true;
                     break;
                 };
-                steps += 1;
-                if steps > self.parts.instances.len() {
-                    return Err(agent_err(
-                        a,
-                        "first_instance",
-                        "the agent's instance chain is a cycle".into(),
-                    ));
-                }
                 let inst = &self.parts.instances[j as usize];
                 if last.is_none() && inst.prev.is_some_and(|p| self.instance_ix.contains_key(&p)) {
                     return Err(agent_err(
