@@ -145,7 +145,7 @@ impl IntentConfig {
             return bad("raster", e.to_string());
         }
         if let Err((field, reason)) = self.conv.check() {
-            return bad(conv_field(field), reason);
+            return bad(field, reason);
         }
         if self.flat_dim().is_none() {
             return bad(
@@ -187,17 +187,6 @@ impl IntentConfig {
     /// Inputs of the first linear layer: flattened conv output plus the features.
     pub fn head_input_dim(&self) -> Option<usize> {
         self.flat_dim().map(|f| f + self.features.len())
-    }
-}
-
-/// The config field of a conv-stack field named by [`layers::ConvStackConfig::check`].
-fn conv_field(field: &str) -> &'static str {
-    match field {
-        "blocks" => "conv.blocks",
-        "dropout" => "conv.dropout",
-        "bn_eps" => "conv.bn_eps",
-        "bn_momentum" => "conv.bn_momentum",
-        _ => "conv.leaky_slope",
     }
 }
 

@@ -74,21 +74,22 @@ impl ConvStackConfig {
     /// Checks the stack for RGB input: at least one block, the first taking 3 channels, each block's inputs equal
     /// to the previous block's outputs, no zero kernel or channel count, dropout in [0, 1), a positive finite
     /// batch-norm epsilon, a momentum in [0, 1] and a finite slope. The error is `(field, reason)`, the field
-    /// named relative to the stack (`blocks`, `dropout`, `bn_eps`, `bn_momentum`, `leaky_slope`).
+    /// named as in a model config that holds the stack as `conv` (`conv.blocks`, `conv.dropout`, `conv.bn_eps`,
+    /// `conv.bn_momentum`, `conv.leaky_slope`), as both models' configs do.
     pub fn check(&self) -> std::result::Result<(), (&'static str, String)> {
         let Some(first) = self.blocks.first() else {
-            return Err(("blocks", "no blocks".into()));
+            return Err(("conv.blocks", "no blocks".into()));
         };
         if first.in_channels != 3 {
             return Err((
-                "blocks",
+                "conv.blocks",
                 format!("the first block takes {} channels, images have 3", first.in_channels),
             ));
         }
         for w in self.blocks.windows(2) {
             if w[0].out_channels != w[1].in_channels {
                 return Err((
-                    "blocks",
+                    "conv.blocks",
                     format!(
                         "{} output channels feed a block of {} inputs",
                         w[0].out_channels, w[1].in_channels
@@ -97,19 +98,19 @@ impl ConvStackConfig {
             }
         }
         if self.blocks.iter().any(|b| b.kernel == 0 || b.out_channels == 0) {
-            return Err(("blocks", "a kernel or channel count is 0".into()));
+            return Err(("conv.blocks", "a kernel or channel count is 0".into()));
         }
         if !(0.0..1.0).contains(&self.dropout) {
-            return Err(("dropout", format!("{} is not in [0, 1)", self.dropout)));
+            return Err(("conv.dropout", format!("{} is not in [0, 1)", self.dropout)));
         }
         if !(self.bn_eps.is_finite() && self.bn_eps > 0.0) {
-            return Err(("bn_eps", format!("{} is not positive and finite", self.bn_eps)));
+            return Err(("conv.bn_eps", format!("{} is not positive and finite", self.bn_eps)));
         }
         if !(0.0..=1.0).contains(&self.bn_momentum) {
-            return Err(("bn_momentum", format!("{} is not in [0, 1]", self.bn_momentum)));
+            return Err(("conv.bn_momentum", format!("{} is not in [0, 1]", self.bn_momentum)));
         }
         if !self.leaky_slope.is_finite() {
-            return Err(("leaky_slope", format!("{} is not finite", self.leaky_slope)));
+            return Err(("conv.leaky_slope", format!("{} is not finite", self.leaky_slope)));
         }
         Ok(())
     }
@@ -316,15 +317,15 @@ mod tests {
             edit(&mut c);
             c.check().map_err(|(f, _)| f)
         };
-        assert_eq!(field(&|c| c.blocks.clear()), Err("blocks"));
-        assert_eq!(field(&|c| c.blocks[0].in_channels = 1), Err("blocks"));
-        assert_eq!(field(&|c| c.blocks[1].in_channels = 4), Err("blocks"));
-        assert_eq!(field(&|c| c.blocks[2].kernel = 0), Err("blocks"));
-        assert_eq!(field(&|c| c.dropout = 1.0), Err("dropout"));
-        assert_eq!(field(&|c| c.bn_eps = 0.0), Err("bn_eps"));
-        assert_eq!(field(&|c| c.bn_eps = f64::NAN), Err("bn_eps"));
-        assert_eq!(field(&|c| c.bn_momentum = 1.5), Err("bn_momentum"));
-        assert_eq!(field(&|c| c.leaky_slope = f64::INFINITY), Err("leaky_slope"));
+        assert_eq!(field(&|c| c.blocks.clear()), Err("conv.blocks"));
+        assert_eq!(field(&|c| c.blocks[0].in_channels = 1), Err("conv.blocks"));
+        assert_eq!(field(&|c| c.blocks[1].in_channels = 4), Err("conv.blocks"));
+        assert_eq!(field(&|c| c.blocks[2].kernel = 0), Err("conv.blocks"));
+        assert_eq!(field(&|c| c.dropout = 1.0), Err("conv.dropout"));
+        assert_eq!(field(&|c| c.bn_eps = 0.0), Err("conv.bn_eps"));
+        assert_eq!(field(&|c| c.bn_eps = f64::NAN), Err("conv.bn_eps"));
+        assert_eq!(field(&|c| c.bn_momentum = 1.5), Err("conv.bn_momentum"));
+        assert_eq!(field(&|c| c.leaky_slope = f64::INFINITY), Err("conv.leaky_slope"));
         // A zero kernel has no output size (instead of an overflow).
         let mut c = ConvStackConfig::table_i();
         c.blocks[0].kernel = 0;
