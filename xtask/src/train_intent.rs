@@ -21,7 +21,9 @@ use dlp_data::split::{SceneSplit, SplitConfig};
 use dlp_data::{Lot, Scene};
 use intent::dataset::{candidate_item, group_inputs, pose_history, scene_samples, Sample, SampleConfig};
 use intent::{bce_with_logits, group_softmax_loss, GroupSpan, IntentConfig, IntentModel};
-use layers::checkpoint::{check_config, load_tensors, load_varmap, save_tensors, save_varmap, save_varmap_with_config};
+use layers::checkpoint::{
+    load_tensors, load_varmap, load_varmap_checked, save_tensors, save_varmap, save_varmap_with_config,
+};
 use layers::device::DeviceSpec;
 use layers::loader::Prefetcher;
 use layers::optim::{named_vars, Adam, AdamConfig, Optimizer};
@@ -458,9 +460,7 @@ pub(crate) fn load_run(run_dir: &Path) -> anyhow::Result<(RunConfig, IntentModel
     run.baseline.validate().with_context(|| format!("{}", path.display()))?;
     let vm = VarMap::new();
     let model = IntentModel::new(&run.model, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))?;
-    let weights = run_dir.join("model.safetensors");
-    check_config(&weights, &run.model)?;
-    load_varmap(&vm, &weights)?;
+    load_varmap_checked(&vm, &run_dir.join("model.safetensors"), &run.model)?;
     Ok((run, model))
 }
 

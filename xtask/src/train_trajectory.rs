@@ -17,7 +17,9 @@ use candle_core::Device;
 use candle_nn::VarMap;
 use dlp_data::split::{SceneSplit, SplitConfig};
 use dlp_data::{Lot, Scene};
-use layers::checkpoint::{check_config, load_tensors, load_varmap, save_tensors, save_varmap, save_varmap_with_config};
+use layers::checkpoint::{
+    load_tensors, load_tensors_checked, load_varmap, save_tensors, save_varmap, save_varmap_with_config,
+};
 use layers::device::DeviceSpec;
 use layers::loader::Prefetcher;
 use layers::optim::{named_vars, Adam, AdamConfig, Optimizer, SgdMomentum};
@@ -209,8 +211,7 @@ pub(crate) fn load_model(dir: &Path) -> anyhow::Result<(TrajectoryConfig, Option
         (cfg, None)
     };
     cfg.validate().with_context(|| format!("{}", path.display()))?;
-    check_config(&dir.join("model.safetensors"), &cfg)?;
-    let weights = load_tensors(&dir.join("model.safetensors"), &Device::Cpu)?;
+    let weights = load_tensors_checked(&dir.join("model.safetensors"), &Device::Cpu, &cfg)?;
     let (varmap, model) = TrajectoryModel::from_weights(&cfg, &weights)
         .with_context(|| format!("loading the weights of {}", dir.display()))?;
     Ok((cfg, run, varmap, model))

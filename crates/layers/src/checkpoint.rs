@@ -146,15 +146,19 @@ pub fn check_config<C>(path: &Path, config: &C) -> Result<bool, CheckpointError>
 where
     C: serde::Serialize + serde::de::DeserializeOwned + PartialEq,
 {
-    let bytes = std::fs::read(path).map_err(|source| CheckpointError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    recorded_config_matches(&read_file(path)?, path, config)
+}
+
+/// [`check_config`] on the bytes of the file at `path`.
+fn recorded_config_matches<C>(bytes: &[u8], path: &Path, config: &C) -> Result<bool, CheckpointError>
+where
+    C: serde::Serialize + serde::de::DeserializeOwned + PartialEq,
+{
     let format = |message: String| CheckpointError::Format {
         path: path.to_path_buf(),
         message,
     };
-    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| format(e.to_string()))?;
+    let (_, meta) = safetensors::SafeTensors::read_metadata(bytes).map_err(|e| format(e.to_string()))?;
     let Some(json) = meta.metadata().as_ref().and_then(|m| m.get(CONFIG_METADATA_KEY)) else {
         return Ok(false);
     };
@@ -237,13 +241,36 @@ fn save_tensors_with_metadata(
     write_atomic(path, &bytes)
 }
 
-/// Reads every tensor of a safetensors file onto `device`.
-pub fn load_tensors(path: &Path, device: &Device) -> Result<HashMap<String, Tensor>, CheckpointError> {
-    let bytes = std::fs::read(path).map_err(|source| CheckpointError::Io {
+/// The whole file at `path`.
+fn read_file(path: &Path) -> Result<Vec<u8>, CheckpointError> {
+    std::fs::read(path).map_err(|source| CheckpointError::Io {
         path: path.to_path_buf(),
         source,
-    })?;
-    let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| CheckpointError::Format {
+    })
+}
+
+/// Reads every tensor of a safetensors file onto `device`.
+pub fn load_tensors(path: &Path, device: &Device) -> Result<HashMap<String, Tensor>, CheckpointError> {
+    tensors_of(&read_file(path)?, path, device)
+}
+
+/// [`load_tensors`] after [`check_config`], from one read of the file.
+pub fn load_tensors_checked<C>(
+    path: &Path,
+    device: &Device,
+    config: &C,
+) -> Result<HashMap<String, Tensor>, CheckpointError>
+where
+    C: serde::Serialize + serde::de::DeserializeOwned + PartialEq,
+{
+    let bytes = read_file(path)?;
+    recorded_config_matches(&bytes, path, config)?;
+    tensors_of(&bytes, path, device)
+}
+
+/// Every tensor of the safetensors bytes of the file at `path`, on `device`.
+fn tensors_of(bytes: &[u8], path: &Path, device: &Device) -> Result<HashMap<String, Tensor>, CheckpointError> {
+    let st = safetensors::SafeTensors::deserialize(bytes).map_err(|e| CheckpointError::Format {
         path: path.to_path_buf(),
         message: e.to_string(),
     })?;
@@ -275,11 +302,29 @@ pub fn varmap_tensors(varmap: &VarMap) -> Vec<(String, Tensor)> {
 /// must be present with the same shape, the file may hold no other tensor, and all values must be finite.
 /// Tensors are converted to each variable's dtype and device.
 pub fn load_varmap(varmap: &VarMap, path: &Path) -> Result<(), CheckpointError> {
-    let device = {
-        let data = varmap.data().lock().unwrap_or_else(|poisoned| poisoned.into_inner());
-        data.values().next().map(|v| v.device().clone()).unwrap_or(Device::Cpu)
-    };
-    let mut file = load_tensors(path, &device)?;
+    set_varmap(varmap, path, load_tensors(path, &varmap_device(varmap))?)
+}
+
+/// [`load_varmap`] after [`check_config`], from one read of the file.
+pub fn load_varmap_checked<C>(varmap: &VarMap, path: &Path, config: &C) -> Result<(), CheckpointError>
+where
+    C: serde::Serialize + serde::de::DeserializeOwned + PartialEq,
+{
+    set_varmap(
+        varmap,
+        path,
+        load_tensors_checked(path, &varmap_device(varmap), config)?,
+    )
+}
+
+/// The device of the variables of `varmap` (the CPU for an empty map).
+fn varmap_device(varmap: &VarMap) -> Device {
+    let data = varmap.data().lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    data.values().next().map(|v| v.device().clone()).unwrap_or(Device::Cpu)
+}
+
+/// Sets the variables of `varmap` from `file`, the tensors read from `path`, with the checks of [`load_varmap`].
+fn set_varmap(varmap: &VarMap, path: &Path, mut file: HashMap<String, Tensor>) -> Result<(), CheckpointError> {
     let data = varmap.data().lock().unwrap_or_else(|poisoned| poisoned.into_inner());
     let mut names: Vec<&String> = data.keys().collect();
     names.sort();
@@ -410,6 +455,17 @@ mod tests {
             }
             other => panic!("{other:?}"),
         }
+        // The loaders that check from the same read refuse it too, and accept the right config.
+        assert!(matches!(
+            load_varmap_checked(&b, &path, &other),
+            Err(CheckpointError::ConfigMismatch { .. })
+        ));
+        assert!(matches!(
+            load_tensors_checked(&path, &Device::Cpu, &other),
+            Err(CheckpointError::ConfigMismatch { .. })
+        ));
+        load_varmap_checked(&b, &path, &cfg)?;
+        assert_eq!(load_tensors_checked(&path, &Device::Cpu, &cfg)?.len(), 2);
         // A file without a recorded config (older, or another tool's) is not refused.
         save_varmap(&a, &path)?;
         assert!(!check_config(&path, &other)?);
