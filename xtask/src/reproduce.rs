@@ -288,14 +288,22 @@ fn path(p: &Path) -> String {
 
 /// Runs `xtask <args>` unless `out/.done` records the same command.
 fn stage(out: &Path, args: &[String]) -> anyhow::Result<()> {
-    let marker = out.join(".done");
-    let line = args.join(" ");
-    if std::fs::read_to_string(&marker).ok().as_deref() == Some(line.as_str()) {
+    if is_done(out, args) {
         println!("reproduce: {} already done", args[0]);
         return Ok(());
     }
     run_xtask(args)?;
-    write_atomic(&marker, line.as_bytes())
+    mark_done(out, args)
+}
+
+/// Whether `out/.done` records the command line `args`.
+fn is_done(out: &Path, args: &[String]) -> bool {
+    std::fs::read_to_string(out.join(".done")).ok() == Some(args.join(" "))
+}
+
+/// Records the command line `args` in `out/.done`.
+fn mark_done(out: &Path, args: &[String]) -> anyhow::Result<()> {
+    write_atomic(&out.join(".done"), args.join(" ").as_bytes())
 }
 
 /// A training stage: resumes an interrupted run (its folder exists without a `.done` marker). `extra` (the
@@ -306,14 +314,13 @@ fn train_stage(out: &Path, args: Vec<String>, extra: &[String]) -> anyhow::Resul
         return Ok(());
     };
     run_xtask(&command)?;
-    write_atomic(&out.join(".done"), args.join(" ").as_bytes())
+    mark_done(out, &args)
 }
 
 /// The command line a training stage in `out` runs, `None` when its `.done` marker records `args` (whatever
 /// `extra` is): `args`, then `extra`, then `--resume` when the run folder already holds a config.
 fn train_stage_command(out: &Path, args: &[String], extra: &[String]) -> Option<Vec<String>> {
-    let line = args.join(" ");
-    if std::fs::read_to_string(out.join(".done")).ok().as_deref() == Some(line.as_str()) {
+    if is_done(out, args) {
         return None;
     }
     let mut command = [args, extra].concat();
