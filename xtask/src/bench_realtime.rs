@@ -85,7 +85,7 @@ fn fresh_intent(preset: &str) -> anyhow::Result<IntentModel> {
     let cfg = IntentConfig::preset(preset)?;
     let vm = VarMap::new();
     let model = IntentModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))?;
-    intent::model::seeded_init(&vm, 1)?;
+    training::init::init_uniform_fan_in(&vm, 1)?;
     Ok(model)
 }
 

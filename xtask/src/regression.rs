@@ -110,14 +110,14 @@ mod tests {
         let (run, _) = crate::train_intent::load_run(&models.join("intent"))?;
         let weights = models.join("intent/model.safetensors");
         assert!(
-            layers::checkpoint::check_config(&weights, &run.model)?,
+            training::checkpoint::check_config(&weights, &run.model)?,
             "intent records no config"
         );
         for v in ["trajectory-full", "trajectory-no-intent", "trajectory-no-image"] {
             let (cfg, _, _, _) = crate::train_trajectory::load_model(&models.join(v))?;
             let weights = models.join(v).join("model.safetensors");
             assert!(
-                layers::checkpoint::check_config(&weights, &cfg)?,
+                training::checkpoint::check_config(&weights, &cfg)?,
                 "{v} records no config"
             );
         }

@@ -11,7 +11,7 @@ use std::process::Command;
 use anyhow::{bail, Context};
 use serde_json::Value;
 
-use layers::device::DeviceSpec;
+use training::device::DeviceSpec;
 
 use crate::fsio::write_atomic;
 use crate::runlog::plot_curves;

@@ -21,12 +21,12 @@ use dlp_data::split::{SceneSplit, SplitConfig};
 use dlp_data::{Lot, Scene};
 use intent::dataset::{candidate_item, group_inputs, pose_history, scene_samples, Sample, SampleConfig};
 use intent::{bce_with_logits, group_softmax_loss, GroupSpan, IntentConfig, IntentModel};
-use layers::checkpoint::{
+use training::checkpoint::{
     load_tensors, load_varmap, load_varmap_checked, save_tensors, save_varmap, save_varmap_with_config,
 };
-use layers::device::DeviceSpec;
-use layers::loader::Prefetcher;
-use layers::optim::{named_vars, Adam, AdamConfig, Optimizer};
+use training::device::DeviceSpec;
+use training::loader::Prefetcher;
+use training::optim::{named_vars, Adam, AdamConfig, Optimizer};
 use metrics::topk::TopKAccumulator;
 use physics::{Ekf, EkfConfig, IntentBaseline};
 use raster::Renderer;
@@ -690,7 +690,7 @@ pub(crate) fn train(args: &Args) -> anyhow::Result<serde_json::Value> {
     let vm = VarMap::new();
     // Creates the variables (each epoch rebuilds the model on them with its own dropout seed).
     model_for_epoch(&cfg, &vm, seed, 0, &device)?;
-    intent::seeded_init(&vm, mix(seed, 0x1417))?;
+    training::init::init_uniform_fan_in(&vm, mix(seed, 0x1417))?;
     let mut opt = Adam::new(named_vars(&vm), run.train.adam)?;
     let log_path = args.out.join("log.csv");
     let (mut state, mut log) = if resuming {

@@ -17,12 +17,12 @@ use candle_core::Device;
 use candle_nn::VarMap;
 use dlp_data::split::{SceneSplit, SplitConfig};
 use dlp_data::{Lot, Scene};
-use layers::checkpoint::{
+use training::checkpoint::{
     load_tensors, load_tensors_checked, load_varmap, save_tensors, save_varmap, save_varmap_with_config,
 };
-use layers::device::DeviceSpec;
-use layers::loader::Prefetcher;
-use layers::optim::{named_vars, Adam, AdamConfig, Optimizer, SgdMomentum};
+use training::device::DeviceSpec;
+use training::loader::Prefetcher;
+use training::optim::{named_vars, Adam, AdamConfig, Optimizer, SgdMomentum};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use raster::Renderer;

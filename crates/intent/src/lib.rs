@@ -40,6 +40,6 @@ pub mod shared;
 
 pub use config::{FeatureSet, IntentConfig, Normalisation};
 pub use error::{Error, Result};
-pub use model::{bce_with_logits, group_softmax_loss, seeded_init, sigmoid, GroupSpan, IntentModel};
+pub use model::{bce_with_logits, group_softmax_loss, sigmoid, GroupSpan, IntentModel};
 pub use predictor::{IntentKind, IntentPrediction, IntentPredictor, ScoredIntent};
 pub use probs::{lane_weights, IntentDistribution};

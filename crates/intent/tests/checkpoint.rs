@@ -4,7 +4,7 @@
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use intent::{IntentConfig, IntentModel};
-use layers::checkpoint::{load_varmap, save_varmap};
+use training::checkpoint::{load_varmap, save_varmap};
 
 fn cfg(size: u32) -> IntentConfig {
     let mut c = IntentConfig::preset("cpu").expect("cpu");
@@ -21,7 +21,7 @@ fn checkpoints_round_trip_and_reject_other_configs() -> anyhow::Result<()> {
     let dev = Device::Cpu;
     let vm = VarMap::new();
     let a = IntentModel::new(&cfg(48), VarBuilder::from_varmap(&vm, DType::F32, &dev))?;
-    intent::seeded_init(&vm, 3)?;
+    training::init::init_uniform_fan_in(&vm, 3)?;
     save_varmap(&vm, &path)?;
 
     let vm2 = VarMap::new();
@@ -54,7 +54,7 @@ fn seeded_init_is_deterministic_and_seed_dependent() -> anyhow::Result<()> {
     let weights = |seed: u64| -> anyhow::Result<Vec<f32>> {
         let vm = VarMap::new();
         IntentModel::new(&cfg(48), VarBuilder::from_varmap(&vm, DType::F32, &dev))?;
-        intent::seeded_init(&vm, seed)?;
+        training::init::init_uniform_fan_in(&vm, seed)?;
         let data = vm.data().lock().map_err(|_| anyhow::anyhow!("lock"))?;
         let w = data.get("fc1.weight").ok_or_else(|| anyhow::anyhow!("fc1.weight"))?;
         let bound = 1.0 / (29f32).sqrt();

@@ -2,7 +2,7 @@
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
-use intent::{bce_with_logits, group_softmax_loss, seeded_init, GroupSpan, IntentConfig, IntentModel};
+use intent::{bce_with_logits, group_softmax_loss, GroupSpan, IntentConfig, IntentModel};
 
 fn tiny() -> IntentConfig {
     let mut cfg = IntentConfig::preset("cpu").expect("cpu");
@@ -14,18 +14,9 @@ fn tiny() -> IntentConfig {
 /// A tensor of `shape` with values uniform in [0, 1) drawn from a SplitMix64 stream started at `seed`, so that
 /// a test sees the same inputs on every machine and every run (candle's CPU generator cannot be seeded).
 fn seeded_uniform(shape: &[usize], seed: u64) -> anyhow::Result<Tensor> {
-    let mut state = seed;
+    let mut rng = seeded::SplitMix64::new(seed);
     let n: usize = shape.iter().product();
-    let values: Vec<f32> = (0..n)
-        .map(|_| {
-            state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = state;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^= z >> 31;
-            ((z >> 40) as f32) / (1u64 << 24) as f32
-        })
-        .collect();
+    let values: Vec<f32> = (0..n).map(|_| rng.unit_f64() as f32).collect();
     Ok(Tensor::from_vec(values, shape, &Device::Cpu)?)
 }
 
@@ -73,7 +64,7 @@ fn every_parameter_gets_a_gradient() -> anyhow::Result<()> {
     let dev = Device::Cpu;
     let vm = VarMap::new();
     let model = IntentModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &dev))?;
-    seeded_init(&vm, 7)?;
+    training::init::init_uniform_fan_in(&vm, 7)?;
     let (x, f) = seeded_batch(4, 11)?;
     let y = Tensor::new(&[1f32, 0.0, 0.0, 1.0], &dev)?;
     let loss = bce_with_logits(&model.forward_t(&x, &f, true)?, &y)?;
@@ -172,7 +163,7 @@ fn every_parameter_gets_a_gradient_through_the_group_loss() -> anyhow::Result<()
     let dev = Device::Cpu;
     let vm = VarMap::new();
     let model = IntentModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &dev))?;
-    seeded_init(&vm, 7)?;
+    training::init::init_uniform_fan_in(&vm, 7)?;
     let (x, f) = seeded_batch(5, 13)?;
     let spans = [span(0, 3, 2), span(3, 2, 0)];
     let grads = group_softmax_loss(&model.forward_t(&x, &f, true)?, &spans)?.backward()?;

@@ -13,7 +13,7 @@ fn predictions_are_sorted_distributions_over_the_candidates() -> anyhow::Result<
     cfg.raster.spot_window_half_px = 2;
     let vm = VarMap::new();
     let model = IntentModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))?;
-    intent::seeded_init(&vm, 1)?;
+    training::init::init_uniform_fan_in(&vm, 1)?;
     let lot = Lot::dlp();
     let predictor = IntentPredictor::new(model, &lot)?;
     let prefix = concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/scenes/FIX_0001");
@@ -110,7 +110,7 @@ fn shipped_weights_load_and_score_consistently() -> anyhow::Result<()> {
     cfg.validate()?;
     let vm = VarMap::new();
     let model = IntentModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))?;
-    layers::checkpoint::load_varmap(&vm, std::path::Path::new(&format!("{dir}/model.safetensors")))?;
+    training::checkpoint::load_varmap(&vm, std::path::Path::new(&format!("{dir}/model.safetensors")))?;
     let lot = Lot::dlp();
     let predictor = IntentPredictor::new(model, &lot)?;
     let prefix = concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/scenes/FIX_0001");

@@ -16,7 +16,7 @@ fn tiny(size: u32) -> IntentConfig {
 /// A model with non-trivial running statistics (so the test sees them used).
 fn model(cfg: &IntentConfig, vm: &VarMap) -> anyhow::Result<IntentModel> {
     let m = IntentModel::new(cfg, VarBuilder::from_varmap(vm, DType::F32, &Device::Cpu))?;
-    intent::seeded_init(vm, 9)?;
+    training::init::init_uniform_fan_in(vm, 9)?;
     let data = vm.data().lock().map_err(|_| anyhow::anyhow!("lock"))?;
     for (name, var) in data.iter() {
         let n = var.elem_count();

@@ -200,9 +200,7 @@ impl BatchNorm2d {
 
 /// A per-call, per-block dropout seed.
 fn mix_seed(seed: u64, call: u64, block: u64) -> u64 {
-    let mut z = seed ^ call.wrapping_mul(0xD6E8_FEB8_6659_FD93) ^ block.wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 32)).wrapping_mul(0xD6E8_FEB8_6659_FD93);
-    z ^ (z >> 32)
+    seeded::mix(seeded::mix(seed, call), block)
 }
 
 struct Block {

@@ -16,14 +16,10 @@
 //! # }
 //! ```
 
-pub mod checkpoint;
 pub mod conv_stack;
 pub mod decoder_step;
-pub mod device;
 mod gemm;
-pub mod loader;
 pub mod ops;
-pub mod optim;
 pub mod threads;
 pub mod transformer;
 

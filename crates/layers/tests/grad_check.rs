@@ -23,14 +23,8 @@ fn rel_err(a: &Tensor, b: &Tensor) -> f64 {
 
 fn randn(shape: &[usize], seed: u64) -> Tensor {
     // Deterministic pseudo-random values (SplitMix64 → uniform → roughly normal by summing 4).
-    let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-    let mut next = || {
-        s = s.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = s;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let mut rng = seeded::SplitMix64::new(seeded::mix(seed, 1));
+    let mut next = || rng.unit_f64();
     let n: usize = shape.iter().product();
     let v: Vec<f32> = (0..n)
         .map(|_| ((next() + next() + next() + next()) - 2.0) as f32)

@@ -22,7 +22,7 @@ fn intent_model() -> anyhow::Result<IntentModel> {
     cfg.raster.size_px = 48;
     let vm = VarMap::new();
     let model = IntentModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))?;
-    intent::seeded_init(&vm, 5)?;
+    training::init::init_uniform_fan_in(&vm, 5)?;
     Ok(model)
 }
 

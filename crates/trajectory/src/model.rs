@@ -16,11 +16,10 @@
 
 use std::f64::consts::TAU;
 
-use candle_core::{DType, Device, Module, Tensor, Var};
+use candle_core::{DType, Device, Module, Tensor};
 use candle_nn::{linear, Init, Linear, VarBuilder, VarMap};
 use layers::transformer::{causal_mask, sinusoidal_encoding, DecoderLayer, EncoderLayer, LayerConfig, LayerNorm};
 use layers::ConvStack;
-use rand::{Rng, SeedableRng};
 
 use crate::config::{OutputMode, TrajectoryConfig};
 use crate::error::{shape_error, Error, Result};
@@ -141,7 +140,7 @@ impl TrajectoryModel {
     }
 
     /// A model with fresh weights on the CPU: its variables (in `VarMap`) initialised from `cfg.seed`
-    /// ([`init_seeded`]).
+    /// ([`training::init::init_uniform_fan_in`]).
     pub fn fresh(cfg: &TrajectoryConfig) -> Result<(VarMap, TrajectoryModel)> {
         TrajectoryModel::fresh_on(cfg, &Device::Cpu)
     }
@@ -151,7 +150,7 @@ impl TrajectoryModel {
     pub fn fresh_on(cfg: &TrajectoryConfig, device: &Device) -> Result<(VarMap, TrajectoryModel)> {
         let varmap = VarMap::new();
         let model = TrajectoryModel::new(cfg, VarBuilder::from_varmap(&varmap, DType::F32, device))?;
-        init_seeded(&varmap, cfg.seed)?;
+        training::init::init_uniform_fan_in(&varmap, cfg.seed)?;
         Ok((varmap, model))
     }
 
@@ -362,41 +361,6 @@ pub(crate) fn all_finite(x: &Tensor) -> Result<bool> {
     Ok(v.iter().all(|f| f.is_finite()))
 }
 
-/// Re-initialises the randomly initialised variables of `varmap` from `seed`, in sorted-name order (candle's CPU
-/// initialisers draw from an unseeded generator): every `*.weight` of rank ≥ 2 (linear and convolution weights)
-/// and the `*.bias` beside it are drawn uniformly in ±1/√fan_in (PyTorch's default bounds); constant-initialised
-/// variables (layer and batch norms, the null token) are left as they are.
-pub fn init_seeded(varmap: &VarMap, seed: u64) -> Result<()> {
-    let data = varmap.data().lock().map_err(|_| Error::Checkpoint {
-        reason: "variable map lock poisoned".into(),
-    })?;
-    let mut names: Vec<&String> = data.keys().collect();
-    names.sort();
-    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
-    let fan_in = |w: &Var| -> Option<usize> {
-        let dims = w.dims();
-        (dims.len() >= 2).then(|| dims[1..].iter().product())
-    };
-    for name in names {
-        let var = &data[name];
-        let fan = if let Some(stem) = name.strip_suffix(".weight") {
-            let f = fan_in(var);
-            f.map(|f| (f, stem))
-        } else if let Some(stem) = name.strip_suffix(".bias") {
-            data.get(&format!("{stem}.weight")).and_then(fan_in).map(|f| (f, stem))
-        } else {
-            None
-        };
-        if let Some((fan, _)) = fan {
-            let bound = 1.0 / (fan as f64).sqrt();
-            let v: Vec<f32> = (0..var.elem_count())
-                .map(|_| rng.random_range(-bound..bound) as f32)
-                .collect();
-            var.set(&Tensor::from_vec(v, var.shape(), var.device())?)?;
-        }
-    }
-    Ok(())
-}
 
 /// Every variable of `varmap` by name (what a weight file holds).
 pub fn weights(varmap: &VarMap) -> Result<std::collections::HashMap<String, Tensor>> {

@@ -2,8 +2,6 @@
 //! sample order of an epoch, the training settings and early stopping. `cargo xtask train-trajectory` runs the
 //! loop (optimizer, checkpoints, logs).
 
-use rand::seq::SliceRandom;
-use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
@@ -151,8 +149,7 @@ pub fn batch_loss(model: &TrajectoryModel, batch: &Batch, train: bool) -> Result
 /// run and after a resume).
 pub fn epoch_order(n: usize, seed: u64, epoch: usize) -> Vec<usize> {
     let mut order: Vec<usize> = (0..n).collect();
-    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-    order.shuffle(&mut rng);
+    seeded::shuffle(&mut order, seeded::mix(seed, epoch as u64));
     order
 }
 

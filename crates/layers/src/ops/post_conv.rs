@@ -31,13 +31,10 @@ fn draw16(seed: u64, index: u64) -> u32 {
     ((hash64(seed, index >> 2) >> (16 * (index & 3))) & 0xFFFF) as u32
 }
 
-/// SplitMix64 of `(seed, group)`.
+/// SplitMix64 of `(seed, group)` ([`seeded::mix`]).
 #[inline]
 fn hash64(seed: u64, group: u64) -> u64 {
-    let mut z = seed ^ group.wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
+    seeded::mix(seed, group)
 }
 
 /// The dropout threshold on 16-bit draws: element dropped iff `draw16 < threshold` (probability `p` to 1/65536).

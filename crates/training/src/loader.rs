@@ -5,7 +5,7 @@
 //! sequence whatever the thread timing. Dropping it stops the workers (they finish the batch in hand).
 //!
 //! ```
-//! let squares: Vec<usize> = layers::loader::Prefetcher::new(5, 2, 2, |i| Ok::<_, String>(i * i))
+//! let squares: Vec<usize> = training::loader::Prefetcher::new(5, 2, 2, |i| Ok::<_, String>(i * i))
 //!     .collect::<Result<_, _>>()
 //!     .unwrap();
 //! assert_eq!(squares, vec![0, 1, 4, 9, 16]);

@@ -8,15 +8,15 @@
 //! use candle_core::{DType, Device};
 //! use candle_nn::{VarBuilder, VarMap};
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
-//! let dir = std::env::temp_dir().join(format!("layers-ckpt-doc-{}", std::process::id()));
+//! let dir = std::env::temp_dir().join(format!("training-ckpt-doc-{}", std::process::id()));
 //! let path = dir.join("model.safetensors");
 //! let saved = VarMap::new();
 //! VarBuilder::from_varmap(&saved, DType::F32, &Device::Cpu).get((4, 3), "fc.weight")?;
-//! layers::checkpoint::save_varmap(&saved, &path)?;
+//! training::checkpoint::save_varmap(&saved, &path)?;
 //!
 //! let other = VarMap::new();
 //! VarBuilder::from_varmap(&other, DType::F32, &Device::Cpu).get((5, 3), "fc.weight")?;
-//! let err = layers::checkpoint::load_varmap(&other, &path).expect_err("must fail");
+//! let err = training::checkpoint::load_varmap(&other, &path).expect_err("must fail");
 //! assert!(err.to_string().contains("fc.weight"));
 //! # std::fs::remove_dir_all(&dir)?;
 //! # Ok(())
@@ -215,7 +215,8 @@ fn json_differences(prefix: &str, a: &serde_json::Value, b: &serde_json::Value, 
     }
 }
 
-fn save_tensors_with_metadata(
+/// [`save_tensors`] with string `metadata` in the file's header (e.g. a config, a training loop's state).
+pub fn save_tensors_with_metadata(
     tensors: &[(String, Tensor)],
     metadata: Option<HashMap<String, String>>,
     path: &Path,
@@ -252,6 +253,20 @@ fn read_file(path: &Path) -> Result<Vec<u8>, CheckpointError> {
 /// Reads every tensor of a safetensors file onto `device`.
 pub fn load_tensors(path: &Path, device: &Device) -> Result<HashMap<String, Tensor>, CheckpointError> {
     tensors_of(&read_file(path)?, path, device)
+}
+
+/// Every tensor of a safetensors file onto `device`, with the file's string metadata (empty if it has none).
+pub fn load_tensors_with_metadata(
+    path: &Path,
+    device: &Device,
+) -> Result<(HashMap<String, Tensor>, HashMap<String, String>), CheckpointError> {
+    let bytes = read_file(path)?;
+    let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| CheckpointError::Format {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let meta = meta.metadata().clone().unwrap_or_default();
+    Ok((tensors_of(&bytes, path, device)?, meta))
 }
 
 /// [`load_tensors`] after [`check_config`], from one read of the file.
@@ -323,8 +338,9 @@ fn varmap_device(varmap: &VarMap) -> Device {
     data.values().next().map(|v| v.device().clone()).unwrap_or(Device::Cpu)
 }
 
-/// Sets the variables of `varmap` from `file`, the tensors read from `path`, with the checks of [`load_varmap`].
-fn set_varmap(varmap: &VarMap, path: &Path, mut file: HashMap<String, Tensor>) -> Result<(), CheckpointError> {
+/// Sets the variables of `varmap` from `file`, the tensors read from `path`, with the checks of [`load_varmap`]
+/// (every variable present with its shape, nothing else, all finite; nothing changes unless all pass).
+pub fn set_varmap(varmap: &VarMap, path: &Path, mut file: HashMap<String, Tensor>) -> Result<(), CheckpointError> {
     let data = varmap.data().lock().unwrap_or_else(|poisoned| poisoned.into_inner());
     let mut names: Vec<&String> = data.keys().collect();
     names.sort();
@@ -378,20 +394,9 @@ fn set_varmap(varmap: &VarMap, path: &Path, mut file: HashMap<String, Tensor>) -
     Ok(())
 }
 
-/// Writes `bytes` to `path` through a temporary file in the same folder and a rename.
+/// Writes `bytes` to `path` atomically ([`crate::fsio::write_atomic`]).
 pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
-    let io = |p: &Path| {
-        let p = p.to_path_buf();
-        move |source| CheckpointError::Io { path: p, source }
-    };
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(io(dir))?;
-    }
-    let mut tmp = path.as_os_str().to_os_string();
-    tmp.push(format!(".tmp{}", std::process::id()));
-    let tmp = PathBuf::from(tmp);
-    std::fs::write(&tmp, bytes).map_err(io(&tmp))?;
-    std::fs::rename(&tmp, path).map_err(io(path))
+    crate::fsio::write_atomic(path, bytes).map_err(|(path, source)| CheckpointError::Io { path, source })
 }
 
 #[cfg(test)]
@@ -408,7 +413,7 @@ mod tests {
     }
 
     fn tmpdir(tag: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("layers-ckpt-{tag}-{}", std::process::id()));
+        let d = std::env::temp_dir().join(format!("training-ckpt-{tag}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&d);
         d
     }

@@ -2,7 +2,7 @@
 //! `--features cuda`.
 //!
 //! ```
-//! use layers::device::DeviceSpec;
+//! use training::device::DeviceSpec;
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! let spec: DeviceSpec = "cpu".parse()?;
 //! assert!(spec.open()?.is_cpu());
@@ -20,7 +20,7 @@ use candle_core::Device;
 /// A device named on a command line.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum DeviceSpec {
-    /// The host CPU (the fast custom ops of [`crate::ops`] run here).
+    /// The host CPU (the fast custom ops of `layers::ops` run here).
     #[default]
     Cpu,
     /// CUDA device `N` (`cuda` is `cuda:0`); needs a build with `--features cuda`.

@@ -1,0 +1,240 @@
+//! A training run's folder, the same for every trainer:
+//!
+//! - `config.json`: everything the run was made with (the trainer's own serde type), written once at the start;
+//! - `checkpoint.safetensors`: the last finished epoch as **one file**: the model's variables under `model/`,
+//!   the optimizer's state under `optimizer/`, and the trainer's loop state (JSON) in the header metadata. It is
+//!   written atomically, so a kill at any point leaves either the previous epoch's checkpoint or this one, never
+//!   weights of one epoch with the optimizer state of another;
+//! - `model.safetensors`: the best epoch's weights, recording the model config
+//!   ([`crate::checkpoint::save_varmap_with_config`]);
+//! - `log.csv`: one row per finished epoch ([`CsvLog`]); on resume, rows past the checkpoint's epoch are dropped.
+//!
+//! A run is resumable from the moment its config exists: without a checkpoint, a resume starts at epoch 1 from
+//! the config's seed, which is what the interrupted run did.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use candle_core::Device;
+use candle_nn::VarMap;
+use serde::de::DeserializeOwned;
+use serde::Serialize;
+
+use crate::checkpoint::{self, CheckpointError};
+use crate::csv_log::{CsvLog, CsvLogError};
+use crate::fsio::write_atomic;
+use crate::optim::Optimizer;
+
+/// Metadata key of the loop state in `checkpoint.safetensors`.
+const STATE_KEY: &str = "loop_state";
+
+/// Why a run folder could not be read or written.
+#[derive(Debug, thiserror::Error)]
+pub enum RunDirError {
+    /// Reading or writing a file failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// A JSON file (or the checkpoint's loop state) does not parse as what the run expects.
+    #[error("{path}: {message}")]
+    Json {
+        /// The file.
+        path: PathBuf,
+        /// serde's message, with the field path where it failed.
+        message: String,
+    },
+    /// The checkpoint or best-weights file is bad (see [`CheckpointError`]).
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    /// The log is bad.
+    #[error(transparent)]
+    Log(#[from] CsvLogError),
+    /// The checkpoint's parts do not fit the model or the optimizer.
+    #[error("{path}: {message}")]
+    Mismatch {
+        /// The checkpoint file.
+        path: PathBuf,
+        /// What does not fit.
+        message: String,
+    },
+}
+
+type Result<T> = std::result::Result<T, RunDirError>;
+
+/// A training run's folder (see the module docs).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunDir {
+    root: PathBuf,
+}
+
+impl RunDir {
+    /// The run folder at `root` (nothing is created until something is written).
+    pub fn new(root: impl Into<PathBuf>) -> Self {
+        RunDir { root: root.into() }
+    }
+
+    /// The folder.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// A file of the run.
+    pub fn file(&self, name: &str) -> PathBuf {
+        self.root.join(name)
+    }
+
+    /// `config.json`.
+    pub fn config_path(&self) -> PathBuf {
+        self.file("config.json")
+    }
+
+    /// `checkpoint.safetensors`.
+    pub fn checkpoint_path(&self) -> PathBuf {
+        self.file("checkpoint.safetensors")
+    }
+
+    /// `model.safetensors`, the best epoch's weights.
+    pub fn best_weights_path(&self) -> PathBuf {
+        self.file("model.safetensors")
+    }
+
+    /// Whether the run has been started (its config exists).
+    pub fn has_config(&self) -> bool {
+        self.config_path().exists()
+    }
+
+    /// Writes `value` as pretty JSON to `name` in the folder, atomically.
+    pub fn write_json<T: Serialize>(&self, name: &str, value: &T) -> Result<PathBuf> {
+        let path = self.file(name);
+        let mut text = serde_json::to_string_pretty(value).map_err(|e| RunDirError::Json {
+            path: path.clone(),
+            message: e.to_string(),
+        })?;
+        text.push('\n');
+        write_atomic(&path, text.as_bytes()).map_err(|(path, source)| RunDirError::Io { path, source })?;
+        Ok(path)
+    }
+
+    /// Reads `name` from the folder as `T`; a parse failure names the file and the field path.
+    pub fn read_json<T: DeserializeOwned>(&self, name: &str) -> Result<T> {
+        read_json_file(&self.file(name))
+    }
+
+    /// Writes the run's config (`config.json`).
+    pub fn write_config<C: Serialize>(&self, config: &C) -> Result<PathBuf> {
+        self.write_json("config.json", config)
+    }
+
+    /// Reads the run's config.
+    pub fn read_config<C: DeserializeOwned>(&self) -> Result<C> {
+        self.read_json("config.json")
+    }
+
+    /// Saves the epoch just finished: `model`'s variables, `optimizer`'s state and the loop `state`, as one
+    /// atomically written file.
+    pub fn save_checkpoint<S: Serialize>(&self, model: &VarMap, optimizer: &dyn Optimizer, state: &S) -> Result<()> {
+        let path = self.checkpoint_path();
+        let candle = |source| CheckpointError::Candle {
+            path: path.clone(),
+            source,
+        };
+        let mut tensors: Vec<(String, candle_core::Tensor)> = checkpoint::varmap_tensors(model)
+            .into_iter()
+            .map(|(n, t)| (format!("model/{n}"), t))
+            .collect();
+        for (n, t) in optimizer.state_tensors().map_err(candle)? {
+            tensors.push((format!("optimizer/{n}"), t));
+        }
+        let json = serde_json::to_string(state).map_err(|e| RunDirError::Json {
+            path: path.clone(),
+            message: e.to_string(),
+        })?;
+        let meta = HashMap::from([(STATE_KEY.to_string(), json)]);
+        checkpoint::save_tensors_with_metadata(&tensors, Some(meta), &path)?;
+        Ok(())
+    }
+
+    /// Restores the last checkpoint into `model` and `optimizer` and returns its loop state; `None` when the run
+    /// has none yet (interrupted before its first epoch ended). Everything is checked before anything changes:
+    /// missing, extra, mis-shaped or non-finite tensors, and a loop state that does not parse, are errors naming
+    /// the file.
+    pub fn load_checkpoint<S: DeserializeOwned>(
+        &self,
+        model: &VarMap,
+        optimizer: &mut dyn Optimizer,
+    ) -> Result<Option<S>> {
+        let path = self.checkpoint_path();
+        if !path.exists() {
+            return Ok(None);
+        }
+        let (tensors, meta) = checkpoint::load_tensors_with_metadata(&path, &Device::Cpu)?;
+        let state_json = meta.get(STATE_KEY).ok_or_else(|| RunDirError::Mismatch {
+            path: path.clone(),
+            message: format!("no `{STATE_KEY}` in the header: not a checkpoint of a run folder"),
+        })?;
+        let state: S = parse_json(state_json, &path)?;
+        let (mut weights, mut opt) = (HashMap::new(), HashMap::new());
+        for (name, t) in tensors {
+            if let Some(n) = name.strip_prefix("model/") {
+                weights.insert(n.to_string(), t);
+            } else if let Some(n) = name.strip_prefix("optimizer/") {
+                opt.insert(n.to_string(), t);
+            } else {
+                return Err(RunDirError::Mismatch {
+                    path,
+                    message: format!("tensor `{name}` belongs to neither model/ nor optimizer/"),
+                });
+            }
+        }
+        // The model first: its checks cover every variable before anything is set.
+        checkpoint::set_varmap(model, &path, weights)?;
+        optimizer.load_state(&opt).map_err(|e| RunDirError::Mismatch {
+            path: path.clone(),
+            message: format!("optimizer state: {e}"),
+        })?;
+        Ok(Some(state))
+    }
+
+    /// Saves `model` as the run's best weights, recording `config`.
+    pub fn save_best<C: Serialize>(&self, model: &VarMap, config: &C) -> Result<()> {
+        checkpoint::save_varmap_with_config(model, config, &self.best_weights_path())?;
+        Ok(())
+    }
+
+    /// The run's `log.csv` with these columns: the rows of the first `epochs_done` epochs of the existing file
+    /// (an epoch logged after the last checkpoint is run again), or an empty log when `epochs_done` is 0.
+    pub fn log(&self, header: &[&str], epochs_done: usize) -> Result<CsvLog> {
+        let path = self.file("log.csv");
+        if epochs_done == 0 {
+            return Ok(CsvLog::new(&path, header));
+        }
+        let mut log = CsvLog::load(&path, header)?;
+        log.truncate(epochs_done)?;
+        Ok(log)
+    }
+}
+
+/// Reads a JSON file as `T`; a parse failure names the file and the field path (`train.batch_size: ...`).
+pub fn read_json_file<T: DeserializeOwned>(path: &Path) -> Result<T> {
+    let text = std::fs::read_to_string(path).map_err(|source| RunDirError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    parse_json(&text, path)
+}
+
+fn parse_json<T: DeserializeOwned>(text: &str, path: &Path) -> Result<T> {
+    let de = &mut serde_json::Deserializer::from_str(text);
+    serde_path_to_error::deserialize(de).map_err(|e| RunDirError::Json {
+        path: path.to_path_buf(),
+        message: if e.path().to_string() == "." {
+            e.inner().to_string()
+        } else {
+            format!("{}: {}", e.path(), e.inner())
+        },
+    })
+}

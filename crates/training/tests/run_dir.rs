@@ -1,0 +1,123 @@
+//! The run folder: one-file checkpoints that restore model and optimizer exactly, typed refusals.
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use serde::{Deserialize, Serialize};
+use training::optim::{named_vars, Adam, AdamConfig, Optimizer};
+use training::run_dir::{RunDir, RunDirError};
+
+#[derive(Debug, PartialEq, Serialize, Deserialize)]
+struct LoopState {
+    epochs_done: usize,
+    best: f64,
+}
+
+fn model(rows: usize) -> VarMap {
+    let vm = VarMap::new();
+    VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu)
+        .get((rows, 3), "fc.weight")
+        .expect("var");
+    training::init::init_uniform_fan_in(&vm, 1).expect("init");
+    vm
+}
+
+/// One Adam step on a quadratic loss.
+fn step(vm: &VarMap, opt: &mut Adam) {
+    let w = vm.data().lock().expect("lock")["fc.weight"].as_tensor().clone();
+    let loss = w.sqr().expect("sqr").sum_all().expect("sum");
+    opt.step(&loss.backward().expect("backward")).expect("step");
+}
+
+fn weights(vm: &VarMap) -> Vec<f32> {
+    let t: Tensor = vm.data().lock().expect("lock")["fc.weight"].as_tensor().clone();
+    t.flatten_all().expect("flat").to_vec1().expect("vec")
+}
+
+#[test]
+fn a_checkpoint_restores_weights_optimizer_and_state_exactly() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let run = RunDir::new(dir.path().join("run"));
+    let vm = model(4);
+    let mut opt = Adam::new(named_vars(&vm), AdamConfig::default()).expect("adam");
+    assert!(run
+        .load_checkpoint::<LoopState>(&vm, &mut opt)
+        .expect("no checkpoint yet")
+        .is_none());
+    step(&vm, &mut opt);
+    let state = LoopState {
+        epochs_done: 1,
+        best: 0.5,
+    };
+    run.save_checkpoint(&vm, &opt, &state).expect("save");
+    // The uninterrupted run goes on one more step.
+    step(&vm, &mut opt);
+    let expected = weights(&vm);
+
+    let vm2 = model(4);
+    let mut opt2 = Adam::new(named_vars(&vm2), AdamConfig::default()).expect("adam");
+    let back: LoopState = run.load_checkpoint(&vm2, &mut opt2).expect("load").expect("some");
+    assert_eq!(back, state);
+    step(&vm2, &mut opt2);
+    assert_eq!(weights(&vm2), expected, "moments or step count were not restored");
+    // Nothing but the checkpoint file is left in the folder (no temporary files).
+    let names: Vec<_> = std::fs::read_dir(run.root()).expect("list").collect();
+    assert_eq!(names.len(), 1);
+}
+
+#[test]
+fn a_checkpoint_of_another_model_or_a_torn_file_is_refused_with_the_file_named() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let run = RunDir::new(dir.path());
+    let vm = model(4);
+    let opt = Adam::new(named_vars(&vm), AdamConfig::default()).expect("adam");
+    run.save_checkpoint(&vm, &opt, &LoopState { epochs_done: 1, best: 0.0 })
+        .expect("save");
+    let other = model(5);
+    let before = weights(&other);
+    let mut opt5 = Adam::new(named_vars(&other), AdamConfig::default()).expect("adam");
+    let err = run
+        .load_checkpoint::<LoopState>(&other, &mut opt5)
+        .expect_err("shape differs");
+    assert!(err.to_string().contains("checkpoint.safetensors") && err.to_string().contains("fc.weight"), "{err}");
+    assert_eq!(weights(&other), before, "a refused checkpoint changed the model");
+    // Torn: the file cut in half.
+    let path = run.checkpoint_path();
+    let bytes = std::fs::read(&path).expect("read");
+    std::fs::write(&path, &bytes[..bytes.len() / 2]).expect("cut");
+    let mut opt4 = Adam::new(named_vars(&vm), AdamConfig::default()).expect("adam");
+    let err = run.load_checkpoint::<LoopState>(&vm, &mut opt4).expect_err("torn");
+    assert!(matches!(err, RunDirError::Checkpoint(_)), "{err}");
+}
+
+#[test]
+fn a_bad_config_names_the_file_and_the_field() {
+    #[derive(Debug, Serialize, Deserialize)]
+    struct Train {
+        batch_size: usize,
+    }
+    #[derive(Debug, Serialize, Deserialize)]
+    struct Config {
+        train: Train,
+    }
+    let dir = tempfile::tempdir().expect("tempdir");
+    let run = RunDir::new(dir.path());
+    run.write_config(&Config {
+        train: Train { batch_size: 4 },
+    })
+    .expect("write");
+    std::fs::write(run.config_path(), r#"{"train": {"batch_size": -1}}"#).expect("edit");
+    let err = run.read_config::<Config>().expect_err("negative").to_string();
+    assert!(err.contains("config.json") && err.contains("train.batch_size"), "{err}");
+}
+
+#[test]
+fn the_log_resumes_at_the_checkpoint_epoch() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let run = RunDir::new(dir.path());
+    let mut log = run.log(&["epoch", "loss"], 0).expect("new");
+    for e in 1..=3 {
+        log.push(vec![f64::from(e), 1.0]).expect("push");
+    }
+    assert_eq!(run.log(&["epoch", "loss"], 2).expect("resume").rows().len(), 2);
+    assert!(run.log(&["epoch", "other"], 2).is_err());
+}
