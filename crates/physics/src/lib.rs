@@ -35,6 +35,7 @@
 pub mod config;
 pub mod ekf;
 pub mod error;
+pub mod fit;
 pub mod intent;
 mod linalg;
 pub mod motion;
