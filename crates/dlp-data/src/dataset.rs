@@ -1,9 +1,13 @@
-//! A set of loaded scenes, as the toolkit's `Dataset`.
+//! A set of loaded scenes, as the toolkit's `Dataset`, and the one folder loader every pipeline uses
+//! ([`Dataset::load_dir`], [`Dataset::load_named`]).
 
+use std::collections::HashMap;
 use std::path::Path;
 
+use rayon::prelude::*;
+
 use crate::cache::{read_cache, write_cache, CacheOutcome, CachePolicy};
-use crate::paths::ScenePaths;
+use crate::paths::{check_named, scene_names, ScenePaths};
 use crate::scene::{Scene, SceneParts};
 use crate::token::{AgentToken, FrameToken, InstanceToken, ObstacleToken, SceneToken};
 use crate::types::{Agent, Frame, Instance, Obstacle};
@@ -27,8 +31,10 @@ pub struct LoadReport {
     pub dangling_links: usize,
 }
 
-/// Scenes in load order, keyed by token. Loading a scene whose token is already present replaces it in place
-/// (the toolkit's `dict.update`).
+/// Scenes in load order, keyed by token. Loading a scene whose token is already present with [`Dataset::load`],
+/// [`Dataset::load_with`] or [`Dataset::insert`] replaces it in place (the toolkit's `dict.update`); the folder
+/// loaders [`Dataset::load_dir`] and [`Dataset::load_named`] refuse such a pair instead
+/// ([`Error::DuplicateScene`]).
 #[derive(Debug, Clone, Default)]
 pub struct Dataset {
     scenes: Vec<Scene>,
@@ -57,6 +63,48 @@ impl Dataset {
         Ok(report)
     }
 
+    /// Loads every scene of `dir` ([`scene_names`]: each `NAME` with a `NAME_scene.json`, sorted by name), in
+    /// parallel, each through [`load_scene`] with `options` (so [`LoadOptions::cache`] applies). The dataset holds
+    /// them in name order; [`Scene::name`] gives each one's `NAME`.
+    ///
+    /// ```
+    /// # fn main() -> dlp_data::Result<()> {
+    /// let dir = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/scenes"));
+    /// let ds = dlp_data::Dataset::load_dir(dir, &dlp_data::LoadOptions::default())?;
+    /// let names: Vec<&str> = ds.scenes().iter().map(|s| s.name()).collect();
+    /// assert_eq!(names, ["FIX_0001", "FIX_0002"]);
+    /// # Ok(())
+    /// # }
+    /// ```
+    ///
+    /// # Errors
+    ///
+    /// Those of [`scene_names`] ([`Error::NoScenes`], [`Error::IncompleteScene`], [`Error::Io`] naming `dir`);
+    /// those of [`load_scene`], which name the failing file (`{dir}/{NAME}_frames.json`, ...) and so the scene,
+    /// for the first failing scene in name order; [`Error::DuplicateScene`] naming both prefixes if two scenes have
+    /// the same scene token.
+    pub fn load_dir(dir: &Path, options: &LoadOptions) -> Result<Dataset> {
+        let names = scene_names(dir)?;
+        load_all(dir, &names, options)
+    }
+
+    /// Loads the scenes `names` of `dir` (each `NAME` the prefix `dir/NAME`), in parallel, each through
+    /// [`load_scene`] with `options`, keeping the order of `names`. An empty `names` gives an empty dataset. Only the
+    /// named scenes are checked, so other, incomplete scenes of `dir` do not matter.
+    ///
+    /// # Errors
+    ///
+    /// [`Error::UnknownScene`] naming the first name (in the order given) with no `NAME_scene.json` in `dir` (or
+    /// that is not a plain file name); [`Error::IncompleteScene`] if a named scene lacks one of its other files;
+    /// those of [`load_scene`] for the first failing scene in the order given; [`Error::DuplicateScene`] naming both
+    /// prefixes if two of the scenes have the same scene token (as when a name is given twice).
+    pub fn load_named(dir: &Path, names: &[String], options: &LoadOptions) -> Result<Dataset> {
+        for name in names {
+            check_named(dir, name)?;
+        }
+        load_all(dir, names, options)
+    }
+
     /// Adds a scene (replacing one with the same token in place).
     pub fn insert(&mut self, scene: Scene) {
         match self.scenes.iter_mut().find(|s| s.token() == scene.token()) {
@@ -71,6 +119,11 @@ impl Dataset {
     }
 
     /// The scenes in load order.
+    pub fn into_scenes(self) -> Vec<Scene> {
+        self.scenes
+    }
+
+    /// The scenes, in load order.
     pub fn scenes(&self) -> &[Scene] {
         &self.scenes
     }
@@ -116,6 +169,28 @@ impl Dataset {
             s.obstacle(token).ok().map(|o| (s, o))
         })
     }
+}
+
+/// Loads `dir/NAME` for every name, in parallel, in the order of `names`; the first error in that order wins, and
+/// two scenes with one token are an error rather than a replacement.
+fn load_all(dir: &Path, names: &[String], options: &LoadOptions) -> Result<Dataset> {
+    let loaded: Vec<Result<Scene>> = names
+        .par_iter()
+        .map(|name| load_scene(&dir.join(name), options).map(|(scene, _)| scene))
+        .collect();
+    let scenes = loaded.into_iter().collect::<Result<Vec<Scene>>>()?;
+    let mut seen: HashMap<SceneToken, usize> = HashMap::with_capacity(scenes.len());
+    for (i, scene) in scenes.iter().enumerate() {
+        if let Some(&first) = seen.get(&scene.token()) {
+            return Err(Error::DuplicateScene {
+                token: scene.token().to_string(),
+                first: dir.join(&names[first]),
+                second: dir.join(&names[i]),
+            });
+        }
+        seen.insert(scene.token(), i);
+    }
+    Ok(Dataset { scenes })
 }
 
 /// Loads one scene, through the cache when `options` asks for one.

@@ -119,6 +119,42 @@ pub enum Error {
         /// The tolerance in seconds.
         tol_s: f64,
     },
+    /// A folder holds no scene (no `NAME_scene.json` file); see [`crate::paths::scene_names`].
+    #[error("{dir}: no scenes (no `<NAME>_scene.json` files)")]
+    NoScenes {
+        /// The folder.
+        dir: PathBuf,
+    },
+    /// A scene of a folder (it has `NAME_scene.json`) lacks some of its four other files.
+    #[error("{dir}: scene {scene} lacks {}", missing.join(", "))]
+    IncompleteScene {
+        /// The scene's name (`NAME`).
+        scene: String,
+        /// The missing file names, e.g. `NAME_frames.json`, in the order agents, frames, instances, obstacles.
+        missing: Vec<String>,
+        /// The folder.
+        dir: PathBuf,
+    },
+    /// A scene asked for by name is not in the folder (no file `NAME_scene.json` there, or `NAME` is not a plain
+    /// file name).
+    #[error("{dir}: no scene {name} (no {name}_scene.json)")]
+    UnknownScene {
+        /// The name asked for.
+        name: String,
+        /// The folder.
+        dir: PathBuf,
+    },
+    /// Two scenes loaded together have the same scene token (copied files, or a scene named twice); neither
+    /// replaces the other.
+    #[error("scenes {first} and {second} have the same scene token {token}")]
+    DuplicateScene {
+        /// The shared scene token.
+        token: String,
+        /// The prefix of the scene that comes first in load order.
+        first: PathBuf,
+        /// The prefix of the later scene.
+        second: PathBuf,
+    },
 }
 
 impl Error {

@@ -1,6 +1,16 @@
-//! The five files of a scene, named from a prefix such as `data/DJI_0012`.
+//! The five files of a scene, named from a prefix such as `data/DJI_0012`, and the scenes of a folder
+//! ([`scene_names`]).
 
+use std::collections::BTreeSet;
+use std::ffi::OsString;
 use std::path::{Path, PathBuf};
+
+use crate::{Error, Result};
+
+/// Suffix of the file that makes `{NAME}` a scene of its folder.
+const SCENE_SUFFIX: &str = "_scene.json";
+/// Suffixes of the four other files every scene has, in the order [`Error::IncompleteScene`] lists them.
+const SIBLING_SUFFIXES: [&str; 4] = ["_agents.json", "_frames.json", "_instances.json", "_obstacles.json"];
 
 /// Paths of one scene's five DLP files.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -27,7 +37,7 @@ impl ScenePaths {
             PathBuf::from(s)
         };
         ScenePaths {
-            scene: with("_scene.json"),
+            scene: with(SCENE_SUFFIX),
             frames: with("_frames.json"),
             agents: with("_agents.json"),
             instances: with("_instances.json"),
@@ -45,4 +55,88 @@ impl ScenePaths {
             &self.obstacles,
         ]
     }
+
+    /// The scene's name: the file name of its prefix (`data/DJI_0012_scene.json` → `DJI_0012`), read from
+    /// [`ScenePaths::scene`] without its `_scene.json` suffix (the whole file name if it lacks the suffix, `""` if it
+    /// has none); non-UTF-8 bytes are replaced by U+FFFD.
+    pub(crate) fn scene_name(&self) -> String {
+        let Some(file) = self.scene.file_name() else {
+            return String::new();
+        };
+        let file = file.to_string_lossy();
+        file.strip_suffix(SCENE_SUFFIX).unwrap_or(&file).to_owned()
+    }
+}
+
+/// The scenes of `dir`: every `NAME` with an entry `NAME_scene.json` directly in `dir` (not in sub-folders), sorted
+/// by name (byte order), so `dir.join(name)` is the prefix to load. This is the crate's one listing rule;
+/// [`crate::Dataset::load_dir`] loads what it returns.
+///
+/// # Errors
+///
+/// - [`Error::Io`] naming `dir` if it cannot be listed, or naming the file if a `…_scene.json` name is not UTF-8
+///   (such a scene could not be named as a `String`; it is reported rather than skipped).
+/// - [`Error::NoScenes`] if `dir` holds no `…_scene.json` file.
+/// - [`Error::IncompleteScene`] for the first scene (by name) that lacks any of its four other files
+///   (`_agents.json`, `_frames.json`, `_instances.json`, `_obstacles.json`), listing all it lacks.
+pub fn scene_names(dir: &Path) -> Result<Vec<String>> {
+    let mut files = BTreeSet::<OsString>::new();
+    for entry in std::fs::read_dir(dir).map_err(|e| Error::io(e, dir))? {
+        files.insert(entry.map_err(|e| Error::io(e, dir))?.file_name());
+    }
+    let mut names = Vec::new();
+    for file in &files {
+        if !file.as_encoded_bytes().ends_with(SCENE_SUFFIX.as_bytes()) {
+            continue;
+        }
+        let Some(name) = file.to_str().and_then(|f| f.strip_suffix(SCENE_SUFFIX)) else {
+            let invalid = std::io::Error::new(std::io::ErrorKind::InvalidData, "scene file name is not UTF-8");
+            return Err(Error::io(invalid, dir.join(file)));
+        };
+        names.push(name.to_owned());
+    }
+    if names.is_empty() {
+        return Err(Error::NoScenes { dir: dir.to_path_buf() });
+    }
+    // `files` iterates in byte order of the whole file name; sort by the names themselves (`A_scene.json` follows
+    // `A_B_scene.json` in file order, but `A` precedes `A_B`).
+    names.sort_unstable();
+    for name in &names {
+        check_siblings(dir, name, |file| files.contains(std::ffi::OsStr::new(file)))?;
+    }
+    Ok(names)
+}
+
+/// [`Error::IncompleteScene`] unless the four sibling files of scene `name` exist (`exists` is asked with the file
+/// names, e.g. `DJI_0012_frames.json`).
+pub(crate) fn check_siblings(dir: &Path, name: &str, exists: impl Fn(&str) -> bool) -> Result<()> {
+    let missing: Vec<String> = SIBLING_SUFFIXES
+        .iter()
+        .map(|suffix| format!("{name}{suffix}"))
+        .filter(|file| !exists(file))
+        .collect();
+    if missing.is_empty() {
+        Ok(())
+    } else {
+        Err(Error::IncompleteScene {
+            scene: name.to_owned(),
+            missing,
+            dir: dir.to_path_buf(),
+        })
+    }
+}
+
+/// Whether scene `name` is in `dir`: a plain file name (no separator, not `.`/`..`) whose `NAME_scene.json` is an
+/// entry there. [`Error::UnknownScene`] if not; [`Error::IncompleteScene`] if it lacks one of its other files.
+pub(crate) fn check_named(dir: &Path, name: &str) -> Result<()> {
+    let plain = Path::new(name).file_name() == Some(std::ffi::OsStr::new(name));
+    // Any directory entry counts, as in the listing of `scene_names`.
+    let present = |file: &str| std::fs::symlink_metadata(dir.join(file)).is_ok();
+    if !plain || !present(&format!("{name}{SCENE_SUFFIX}")) {
+        return Err(Error::UnknownScene {
+            name: name.to_owned(),
+            dir: dir.to_path_buf(),
+        });
+    }
+    check_siblings(dir, name, present)
 }

@@ -8,6 +8,9 @@ use crate::token::{AgentToken, FrameToken, InstanceToken, ObstacleToken, SceneTo
 use crate::types::{Agent, AgentType, Frame, Instance, Obstacle, SceneRecord};
 use crate::{Error, Result, Scene};
 
+/// DLP's frame period, s: the drone videos are annotated at 25 frames per second, so frame `k` of a scene is at
+/// about `k * FRAME_PERIOD_S` (timestamps are stored rounded to 0.01 s).
+pub const FRAME_PERIOD_S: f64 = 0.04;
 /// The toolkit's default tolerance of `get_frame_at_time`, s.
 pub const FRAME_TIME_TOL_S: f64 = 0.039;
 /// The toolkit's default speed below which an instance counts as static, m/s.

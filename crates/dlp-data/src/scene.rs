@@ -35,6 +35,8 @@ pub struct SceneParts {
 pub struct Scene {
     pub(crate) parts: SceneParts,
     pub(crate) paths: ScenePaths,
+    /// [`ScenePaths::scene_name`] of `paths`, kept so that [`Scene::name`] can lend a `&str`.
+    pub(crate) name: String,
     pub(crate) frame_ix: TokenMap<FrameToken>,
     pub(crate) agent_ix: TokenMap<AgentToken>,
     pub(crate) instance_ix: TokenMap<InstanceToken>,
@@ -135,6 +137,7 @@ impl Scene {
             instance_ix: build_index(parts.instances.iter().map(|i| i.token), &paths.instances)?,
             obstacle_ix: build_index(parts.obstacles.iter().map(|o| o.token), &paths.obstacles)?,
             parts,
+            name: paths.scene_name(),
             paths,
             chain,
             chain_pos,
@@ -151,6 +154,7 @@ impl Scene {
         let obstacle_ix = build_index(parts.obstacles.iter().map(|o| o.token), &paths.obstacles)?;
         let mut scene = Scene {
             parts,
+            name: paths.scene_name(),
             paths,
             frame_ix,
             agent_ix,
@@ -434,6 +438,16 @@ impl Scene {
     /// The files this scene was loaded from (or the label it was built with).
     pub fn paths(&self) -> &ScenePaths {
         &self.paths
+    }
+
+    /// The scene's name: the file name of the prefix it was loaded from (`data/DJI_0012` → `"DJI_0012"`), or of
+    /// the label it was built with ([`crate::synthetic::random_walk_scene`]`("SYN_0001", …)` → `"SYN_0001"`). This is
+    /// the name [`crate::paths::scene_names`] lists and [`crate::Dataset::load_named`] takes; it can differ from
+    /// the record's own [`SceneRecord::filename`] (a renamed copy keeps its record). Taken from [`Scene::paths`]'s
+    /// `scene` file without `_scene.json` (the whole file name if it lacks that suffix); non-UTF-8 bytes read as
+    /// U+FFFD.
+    pub fn name(&self) -> &str {
+        &self.name
     }
 
     /// Number of instance `prev`/`next` links that point to a missing instance (tolerated, see the type docs).

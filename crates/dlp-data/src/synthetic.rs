@@ -8,7 +8,7 @@ use crate::paths::ScenePaths;
 use crate::scene::{Scene, SceneParts};
 use crate::token::TokenScheme;
 use crate::types::{Acceleration, Agent, AgentType, Frame, Instance, Obstacle, SceneRecord, Size};
-use crate::Result;
+use crate::{Result, FRAME_PERIOD_S};
 
 /// A small deterministic generator (SplitMix64).
 struct SplitMix(u64);
@@ -32,7 +32,7 @@ fn round_to(v: f64, step: f64) -> f64 {
     (v / step).round() * step
 }
 
-/// A scene of `frames` frames at 25 Hz with `agents` agents, each present for a random contiguous part of the
+/// A scene of `frames` frames at 25 Hz ([`FRAME_PERIOD_S`] apart) with `agents` agents, each present for a random contiguous part of the
 /// scene, plus `obstacles` static cars; deterministic in `seed`.
 pub fn random_walk_scene(name: &str, frames: usize, agents: usize, obstacles: usize, seed: u64) -> Result<Scene> {
     let scheme = TokenScheme::new(name, "2026-01-01 00:00:00");
@@ -51,7 +51,7 @@ pub fn random_walk_scene(name: &str, frames: usize, agents: usize, obstacles: us
         let tok = scheme.agent(id);
         for (k, frame_list) in per_frame.iter_mut().enumerate().skip(start).take(len) {
             heading += (rng.unit() - 0.5) * 0.05;
-            p += DVec2::from_angle(heading) * speed * 0.04;
+            p += DVec2::from_angle(heading) * speed * FRAME_PERIOD_S;
             let it = scheme.instance(k as u64, id);
             frame_list.push(it);
             instances.push(Instance {
@@ -86,7 +86,7 @@ pub fn random_walk_scene(name: &str, frames: usize, agents: usize, obstacles: us
         .map(|k| Frame {
             token: scheme.frame(k as u64),
             scene: scheme.scene(),
-            timestamp_s: round_to(k as f64 * 0.04, 0.01),
+            timestamp_s: round_to(k as f64 * FRAME_PERIOD_S, 0.01),
             prev: (k > 0).then(|| scheme.frame(k as u64 - 1)),
             next: (k + 1 < frame_count).then(|| scheme.frame(k as u64 + 1)),
             instances: std::mem::take(&mut per_frame[k]),

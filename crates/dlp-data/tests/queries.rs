@@ -1,7 +1,7 @@
 //! Query behaviour beyond the golden cases: non-uniform frame times, grid resampling, validation of foreign records.
 
 use dlp_data::synthetic::random_walk_scene;
-use dlp_data::{Error, Scene, ScenePaths, FRAME_TIME_TOL_S};
+use dlp_data::{Error, Scene, ScenePaths, FRAME_PERIOD_S, FRAME_TIME_TOL_S};
 
 fn paths() -> ScenePaths {
     ScenePaths::from_prefix("<test>/SYN")
@@ -10,11 +10,11 @@ fn paths() -> ScenePaths {
 #[test]
 fn frame_at_time_matches_a_linear_walk_on_non_uniform_times() {
     let mut parts = random_walk_scene("SYN", 200, 5, 1, 3).expect("valid").into_parts();
-    // Irregular spacing: every third interval is 0.1 s instead of 0.04 s.
+    // Irregular spacing: every third interval is 0.1 s instead of one frame period.
     let mut t = 0.0;
     for (k, f) in parts.frames.iter_mut().enumerate() {
         f.timestamp_s = t;
-        t += if k % 3 == 0 { 0.1 } else { 0.04 };
+        t += if k % 3 == 0 { 0.1 } else { FRAME_PERIOD_S };
     }
     let scene = Scene::from_parts(parts, paths()).expect("valid");
     let linear = |time: f64, tol: f64| {

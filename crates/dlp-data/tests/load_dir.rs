@@ -1,0 +1,269 @@
+//! The folder loader: `scene_names`, `Dataset::load_dir`, `Dataset::load_named` and `Scene::name`.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use dlp_data::dataset::load_scene;
+use dlp_data::synthetic::random_walk_scene;
+use dlp_data::{scene_names, CachePolicy, Dataset, Error, LoadOptions, Scene, FRAME_PERIOD_S};
+
+const SUFFIXES: [&str; 5] = [
+    "_scene.json",
+    "_frames.json",
+    "_agents.json",
+    "_instances.json",
+    "_obstacles.json",
+];
+
+/// Copies the fixture scene `fixture` into `dir` under the name `name` (same records, so the same scene token).
+fn copy_as(fixture: &str, dir: &Path, name: &str) -> PathBuf {
+    for suffix in SUFFIXES {
+        let from = common::scene_prefix(fixture).with_file_name(format!("{fixture}{suffix}"));
+        std::fs::copy(&from, dir.join(format!("{name}{suffix}"))).expect("copy fixture");
+    }
+    dir.join(name)
+}
+
+/// Writes a synthetic scene named `name` (its token derives from the name) into `dir`.
+fn write_synthetic(dir: &Path, name: &str, seed: u64) -> PathBuf {
+    let prefix = dir.join(name);
+    random_walk_scene(name, 40, 4, 2, seed)
+        .expect("valid")
+        .save_json(&prefix)
+        .expect("save");
+    prefix
+}
+
+/// A folder with three synthetic scenes and one fixture scene, written out of name order, plus files and a folder
+/// that are not scenes. `LOT` and `LOT_2` sort differently as names than as file names.
+fn mixed_folder() -> (tempfile::TempDir, Vec<String>) {
+    let dir = tempfile::tempdir().expect("tempdir");
+    write_synthetic(dir.path(), "SYN_0003", 3);
+    write_synthetic(dir.path(), "LOT_2", 2);
+    copy_as("FIX_0002", dir.path(), "FIX_0002");
+    write_synthetic(dir.path(), "LOT", 1);
+    std::fs::write(dir.path().join("README.md"), "not a scene").expect("write");
+    std::fs::write(dir.path().join("notes_scene.txt"), "not a scene").expect("write");
+    std::fs::create_dir(dir.path().join("sub")).expect("mkdir");
+    write_synthetic(&dir.path().join("sub"), "NESTED", 9);
+    let names = ["FIX_0002", "LOT", "LOT_2", "SYN_0003"].map(String::from).to_vec();
+    (dir, names)
+}
+
+fn names_of(ds: &Dataset) -> Vec<&str> {
+    ds.scenes().iter().map(Scene::name).collect()
+}
+
+fn assert_same_scene(a: &Scene, b: &Scene) {
+    assert_eq!(a.name(), b.name());
+    assert_eq!(a.token(), b.token());
+    assert_eq!(a.paths(), b.paths());
+    assert_eq!(a.parts(), b.parts());
+}
+
+#[test]
+fn scene_names_lists_scenes_sorted_by_name() {
+    let (dir, names) = mixed_folder();
+    assert_eq!(scene_names(dir.path()).expect("names"), names);
+}
+
+#[test]
+fn load_dir_keeps_name_order_and_equals_sequential_load_scene() {
+    let (dir, names) = mixed_folder();
+    let opts = LoadOptions::default();
+    let ds = Dataset::load_dir(dir.path(), &opts).expect("load_dir");
+    assert_eq!(names_of(&ds), names);
+    assert_eq!(ds.scenes().len(), names.len());
+    for (scene, name) in ds.scenes().iter().zip(&names) {
+        let (one, _) = load_scene(&dir.path().join(name), &opts).expect("load_scene");
+        assert_same_scene(scene, &one);
+        assert_eq!(ds.scene(one.token()).expect("by token").name(), name.as_str());
+    }
+    // The fixture's frames are one frame period apart.
+    let fix = ds.scenes()[0].frames().map(|f| f.timestamp_s).collect::<Vec<_>>();
+    assert!(fix.len() > 10);
+    for (k, t) in fix.iter().enumerate() {
+        assert!((t - k as f64 * FRAME_PERIOD_S).abs() < 0.006, "frame {k} at {t} s");
+    }
+}
+
+#[test]
+fn load_dir_goes_through_the_cache() {
+    let (dir, names) = mixed_folder();
+    let opts = LoadOptions {
+        cache: CachePolicy::Beside,
+    };
+    let first = Dataset::load_dir(dir.path(), &opts).expect("first load");
+    for name in &names {
+        let cache = opts.cache.cache_path(&dir.path().join(name)).expect("cache path");
+        assert!(cache.is_file(), "{} was not written", cache.display());
+    }
+    // The cache files beside the scenes are not scenes; the second load reads them and gives the same scenes.
+    assert_eq!(scene_names(dir.path()).expect("names"), names);
+    let second = Dataset::load_dir(dir.path(), &opts).expect("second load");
+    assert_eq!(names_of(&second), names);
+    for (a, b) in first.scenes().iter().zip(second.scenes()) {
+        assert_same_scene(a, b);
+    }
+    let plain = Dataset::load_dir(dir.path(), &LoadOptions::default()).expect("plain load");
+    for (a, b) in plain.scenes().iter().zip(second.scenes()) {
+        assert_same_scene(a, b);
+    }
+}
+
+#[test]
+fn load_named_keeps_the_given_order() {
+    let (dir, _) = mixed_folder();
+    let names = ["SYN_0003", "FIX_0002", "LOT_2"].map(String::from);
+    let ds = Dataset::load_named(dir.path(), &names, &LoadOptions::default()).expect("load_named");
+    assert_eq!(names_of(&ds), names);
+    for (scene, name) in ds.scenes().iter().zip(&names) {
+        assert_same_scene(scene, &Scene::load_json(dir.path().join(name)).expect("load_json"));
+    }
+    let none = Dataset::load_named(dir.path(), &[], &LoadOptions::default()).expect("no names");
+    assert!(none.scenes().is_empty());
+}
+
+#[test]
+fn scene_name_is_the_prefix_file_name() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let synthetic = random_walk_scene("SYN_0001", 5, 1, 0, 1).expect("valid");
+    assert_eq!(synthetic.name(), "SYN_0001");
+    // A renamed copy is named by its files, not by its record.
+    let prefix = copy_as("FIX_0001", dir.path(), "RENAMED");
+    let scene = Scene::load_json(&prefix).expect("load");
+    assert_eq!(scene.name(), "RENAMED");
+    assert_eq!(scene.record().filename, "FIX_0001");
+    let opts = LoadOptions {
+        cache: CachePolicy::Dir(dir.path().join("cache")),
+    };
+    for _ in 0..2 {
+        // Rebuilt, then a cache hit.
+        assert_eq!(load_scene(&prefix, &opts).expect("load").0.name(), "RENAMED");
+    }
+}
+
+#[test]
+fn empty_folder_is_an_error_naming_it() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let check = |err: Error| match err {
+        Error::NoScenes { dir: d } => assert_eq!(d, dir.path()),
+        other => panic!("expected NoScenes, got {other:?}"),
+    };
+    check(scene_names(dir.path()).expect_err("empty"));
+    check(Dataset::load_dir(dir.path(), &LoadOptions::default()).expect_err("empty"));
+    // Files that are not scenes do not count.
+    std::fs::write(dir.path().join("FIX_0001_frames.json"), "{}").expect("write");
+    std::fs::write(dir.path().join("x_scene.json.tmp"), "{}").expect("write");
+    check(scene_names(dir.path()).expect_err("still no scenes"));
+}
+
+#[test]
+fn unreadable_folder_is_an_io_error_naming_it() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let missing = dir.path().join("absent");
+    match Dataset::load_dir(&missing, &LoadOptions::default()).expect_err("absent") {
+        Error::Io { path, .. } => assert_eq!(path, missing),
+        other => panic!("expected Io, got {other:?}"),
+    }
+}
+
+#[test]
+fn missing_sibling_files_are_an_error_naming_scene_and_files() {
+    let (dir, _) = mixed_folder();
+    std::fs::remove_file(dir.path().join("LOT_2_instances.json")).expect("rm");
+    std::fs::remove_file(dir.path().join("LOT_2_agents.json")).expect("rm");
+    let check = |err: Error| match err {
+        Error::IncompleteScene { scene, missing, dir: d } => {
+            assert_eq!(scene, "LOT_2");
+            assert_eq!(missing, ["LOT_2_agents.json", "LOT_2_instances.json"]);
+            assert_eq!(d, dir.path());
+        }
+        other => panic!("expected IncompleteScene, got {other:?}"),
+    };
+    check(scene_names(dir.path()).expect_err("incomplete"));
+    check(Dataset::load_dir(dir.path(), &LoadOptions::default()).expect_err("incomplete"));
+    let named = ["LOT", "LOT_2"].map(String::from);
+    check(Dataset::load_named(dir.path(), &named, &LoadOptions::default()).expect_err("incomplete"));
+    // Scenes not asked for may be incomplete.
+    let others = ["SYN_0003", "LOT"].map(String::from);
+    let ds = Dataset::load_named(dir.path(), &others, &LoadOptions::default()).expect("complete scenes");
+    assert_eq!(names_of(&ds), others);
+}
+
+#[test]
+fn unknown_name_is_an_error_naming_it_and_the_folder() {
+    let (dir, _) = mixed_folder();
+    for bad in ["NOPE", "LOT_", "sub/NESTED", "../x", "", "."] {
+        let names = ["LOT".to_owned(), bad.to_owned()];
+        match Dataset::load_named(dir.path(), &names, &LoadOptions::default()).expect_err(bad) {
+            Error::UnknownScene { name, dir: d } => {
+                assert_eq!(name, bad);
+                assert_eq!(d, dir.path());
+            }
+            other => panic!("{bad:?}: expected UnknownScene, got {other:?}"),
+        }
+    }
+}
+
+#[test]
+fn duplicate_scene_tokens_are_an_error_naming_both_prefixes() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    write_synthetic(dir.path(), "A_SYN", 1);
+    let b = copy_as("FIX_0001", dir.path(), "B_COPY");
+    let c = copy_as("FIX_0001", dir.path(), "C_COPY");
+    let token = Scene::load_json(&b).expect("load").token().to_string();
+    let check = |err: Error, first: &Path, second: &Path| match err {
+        Error::DuplicateScene {
+            token: t,
+            first: f,
+            second: s,
+        } => {
+            assert_eq!(t, token);
+            assert_eq!(f, first);
+            assert_eq!(s, second);
+        }
+        other => panic!("expected DuplicateScene, got {other:?}"),
+    };
+    check(
+        Dataset::load_dir(dir.path(), &LoadOptions::default()).expect_err("dup"),
+        &b,
+        &c,
+    );
+    let names = ["C_COPY", "A_SYN", "B_COPY"].map(String::from);
+    check(
+        Dataset::load_named(dir.path(), &names, &LoadOptions::default()).expect_err("dup"),
+        &c,
+        &b,
+    );
+    let twice = ["A_SYN", "A_SYN"].map(String::from);
+    let a = dir.path().join("A_SYN");
+    match Dataset::load_named(dir.path(), &twice, &LoadOptions::default()).expect_err("twice") {
+        Error::DuplicateScene { first, second, .. } => assert_eq!((first, second), (a.clone(), a)),
+        other => panic!("expected DuplicateScene, got {other:?}"),
+    }
+}
+
+#[test]
+fn a_bad_scene_error_names_the_first_bad_scene_in_order() {
+    let (dir, _) = mixed_folder();
+    for name in ["LOT_2", "SYN_0003"] {
+        std::fs::write(dir.path().join(format!("{name}_frames.json")), "{\"oops\": ").expect("write");
+    }
+    let expect = |err: Error, name: &str| match err {
+        Error::Json { path, .. } => assert_eq!(path, dir.path().join(format!("{name}_frames.json"))),
+        other => panic!("expected Json, got {other:?}"),
+    };
+    for _ in 0..5 {
+        expect(
+            Dataset::load_dir(dir.path(), &LoadOptions::default()).expect_err("bad"),
+            "LOT_2",
+        );
+        let names = ["FIX_0002", "SYN_0003", "LOT_2"].map(String::from);
+        expect(
+            Dataset::load_named(dir.path(), &names, &LoadOptions::default()).expect_err("bad"),
+            "SYN_0003",
+        );
+    }
+}
