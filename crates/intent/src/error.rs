@@ -38,6 +38,50 @@ pub enum Error {
     /// A tensor operation failed.
     #[error(transparent)]
     Candle(#[from] candle_core::Error),
+    /// A run folder (config, checkpoint, log) could not be read or written.
+    #[error(transparent)]
+    Run(#[from] training::run_dir::RunDirError),
+    /// A weight file could not be read.
+    #[error(transparent)]
+    Checkpoint(#[from] training::checkpoint::CheckpointError),
+    /// The physics baseline failed.
+    #[error(transparent)]
+    Physics(#[from] physics::PhysicsError),
+    /// A metric could not be computed.
+    #[error(transparent)]
+    Metrics(#[from] metrics::MetricsError),
+    /// The physics baseline failed on one group.
+    #[error("EKF baseline of instance {instance} (frame {frame_index}) of scene {scene}: {reason}")]
+    Baseline {
+        /// The instance token.
+        instance: String,
+        /// Its frame index.
+        frame_index: usize,
+        /// The scene file.
+        scene: String,
+        /// What failed.
+        reason: String,
+    },
+    /// The data hold nothing to train or evaluate on.
+    #[error("{what}")]
+    NoData {
+        /// What is missing, and where.
+        what: String,
+    },
+    /// An output of a run (a curve, a plot) could not be written.
+    #[error("{what}")]
+    Report {
+        /// What failed.
+        what: String,
+    },
+    /// An error about a file's contents.
+    #[error("{path}: {source}")]
+    InFile {
+        /// The file.
+        path: String,
+        /// The error.
+        source: Box<Error>,
+    },
     /// An instance is not a vehicle the model predicts for.
     #[error("instance {instance}: {reason}")]
     NotPredictable {

@@ -10,6 +10,8 @@
 //! - [`shared`]: all candidates of a group scored with shared computation (the base image's feature maps once,
 //!   then only the receptive field of each painted spot), equal to scoring each image from scratch.
 //! - [`dataset`]: samples, labels, and the rendering of a sample's candidate images.
+//! - [`train`]: the run config, the batcher and the [`train::IntentTrainer`] that `training::fit` runs;
+//!   [`eval`]: top-k against the physics baseline, [`eval::IntentEval`] (the typed result of `eval-intent`).
 //!
 //! ```
 //! use candle_core::{DType, Device, Tensor};
@@ -32,11 +34,13 @@
 pub mod config;
 pub mod dataset;
 pub mod error;
+pub mod eval;
 pub mod features;
 pub mod model;
 pub mod predictor;
 pub mod probs;
 pub mod shared;
+pub mod train;
 
 pub use config::{FeatureSet, IntentConfig, Normalisation};
 pub use error::{Error, Result};

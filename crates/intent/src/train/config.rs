@@ -1,0 +1,258 @@
+//! What an intent training run is made of (`config.json` of its run folder): the model, the samples, the scene
+//! split, the optimisation settings and the fitted physics baseline.
+
+use std::fmt;
+use std::str::FromStr;
+
+use dlp_data::split::{SceneSplit, SplitConfig};
+use physics::{Ekf, EkfConfig, IntentBaseline};
+use serde::{Deserialize, Serialize};
+use training::optim::AdamConfig;
+
+use crate::config::{IntentConfig, Normalisation};
+use crate::dataset::SampleConfig;
+use crate::error::{Error, Result};
+
+/// The schema version new runs write into `config.json` (files without one are version 1).
+pub const RUN_SCHEMA_VERSION: u32 = 2;
+
+fn schema_v1() -> u32 {
+    1
+}
+
+/// The training loss of the intent CNN.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum IntentLoss {
+    /// Binary cross-entropy of each candidate image against 1 (taken) or 0 (the paper's).
+    #[default]
+    Bce,
+    /// Softmax cross-entropy over each group's candidates ([`crate::group_softmax_loss`]).
+    GroupSoftmax,
+}
+
+impl IntentLoss {
+    /// Every loss, by its command-line name.
+    pub const ALL: [(&'static str, IntentLoss); 2] = [("bce", IntentLoss::Bce), ("group-softmax", IntentLoss::GroupSoftmax)];
+
+    /// How the logits of a model trained with this loss become probabilities.
+    pub fn normalisation(self) -> Normalisation {
+        match self {
+            IntentLoss::Bce => Normalisation::Sigmoid,
+            IntentLoss::GroupSoftmax => Normalisation::Softmax,
+        }
+    }
+}
+
+impl FromStr for IntentLoss {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self> {
+        IntentLoss::ALL
+            .iter()
+            .find(|(n, _)| *n == s)
+            .map(|(_, l)| *l)
+            .ok_or_else(|| Error::InvalidConfig {
+                field: "loss",
+                reason: format!("unknown loss `{s}` (known: bce, group-softmax)"),
+            })
+    }
+}
+
+impl fmt::Display for IntentLoss {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let name = IntentLoss::ALL.iter().find(|(_, l)| l == self).map_or("?", |(n, _)| n);
+        f.write_str(name)
+    }
+}
+
+/// Training settings that shape the result.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainSettings {
+    /// Most epochs.
+    pub epochs: usize,
+    /// At most this many training groups (a seeded subset).
+    pub max_samples: Option<usize>,
+    /// At most this many validation groups (a seeded subset).
+    pub max_val_samples: usize,
+    /// Share of spot-labelled training groups (with `max_samples`); `None`: the natural mix.
+    #[serde(default)]
+    pub spot_share: Option<f64>,
+    /// Candidate images per batch (BCE), or the most images of whole groups per batch (group softmax).
+    pub batch_size: usize,
+    /// The loss (runs written before it existed read as BCE).
+    #[serde(default)]
+    pub loss: IntentLoss,
+    /// Adam.
+    pub adam: AdamConfig,
+    /// Epochs without a better validation top-1 before stopping.
+    pub patience: usize,
+    /// Seed of the subsets, the epoch orders, dropout and initialisation.
+    pub seed: u64,
+}
+
+impl TrainSettings {
+    /// Checks every field (a hand-edited `config.json` must not reach a division by zero or a NaN step).
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &'static str, reason: String| Err(Error::InvalidConfig { field, reason });
+        if self.epochs == 0 {
+            return bad("train.epochs", "must be at least 1".into());
+        }
+        if self.batch_size < 2 {
+            return bad("train.batch_size", format!("{} (batch norm needs at least 2)", self.batch_size));
+        }
+        if self.max_val_samples == 0 || self.max_samples == Some(0) {
+            return bad("train.max_samples", "a cap of 0 groups".into());
+        }
+        if let Some(s) = self.spot_share.filter(|s| !(0.0..=1.0).contains(s)) {
+            return bad("train.spot_share", format!("{s} is not in [0, 1]"));
+        }
+        if !(self.adam.lr.is_finite() && self.adam.lr > 0.0) {
+            return bad("train.adam.lr", format!("{} is not positive and finite", self.adam.lr));
+        }
+        Ok(())
+    }
+}
+
+/// The physics baseline of the evaluation, fitted on the training groups.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BaselineSettings {
+    /// The filter.
+    pub ekf: EkfConfig,
+    /// History poses before the current one.
+    pub history_steps: usize,
+    /// Propagated steps.
+    pub horizon_steps: usize,
+    /// Time between poses, s.
+    pub dt_s: f64,
+    /// Softmax temperature fitted on the training groups, m.
+    pub temperature_m: f64,
+    /// The bypass candidate's constant distance, fitted on the training groups, m.
+    pub bypass_distance_m: f64,
+    /// Groups the temperature was fitted on.
+    pub fitted_on_groups: usize,
+}
+
+impl Default for BaselineSettings {
+    /// The paper's horizon (10 steps of 0.4 s) on 9 history poses; unfitted temperature 1 m and bypass 5 m.
+    fn default() -> Self {
+        BaselineSettings {
+            ekf: EkfConfig::default(),
+            history_steps: 9,
+            horizon_steps: 10,
+            dt_s: 0.4,
+            temperature_m: 1.0,
+            bypass_distance_m: 5.0,
+            fitted_on_groups: 0,
+        }
+    }
+}
+
+impl BaselineSettings {
+    /// Checks every field.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &'static str, reason: String| Err(Error::InvalidConfig { field, reason });
+        if let Err(e) = self.ekf.validate() {
+            return bad("baseline.ekf", e.to_string());
+        }
+        if self.history_steps == 0 {
+            return bad("baseline.history_steps", "must be at least 1".into());
+        }
+        if self.horizon_steps == 0 {
+            return bad("baseline.horizon_steps", "must be at least 1".into());
+        }
+        for (field, v) in [
+            ("baseline.dt_s", self.dt_s),
+            ("baseline.temperature_m", self.temperature_m),
+            ("baseline.bypass_distance_m", self.bypass_distance_m),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(field, format!("{v} is not positive and finite"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The baseline these settings describe.
+    pub fn baseline(&self) -> Result<IntentBaseline> {
+        Ok(IntentBaseline {
+            ekf: Ekf::new(self.ekf).map_err(|e| Error::InvalidConfig {
+                field: "baseline.ekf",
+                reason: e.to_string(),
+            })?,
+            horizon_steps: self.horizon_steps,
+            dt_s: self.dt_s,
+            temperature_m: self.temperature_m,
+        })
+    }
+}
+
+/// `config.json` of an intent run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct IntentRunConfig {
+    /// The schema of this file (absent: 1; see [`RUN_SCHEMA_VERSION`]).
+    #[serde(default = "schema_v1")]
+    pub schema_version: u32,
+    /// The model.
+    pub model: IntentConfig,
+    /// Which groups.
+    pub samples: SampleConfig,
+    /// How the scenes were split.
+    pub split_config: SplitConfig,
+    /// The scene split.
+    pub split: SceneSplit,
+    /// Optimisation.
+    pub train: TrainSettings,
+    /// The physics baseline.
+    pub baseline: BaselineSettings,
+    /// The data folder trained on (informative).
+    pub data: String,
+}
+
+impl IntentRunConfig {
+    /// A new run: the model's normalisation follows the loss, the baseline is unfitted.
+    pub fn new(
+        mut model: IntentConfig,
+        split_config: SplitConfig,
+        split: SceneSplit,
+        train: TrainSettings,
+        data: String,
+    ) -> Self {
+        model.normalisation = train.loss.normalisation();
+        IntentRunConfig {
+            schema_version: RUN_SCHEMA_VERSION,
+            model,
+            samples: SampleConfig::default(),
+            split_config,
+            split,
+            train,
+            baseline: BaselineSettings::default(),
+            data,
+        }
+    }
+
+    /// The names among `names` that the run neither trained nor validated on (its test scenes there).
+    pub fn held_out(&self, names: Vec<String>) -> Vec<String> {
+        names
+            .into_iter()
+            .filter(|n| !self.split.train.contains(n) && !self.split.val.contains(n))
+            .collect()
+    }
+
+    /// Checks every part (the error names the field).
+    pub fn validate(&self) -> Result<()> {
+        if self.schema_version > RUN_SCHEMA_VERSION {
+            return Err(Error::InvalidConfig {
+                field: "schema_version",
+                reason: format!(
+                    "{} is newer than this build's {RUN_SCHEMA_VERSION}: update the toolkit",
+                    self.schema_version
+                ),
+            });
+        }
+        self.model.validate()?;
+        self.samples.validate()?;
+        self.train.validate()?;
+        self.baseline.validate()
+    }
+}

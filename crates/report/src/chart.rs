@@ -1,0 +1,210 @@
+//! Charts on a white [`CHART_PX`] bitmap with the embedded font (Ubuntu Light from `epaint_default_fonts`), as
+//! PNG bytes.
+
+use plotters::prelude::*;
+
+use crate::{png_bytes, ReportError, Result};
+
+/// Width and height of the project's chart PNGs, px.
+pub const CHART_PX: (u32, u32) = (800, 500);
+
+/// Distinct line colours, in order.
+pub const PALETTE: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+];
+
+/// Maps a failed plotters call to an error naming the chart.
+pub type DrawError<'a> = &'a dyn Fn(&dyn std::fmt::Display) -> ReportError;
+
+/// Registers the embedded font with plotters, once.
+pub(crate) fn ensure_font() -> Result<()> {
+    static FONT: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let ok = *FONT.get_or_init(|| {
+        plotters::style::register_font("sans-serif", FontStyle::Normal, epaint_default_fonts::UBUNTU_LIGHT).is_ok()
+    });
+    if ok {
+        Ok(())
+    } else {
+        Err(ReportError::Font)
+    }
+}
+
+/// Draws one chart named `what` with `body` on a white [`CHART_PX`] bitmap and encodes it as PNG. `body` gets
+/// the drawing area and the mapper of plotters errors.
+pub fn chart_png(
+    what: &str,
+    body: impl FnOnce(&DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>, DrawError<'_>) -> Result<()>,
+) -> Result<Vec<u8>> {
+    ensure_font()?;
+    let (w, h) = CHART_PX;
+    let mut buf = vec![0u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        let draw = |e: &dyn std::fmt::Display| ReportError::Draw {
+            what: what.to_string(),
+            message: e.to_string(),
+        };
+        root.fill(&WHITE).map_err(|e| draw(&e))?;
+        body(&root, &draw)?;
+        root.present().map_err(|e| draw(&e))?;
+    }
+    let img = image::RgbImage::from_raw(w, h, buf).ok_or_else(|| ReportError::Empty { what: what.to_string() })?;
+    png_bytes(&img, what)
+}
+
+/// Draws the series legend of `chart` at `position`, boxed on translucent white.
+pub fn draw_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+    draw: DrawError<'_>,
+) -> Result<()> {
+    chart
+        .configure_series_labels()
+        .position(position)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(|e| draw(&e))
+}
+
+/// Line series `(label, points)` titled `title`, non-finite points skipped; an error if no point is finite.
+pub fn line_chart(title: &str, x_label: &str, series: &[(&str, Vec<(f64, f64)>)]) -> Result<Vec<u8>> {
+    let pts = series
+        .iter()
+        .flat_map(|(_, s)| s.iter())
+        .filter(|(x, y)| x.is_finite() && y.is_finite());
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for &(x, y) in pts {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    if !x0.is_finite() {
+        return Err(ReportError::Empty { what: title.to_string() });
+    }
+    if x1 <= x0 {
+        x1 = x0 + 1.0;
+    }
+    let pad = ((y1 - y0) * 0.05).max(1e-6);
+    chart_png(title, |root, draw| {
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, ("sans-serif", 24))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad))
+            .map_err(|e| draw(&e))?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(|e| draw(&e))?;
+        for (i, (label, s)) in series.iter().enumerate() {
+            let c = PALETTE[i % PALETTE.len()];
+            chart
+                .draw_series(LineSeries::new(
+                    s.iter().copied().filter(|(x, y)| x.is_finite() && y.is_finite()),
+                    c.stroke_width(2),
+                ))
+                .map_err(|e| draw(&e))?
+                .label(*label)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+        }
+        draw_legend(&mut chart, SeriesLabelPosition::MiddleRight, draw)
+    })
+}
+
+/// One bar group member: a model's name and, per k, `(value, interval low, interval high)`.
+pub type BarSeries<'a> = (&'a str, Vec<(f64, f64, f64)>);
+
+/// Grouped bars (x = 1..=n) with interval whiskers, titled `title`, y in [0, 1.05].
+pub fn bar_chart(title: &str, x_label: &str, y_label: &str, models: &[BarSeries<'_>]) -> Result<Vec<u8>> {
+    let n_x = models.iter().map(|(_, v)| v.len()).max().unwrap_or(0);
+    if n_x == 0 {
+        return Err(ReportError::Empty { what: title.to_string() });
+    }
+    chart_png(title, |root, draw| {
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, ("sans-serif", 22))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.5f64..(n_x as f64 + 0.5), 0f64..1.05f64)
+            .map_err(|e| draw(&e))?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc(y_label)
+            .x_labels(n_x)
+            .x_label_formatter(&|x| format!("{x:.0}"))
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(|e| draw(&e))?;
+        let width = 0.8 / models.len() as f64;
+        for (m, (name, bars)) in models.iter().enumerate() {
+            let c = PALETTE[m % PALETTE.len()];
+            let x0 = |k: usize| k as f64 + 1.0 - 0.4 + width * m as f64;
+            chart
+                .draw_series(
+                    bars.iter()
+                        .enumerate()
+                        .map(|(k, b)| Rectangle::new([(x0(k), 0.0), (x0(k) + width * 0.9, b.0.max(0.0))], c.filled())),
+                )
+                .map_err(|e| draw(&e))?
+                .label(*name)
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 15, y + 5)], c.filled()));
+            chart
+                .draw_series(bars.iter().enumerate().map(|(k, b)| {
+                    let xc = x0(k) + width * 0.45;
+                    PathElement::new(vec![(xc, b.1), (xc, b.2)], BLACK.stroke_width(2))
+                }))
+                .map_err(|e| draw(&e))?;
+        }
+        draw_legend(&mut chart, SeriesLabelPosition::LowerRight, draw)
+    })
+}
+
+/// The intent top-k chart (k = 1..5, like the paper's figure) of the model and the baseline, each
+/// `(value, interval low, interval high)` per k.
+pub fn topk_png(cnn: &[(f64, f64, f64)], ekf: &[(f64, f64, f64)]) -> Result<Vec<u8>> {
+    bar_chart(
+        "intent top-k accuracy (95% Wilson intervals)",
+        "k",
+        "top-k accuracy",
+        &[("CNN", cnn.to_vec()), ("EKF", ekf.to_vec())],
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn decode(png: &[u8]) -> image::RgbImage {
+        image::load_from_memory(png).expect("png").to_rgb8()
+    }
+
+    #[test]
+    fn charts_are_chart_sized_pngs_and_empty_input_is_refused() {
+        let line = line_chart("t", "x", &[("a", vec![(0.0, 1.0), (1.0, f64::NAN), (2.0, 0.5)])]).expect("line");
+        assert_eq!(decode(&line).dimensions(), CHART_PX);
+        assert!(matches!(
+            line_chart("t", "x", &[("a", vec![(f64::NAN, 1.0)])]),
+            Err(ReportError::Empty { .. })
+        ));
+        let bars = bar_chart("k", "k", "acc", &[("m", vec![(0.5, 0.4, 0.6), (0.9, 0.8, 1.0)])]).expect("bars");
+        let img = decode(&bars);
+        assert_eq!(img.dimensions(), CHART_PX);
+        // Some pixel carries the first palette colour (the bars).
+        let c = PALETTE[0];
+        assert!(img.pixels().any(|p| p.0 == [c.0, c.1, c.2]));
+        assert!(matches!(bar_chart("k", "k", "acc", &[]), Err(ReportError::Empty { .. })));
+    }
+}
