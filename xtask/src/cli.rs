@@ -29,6 +29,30 @@ pub(crate) fn fraction(s: &str) -> Result<f64, String> {
     }
 }
 
+/// A share in [0, 1].
+pub(crate) fn share(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if (0.0..=1.0).contains(&v) => Ok(v),
+        Ok(v) => Err(format!("{v} is not in [0, 1]")),
+        Err(e) => Err(format!("not a number: {e}")),
+    }
+}
+
+/// A batch size of at least 2 (batch norm needs two items).
+pub(crate) fn batch_size(s: &str) -> Result<usize, String> {
+    match positive_count(s)? {
+        1 => Err("must be at least 2 (batch norm)".into()),
+        n => Ok(n),
+    }
+}
+
+/// An intent preset name (`IntentConfig::preset`).
+pub(crate) fn intent_preset(s: &str) -> Result<String, String> {
+    intent::IntentConfig::preset(s)
+        .map(|_| s.to_string())
+        .map_err(|e| e.to_string())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,29 +1,18 @@
 //! `cargo xtask`: the project's pipelines (demo, inspect, synth, render, bench-models, ci). Only this binary uses `anyhow`.
 
-mod bench_models;
-mod bench_realtime;
-mod ci;
 mod cli;
-mod demo;
-mod eval_intent;
-mod eval_trajectory;
-mod fsio;
-mod inspect;
+mod commands;
 #[cfg(test)]
 mod regression;
-mod render;
-mod reproduce;
-// Used by the training pipelines (train-intent, train-trajectory).
-#[allow(dead_code)]
-mod runlog;
-mod synth;
-mod train_intent;
-mod train_trajectory;
-mod viz;
 
 use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
+
+use commands::{
+    bench_models, bench_realtime, ci, demo, eval_intent, eval_trajectory, inspect, render, reproduce, synth,
+    train_intent, train_trajectory,
+};
 
 /// The project's pipelines.
 #[derive(Parser)]
@@ -65,6 +54,11 @@ enum Command {
 pub(crate) fn workspace_root() -> PathBuf {
     let here = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     here.parent().map(PathBuf::from).unwrap_or(here)
+}
+
+/// Writes an output file atomically ([`training::fsio::write_atomic`], the workspace's one atomic write).
+pub(crate) fn write_file(path: &std::path::Path, bytes: &[u8]) -> anyhow::Result<()> {
+    training::fsio::write_atomic(path, bytes).map_err(|(p, e)| anyhow::anyhow!("writing {}: {e}", p.display()))
 }
 
 fn main() -> anyhow::Result<()> {

@@ -11,6 +11,7 @@ use dlp_data::{Lot, Scene};
 use metrics::TrajectoryErrors;
 use raster::Renderer;
 use serde::{Deserialize, Serialize};
+use training::run_dir::RunDir;
 use trajectory::sample::{extract_samples, make_batch, SampleConfig};
 
 /// The recorded figures and their tolerances.
@@ -47,18 +48,16 @@ fn scene(r: &Regression, dir: &Path) -> anyhow::Result<Scene> {
 
 /// (intent top-3, full model's final-step error, the whole intent evaluation) of the shipped weights on the scene
 /// of `r`.
-pub(crate) fn measure(r: &Regression, dir: &Path) -> anyhow::Result<(f64, f64, serde_json::Value)> {
+pub(crate) fn measure(r: &Regression, dir: &Path) -> anyhow::Result<(f64, f64, intent::eval::IntentEval)> {
     let root = crate::workspace_root();
     let scene = scene(r, &dir.join("scene"))?;
-    let v = crate::eval_intent::evaluate(
-        &dir.join("scene"),
-        &root.join("fixtures/models/intent"),
-        &dir.join("eval"),
-        None,
-    )?;
-    let top3 = v["models"]["cnn"][2].as_f64().context("eval-intent top-3")?;
+    let (run, model) = intent::train::load_run(&RunDir::new(root.join("fixtures/models/intent")))?;
+    let test = run.held_out(dlp_data::scene_names(&dir.join("scene"))?);
+    let v = intent::eval::evaluate_dir(&run, &model, &dir.join("scene"), test, &Lot::dlp(), None)?.figures;
+    let top3 = *v.models.cnn.get(2).context("eval-intent top-3")?;
 
-    let (cfg, _, _, model) = crate::train_trajectory::load_model(&root.join("fixtures/models/trajectory-full"))?;
+    let trained = trajectory::train::TrainedModel::load(&root.join("fixtures/models/trajectory-full"))?;
+    let (cfg, model) = (trained.config().clone(), trained.model);
     let lot = Lot::dlp();
     let renderer = if cfg.uses_images() {
         Some(Renderer::new(&lot, cfg.raster_config())?)
@@ -107,14 +106,14 @@ mod tests {
     #[test]
     fn shipped_weights_record_the_configs_they_ship_with() -> anyhow::Result<()> {
         let models = crate::workspace_root().join("fixtures/models");
-        let (run, _) = crate::train_intent::load_run(&models.join("intent"))?;
+        let (run, _) = intent::train::load_run(&RunDir::new(models.join("intent")))?;
         let weights = models.join("intent/model.safetensors");
         assert!(
             training::checkpoint::check_config(&weights, &run.model)?,
             "intent records no config"
         );
         for v in ["trajectory-full", "trajectory-no-intent", "trajectory-no-image"] {
-            let (cfg, _, _, _) = crate::train_trajectory::load_model(&models.join(v))?;
+            let cfg = trajectory::train::TrainedModel::load(&models.join(v))?.config().clone();
             let weights = models.join(v).join("model.safetensors");
             assert!(
                 training::checkpoint::check_config(&weights, &cfg)?,
@@ -133,12 +132,11 @@ mod tests {
         let (top3, final_err, intent) = measure(&r, &dir)?;
         // The intent evaluation splits its groups by label: spot-labelled plus bypass-labelled are all of them,
         // and the always-bypass floor is the bypass share.
-        let n = intent["samples"].as_f64().expect("samples");
-        let bypass = intent["bypass_labels"].as_f64().expect("bypass_labels");
-        assert_eq!(intent["spot_labelled"]["samples"].as_f64(), Some(n - bypass));
-        assert!((intent["always_bypass_top1"].as_f64().expect("floor") - bypass / n).abs() < 1e-12);
-        let spot_top = |k: usize| intent["spot_labelled"]["cnn"][k].as_f64().expect("spot top-k");
-        assert!(spot_top(0) <= spot_top(2) && spot_top(2) <= spot_top(4), "{intent}");
+        let (n, bypass) = (intent.samples, intent.bypass_labels);
+        assert_eq!(intent.spot_labelled.samples, n - bypass);
+        assert!((intent.always_bypass_top1 - bypass as f64 / n as f64).abs() < 1e-12);
+        let spot_top = |k: usize| intent.spot_labelled.cnn[k].expect("spot top-k");
+        assert!(spot_top(0) <= spot_top(2) && spot_top(2) <= spot_top(4), "{intent:?}");
         println!("intent top-3 {top3:.4}, trajectory-full e_p(last) {final_err:.4} m");
         assert!(
             top3 >= r.intent_top3 - r.intent_top3_tolerance,

@@ -68,12 +68,6 @@ pub enum Error {
         /// What is missing, and where.
         what: String,
     },
-    /// An output of a run (a curve, a plot) could not be written.
-    #[error("{what}")]
-    Report {
-        /// What failed.
-        what: String,
-    },
     /// An error about a file's contents.
     #[error("{path}: {source}")]
     InFile {

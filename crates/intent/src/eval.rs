@@ -38,7 +38,11 @@ impl Default for TopKByLabel {
 impl TopKByLabel {
     /// Top-1..5 over every group as `(value, 95% low, 95% high)` (a chart's bars).
     pub fn bars(&self) -> Vec<(f64, f64, f64)> {
-        self.all.accuracies().iter().map(|p| (p.value, p.ci95_lo, p.ci95_hi)).collect()
+        self.all
+            .accuracies()
+            .iter()
+            .map(|p| (p.value, p.ci95_lo, p.ci95_hi))
+            .collect()
     }
 
     /// Adds the candidate probabilities `p` of group `s`.
@@ -170,7 +174,10 @@ pub fn by_distance(samples: &[Sample], cnn: &[usize], ekf: &[usize]) -> Vec<Dist
             .collect();
         let top = |ranks: &[usize]| {
             let mut acc = TopKAccumulator::new(3);
-            inside.iter().filter_map(|&i| ranks.get(i)).for_each(|&r| acc.push_rank(r));
+            inside
+                .iter()
+                .filter_map(|&i| ranks.get(i))
+                .for_each(|&r| acc.push_rank(r));
             if inside.is_empty() {
                 [None, None]
             } else {

@@ -177,4 +177,3 @@ pub fn sigmoid(logit: f64) -> f64 {
         e / (1.0 + e)
     }
 }
-

@@ -26,6 +26,12 @@ pub enum Error {
     /// A scene query failed (unknown frame, dangling token).
     #[error(transparent)]
     Data(#[from] dlp_data::Error),
+    /// Finding an agent's intent candidates failed.
+    #[error(transparent)]
+    Raster(#[from] raster::Error),
+    /// The EKF intent baseline failed.
+    #[error(transparent)]
+    Physics(#[from] physics::PhysicsError),
     /// A configuration field holds an unusable value.
     #[error("realtime config field `{field}`: {reason}")]
     InvalidConfig {

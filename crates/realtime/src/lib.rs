@@ -3,8 +3,8 @@
 //! (one per top-k intent, with the intents' probabilities).
 //!
 //! - [`RealtimePredictor`] ([`predictor`]): feed frames in time order; each step uses only the past.
-//! - [`source`]: the intent model as the trajectory crate's `IntentSource` (the two model crates do not know each
-//!   other; this crate joins them).
+//! - [`source`]: the intent model ([`ModelIntents`]) and the EKF intent baseline ([`EkfIntents`]) as the
+//!   trajectory crate's `IntentSource` (the two model crates do not know each other; this crate joins them).
 //!
 //! `cargo xtask bench-realtime` replays a busy generated scene through it and reports per-frame latency.
 //!
@@ -45,4 +45,4 @@ pub mod source;
 
 pub use error::{Error, Result};
 pub use predictor::{AgentForecast, FrameForecast, RealtimeConfig, RealtimePredictor, Skipped};
-pub use source::{hypotheses, ModelIntents};
+pub use source::{hypotheses, EkfIntents, ModelIntents};

@@ -87,7 +87,9 @@ pub fn line_chart(title: &str, x_label: &str, series: &[(&str, Vec<(f64, f64)>)]
         y1 = y1.max(y);
     }
     if !x0.is_finite() {
-        return Err(ReportError::Empty { what: title.to_string() });
+        return Err(ReportError::Empty {
+            what: title.to_string(),
+        });
     }
     if x1 <= x0 {
         x1 = x0 + 1.0;
@@ -122,6 +124,57 @@ pub fn line_chart(title: &str, x_label: &str, series: &[(&str, Vec<(f64, f64)>)]
     })
 }
 
+/// One line with its band: a label and, per step, `(mean, band low, band high)`.
+pub type BandSeries = (String, Vec<(f64, f64, f64)>);
+
+/// Per-step means (x = `dt_s`, 2·`dt_s`, ...) with shaded bands (e.g. 95% intervals), one series per predictor;
+/// a band with a non-finite edge is left out.
+pub fn band_chart(title: &str, y_label: &str, dt_s: f64, series: &[BandSeries]) -> Result<Vec<u8>> {
+    let ymax = series
+        .iter()
+        .flat_map(|(_, v)| v.iter().map(|m| m.2.max(m.0)))
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, f64::max)
+        * 1.05;
+    let n = series.iter().map(|(_, v)| v.len()).max().unwrap_or(1);
+    chart_png(title, |root, draw| {
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, ("sans-serif", 22))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..dt_s * (n as f64 + 0.2), 0.0..ymax.max(1e-6))
+            .map_err(|e| draw(&e))?;
+        chart
+            .configure_mesh()
+            .x_desc("t (s)")
+            .y_desc(y_label)
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(|e| draw(&e))?;
+        for (i, (label, v)) in series.iter().enumerate() {
+            let c = PALETTE[i % PALETTE.len()];
+            let x = |k: usize| dt_s * (k + 1) as f64;
+            let mut band: Vec<(f64, f64)> = v.iter().enumerate().map(|(k, m)| (x(k), m.1)).collect();
+            band.extend(v.iter().enumerate().rev().map(|(k, m)| (x(k), m.2)));
+            if band.iter().all(|(_, y)| y.is_finite()) {
+                chart
+                    .draw_series(std::iter::once(Polygon::new(band, c.mix(0.2).filled())))
+                    .map_err(|e| draw(&e))?;
+            }
+            chart
+                .draw_series(LineSeries::new(
+                    v.iter().enumerate().map(|(k, m)| (x(k), m.0)),
+                    c.stroke_width(2),
+                ))
+                .map_err(|e| draw(&e))?
+                .label(label.as_str())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+        }
+        draw_legend(&mut chart, SeriesLabelPosition::UpperLeft, draw)
+    })
+}
+
 /// One bar group member: a model's name and, per k, `(value, interval low, interval high)`.
 pub type BarSeries<'a> = (&'a str, Vec<(f64, f64, f64)>);
 
@@ -129,7 +182,9 @@ pub type BarSeries<'a> = (&'a str, Vec<(f64, f64, f64)>);
 pub fn bar_chart(title: &str, x_label: &str, y_label: &str, models: &[BarSeries<'_>]) -> Result<Vec<u8>> {
     let n_x = models.iter().map(|(_, v)| v.len()).max().unwrap_or(0);
     if n_x == 0 {
-        return Err(ReportError::Empty { what: title.to_string() });
+        return Err(ReportError::Empty {
+            what: title.to_string(),
+        });
     }
     chart_png(title, |root, draw| {
         let mut chart = ChartBuilder::on(root)
@@ -205,6 +260,19 @@ mod tests {
         // Some pixel carries the first palette colour (the bars).
         let c = PALETTE[0];
         assert!(img.pixels().any(|p| p.0 == [c.0, c.1, c.2]));
-        assert!(matches!(bar_chart("k", "k", "acc", &[]), Err(ReportError::Empty { .. })));
+        assert!(matches!(
+            bar_chart("k", "k", "acc", &[]),
+            Err(ReportError::Empty { .. })
+        ));
+        let step = |m: f64| (m, m - 0.05, m + 0.05);
+        let series = vec![
+            ("model".to_string(), vec![step(0.1), step(0.4), step(0.9)]),
+            ("EKF".to_string(), vec![step(0.2), step(0.6), step(1.3)]),
+        ];
+        let img = decode(&band_chart("e_p(t)", "m", 0.4, &series).expect("band"));
+        assert_eq!(img.dimensions(), CHART_PX);
+        for c in &PALETTE[..2] {
+            assert!(img.pixels().any(|p| p.0 == [c.0, c.1, c.2]), "no line of {c:?}");
+        }
     }
 }

@@ -255,11 +255,11 @@ pub fn load_tensors(path: &Path, device: &Device) -> Result<HashMap<String, Tens
     tensors_of(&read_file(path)?, path, device)
 }
 
+/// A safetensors file's tensors by name and its string metadata.
+pub type TensorsAndMetadata = (HashMap<String, Tensor>, HashMap<String, String>);
+
 /// Every tensor of a safetensors file onto `device`, with the file's string metadata (empty if it has none).
-pub fn load_tensors_with_metadata(
-    path: &Path,
-    device: &Device,
-) -> Result<(HashMap<String, Tensor>, HashMap<String, String>), CheckpointError> {
+pub fn load_tensors_with_metadata(path: &Path, device: &Device) -> Result<TensorsAndMetadata, CheckpointError> {
     let bytes = read_file(path)?;
     let (_, meta) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| CheckpointError::Format {
         path: path.to_path_buf(),

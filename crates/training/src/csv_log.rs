@@ -151,7 +151,9 @@ mod tests {
         assert_eq!(CsvLog::load(&path, &["epoch", "loss"]).expect("load").rows().len(), 1);
         assert!(CsvLog::load(&path, &["epoch", "other"]).is_err());
         std::fs::write(&path, "epoch,loss\n1,x\n").expect("write");
-        let e = CsvLog::load(&path, &["epoch", "loss"]).expect_err("not numbers").to_string();
+        let e = CsvLog::load(&path, &["epoch", "loss"])
+            .expect_err("not numbers")
+            .to_string();
         assert!(e.contains("line 2"), "{e}");
     }
 }

@@ -101,15 +101,19 @@ fn columns(validation: &[&'static str]) -> Vec<&'static str> {
     c
 }
 
+/// What an [`fit`] callback may fail with (drawing a curve, printing): the caller's own error, boxed.
+pub type CallbackError = Box<dyn std::error::Error + Send + Sync>;
+
 /// Runs (or resumes) the epochs of `trainee` in `run`, whose config must already be written: the best epoch's
 /// weights go to `model.safetensors` recording `model_config`; after each epoch the checkpoint is written (one
-/// file, atomically) and `after_epoch` is called with the log (e.g. to draw curves). Returns the final state.
+/// file, atomically) and `after_epoch` is called with the log (e.g. to draw curves; its error ends the run as a
+/// [`RunDirError::Callback`]). Returns the final state.
 pub fn fit<T: Trainee, C: Serialize>(
     run: &RunDir,
     trainee: &mut T,
     plan: FitPlan,
     model_config: &C,
-    mut after_epoch: impl FnMut(&CsvLog) -> Result<(), T::Error>,
+    mut after_epoch: impl FnMut(&CsvLog) -> Result<(), CallbackError>,
 ) -> Result<LoopState, T::Error> {
     let header = columns(&trainee.validation_columns());
     let mut state = {
@@ -138,7 +142,10 @@ pub fn fit<T: Trainee, C: Serialize>(
             Verdict::Stop => state.stopped = true,
         }
         run.save_checkpoint(vm, opt, &state)?;
-        after_epoch(&log)?;
+        after_epoch(&log).map_err(|e| RunDirError::Callback {
+            epoch: state.epochs_done,
+            message: e.to_string(),
+        })?;
     }
     Ok(state)
 }

@@ -76,7 +76,10 @@ mod tests {
         fs::write(target.join("x"), b"x").expect("fill");
         let (p, _) = write_atomic(&target, b"data").expect_err("rename onto a non-empty folder");
         assert_eq!(p, target);
-        let names: Vec<_> = fs::read_dir(dir.path()).expect("list").map(|e| e.expect("entry").file_name()).collect();
+        let names: Vec<_> = fs::read_dir(dir.path())
+            .expect("list")
+            .map(|e| e.expect("entry").file_name())
+            .collect();
         assert_eq!(names, vec![std::ffi::OsString::from("taken")]);
     }
 }

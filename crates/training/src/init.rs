@@ -45,7 +45,8 @@ mod tests {
         let vb = VarBuilder::from_varmap(vm, DType::F32, &Device::Cpu);
         vb.get((4, 9), "fc.weight").expect("var");
         vb.get(4, "fc.bias").expect("var");
-        vb.get_with_hints(3, "ln.weight", candle_nn::Init::Const(1.0)).expect("var");
+        vb.get_with_hints(3, "ln.weight", candle_nn::Init::Const(1.0))
+            .expect("var");
     }
 
     fn values(vm: &VarMap, name: &str) -> Vec<f32> {

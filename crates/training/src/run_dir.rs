@@ -53,6 +53,14 @@ pub enum RunDirError {
     /// The log is bad.
     #[error(transparent)]
     Log(#[from] CsvLogError),
+    /// The caller's end-of-epoch callback failed (e.g. drawing the curves).
+    #[error("after epoch {epoch}: {message}")]
+    Callback {
+        /// The epoch just finished (1-based).
+        epoch: usize,
+        /// The callback's error.
+        message: String,
+    },
     /// The checkpoint's parts do not fit the model or the optimizer.
     #[error("{path}: {message}")]
     Mismatch {

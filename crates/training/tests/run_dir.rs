@@ -70,15 +70,25 @@ fn a_checkpoint_of_another_model_or_a_torn_file_is_refused_with_the_file_named()
     let run = RunDir::new(dir.path());
     let vm = model(4);
     let opt = Adam::new(named_vars(&vm), AdamConfig::default()).expect("adam");
-    run.save_checkpoint(&vm, &opt, &LoopState { epochs_done: 1, best: 0.0 })
-        .expect("save");
+    run.save_checkpoint(
+        &vm,
+        &opt,
+        &LoopState {
+            epochs_done: 1,
+            best: 0.0,
+        },
+    )
+    .expect("save");
     let other = model(5);
     let before = weights(&other);
     let mut opt5 = Adam::new(named_vars(&other), AdamConfig::default()).expect("adam");
     let err = run
         .load_checkpoint::<LoopState>(&other, &mut opt5)
         .expect_err("shape differs");
-    assert!(err.to_string().contains("checkpoint.safetensors") && err.to_string().contains("fc.weight"), "{err}");
+    assert!(
+        err.to_string().contains("checkpoint.safetensors") && err.to_string().contains("fc.weight"),
+        "{err}"
+    );
     assert_eq!(weights(&other), before, "a refused checkpoint changed the model");
     // Torn: the file cut in half.
     let path = run.checkpoint_path();

@@ -19,7 +19,7 @@ fn main() -> anyhow::Result<()> {
     for name in ["small", "paper"] {
         let cfg = TrajectoryConfig::preset(name).ok_or_else(|| anyhow::anyhow!("preset"))?;
         let (_vm, model) = TrajectoryModel::fresh(&cfg)?;
-        let (t, s) = (cfg.history_steps, cfg.image_size_px as usize);
+        let (t, s) = (cfg.history_steps, cfg.image_size_px());
         let input = ModelInput {
             images: Some(Tensor::rand(0f32, 1.0, (1, t, 3, s, s), &dev)?),
             history: Tensor::rand(-1f32, 1.0, (1, t, 3), &dev)?,

@@ -1,4 +1,12 @@
 //! The one configuration of the trajectory model, with named presets.
+//!
+//! A config holds its whole raster config ([`TrajectoryConfig::raster`]), so what a trained model sees does not
+//! change when a raster preset is edited. Configs written before that (the shipped weights: four `image_*` fields,
+//! the rest taken from the `trajectory` raster preset) still read, as exactly the raster config they were trained
+//! with ([`TrajectoryConfig`]'s `Deserialize` goes through a private file mirror that accepts both forms).
+
+use std::fmt;
+use std::str::FromStr;
 
 use layers::ConvStackConfig;
 use raster::{RasterConfig, SpotTest};
@@ -11,7 +19,7 @@ pub const FRAMES_PER_S: f64 = 25.0;
 
 /// Which inputs a model sees. Ablations are trained separately (the reference zeroes inputs of one trained model
 /// at test time instead; [`crate::model::InputMask`] reproduces that for comparison).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Variant {
     /// History poses, history images and the intent.
@@ -32,11 +40,30 @@ impl Variant {
         }
     }
 
+    /// Every variant, in the order of the paper's figure.
+    pub const ALL: [Variant; 3] = [Variant::Full, Variant::NoIntent, Variant::NoImage];
+
     /// The variant of a name from [`Variant::as_str`].
     pub fn parse(name: &str) -> Option<Variant> {
-        [Variant::Full, Variant::NoIntent, Variant::NoImage]
-            .into_iter()
-            .find(|v| v.as_str() == name)
+        Variant::ALL.into_iter().find(|v| v.as_str() == name)
+    }
+}
+
+impl fmt::Display for Variant {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl FromStr for Variant {
+    type Err = Error;
+
+    /// `full`, `no-intent` or `no-image` (for clap: an unknown name is refused while parsing the command line).
+    fn from_str(s: &str) -> Result<Variant> {
+        Variant::parse(s).ok_or_else(|| Error::InvalidConfig {
+            field: "variant",
+            reason: format!("unknown variant {s:?} (known: full, no-intent, no-image)"),
+        })
     }
 }
 
@@ -53,7 +80,7 @@ pub enum OutputMode {
 
 /// Every setting of the model and of its inputs. Each field is used; [`TrajectoryConfig::validate`] checks them.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(try_from = "file::ConfigFile")]
 pub struct TrajectoryConfig {
     /// Model width `D`.
     pub d_model: usize,
@@ -73,18 +100,13 @@ pub struct TrajectoryConfig {
     pub future_steps: usize,
     /// Frames between grid points (10 frames = 0.4 s at 25 fps).
     pub stride_frames: usize,
-    /// Side of each square history image, pixels (even).
-    pub image_size_px: u32,
-    /// Metres per pixel of the history images.
-    pub image_resolution_m_per_px: f64,
-    /// Past poses drawn as a fading tail in each history image.
-    pub image_tail_steps: usize,
-    /// How the history images judge a spot free (drawn green). The toolkit's occupancy window is 8 pixels, which
-    /// is 1.6 m only at 0.1 m/px: at the coarse resolutions of these images it covers most of a spot row and marks
-    /// every spot taken, so the presets use the resolution-independent geometric test. Configs without the field
-    /// (the shipped weights, trained before it existed) keep the occupancy window they were trained with.
-    #[serde(default = "occupancy_window")]
-    pub image_spot_test: SpotTest,
+    /// The history images, whole: square crops of `raster.size_px` pixels (even) at `raster.resolution_m_per_px`,
+    /// with `raster.tail_steps` past poses as a fading tail (the presets: one tail pose per grid step). The presets
+    /// judge a spot free with the resolution-independent geometric test: the toolkit's occupancy window is 8
+    /// pixels, which is 1.6 m only at 0.1 m/px, and at these coarse resolutions it covers most of a spot row and
+    /// marks every spot taken. (Configs written before this field read as the raster config they were trained
+    /// with; see the module docs.)
+    pub raster: RasterConfig,
     /// The base CNN run on every history image (the intent model's conv stack).
     pub conv: ConvStackConfig,
     /// Which inputs the model sees.
@@ -123,10 +145,10 @@ impl TrajectoryConfig {
             history_steps: 10,
             future_steps: 10,
             stride_frames: 10,
-            image_size_px: 100,
-            image_resolution_m_per_px: 0.4,
-            image_tail_steps: 10,
-            image_spot_test: SpotTest::Geometric,
+            raster: RasterConfig {
+                spot_test: SpotTest::Geometric,
+                ..RasterConfig::trajectory()
+            },
             conv: ConvStackConfig::table_i(),
             variant: Variant::Full,
             output: OutputMode::Absolute,
@@ -152,8 +174,11 @@ impl TrajectoryConfig {
             decoder_layers: 2,
             d_ff: 128,
             dropout: 0.0,
-            image_size_px: 64,
-            image_resolution_m_per_px: 0.625,
+            raster: RasterConfig {
+                size_px: 64,
+                resolution_m_per_px: 0.625,
+                ..TrajectoryConfig::paper().raster
+            },
             conv: ConvStackConfig {
                 dropout: 0.0,
                 ..ConvStackConfig::table_i()
@@ -175,9 +200,12 @@ impl TrajectoryConfig {
             dropout: 0.0,
             history_steps: 4,
             future_steps: 4,
-            image_size_px: 32,
-            image_resolution_m_per_px: 1.25,
-            image_tail_steps: 2,
+            raster: RasterConfig {
+                size_px: 32,
+                resolution_m_per_px: 1.25,
+                tail_steps: 2,
+                ..TrajectoryConfig::paper().raster
+            },
             conv: ConvStackConfig {
                 dropout: 0.0,
                 ..ConvStackConfig::table_i()
@@ -188,7 +216,7 @@ impl TrajectoryConfig {
         }
     }
 
-    /// A preset by name: `paper`, `small` or `tiny`.
+    /// A preset by name: `paper`, `small` or `tiny` ([`TrajectoryConfig::PRESETS`]).
     pub fn preset(name: &str) -> Option<TrajectoryConfig> {
         match name {
             "paper" => Some(TrajectoryConfig::paper()),
@@ -232,28 +260,25 @@ impl TrajectoryConfig {
         self.variant != Variant::NoIntent
     }
 
+    /// Side of the square history images, pixels.
+    pub fn image_size_px(&self) -> usize {
+        self.raster.size_px as usize
+    }
+
     /// Length of one image's CNN features (0 without images).
     pub fn image_features(&self) -> usize {
         if self.uses_images() {
             self.conv
-                .flat_dim(self.image_size_px as usize, self.image_size_px as usize)
+                .flat_dim(self.image_size_px(), self.image_size_px())
                 .unwrap_or(0)
         } else {
             0
         }
     }
 
-    /// The rasterizer settings of the history images (the `trajectory` preset with this size, resolution, tail
-    /// and spot test; tails use the grid stride).
+    /// The rasterizer settings of the history images ([`TrajectoryConfig::raster`]).
     pub fn raster_config(&self) -> RasterConfig {
-        RasterConfig {
-            spot_test: self.image_spot_test,
-            size_px: self.image_size_px,
-            resolution_m_per_px: self.image_resolution_m_per_px,
-            tail_steps: self.image_tail_steps,
-            tail_stride: self.stride_frames,
-            ..RasterConfig::trajectory()
-        }
+        self.raster.clone()
     }
 
     /// Checks every field.
@@ -293,17 +318,19 @@ impl TrajectoryConfig {
             return bad("position_scale_m", format!("{} is not positive", self.position_scale_m));
         }
         if self.uses_images() {
-            self.raster_config().validate().map_err(|e| {
-                // Name the field of this config that the rasterizer's field comes from.
+            self.raster.validate().map_err(|e| {
+                // Name the field as this config holds it.
                 let field = match &e {
                     raster::Error::InvalidConfig { field, .. } => match *field {
-                        "resolution_m_per_px" => "image_resolution_m_per_px",
-                        "tail_steps" => "image_tail_steps",
-                        "tail_stride" => "stride_frames",
-                        "spot_test" => "image_spot_test",
-                        _ => "image_size_px",
+                        "size_px" => "raster.size_px",
+                        "resolution_m_per_px" => "raster.resolution_m_per_px",
+                        "spot_margin_m" => "raster.spot_margin_m",
+                        "spot_window_half_px" => "raster.spot_window_half_px",
+                        "tail_steps" => "raster.tail_steps",
+                        "tail_stride" => "raster.tail_stride",
+                        _ => "raster",
                     },
-                    _ => "image_size_px",
+                    _ => "raster",
                 };
                 Error::InvalidConfig {
                     field,
@@ -315,8 +342,8 @@ impl TrajectoryConfig {
             }
             if self.image_features() == 0 {
                 return bad(
-                    "image_size_px",
-                    format!("{} px is too small for the conv stack", self.image_size_px),
+                    "raster.size_px",
+                    format!("{} px is too small for the conv stack", self.raster.size_px),
                 );
             }
         }
@@ -324,14 +351,124 @@ impl TrajectoryConfig {
     }
 }
 
-/// The spot test of configs written before [`TrajectoryConfig::image_spot_test`] existed.
-fn occupancy_window() -> SpotTest {
-    SpotTest::OccupancyWindow
+/// `config.json` as written, in both forms: with `raster` (every config written since it existed), or with the
+/// four `image_*` fields of earlier configs, whose other raster settings came from the `trajectory` raster preset
+/// and whose tails used the grid stride. Reading an earlier config gives exactly the raster config its model was
+/// trained with (a test pins the shipped weights' configs to spelled-out values, so an edit of the preset that
+/// would change them fails).
+mod file {
+    use layers::ConvStackConfig;
+    use raster::{RasterConfig, SpotTest};
+    use serde::Deserialize;
+
+    use super::{OutputMode, TrajectoryConfig, Variant};
+
+    #[derive(Deserialize)]
+    #[serde(deny_unknown_fields)]
+    pub(super) struct ConfigFile {
+        d_model: usize,
+        heads: usize,
+        encoder_layers: usize,
+        decoder_layers: usize,
+        d_ff: usize,
+        dropout: f32,
+        history_steps: usize,
+        future_steps: usize,
+        stride_frames: usize,
+        #[serde(default)]
+        raster: Option<RasterConfig>,
+        #[serde(default)]
+        image_size_px: Option<u32>,
+        #[serde(default)]
+        image_resolution_m_per_px: Option<f64>,
+        #[serde(default)]
+        image_tail_steps: Option<usize>,
+        /// Absent in the earliest configs (the shipped weights' first runs), which used the occupancy window.
+        #[serde(default)]
+        image_spot_test: Option<SpotTest>,
+        conv: ConvStackConfig,
+        variant: Variant,
+        output: OutputMode,
+        position_scale_m: f64,
+        paint_intent_spot: bool,
+        #[serde(default)]
+        decoder_history_prefix: bool,
+        seed: u64,
+    }
+
+    /// The raster config of a config written before [`TrajectoryConfig::raster`] existed.
+    fn legacy_raster(f: &ConfigFile) -> Result<RasterConfig, String> {
+        let missing = |name: &str| format!("missing field `raster` (or the earlier `{name}`)");
+        Ok(RasterConfig {
+            size_px: f.image_size_px.ok_or_else(|| missing("image_size_px"))?,
+            resolution_m_per_px: f
+                .image_resolution_m_per_px
+                .ok_or_else(|| missing("image_resolution_m_per_px"))?,
+            tail_steps: f.image_tail_steps.ok_or_else(|| missing("image_tail_steps"))?,
+            tail_stride: f.stride_frames,
+            spot_test: f.image_spot_test.unwrap_or(SpotTest::OccupancyWindow),
+            ..RasterConfig::trajectory()
+        })
+    }
+
+    impl TryFrom<ConfigFile> for TrajectoryConfig {
+        type Error = String;
+
+        fn try_from(f: ConfigFile) -> Result<Self, String> {
+            let legacy = f.image_size_px.is_some()
+                || f.image_resolution_m_per_px.is_some()
+                || f.image_tail_steps.is_some()
+                || f.image_spot_test.is_some();
+            let raster = match f.raster.clone() {
+                Some(_) if legacy => {
+                    return Err("`raster` and the earlier `image_*` fields together: give `raster` alone".into())
+                }
+                Some(r) => r,
+                None => legacy_raster(&f)?,
+            };
+            Ok(TrajectoryConfig {
+                d_model: f.d_model,
+                heads: f.heads,
+                encoder_layers: f.encoder_layers,
+                decoder_layers: f.decoder_layers,
+                d_ff: f.d_ff,
+                dropout: f.dropout,
+                history_steps: f.history_steps,
+                future_steps: f.future_steps,
+                stride_frames: f.stride_frames,
+                raster,
+                conv: f.conv,
+                variant: f.variant,
+                output: f.output,
+                position_scale_m: f.position_scale_m,
+                paint_intent_spot: f.paint_intent_spot,
+                decoder_history_prefix: f.decoder_history_prefix,
+                seed: f.seed,
+            })
+        }
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `cfg` as a config written before [`TrajectoryConfig::raster`] existed.
+    fn legacy_json(cfg: &TrajectoryConfig, spot_test: Option<SpotTest>) -> serde_json::Value {
+        let mut v = serde_json::to_value(cfg).expect("value");
+        let o = v.as_object_mut().expect("object");
+        o.remove("raster");
+        o.insert("image_size_px".into(), cfg.raster.size_px.into());
+        o.insert(
+            "image_resolution_m_per_px".into(),
+            cfg.raster.resolution_m_per_px.into(),
+        );
+        o.insert("image_tail_steps".into(), cfg.raster.tail_steps.into());
+        if let Some(t) = spot_test {
+            o.insert("image_spot_test".into(), serde_json::to_value(t).expect("spot test"));
+        }
+        v
+    }
 
     #[test]
     fn presets_validate_and_round_trip() {
@@ -339,8 +476,14 @@ mod tests {
             let c = TrajectoryConfig::preset(name).expect("preset");
             c.validate().expect("valid");
             let json = serde_json::to_string(&c).expect("json");
+            assert!(
+                json.contains("\"raster\":{") && !json.contains("image_size_px"),
+                "{json}"
+            );
             let back: TrajectoryConfig = serde_json::from_str(&json).expect("back");
             assert_eq!(back, c);
+            // The tails follow the grid stride in every preset.
+            assert_eq!(c.raster.tail_stride, c.stride_frames);
         }
         assert!(TrajectoryConfig::preset("huge").is_none());
         let p = TrajectoryConfig::paper();
@@ -351,11 +494,32 @@ mod tests {
         assert_eq!(p.image_features(), 243);
         assert_eq!(p.clone().with_variant(Variant::NoImage).image_features(), 0);
         assert_eq!(p.raster_config().spot_test, SpotTest::Geometric);
-        // A config without the field (the shipped weights) reads as the occupancy window it was trained with.
-        let mut v = serde_json::to_value(&p).expect("value");
-        v.as_object_mut().expect("object").remove("image_spot_test");
-        let old: TrajectoryConfig = serde_json::from_value(v).expect("old config");
-        assert_eq!(old.raster_config().spot_test, SpotTest::OccupancyWindow);
+    }
+
+    #[test]
+    fn configs_written_before_the_raster_field_read_as_the_raster_they_were_trained_with() {
+        for name in TrajectoryConfig::PRESETS {
+            let c = TrajectoryConfig::preset(name).expect("preset");
+            let old: TrajectoryConfig =
+                serde_json::from_value(legacy_json(&c, Some(c.raster.spot_test))).expect("earlier config");
+            assert_eq!(old, c, "{name}");
+        }
+        // Without `image_spot_test` (the earliest configs): the occupancy window they were trained with.
+        let p = TrajectoryConfig::small();
+        let old: TrajectoryConfig = serde_json::from_value(legacy_json(&p, None)).expect("earliest config");
+        assert_eq!(old.raster.spot_test, SpotTest::OccupancyWindow);
+        // Both forms at once, or neither, are refused.
+        let mut both = legacy_json(&p, None);
+        both["raster"] = serde_json::to_value(&p.raster).expect("raster");
+        let err = serde_json::from_value::<TrajectoryConfig>(both).expect_err("both forms");
+        assert!(err.to_string().contains("together"), "{err}");
+        let mut neither = legacy_json(&p, None);
+        neither.as_object_mut().expect("object").remove("image_size_px");
+        let err = serde_json::from_value::<TrajectoryConfig>(neither).expect_err("no size");
+        assert!(err.to_string().contains("image_size_px"), "{err}");
+        let mut typo = serde_json::to_value(&p).expect("value");
+        typo["image_sise_px"] = 3.into();
+        assert!(serde_json::from_value::<TrajectoryConfig>(typo).is_err());
     }
 
     #[test]
@@ -363,6 +527,11 @@ mod tests {
         let check = |c: TrajectoryConfig, field: &str| match c.validate() {
             Err(Error::InvalidConfig { field: f, .. }) => assert_eq!(f, field),
             other => panic!("expected {field} error, got {other:?}"),
+        };
+        let tiny_raster = |f: &dyn Fn(&mut RasterConfig)| {
+            let mut c = TrajectoryConfig::tiny();
+            f(&mut c.raster);
+            c
         };
         check(
             TrajectoryConfig {
@@ -385,13 +554,8 @@ mod tests {
             },
             "future_steps",
         );
-        check(
-            TrajectoryConfig {
-                image_size_px: 16,
-                ..TrajectoryConfig::tiny()
-            },
-            "image_size_px",
-        );
+        check(tiny_raster(&|r| r.size_px = 16), "raster.size_px");
+        check(tiny_raster(&|r| r.size_px = 31), "raster.size_px");
         check(
             TrajectoryConfig {
                 position_scale_m: f64::NAN,
@@ -400,12 +564,10 @@ mod tests {
             "position_scale_m",
         );
         check(
-            TrajectoryConfig {
-                image_resolution_m_per_px: -1.0,
-                ..TrajectoryConfig::tiny()
-            },
-            "image_resolution_m_per_px",
+            tiny_raster(&|r| r.resolution_m_per_px = -1.0),
+            "raster.resolution_m_per_px",
         );
+        check(tiny_raster(&|r| r.tail_stride = 0), "raster.tail_stride");
         // The conv stack is checked as a whole (a zero kernel used to panic computing the image features).
         let mut zero_kernel = TrajectoryConfig::tiny();
         zero_kernel.conv.blocks[0].kernel = 0;
@@ -414,14 +576,20 @@ mod tests {
         bad_eps.conv.bn_eps = -1e-5;
         check(bad_eps, "conv");
         // Without images the image size is not used.
-        TrajectoryConfig {
-            image_size_px: 16,
-            ..TrajectoryConfig::tiny().with_variant(Variant::NoImage)
-        }
-        .validate()
-        .expect("no-image ignores the image size");
-        for v in [Variant::Full, Variant::NoIntent, Variant::NoImage] {
+        let mut no_image = TrajectoryConfig::tiny().with_variant(Variant::NoImage);
+        no_image.raster.size_px = 16;
+        no_image.validate().expect("no-image ignores the image size");
+    }
+
+    #[test]
+    fn variants_parse_and_print_their_names() {
+        for v in Variant::ALL {
             assert_eq!(Variant::parse(v.as_str()), Some(v));
+            assert_eq!(v.to_string().parse::<Variant>().expect("round trip"), v);
         }
+        let err = "no_intent"
+            .parse::<Variant>()
+            .expect_err("the JSON key is not a variant name");
+        assert!(err.to_string().contains("no-intent"), "{err}");
     }
 }

@@ -47,12 +47,84 @@ pub enum Error {
     /// A tensor operation failed.
     #[error(transparent)]
     Candle(#[from] candle_core::Error),
-    /// Rendering a history image failed.
+    /// Rendering a history image failed (boxed, as every large source error here: it keeps `Result`s small).
     #[error(transparent)]
-    Raster(#[from] raster::Error),
-    /// A scene query failed.
+    Raster(Box<raster::Error>),
+    /// A scene query failed, or a scene folder could not be loaded.
     #[error(transparent)]
-    Data(#[from] dlp_data::Error),
+    Data(Box<dlp_data::Error>),
+    /// A run folder (config, checkpoint, log) could not be read or written.
+    #[error(transparent)]
+    Run(Box<training::run_dir::RunDirError>),
+    /// A weight file could not be read, or records another config.
+    #[error(transparent)]
+    Weights(Box<training::checkpoint::CheckpointError>),
+    /// The physics baseline failed.
+    #[error(transparent)]
+    Physics(#[from] physics::PhysicsError),
+    /// A metric could not be computed.
+    #[error(transparent)]
+    Metrics(#[from] metrics::MetricsError),
+    /// A run config was written by a newer toolkit (its schema is unknown here).
+    #[error("run config schema version {found} is newer than this build's {supported}: update the toolkit")]
+    SchemaVersion {
+        /// The version in the file.
+        found: u32,
+        /// The newest version this build reads.
+        supported: u32,
+    },
+    /// A run folder cannot be used as asked (a new run into a started one, a resume of an old layout).
+    #[error("run folder {dir}: {reason}")]
+    RunFolder {
+        /// The folder.
+        dir: std::path::PathBuf,
+        /// Why, and what to do instead.
+        reason: String,
+    },
+    /// The runs of an evaluation do not fit together (two of one variant, different grids).
+    #[error("runs: {reason}")]
+    Runs {
+        /// What does not fit.
+        reason: String,
+    },
+    /// The data hold nothing to train or evaluate on.
+    #[error("{what}")]
+    NoData {
+        /// What is missing, and where.
+        what: String,
+    },
+    /// An error about a file's contents.
+    #[error("{}: {source}", path.display())]
+    InFile {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The error.
+        source: Box<Error>,
+    },
+}
+
+impl From<raster::Error> for Error {
+    fn from(e: raster::Error) -> Self {
+        Error::Raster(Box::new(e))
+    }
+}
+
+impl From<dlp_data::Error> for Error {
+    fn from(e: dlp_data::Error) -> Self {
+        Error::Data(Box::new(e))
+    }
+}
+
+impl From<training::run_dir::RunDirError> for Error {
+    fn from(e: training::run_dir::RunDirError) -> Self {
+        Error::Run(Box::new(e))
+    }
+}
+
+impl From<training::checkpoint::CheckpointError> for Error {
+    fn from(e: training::checkpoint::CheckpointError) -> Self {
+        Error::Weights(Box::new(e))
+    }
 }
 
 /// An [`Error::Shape`] for `what`.

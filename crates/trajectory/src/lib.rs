@@ -10,7 +10,11 @@
 //! - [`sample`]: training and evaluation samples from DLP scenes (history, future, intent, images rendered in the
 //!   fixed t = 0 window).
 //! - [`predictor`]: [`MultimodalPredictor`], top-k intents to k trajectories in world and body frames.
-//! - [`train`]: the pieces of the training loop (teacher-forced loss, seeded epoch order, early stopping).
+//! - [`train`]: training runs: the run config, the data and its batch loader, the model as a trainee of the
+//!   shared epoch loop (`training::fit`), the one entry point [`train::train`], and loading trained models.
+//! - [`eval`]: the trajectory benchmark ([`eval::TrajectoryEval`], what `eval-trajectory --json` prints): per-step
+//!   errors of each variant, input zeroing and the EKF with the ground-truth intent, k-mode metrics with
+//!   predicted intents.
 //!
 //! ```
 //! use candle_core::{Device, Tensor};
@@ -19,7 +23,7 @@
 //! # fn main() -> trajectory::Result<()> {
 //! let cfg = TrajectoryConfig::tiny();
 //! let (_varmap, model) = TrajectoryModel::fresh(&cfg)?;
-//! let (t, s) = (cfg.history_steps, cfg.image_size_px as usize);
+//! let (t, s) = (cfg.history_steps, cfg.image_size_px());
 //! let input = ModelInput {
 //!     images: Some(Tensor::zeros((1, t, 3, s, s), candle_core::DType::F32, &Device::Cpu)?),
 //!     history: Tensor::zeros((1, t, 3), candle_core::DType::F32, &Device::Cpu)?,
@@ -36,6 +40,7 @@
 pub mod config;
 pub mod decode;
 pub mod error;
+pub mod eval;
 pub mod model;
 pub mod predictor;
 pub mod sample;

@@ -172,7 +172,7 @@ impl TrajectoryModel {
             return Err(shape_error("intent", format!("[{b}, 2]"), idims));
         }
         if self.cfg.uses_images() {
-            let s = self.cfg.image_size_px as usize;
+            let s = self.cfg.image_size_px();
             let images = input
                 .images
                 .as_ref()
@@ -360,7 +360,6 @@ pub(crate) fn all_finite(x: &Tensor) -> Result<bool> {
     let v = x.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
     Ok(v.iter().all(|f| f.is_finite()))
 }
-
 
 /// Every variable of `varmap` by name (what a weight file holds).
 pub fn weights(varmap: &VarMap) -> Result<std::collections::HashMap<String, Tensor>> {

@@ -171,7 +171,7 @@ impl<'a> MultimodalPredictor<'a> {
         let history = agent_history(scene, inst, cfg)?;
         let m = intents.len();
         let t = cfg.history_steps;
-        let px = cfg.image_size_px as usize;
+        let px = cfg.image_size_px();
         let ego_from_world = history.origin.ego_from_world();
         let body_intents: Vec<f32> = intents
             .iter()

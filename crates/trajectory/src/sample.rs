@@ -161,6 +161,23 @@ pub fn extract_samples(
     Ok(out)
 }
 
+/// The samples of every scene of `scenes` (their [`Sample::scene`] indexing that slice), capped at `cap` by a
+/// seeded subset ([`seeded::subset`]: the same `seed` keeps the same samples, in extraction order).
+pub fn extract_subset(
+    scenes: &[Scene],
+    lot: &Lot,
+    cfg: &TrajectoryConfig,
+    sc: &SampleConfig,
+    cap: Option<usize>,
+    seed: u64,
+) -> Result<Vec<Sample>> {
+    let mut all = Vec::new();
+    for (i, s) in scenes.iter().enumerate() {
+        all.extend(extract_samples(s, i, lot, cfg, sc)?);
+    }
+    Ok(seeded::subset(all, cap, seed))
+}
+
 /// The sample of instance `token` at t = 0, or `None` if its grid is incomplete or it barely moves.
 pub fn sample_at(
     scene: &Scene,
@@ -322,7 +339,7 @@ pub fn make_batch(
         let renderer = renderer.ok_or_else(|| Error::Input {
             reason: "the model uses images but no renderer was given".into(),
         })?;
-        let px = cfg.image_size_px as usize;
+        let px = cfg.image_size_px();
         let mut data = Vec::with_capacity(b * t * 3 * px * px);
         let mut imgs = Vec::new();
         for s in samples {

@@ -9,7 +9,7 @@ use trajectory::{Error, InputMask, ModelInput, OutputMode, TrajectoryConfig, Tra
 
 fn input(cfg: &TrajectoryConfig, b: usize, seed: u64) -> ModelInput {
     let dev = Device::Cpu;
-    let (t, s) = (cfg.history_steps, cfg.image_size_px as usize);
+    let (t, s) = (cfg.history_steps, cfg.image_size_px());
     // Deterministic pseudo-random images and a straight-ish history ending at the origin.
     let n = b * t * 3 * s * s;
     let images: Vec<f32> = (0..n)
@@ -178,8 +178,17 @@ fn cached_batched_decoding_equals_the_naive_rerun_of_everything() {
         let cached = model.predict(&x, &intents).expect("cached");
         let naive = model.predict_naive(&x, &intents).expect("naive");
         assert_eq!(cached.dims(), &[3, 6, 3]);
+        // Within 1e-5 relative to the largest coordinate (f32 rounding of positions of tens of metres).
+        let scale = naive
+            .abs()
+            .and_then(|a| a.flatten_all()?.max(0)?.to_scalar::<f32>())
+            .expect("scale")
+            .max(1.0);
         let diff = max_abs_diff(&cached, &naive);
-        assert!(diff <= 1e-5, "{output:?}: cached and naive differ by {diff}");
+        assert!(
+            diff <= 1e-5 * scale,
+            "{output:?}: cached and naive differ by {diff} (scale {scale})"
+        );
         // The modes differ (the intent matters), and a batch of samples gives the same as one agent with M intents.
         assert!(max_abs_diff(&cached.get(0).expect("0"), &cached.get(1).expect("1")) > 1e-4);
         let batch = ModelInput {

@@ -88,7 +88,7 @@ fn history_images_use_the_t0_window_and_batches_have_the_model_shapes() {
     render_history(&renderer, scene, fast, None, &mut imgs).expect("render");
     assert_eq!(imgs.len(), cfg.history_steps);
     let ego = renderer.config().palette.ego;
-    let c = cfg.image_size_px / 2;
+    let c = cfg.raster.size_px / 2;
     // At t = 0 the agent sits at the centre; in the oldest image it is drawn behind it (-x in the body frame).
     assert_eq!(imgs.last().expect("t0").get(c, c), Some(ego));
     let old = &imgs[0];
@@ -107,7 +107,7 @@ fn history_images_use_the_t0_window_and_batches_have_the_model_shapes() {
     let refs = [spot_sample, fast];
     let scenes = [scene];
     let batch = make_batch(&cfg, Some(&renderer), &scenes, &refs, &Device::Cpu).expect("batch");
-    let s = cfg.image_size_px as usize;
+    let s = cfg.image_size_px();
     assert_eq!(
         batch.input.images.as_ref().expect("images").dims(),
         &[2, cfg.history_steps, 3, s, s]
@@ -133,10 +133,8 @@ fn the_geometric_spot_test_keeps_free_spots_at_coarse_resolutions() {
     let samples = extract_samples(scene, 0, &lot, &TrajectoryConfig::tiny(), &sample_config()).expect("samples");
     let s = samples.first().expect("a sample");
     let green = |spot_test| {
-        let cfg = TrajectoryConfig {
-            image_spot_test: spot_test,
-            ..TrajectoryConfig::tiny()
-        };
+        let mut cfg = TrajectoryConfig::tiny();
+        cfg.raster.spot_test = spot_test;
         let renderer = Renderer::new(&lot, cfg.raster_config()).expect("renderer");
         let mut imgs = Vec::new();
         render_history(&renderer, scene, s, None, &mut imgs).expect("render");

@@ -31,7 +31,7 @@ use control::Control;
 use junctions::{junction_areas, Junction};
 
 /// Seconds per frame (25 fps).
-pub(crate) const DT_S: f64 = 0.04;
+pub(crate) const DT_S: f64 = dlp_data::FRAME_PERIOD_S;
 /// Normal braking used for following and stopping, m/s².
 const COMFORT_DECEL: f64 = 1.8;
 /// How often (frames) drivers look for spots.

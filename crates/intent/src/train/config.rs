@@ -33,7 +33,8 @@ pub enum IntentLoss {
 
 impl IntentLoss {
     /// Every loss, by its command-line name.
-    pub const ALL: [(&'static str, IntentLoss); 2] = [("bce", IntentLoss::Bce), ("group-softmax", IntentLoss::GroupSoftmax)];
+    pub const ALL: [(&'static str, IntentLoss); 2] =
+        [("bce", IntentLoss::Bce), ("group-softmax", IntentLoss::GroupSoftmax)];
 
     /// How the logits of a model trained with this loss become probabilities.
     pub fn normalisation(self) -> Normalisation {
@@ -99,7 +100,10 @@ impl TrainSettings {
             return bad("train.epochs", "must be at least 1".into());
         }
         if self.batch_size < 2 {
-            return bad("train.batch_size", format!("{} (batch norm needs at least 2)", self.batch_size));
+            return bad(
+                "train.batch_size",
+                format!("{} (batch norm needs at least 2)", self.batch_size),
+            );
         }
         if self.max_val_samples == 0 || self.max_samples == Some(0) {
             return bad("train.max_samples", "a cap of 0 groups".into());

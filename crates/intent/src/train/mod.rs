@@ -41,7 +41,12 @@ mod salt {
 
 /// The groups of the scenes whose names are in `names` (indices into `scenes`, by [`Scene::name`]), in scene
 /// order.
-pub fn samples_of(scenes: &[Scene], names: &[String], renderer: &Renderer<'_>, cfg: &SampleConfig) -> Result<Vec<Sample>> {
+pub fn samples_of(
+    scenes: &[Scene],
+    names: &[String],
+    renderer: &Renderer<'_>,
+    cfg: &SampleConfig,
+) -> Result<Vec<Sample>> {
     use rayon::prelude::*;
     let per: Vec<Result<Vec<Sample>>> = scenes
         .par_iter()
@@ -73,7 +78,12 @@ pub fn balanced_subset(samples: Vec<Sample>, max: usize, share: f64, seed: u64) 
 /// The baseline's distances of every candidate of a sample: each spot centre's distance to the EKF path, then
 /// the bypass candidate's, the constant `bypass_distance_m` (bypass wins when no spot lies within that distance
 /// of the path; lane exits sit at the window's edge, far beyond a 4 s path, so their distance says nothing).
-pub fn baseline_distances(b: &BaselineSettings, scene: &Scene, sample: &Sample, stride_frames: usize) -> Result<Vec<f64>> {
+pub fn baseline_distances(
+    b: &BaselineSettings,
+    scene: &Scene,
+    sample: &Sample,
+    stride_frames: usize,
+) -> Result<Vec<f64>> {
     let history = pose_history(scene, sample.instance, b.history_steps, stride_frames)?;
     let spots: Vec<[f64; 2]> = sample.spots.iter().map(|s| [s.position_m.x, s.position_m.y]).collect();
     let mut d = b.baseline()?.distances(&history, &spots).map_err(|e| Error::Baseline {
@@ -113,7 +123,11 @@ pub fn fit_baseline(
 }
 
 /// The training and validation groups of a run: the split's scenes, capped by seeded subsets.
-pub fn run_groups(run: &IntentRunConfig, scenes: &[Scene], renderer: &Renderer<'_>) -> Result<(Vec<Sample>, Vec<Sample>)> {
+pub fn run_groups(
+    run: &IntentRunConfig,
+    scenes: &[Scene],
+    renderer: &Renderer<'_>,
+) -> Result<(Vec<Sample>, Vec<Sample>)> {
     let seed = run.train.seed;
     let all_train = samples_of(scenes, &run.split.train, renderer, &run.samples)?;
     let train = match (run.train.spot_share, run.train.max_samples) {
@@ -226,9 +240,14 @@ impl Trainee for IntentTrainer {
             self.cfg.clone(),
             batches.clone(),
         );
-        let loader = Prefetcher::new(n_batches, self.workers, 4, move |b| render_batch(&sc, &rd, &cf, &ts, &bs[b]));
+        let loader = Prefetcher::new(n_batches, self.workers, 4, move |b| {
+            render_batch(&sc, &rd, &cf, &ts, &bs[b])
+        });
         let (s_px, f_len) = (self.cfg.image_size_px(), self.cfg.features.len());
-        let pb = training::progress::bar(n_batches as u64, &format!("epoch {}/{}", epoch + 1, self.settings.epochs));
+        let pb = training::progress::bar(
+            n_batches as u64,
+            &format!("epoch {}/{}", epoch + 1, self.settings.epochs),
+        );
         let (mut loss_sum, mut seen, mut produced) = (0f64, 0usize, 0usize);
         for batch in loader {
             let batch = batch?;
@@ -251,7 +270,10 @@ impl Trainee for IntentTrainer {
         if produced < n_batches || seen == 0 {
             // The loader stops early only when a worker panicked: the epoch is not complete.
             return Err(Error::NoData {
-                what: format!("epoch {}: the loader produced {produced} of {n_batches} batches", epoch + 1),
+                what: format!(
+                    "epoch {}: the loader produced {produced} of {n_batches} batches",
+                    epoch + 1
+                ),
             });
         }
         Ok(EpochTraining {
@@ -298,20 +320,28 @@ pub struct TrainSummary {
     pub val_groups: usize,
 }
 
-/// Trains (or resumes) the run in `run_dir` whose config is `run` on `scenes` (a folder's scenes, found by
-/// name): on a new run (`resume` false) the baseline is fitted on the training groups and `config.json` is
-/// written first; then [`training::fit::fit`] runs the epochs. `after_epoch` is called with the log after every
-/// epoch (curves). `lot` must outlive the workers, hence `'static`.
+/// What an intent run trains on.
+pub struct TrainingData {
+    /// The scenes its split names (found by [`Scene::name`]); `Sample::scene` indexes them.
+    pub scenes: Vec<Scene>,
+    /// The lot (it must outlive the rendering workers, hence `'static`).
+    pub lot: &'static Lot,
+    /// Image-rendering worker threads.
+    pub workers: usize,
+}
+
+/// Trains (or resumes) the run in `run_dir` whose config is `run` on `data`: on a new run (`resume` false) the
+/// baseline is fitted on the training groups and `config.json` is written first; then [`training::fit::fit`]
+/// runs the epochs. `after_epoch` is called with the log after every epoch (curves).
 pub fn train(
     run_dir: &RunDir,
     run: &mut IntentRunConfig,
-    scenes: Vec<Scene>,
-    lot: &'static Lot,
+    data: TrainingData,
     device: &Device,
-    workers: usize,
     resume: bool,
-    after_epoch: impl FnMut(&training::csv_log::CsvLog) -> Result<()>,
+    after_epoch: impl FnMut(&training::csv_log::CsvLog) -> Result<(), training::fit::CallbackError>,
 ) -> Result<TrainSummary> {
+    let TrainingData { scenes, lot, workers } = data;
     run.validate()?;
     for n in run.split.train.iter().chain(&run.split.val) {
         if !scenes.iter().any(|s| s.name() == n) {

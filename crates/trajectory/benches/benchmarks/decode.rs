@@ -7,7 +7,7 @@ use trajectory::{ModelInput, TrajectoryConfig, TrajectoryModel};
 
 fn input(cfg: &TrajectoryConfig) -> ModelInput {
     let dev = Device::Cpu;
-    let (t, s) = (cfg.history_steps, cfg.image_size_px as usize);
+    let (t, s) = (cfg.history_steps, cfg.image_size_px());
     let history: Vec<f32> = (0..t)
         .flat_map(|i| {
             let back = (t - 1 - i) as f32;

@@ -4,17 +4,22 @@
 //! Every stage runs as a child `xtask` process with the same flags a user would type, and is skipped when its
 //! output is already complete (a `.done` marker holding the stage's command line), so an interrupted reproduce
 //! resumes where it stopped; training stages get `--resume`.
+//!
+//! RESULTS.md is generated down to [`HAND_WRITTEN`]; what an existing RESULTS.md holds below that line
+//! (status notes, known gaps, figures measured by hand) is copied unchanged into the new file
+//! ([`keep_hand_written`]).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use anyhow::{bail, Context};
+use serde::de::DeserializeOwned;
 use serde_json::Value;
 
 use training::device::DeviceSpec;
+use trajectory::eval::{Predictor, TrajectoryEval};
+use trajectory::Variant;
 
-use crate::fsio::write_atomic;
-use crate::runlog::plot_curves;
 use crate::workspace_root;
 
 /// Arguments of `cargo xtask reproduce`.
@@ -76,10 +81,11 @@ pub(crate) struct Plan {
     trajectory_optimizer: &'static str,
     /// `train-trajectory --lr-decay-factor/--lr-decay-from/--lr-decay-every` (1-based first decayed epoch).
     trajectory_lr_decay: Option<(f64, usize, usize)>,
+    /// `train-trajectory --epochs`: the budget is epochs only (the same run on every machine). The small plan's 8
+    /// fit the earlier 12-minute wall-clock cap per variant on 2 idle cores (about 80 s per epoch of 6,000 samples
+    /// with images).
     trajectory_epochs: usize,
     trajectory_max_samples: Option<usize>,
-    /// Wall-clock cap of each trajectory variant's training (the small plan's hour holds on a slower machine).
-    trajectory_max_minutes: Option<f64>,
 }
 
 impl Plan {
@@ -96,9 +102,8 @@ impl Plan {
                 trajectory_preset: "small",
                 trajectory_optimizer: "adam",
                 trajectory_lr_decay: Some((0.5, 6, 1)),
-                trajectory_epochs: 10,
+                trajectory_epochs: 8,
                 trajectory_max_samples: Some(6000),
-                trajectory_max_minutes: Some(12.0),
             },
             Scale::Smoke => Plan {
                 scale,
@@ -113,7 +118,6 @@ impl Plan {
                 trajectory_lr_decay: None,
                 trajectory_epochs: 1,
                 trajectory_max_samples: Some(60),
-                trajectory_max_minutes: None,
             },
             Scale::Full => Plan {
                 scale,
@@ -128,7 +132,6 @@ impl Plan {
                 trajectory_lr_decay: Some((0.5, 31, 5)),
                 trajectory_epochs: 60,
                 trajectory_max_samples: None,
-                trajectory_max_minutes: None,
             },
         }
     }
@@ -141,20 +144,16 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     let plan = Plan::of(args.scale);
     let root = workspace_root();
     if let Some(dir) = &args.report_from {
-        let read = |name: &str| -> anyhow::Result<Value> {
-            let p = dir.join(name);
-            let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
-            serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))
-        };
-        let (intent_json, traj_json) = (read("eval-intent.json")?, read("eval-trajectory.json")?);
+        let intent_json: Value = read_json(&dir.join("eval-intent.json"))?;
+        let traj_json: TrajectoryEval = read_json(&dir.join("eval-trajectory.json"))?;
         let source_path = dir.join("SOURCE.md");
         let source = std::fs::read_to_string(&source_path)
             .with_context(|| format!("reading {} (where the evaluations came from)", source_path.display()))?;
         let docs = args.docs.clone().unwrap_or_else(|| root.join("docs"));
         write_plots(&docs.join("img"), &intent_json, &traj_json)?;
-        write_atomic(
+        write_results(
             &docs.join("RESULTS.md"),
-            results_markdown(source.trim(), &intent_json, &traj_json)?.as_bytes(),
+            results_markdown(source.trim(), &intent_json, &traj_json)?,
         )?;
         println!("wrote {}", docs.join("RESULTS.md").display());
         return Ok(());
@@ -173,7 +172,10 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         (None, _) => root.join("docs"),
     };
     std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
-    crate::runlog::write_config(&work, &serde_json::json!({"plan": plan, "seed": args.seed}))?;
+    crate::write_file(
+        &work.join("config.json"),
+        serde_json::to_string_pretty(&serde_json::json!({"plan": plan, "seed": args.seed}))?.as_bytes(),
+    )?;
     let data = work.join("data");
     let runs = work.join("runs");
     let seed = args.seed.to_string();
@@ -238,9 +240,6 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         if let Some(k) = plan.trajectory_max_samples {
             cmd.extend([s("--max-samples"), k.to_string()]);
         }
-        if let Some(m) = plan.trajectory_max_minutes {
-            cmd.extend([s("--max-minutes"), m.to_string()]);
-        }
         if let Some((factor, from, every)) = plan.trajectory_lr_decay {
             cmd.extend([
                 s("--lr-decay-factor"),
@@ -268,12 +267,12 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     )?;
     let mut cmd = vec![s("eval-trajectory"), s("--data"), path(&data), s("--json"), s("--runs")];
     cmd.extend(traj_runs.iter().map(|p| path(p)));
-    let traj_json = json_stage(&work.join("eval-trajectory.json"), &cmd)?;
+    let traj_json: TrajectoryEval = json_stage(&work.join("eval-trajectory.json"), &cmd)?;
 
     let img = docs.join("img");
     write_plots(&img, &intent_json, &traj_json)?;
     let md = results_markdown(&plan_source(&plan, args.seed), &intent_json, &traj_json)?;
-    write_atomic(&docs.join("RESULTS.md"), md.as_bytes())?;
+    write_results(&docs.join("RESULTS.md"), md)?;
     println!(
         "wrote {} and plots under {}",
         docs.join("RESULTS.md").display(),
@@ -303,7 +302,7 @@ fn is_done(out: &Path, args: &[String]) -> bool {
 
 /// Records the command line `args` in `out/.done`.
 fn mark_done(out: &Path, args: &[String]) -> anyhow::Result<()> {
-    write_atomic(&out.join(".done"), args.join(" ").as_bytes())
+    crate::write_file(&out.join(".done"), args.join(" ").as_bytes())
 }
 
 /// A training stage: resumes an interrupted run (its folder exists without a `.done` marker). `extra` (the
@@ -330,16 +329,25 @@ fn train_stage_command(out: &Path, args: &[String], extra: &[String]) -> Option<
     Some(command)
 }
 
-/// Runs an evaluation with `--json`, keeps its last stdout line as `out`, and returns it parsed.
-fn json_stage(out: &Path, args: &[String]) -> anyhow::Result<Value> {
+/// Reads a saved evaluation output (`--report-from`) as `T` (a `serde_json::Value`, or a typed result such as
+/// [`TrajectoryEval`]).
+fn read_json<T: DeserializeOwned>(p: &Path) -> anyhow::Result<T> {
+    let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))
+}
+
+/// Runs an evaluation with `--json`, keeps its last stdout line as `out`, and returns it parsed as `T` (a
+/// `serde_json::Value`, or the evaluation's typed result: `eval-trajectory` prints a [`TrajectoryEval`]).
+fn json_stage<T: DeserializeOwned + serde::Serialize>(out: &Path, args: &[String]) -> anyhow::Result<T> {
     let stdout = run_xtask_capture(args)?;
     let last = stdout
         .lines()
         .rev()
         .find(|l| !l.trim().is_empty())
         .context("the evaluation printed nothing")?;
-    let v: Value = serde_json::from_str(last).with_context(|| format!("{}: last line is not JSON: {last}", args[0]))?;
-    write_atomic(out, serde_json::to_string_pretty(&v)?.as_bytes())?;
+    let v: T =
+        serde_json::from_str(last).with_context(|| format!("{}: last line is not its result: {last}", args[0]))?;
+    crate::write_file(out, serde_json::to_string_pretty(&v)?.as_bytes())?;
     Ok(v)
 }
 
@@ -396,6 +404,21 @@ mod paper {
     ];
 }
 
+/// The trajectory predictors of the tables and plots, in the paper's order.
+const TABLED: [Predictor; 4] = [
+    Predictor::Model(Variant::Full),
+    Predictor::Model(Variant::NoIntent),
+    Predictor::Model(Variant::NoImage),
+    Predictor::Ekf,
+];
+
+/// The per-step means of `key` in `series` (the eval-trajectory field `what`).
+fn per_step<'a>(series: &'a trajectory::eval::PerStep, key: Predictor, what: &str) -> anyhow::Result<&'a Vec<f64>> {
+    series
+        .get(&key)
+        .with_context(|| format!("eval-trajectory's {what} has no {key}"))
+}
+
 fn f64s(v: &Value, what: &str) -> anyhow::Result<Vec<f64>> {
     v.as_array()
         .with_context(|| format!("{what} is not an array"))?
@@ -438,7 +461,7 @@ fn topk_table(md: &mut String, cnn: &[f64], ekf: &[f64]) -> std::fmt::Result {
 }
 
 /// RESULTS.md from the two evaluation outputs (the `--json` lines of eval-intent and eval-trajectory).
-pub(crate) fn results_markdown(source: &str, intent: &Value, traj: &Value) -> anyhow::Result<String> {
+pub(crate) fn results_markdown(source: &str, intent: &Value, traj: &TrajectoryEval) -> anyhow::Result<String> {
     use std::fmt::Write;
     let mut md = String::new();
     let cnn = f64s(&intent["models"]["cnn"], "models.cnn")?;
@@ -522,12 +545,12 @@ pub(crate) fn results_markdown(source: &str, intent: &Value, traj: &Value) -> an
     writeln!(
         md,
         "Held-out test scenes, {} samples; metres at t = 0.4 ... 4.0 s.\n",
-        traj["samples"]
+        traj.samples
     )?;
     let steps: Vec<String> = (1..=10).map(|i| format!("{:.1}", 0.4 * i as f64)).collect();
     writeln!(md, "| model | {} |\n|---|{}", steps.join(" | "), "---|".repeat(10))?;
-    for key in ["full", "no_intent", "no_image", "ekf"] {
-        let v = f64s(&traj["position_error_m"][key], key)?;
+    for key in TABLED {
+        let v = per_step(&traj.position_error_m, key, "position_error_m")?;
         let cells: Vec<String> = v.iter().map(|x| format!("{x:.3}")).collect();
         writeln!(md, "| {key} (ours) | {} |", cells.join(" | "))?;
     }
@@ -538,8 +561,8 @@ pub(crate) fn results_markdown(source: &str, intent: &Value, traj: &Value) -> an
     writeln!(md, "\n![position error](img/position_error.png)\n")?;
     writeln!(md, "## Trajectory: mean heading error per step (wrapped, rad)\n")?;
     writeln!(md, "| model | {} |\n|---|{}", steps.join(" | "), "---|".repeat(10))?;
-    for key in ["full", "no_intent", "no_image", "ekf"] {
-        let v = f64s(&traj["heading_error_rad"][key], key)?;
+    for key in TABLED {
+        let v = per_step(&traj.heading_error_rad, key, "heading_error_rad")?;
         let cells: Vec<String> = v.iter().map(|x| format!("{x:.3}")).collect();
         writeln!(md, "| {key} | {} |", cells.join(" | "))?;
     }
@@ -551,23 +574,50 @@ pub(crate) fn results_markdown(source: &str, intent: &Value, traj: &Value) -> an
         md,
         "| model | minADE (m) | minFDE (m) | MR (2 m) | brier-minFDE |\n|---|---|---|---|---|"
     )?;
-    for key in ["model", "ekf"] {
-        let m = &traj["multimodal_k3"][key];
-        let g = |k: &str| m[k].as_f64().map(|x| format!("{x:.3}")).unwrap_or_else(|| "n/a".into());
+    let mm = traj.multimodal_k3.as_ref();
+    for (key, m) in [("model", mm.map(|m| &m.model)), ("ekf", mm.map(|m| &m.ekf))] {
+        let g = |x: Option<f64>| {
+            x.filter(|x| x.is_finite())
+                .map(|x| format!("{x:.3}"))
+                .unwrap_or_else(|| "n/a".into())
+        };
         writeln!(
             md,
             "| {key} | {} | {} | {} | {} |",
-            g("minADE"),
-            g("minFDE"),
-            g("MR"),
-            g("brier_minFDE")
+            g(m.map(|m| m.min_ade_m)),
+            g(m.map(|m| m.min_fde_m)),
+            g(m.map(|m| m.miss_rate)),
+            g(m.map(|m| m.brier_min_fde))
         )?;
     }
     Ok(md)
 }
 
+/// The line of RESULTS.md below which the text is written by hand and kept by every regeneration.
+pub(crate) const HAND_WRITTEN: &str = "<!-- Below this line is hand-written: cargo xtask reproduce keeps it. -->";
+
+/// The new RESULTS.md: the `generated` part (cut at a marker if it held one), the [`HAND_WRITTEN`] marker line,
+/// then everything after the first marker line of the `old` file, byte for byte. Without an old file, or with one
+/// that has no marker, nothing follows the marker.
+pub(crate) fn keep_hand_written(old: Option<&str>, generated: String) -> String {
+    let ours = generated.split(HAND_WRITTEN).next().unwrap_or_default().trim_end();
+    let tail = old
+        .and_then(|o| o.split_once(HAND_WRITTEN))
+        .and_then(|(_, t)| t.split_once('\n'));
+    format!("{ours}\n\n{HAND_WRITTEN}\n{}", tail.map_or("", |(_, t)| t))
+}
+
+/// Writes RESULTS.md at `path` from its `generated` part, keeping the hand-written tail of the file there.
+fn write_results(path: &Path, generated: String) -> anyhow::Result<()> {
+    let old = match std::fs::read_to_string(path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+        read => Some(read.with_context(|| format!("reading {} (to keep its hand-written part)", path.display()))?),
+    };
+    crate::write_file(path, keep_hand_written(old.as_deref(), generated).as_bytes())
+}
+
 /// The top-k bar chart (drawn as lines per model over k) and the per-step error curves.
-fn write_plots(img: &Path, intent: &Value, traj: &Value) -> anyhow::Result<()> {
+fn write_plots(img: &Path, intent: &Value, traj: &TrajectoryEval) -> anyhow::Result<()> {
     let k_series = |key: &str| -> anyhow::Result<Vec<(f64, f64)>> {
         Ok(f64s(&intent["models"][key], key)?
             .iter()
@@ -575,28 +625,29 @@ fn write_plots(img: &Path, intent: &Value, traj: &Value) -> anyhow::Result<()> {
             .map(|(i, &a)| ((i + 1) as f64, a))
             .collect())
     };
-    plot_curves(
+    crate::write_file(
         &img.join("intent_topk.png"),
-        "top-k intent accuracy",
-        "k",
-        &[("CNN", k_series("cnn")?), ("EKF", k_series("ekf")?)],
+        &report::chart::line_chart(
+            "top-k intent accuracy",
+            "k",
+            &[("CNN", k_series("cnn")?), ("EKF", k_series("ekf")?)],
+        )?,
     )?;
     let mut series = Vec::new();
-    for key in ["full", "no_intent", "no_image", "ekf"] {
-        let v = f64s(&traj["position_error_m"][key], key)?;
+    let labels = TABLED.map(|p| p.to_string());
+    for (key, label) in TABLED.iter().zip(&labels) {
+        let v = per_step(&traj.position_error_m, *key, "position_error_m")?;
         series.push((
-            key,
+            label.as_str(),
             v.iter()
                 .enumerate()
                 .map(|(i, &e)| (0.4 * (i + 1) as f64, e))
                 .collect::<Vec<_>>(),
         ));
     }
-    plot_curves(
+    crate::write_file(
         &img.join("position_error.png"),
-        "mean position error (m)",
-        "t (s)",
-        &series,
+        &report::chart::line_chart("mean position error (m)", "t (s)", &series)?,
     )
 }
 
@@ -604,14 +655,19 @@ fn write_plots(img: &Path, intent: &Value, traj: &Value) -> anyhow::Result<()> {
 mod tests {
     use super::*;
 
-    fn sample_outputs() -> (Value, Value) {
+    fn sample_outputs() -> (Value, TrajectoryEval) {
         let intent = serde_json::json!({"samples": 12, "models": {"cnn": [0.8, 0.9, 1.0, 1.0, 1.0], "ekf": [0.5, 0.7, 0.9, 1.0, 1.0]}});
         let ten = |a: f64| (1..=10).map(|i| a * i as f64).collect::<Vec<_>>();
         let per = serde_json::json!({"full": ten(0.1), "no_intent": ten(0.2), "no_image": ten(0.3), "ekf": ten(0.25)});
-        let mm = serde_json::json!({"minADE": 0.5, "minFDE": 1.0, "MR": 0.1, "brier_minFDE": 1.2});
-        let traj = serde_json::json!({"samples": 7, "dt_s": 0.4, "position_error_m": per, "heading_error_rad": per,
-            "multimodal_k3": {"model": mm, "ekf": mm}});
-        (intent, traj)
+        let mm = serde_json::json!({"minADE": 0.5, "minFDE": 1.0, "MR": 0.1, "brier_minFDE": 1.2, "agents": 7,
+            "nuscenes": {"minADE": 0.5, "minFDE": 1.0, "MR": 0.1}});
+        let multimodal = serde_json::json!({"model": mm, "ekf": mm,
+            "intents": {"source": "s", "temperature_m": 2.0, "top1_is_ground_truth_spot": 0.5},
+            "predict_ms": {"p50": 1.0, "p95": 2.0, "includes": "i"}});
+        let traj = serde_json::json!({"samples": 7, "dt_s": 0.4, "test_scenes": ["T"], "position_error_m": per,
+            "heading_error_rad": per, "heading_error_unwrapped_rad": per, "multimodal_k3": multimodal, "k": 3,
+            "runs": ["r"]});
+        (intent, serde_json::from_value(traj).expect("a TrajectoryEval"))
     }
 
     #[test]
@@ -683,6 +739,37 @@ mod tests {
             .to_vec();
         assert!(train_stage_command(&dir, &other, &cpu).is_some());
         std::fs::remove_dir_all(&dir)?;
+        Ok(())
+    }
+
+    #[test]
+    fn regeneration_keeps_the_hand_written_tail_once() -> anyhow::Result<()> {
+        let (m, new) = (HAND_WRITTEN, || String::from("# Results\n\nnew figures\n"));
+        // No old file, or one without a marker: the generated part, the marker, nothing after it.
+        for old in [None, Some("# Results\n\nold figures\n")] {
+            assert_eq!(
+                keep_hand_written(old, new()),
+                format!("# Results\n\nnew figures\n\n{m}\n")
+            );
+        }
+        // The tail after the old marker line is kept byte for byte; the old generated part is not.
+        let tail = "\n## dlp-synth\n\nKnown gaps: seed 3 (0.97 m).\n\n  trailing  \n";
+        let md = keep_hand_written(Some(&format!("# Results\n\nold figures\n\n{m}\n{tail}")), new());
+        assert_eq!(md, format!("# Results\n\nnew figures\n\n{m}\n{tail}"));
+        // Regenerating changes nothing and never duplicates the marker, even from generated text holding one.
+        assert_eq!(keep_hand_written(Some(&md), new()), md);
+        let again = keep_hand_written(Some(&md), format!("{}\n{m}\nstray\n", new()));
+        assert_eq!((again.matches(m).count(), again == md), (1, true));
+        // On disk: a missing file is no error, and a second write keeps what was added below the marker.
+        let dir = tempfile::tempdir()?;
+        let path = dir.path().join("RESULTS.md");
+        write_results(&path, new())?;
+        std::fs::write(&path, format!("{}{tail}", std::fs::read_to_string(&path)?))?;
+        write_results(&path, "# Results\n\nsecond\n".into())?;
+        assert_eq!(
+            std::fs::read_to_string(&path)?,
+            format!("# Results\n\nsecond\n\n{m}\n{tail}")
+        );
         Ok(())
     }
 

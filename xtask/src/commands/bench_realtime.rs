@@ -131,8 +131,8 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
                 .trajectory
                 .clone()
                 .unwrap_or_else(|| root.join("fixtures/models/trajectory-full"));
-            let (_, im) = crate::train_intent::load_run(&idir)?;
-            let (_, _, _, tm) = crate::train_trajectory::load_model(&tdir)?;
+            let (_, im) = intent::train::load_run(&training::run_dir::RunDir::new(&idir))?;
+            let tm = trajectory::train::TrainedModel::load(&tdir)?.model;
             (im, tm, format!("{} + {}", idir.display(), tdir.display()))
         }
     };
@@ -160,7 +160,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             ..RealtimeConfig::default()
         },
     )?;
-    let warmup_frames = (WARMUP_S / 0.04) as usize;
+    let warmup_frames = (WARMUP_S / dlp_data::FRAME_PERIOD_S) as usize;
     let (mut lat, mut veh) = (Vec::new(), Vec::new());
     for idx in (0..scene.frame_count()).step_by(stride) {
         let frame = scene.frame_by_index(idx).context("frame index")?.token;
@@ -177,7 +177,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     println!(
         "{} frames at {:.1} s steps, {:.2} vehicles predicted per frame ({} modes): p50 {:.1} ms, p95 {:.1} ms, max {:.1} ms",
         s.frames,
-        stride as f64 * 0.04,
+        stride as f64 * dlp_data::FRAME_PERIOD_S,
         s.vehicles_per_frame,
         args.modes,
         s.p50_ms,

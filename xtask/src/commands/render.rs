@@ -117,7 +117,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     };
     let img = if args.raw { img } else { img.to_display() };
     let png = img.to_png()?;
-    crate::fsio::write_atomic(&args.out, &png)?;
+    crate::write_file(&args.out, &png)?;
     eprintln!("wrote {} ({}x{})", args.out.display(), img.width(), img.height());
     Ok(())
 }

@@ -24,9 +24,11 @@ use raster::{RasterConfig, Renderer};
 use realtime::{AgentForecast, FrameForecast, RealtimeConfig, RealtimePredictor};
 use trajectory::MultimodalPredictor;
 
-use crate::fsio::write_atomic;
-use crate::viz::{draw_prediction, save_gif, save_png, ModeOverlay, PredictionFigure};
+use report::figure::{draw_prediction, figure_png, gif_bytes, ModeOverlay, PredictionFigure};
+use training::run_dir::RunDir;
+
 use crate::workspace_root;
+use crate::write_file;
 
 /// Seed of the demo scene.
 const DEMO_SEED: u64 = 2026;
@@ -81,9 +83,10 @@ pub(crate) fn run() -> anyhow::Result<()> {
     // 2. The shipped models.
     let intent_dir = root.join("fixtures/models/intent");
     let traj_dir = root.join("fixtures/models/trajectory-full");
-    let (_, intent_model) = crate::train_intent::load_run(&intent_dir)
+    let (intent_run, intent_model) = intent::train::load_run(&RunDir::new(&intent_dir))
         .with_context(|| format!("loading the shipped intent model from {}", intent_dir.display()))?;
-    let (_, _, _, traj_model) = crate::train_trajectory::load_model(&traj_dir)
+    let traj_model = trajectory::train::TrainedModel::load(&traj_dir)
+        .map(|t| t.model)
         .with_context(|| format!("loading the shipped trajectory model from {}", traj_dir.display()))?;
     let ip = intent::IntentPredictor::new(intent_model, &lot)?;
     let mp = MultimodalPredictor::new(&traj_model, &lot)?;
@@ -172,7 +175,7 @@ pub(crate) fn run() -> anyhow::Result<()> {
             ..Default::default()
         };
         let path = out.join(format!("lot_t{:05.1}.png", f.timestamp_s - scene_start(scene)?));
-        save_png(&path, &draw_prediction(&img, &fig, 1)?)?;
+        write_file(&path, &figure_png(&draw_prediction(&img, &fig, 1)?)?)?;
         written.push(path);
     }
 
@@ -198,10 +201,8 @@ pub(crate) fn run() -> anyhow::Result<()> {
             &a.agent.to_string()[..8],
             f.timestamp_s - scene_start(scene)?
         ));
-        save_png(
-            &path,
-            &vehicle_figure(scene, &crop, f.frame, a, &truth(a)?, &history(a)?, &overlay(a))?,
-        )?;
+        let fig = vehicle_figure(scene, &crop, f.frame, a, &truth(a)?, &history(a)?, &overlay(a))?;
+        write_file(&path, &figure_png(&fig)?)?;
         written.push(path);
     }
 
@@ -235,15 +236,27 @@ pub(crate) fn run() -> anyhow::Result<()> {
             )?);
         }
         let path = out.join(format!("approach_{}.gif", &agent.to_string()[..8]));
-        save_gif(&path, &frames, 400)?;
+        write_file(&path, &gif_bytes(&frames, 400)?)?;
         gif_path = Some((path, frames.len()));
     }
 
     // 5. summary.md.
-    let intent_eval = crate::eval_intent::evaluate(&scene_dir, &intent_dir, &out.join("eval-intent"), None)?;
+    let intent_eval = {
+        let test = intent_run.held_out(dlp_data::scene_names(&scene_dir)?);
+        let ip_model = intent::train::load_run(&RunDir::new(&intent_dir))?.1;
+        let e = intent::eval::evaluate_dir(&intent_run, &ip_model, &scene_dir, test, &lot, None)?;
+        let dir = out.join("eval-intent");
+        write_file(&dir.join("topk.csv"), e.topk_csv.as_bytes())?;
+        write_file(&dir.join("groups.csv"), e.groups_csv.as_bytes())?;
+        write_file(
+            &dir.join("topk.png"),
+            &report::chart::topk_png(&e.cnn.bars(), &e.ekf.bars())?,
+        )?;
+        e.figures
+    };
     let summary = summary_markdown(scene, &forecasts, &tcfg, &intent_eval, t0.elapsed().as_secs_f64())?;
     let summary_path = out.join("summary.md");
-    write_atomic(&summary_path, summary.as_bytes())?;
+    write_file(&summary_path, summary.as_bytes())?;
 
     for p in &written {
         println!("wrote {}", p.display());
@@ -284,7 +297,7 @@ fn vehicle_figure(
         modes: modes.to_vec(),
     };
     let scale = (600 / base.width().max(1)).max(1);
-    draw_prediction(&base, &fig, scale)
+    Ok(draw_prediction(&base, &fig, scale)?)
 }
 
 /// The scene's figures: intent top-k (CNN vs EKF, from eval-intent on this scene) and per-step position errors of
@@ -293,7 +306,7 @@ fn summary_markdown(
     scene: &Scene,
     forecasts: &[FrameForecast],
     tcfg: &trajectory::TrajectoryConfig,
-    intent_eval: &serde_json::Value,
+    intent_eval: &intent::eval::IntentEval,
     seconds: f64,
 ) -> anyhow::Result<String> {
     let n = tcfg.future_steps;
@@ -343,17 +356,21 @@ fn summary_markdown(
     writeln!(
         md,
         "## Intent top-k ({} (vehicle, frame) groups)\n",
-        intent_eval["samples"]
+        intent_eval.samples
     )?;
     writeln!(
         md,
         "| model | top-1 | top-2 | top-3 | top-4 | top-5 |\n|---|---|---|---|---|---|"
     )?;
-    for (name, key) in [("CNN (shipped)", "cnn"), ("EKF baseline", "ekf")] {
+    for (name, figures) in [
+        ("CNN (shipped)", &intent_eval.models.cnn),
+        ("EKF baseline", &intent_eval.models.ekf),
+    ] {
         let v: Vec<String> = (0..5)
             .map(|k| {
-                intent_eval["models"][key][k]
-                    .as_f64()
+                figures
+                    .get(k)
+                    .filter(|x| x.is_finite())
                     .map_or("n/a".into(), |x| format!("{x:.3}"))
             })
             .collect();

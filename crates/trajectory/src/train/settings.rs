@@ -1,8 +1,10 @@
-//! Pieces of the training loop that do not touch the filesystem: the teacher-forced loss of a batch, the seeded
-//! sample order of an epoch, the training settings and early stopping. `cargo xtask train-trajectory` runs the
-//! loop (optimizer, checkpoints, logs).
+//! The optimisation settings of a run, the teacher-forced loss of a batch and the seeded sample order of an epoch.
+
+use std::fmt;
+use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
+use training::optim::AdamConfig;
 
 use crate::error::{Error, Result};
 use crate::model::{l1_loss_wrapped, TrajectoryModel};
@@ -20,16 +22,41 @@ pub enum OptimizerKind {
 }
 
 impl OptimizerKind {
-    /// Parses `sgd` or `adam`.
-    pub fn parse(s: &str) -> Result<OptimizerKind> {
-        match s {
-            "sgd" => Ok(OptimizerKind::Sgd),
-            "adam" => Ok(OptimizerKind::Adam),
-            other => Err(Error::InvalidConfig {
-                field: "optimizer",
-                reason: format!("unknown optimizer {other:?} (expected sgd or adam)"),
-            }),
+    /// Every optimizer, by its command-line (and config) name.
+    pub const ALL: [(&'static str, OptimizerKind); 2] = [("sgd", OptimizerKind::Sgd), ("adam", OptimizerKind::Adam)];
+
+    /// The learning rate a run uses unless told otherwise: the paper's 0.0025 for SGD, PyTorch's 1e-3 for Adam.
+    pub fn default_learning_rate(self) -> f64 {
+        match self {
+            OptimizerKind::Sgd => TrainSettings::default().learning_rate,
+            OptimizerKind::Adam => AdamConfig::default().lr,
         }
+    }
+}
+
+impl FromStr for OptimizerKind {
+    type Err = Error;
+
+    /// `sgd` or `adam` (for clap: an unknown name is refused while parsing the command line).
+    fn from_str(s: &str) -> Result<OptimizerKind> {
+        OptimizerKind::ALL
+            .iter()
+            .find(|(n, _)| *n == s)
+            .map(|(_, k)| *k)
+            .ok_or_else(|| Error::InvalidConfig {
+                field: "optimizer",
+                reason: format!("unknown optimizer {s:?} (known: sgd, adam)"),
+            })
+    }
+}
+
+impl fmt::Display for OptimizerKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let name = OptimizerKind::ALL
+            .iter()
+            .find(|(_, k)| k == self)
+            .map_or("?", |(n, _)| n);
+        f.write_str(name)
     }
 }
 
@@ -158,60 +185,6 @@ pub fn batches(order: &[usize], batch_size: usize) -> impl Iterator<Item = &[usi
     order.chunks(batch_size.max(1))
 }
 
-/// What early stopping decided after an epoch.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Verdict {
-    /// A new best validation loss: keep these weights.
-    Improved,
-    /// No improvement, patience left.
-    Wait,
-    /// No improvement for `patience` epochs: stop.
-    Stop,
-}
-
-/// Early stopping on the validation loss (serde: saved in checkpoints so a resumed run stops where an
-/// uninterrupted one would).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct EarlyStopping {
-    /// Epochs without improvement before stopping.
-    pub patience: usize,
-    /// The best validation loss so far.
-    pub best: Option<f64>,
-    /// The (0-based) epoch of the best loss.
-    pub best_epoch: usize,
-    /// Epochs since the best.
-    pub bad_epochs: usize,
-}
-
-impl EarlyStopping {
-    /// A fresh tracker.
-    pub fn new(patience: usize) -> EarlyStopping {
-        EarlyStopping {
-            patience,
-            best: None,
-            best_epoch: 0,
-            bad_epochs: 0,
-        }
-    }
-
-    /// Records the validation loss of `epoch`.
-    pub fn update(&mut self, epoch: usize, val_loss: f64) -> Verdict {
-        if self.best.is_none_or(|b| val_loss < b) {
-            self.best = Some(val_loss);
-            self.best_epoch = epoch;
-            self.bad_epochs = 0;
-            Verdict::Improved
-        } else {
-            self.bad_epochs += 1;
-            if self.bad_epochs >= self.patience {
-                Verdict::Stop
-            } else {
-                Verdict::Wait
-            }
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -230,24 +203,17 @@ mod tests {
     }
 
     #[test]
-    fn early_stopping_waits_for_patience() {
-        let mut e = EarlyStopping::new(2);
-        assert_eq!(e.update(0, 1.0), Verdict::Improved);
-        assert_eq!(e.update(1, 0.5), Verdict::Improved);
-        assert_eq!(e.update(2, 0.6), Verdict::Wait);
-        assert_eq!(e.update(3, 0.4), Verdict::Improved);
-        assert_eq!(e.update(4, 0.4), Verdict::Wait);
-        assert_eq!(e.update(5, 0.9), Verdict::Stop);
-        assert_eq!((e.best, e.best_epoch), (Some(0.4), 3));
-    }
-
-    #[test]
     fn optimizer_kind_parses_and_old_configs_default_to_sgd() {
-        assert_eq!(OptimizerKind::parse("adam").expect("adam"), OptimizerKind::Adam);
+        for (name, kind) in OptimizerKind::ALL {
+            assert_eq!(name.parse::<OptimizerKind>().expect("known"), kind);
+            assert_eq!(kind.to_string(), name);
+        }
         assert!(matches!(
-            OptimizerKind::parse("lbfgs"),
+            "lbfgs".parse::<OptimizerKind>(),
             Err(Error::InvalidConfig { field: "optimizer", .. })
         ));
+        assert_eq!(OptimizerKind::Adam.default_learning_rate(), 1e-3);
+        assert_eq!(OptimizerKind::Sgd.default_learning_rate(), 0.0025);
         let old = r#"{"learning_rate":0.0025,"momentum":0.9,"batch_size":32,"max_epochs":5,"patience":3,"seed":1}"#;
         let s: TrainSettings = serde_json::from_str(old).expect("old config");
         assert_eq!(s.optimizer, OptimizerKind::Sgd);

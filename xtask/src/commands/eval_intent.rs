@@ -1,0 +1,177 @@
+//! `cargo xtask eval-intent --data DIR [--run RUN_DIR] [--json]`: top-1..5 intent accuracy with 95% Wilson
+//! intervals for the CNN and the physics (EKF) baseline on the test scenes of `DIR`: every scene the run neither
+//! trained nor validated on. Writes `topk.csv`, a bar chart `topk.png` (like the paper's figure) and `groups.csv`
+//! (one row per group: label, its distance and bearing, each model's rank of it) to `--out`.
+//! With `--json` the last stdout line is `{"samples": N, "models": {"cnn": [A1..A5], "ekf": [A1..A5]}, ...}`.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use dlp_data::Lot;
+use intent::eval::IntentEval;
+use training::run_dir::RunDir;
+
+/// Arguments of `eval-intent`.
+#[derive(clap::Args, Clone, Debug)]
+pub(crate) struct Args {
+    /// Folder of DLP scenes.
+    #[arg(long)]
+    pub(crate) data: PathBuf,
+    /// Run folder with config.json and model.safetensors (default: the shipped fixtures/models/intent).
+    #[arg(long)]
+    pub(crate) run: Option<PathBuf>,
+    /// Where topk.csv and topk.png go (default: target/eval-intent under the workspace).
+    #[arg(long)]
+    pub(crate) out: Option<PathBuf>,
+    /// At most this many test groups (a seeded subset).
+    #[arg(long)]
+    pub(crate) max_samples: Option<usize>,
+    /// Print the figures as one JSON object on the last line.
+    #[arg(long)]
+    pub(crate) json: bool,
+}
+
+pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
+    let root = crate::workspace_root();
+    let run_dir = args.run.clone().unwrap_or_else(|| root.join("fixtures/models/intent"));
+    let out = args.out.clone().unwrap_or_else(|| root.join("target/eval-intent"));
+    let v = evaluate(&args.data, &run_dir, &out, args.max_samples)?;
+    println!("intent top-k on {} test groups ({})", v.samples, run_dir.display());
+    for (name, acc, ci) in [("CNN", &v.models.cnn, &v.ci95.cnn), ("EKF", &v.models.ekf, &v.ci95.ekf)] {
+        let mut line = format!("  {name:<4}");
+        for (k, (a, [lo, hi])) in acc.iter().zip(ci).enumerate() {
+            write!(line, "  top-{}: {a:.3} [{lo:.3}, {hi:.3}]", k + 1)?;
+        }
+        println!("{line}");
+    }
+    let spots = &v.spot_labelled;
+    let top = |a: &[Option<f64>], k: usize| a.get(k).copied().flatten();
+    match (
+        top(&spots.cnn, 0),
+        top(&spots.cnn, 2),
+        top(&spots.ekf, 0),
+        top(&spots.ekf, 2),
+    ) {
+        (Some(c1), Some(c3), Some(e1), Some(e3)) => println!(
+            "  spot-labelled groups ({}): CNN top-1 {c1:.3} top-3 {c3:.3}, EKF top-1 {e1:.3} top-3 {e3:.3}; \
+             always-bypass top-1 {:.3}",
+            spots.samples, v.always_bypass_top1
+        ),
+        _ => println!("  spot-labelled groups: none (every test group is labelled bypass)"),
+    }
+    println!(
+        "wrote {} and {}",
+        out.join("topk.csv").display(),
+        out.join("topk.png").display()
+    );
+    if args.json {
+        println!("{}", json_line(&v)?);
+    }
+    Ok(())
+}
+
+/// The `--json` line: `{"samples": N, "models": {"cnn": [...], "ekf": [...]}` first, in that order, then the
+/// other keys (alphabetical).
+pub(crate) fn json_line(eval: &IntentEval) -> anyhow::Result<String> {
+    let v = serde_json::to_value(eval)?;
+    let obj = v.as_object().context("evaluation figures are not an object")?;
+    let mut line = format!(
+        "{{\"samples\": {}, \"models\": {{\"cnn\": {}, \"ekf\": {}}}",
+        v["samples"],
+        serde_json::to_string(&v["models"]["cnn"])?,
+        serde_json::to_string(&v["models"]["ekf"])?
+    );
+    for (k, x) in obj.iter().filter(|(k, _)| *k != "samples" && *k != "models") {
+        write!(line, ", {}: {}", serde_json::to_string(k)?, serde_json::to_string(x)?)?;
+    }
+    line.push('}');
+    Ok(line)
+}
+
+/// Evaluates `run_dir` on the test scenes of `data` (every scene its split neither trained nor validated on);
+/// writes `topk.csv`, `groups.csv` and `topk.png` into `out`; returns the figures.
+pub(crate) fn evaluate(
+    data: &Path,
+    run_dir: &Path,
+    out: &Path,
+    max_samples: Option<usize>,
+) -> anyhow::Result<IntentEval> {
+    let (run, model) = intent::train::load_run(&RunDir::new(run_dir))?;
+    let test = run.held_out(dlp_data::scene_names(data)?);
+    if test.is_empty() {
+        bail!(
+            "{}: every scene was used for training or validation by {}",
+            data.display(),
+            run_dir.display()
+        );
+    }
+    let e = intent::eval::evaluate_dir(&run, &model, data, test, &Lot::dlp(), max_samples)?;
+    crate::write_file(&out.join("topk.csv"), e.topk_csv.as_bytes())?;
+    crate::write_file(&out.join("groups.csv"), e.groups_csv.as_bytes())?;
+    crate::write_file(
+        &out.join("topk.png"),
+        &report::chart::topk_png(&e.cnn.bars(), &e.ekf.bars())?,
+    )?;
+    Ok(e.figures)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_shipped_model_evaluates_on_a_new_scene_and_prints_its_json_contract() -> anyhow::Result<()> {
+        let root = tempfile::tempdir()?;
+        let data = root.path().join("data");
+        std::fs::create_dir_all(&data)?;
+        let cfg = dlp_synth::SynthConfig {
+            duration_s: 60.0,
+            ..dlp_synth::SynthConfig::with_seed(31)
+        };
+        // Named as no scene of the shipped run's split is.
+        let out = dlp_synth::generate_scene(&cfg, &Lot::dlp(), 901)?;
+        out.scene.save_json(data.join(&out.stats.name))?;
+        let shipped = crate::workspace_root().join("fixtures/models/intent");
+        let v = evaluate(&data, &shipped, &root.path().join("eval"), Some(20))?;
+        assert_eq!(v.test_scenes, vec![out.stats.name.clone()]);
+        let line = json_line(&v)?;
+        let head = format!("{{\"samples\": {}, \"models\": {{\"cnn\": [", v.samples);
+        assert!(line.starts_with(&head), "{line}");
+        let parsed: serde_json::Value = serde_json::from_str(&line)?;
+        for m in ["cnn", "ekf"] {
+            let a = parsed["models"][m].as_array().ok_or_else(|| anyhow::anyhow!("{m}"))?;
+            let a: Vec<f64> = a.iter().filter_map(|x| x.as_f64()).collect();
+            assert_eq!(a.len(), 5);
+            assert!(a.windows(2).all(|w| w[0] <= w[1]), "{a:?}");
+            assert!(a.iter().all(|x| (0.0..=1.0).contains(x)), "{a:?}");
+        }
+        // The JSON line reads back as the typed figures.
+        let back: IntentEval = serde_json::from_str(&line)?;
+        assert_eq!(back.samples, v.samples);
+        let eval = root.path().join("eval");
+        assert!(eval.join("topk.csv").exists() && eval.join("topk.png").exists());
+        // groups.csv: a row per group, whose ranks give back the top-k figures.
+        let groups = std::fs::read_to_string(eval.join("groups.csv"))?;
+        let rows: Vec<Vec<&str>> = groups.lines().skip(1).map(|l| l.split(',').collect()).collect();
+        assert_eq!(rows.len(), v.samples, "{groups}");
+        for (col, figures) in [(8, &v.models.cnn), (9, &v.models.ekf)] {
+            for k in 1..=5usize {
+                let hits = rows
+                    .iter()
+                    .filter(|r| r[col].parse::<usize>().is_ok_and(|x| x < k))
+                    .count();
+                assert!(
+                    (hits as f64 / rows.len() as f64 - figures[k - 1]).abs() < 1e-12,
+                    "col {col} top-{k}"
+                );
+            }
+        }
+        let bypass = rows.iter().filter(|r| r[5] == "bypass").count();
+        assert_eq!(bypass, v.bypass_labels);
+        // The distance bins partition the spot-labelled groups.
+        let binned: usize = v.spot_labelled_by_distance.iter().map(|b| b.samples).sum();
+        assert_eq!(binned, v.spot_labelled.samples);
+        Ok(())
+    }
+}

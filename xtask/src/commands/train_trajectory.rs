@@ -1,0 +1,396 @@
+//! `cargo xtask train-trajectory --data DIR --out RUN_DIR [--preset P] [--variant full|no-intent|no-image]
+//! [--epochs N] [--max-samples K] [--optimizer sgd|adam] [--resume]`: trains the trajectory model
+//! (`trajectory::train`: teacher forcing, wrapped L1, SGD with momentum as the paper or Adam, early stopping on
+//! the validation loss, images rendered on the fly) on a scene-level split of DIR (the scenes left out of training
+//! and validation are the test scenes of `eval-trajectory`). The budget is epochs only, so a run's length does
+//! not depend on the machine.
+//!
+//! RUN_DIR is a `training::run_dir::RunDir`: `config.json` (a `TrajectoryRunConfig`), `checkpoint.safetensors`
+//! (for `--resume`), `model.safetensors` (the best validation weights), `log.csv`; beside them `curves.png` and
+//! `provenance.json` (the run's `TrainSummary` with the command, commit, threads and device). Every refusal (flag
+//! values, a started folder without `--resume`, an unusable config, no data) comes before any file is written.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::Context;
+use dlp_data::split::SplitConfig;
+use dlp_data::Lot;
+use serde::Serialize;
+use training::csv_log::CsvLog;
+use training::device::DeviceSpec;
+use training::run_dir::RunDir;
+use trajectory::train::{
+    train, LrDecay, OptimizerKind, TrainSettings, TrainSummary, TrainingData, TrajectoryRunConfig,
+};
+use trajectory::{TrajectoryConfig, Variant};
+
+/// Arguments of `train-trajectory`.
+#[derive(clap::Args)]
+pub(crate) struct Args {
+    /// Folder of DLP scenes (`<NAME>_scene.json`, ...), e.g. from `cargo xtask synth`.
+    #[arg(long)]
+    data: PathBuf,
+    /// Run folder (created).
+    #[arg(long)]
+    out: PathBuf,
+    /// Model preset: paper, small, tiny.
+    #[arg(long, default_value = "small", value_parser = preset_name)]
+    preset: String,
+    /// Which inputs the model sees: full, no-intent, no-image.
+    #[arg(long, default_value = "full")]
+    variant: Variant,
+    /// Most epochs (over every session of the run: `--resume` trains until this many are done).
+    #[arg(long, default_value_t = 30, value_parser = crate::cli::positive_count)]
+    epochs: usize,
+    /// Cap on training samples (a seeded subset); validation is capped at a quarter of it.
+    #[arg(long, value_parser = crate::cli::positive_count)]
+    max_samples: Option<usize>,
+    /// Samples per batch.
+    #[arg(long, default_value_t = 32, value_parser = crate::cli::positive_count)]
+    batch: usize,
+    /// Optimizer: sgd (SGD with momentum 0.9, the paper's) or adam.
+    #[arg(long, default_value = "sgd")]
+    optimizer: OptimizerKind,
+    /// Learning rate (default: 0.0025 for sgd, the paper's; 0.001 for adam).
+    #[arg(long, value_parser = crate::cli::positive_finite)]
+    lr: Option<f64>,
+    /// Step decay of the learning rate: multiply it by this factor every --lr-decay-every epochs from epoch
+    /// --lr-decay-from (1-based) on; 1.0 keeps it constant.
+    #[arg(long, default_value_t = 1.0)]
+    lr_decay_factor: f64,
+    /// First epoch (1-based) with a decayed learning rate.
+    #[arg(long, default_value_t = 1)]
+    lr_decay_from: usize,
+    /// Epochs between decay steps.
+    #[arg(long, default_value_t = 1)]
+    lr_decay_every: usize,
+    /// Early-stopping patience, epochs.
+    #[arg(long, default_value_t = 5)]
+    patience: usize,
+    /// Fraction of the scenes for validation (at least one scene).
+    #[arg(long, default_value_t = 0.2, value_parser = crate::cli::fraction)]
+    val_fraction: f64,
+    /// Fraction of the scenes held out as test scenes (never loaded here).
+    #[arg(long, default_value_t = 0.2, value_parser = crate::cli::fraction)]
+    test_fraction: f64,
+    /// Frames between the t = 0 instants of consecutive samples of one agent.
+    #[arg(long, default_value_t = 25, value_parser = crate::cli::positive_count)]
+    every_frames: usize,
+    /// Seed of the split, the weights and the sample order.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Feed the decoder the history poses before z(0) (see `TrajectoryConfig::decoder_history_prefix`).
+    #[arg(long)]
+    decoder_history_prefix: bool,
+    /// Device to train on: cpu, cuda or cuda:N (CUDA needs a build with `--features cuda`). Not part of the
+    /// run's config: a run may be resumed on another device.
+    #[arg(long, default_value = "cpu")]
+    device: DeviceSpec,
+    /// Continue the run in RUN_DIR from its last checkpoint (its config.json wins over these flags, except
+    /// --epochs and --device).
+    #[arg(long)]
+    resume: bool,
+}
+
+/// A model preset name of [`TrajectoryConfig::PRESETS`] (refused by clap otherwise, with the flag named).
+fn preset_name(s: &str) -> Result<String, String> {
+    if TrajectoryConfig::PRESETS.contains(&s) {
+        Ok(s.to_owned())
+    } else {
+        Err(format!(
+            "unknown preset (known: {})",
+            TrajectoryConfig::PRESETS.join(", ")
+        ))
+    }
+}
+
+/// `provenance.json`: the run's summary and where it ran.
+#[derive(Serialize)]
+struct Provenance<'a> {
+    command: String,
+    commit: String,
+    #[serde(flatten)]
+    summary: &'a TrainSummary,
+    threads: usize,
+    device: String,
+}
+
+fn git_commit() -> String {
+    std::process::Command::new("git")
+        .args(["rev-parse", "HEAD"])
+        .current_dir(crate::workspace_root())
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned())
+        .unwrap_or_else(|| "unknown".into())
+}
+
+/// The config of a new run from the flags, validated.
+fn new_run(args: &Args) -> anyhow::Result<TrajectoryRunConfig> {
+    let preset = TrajectoryConfig::preset(&args.preset).context("unknown preset")?;
+    let model = TrajectoryConfig {
+        seed: args.seed,
+        decoder_history_prefix: args.decoder_history_prefix,
+        ..preset.with_variant(args.variant)
+    };
+    let train = TrainSettings {
+        optimizer: args.optimizer,
+        learning_rate: args.lr.unwrap_or(args.optimizer.default_learning_rate()),
+        batch_size: args.batch,
+        max_epochs: args.epochs,
+        patience: args.patience,
+        seed: args.seed,
+        lr_decay: LrDecay {
+            factor: args.lr_decay_factor,
+            from_epoch: args.lr_decay_from.saturating_sub(1),
+            every_epochs: args.lr_decay_every,
+        },
+        ..TrainSettings::default()
+    };
+    let split = SplitConfig {
+        val_fraction: args.val_fraction,
+        test_fraction: args.test_fraction,
+        seed: args.seed,
+    };
+    let names = dlp_data::scene_names(&args.data)?;
+    let mut cfg = TrajectoryRunConfig::new(&args.preset, model, train, args.data.clone(), &names, split);
+    cfg.samples.every_frames = args.every_frames;
+    cfg.max_samples = args.max_samples;
+    cfg.validate()
+        .with_context(|| format!("{} scenes of {}", names.len(), args.data.display()))?;
+    Ok(cfg)
+}
+
+pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
+    // Before anything is written: a device this build or machine cannot open stops the run here.
+    let device = args.device.open()?;
+    let run = RunDir::new(&args.out);
+    // The code that trains: HEAD when the run starts (HEAD may move while a long run goes on).
+    let commit = git_commit();
+    let cfg = if args.resume {
+        TrajectoryRunConfig::resume(&run, args.epochs)?
+    } else {
+        TrajectoryRunConfig::check_new(&run)?;
+        new_run(args)?
+    };
+    let lot = Lot::dlp();
+    let t_load = Instant::now();
+    let data = TrainingData::load(&cfg, &lot)?;
+    let label = format!(
+        "{} {}",
+        cfg.preset.as_deref().unwrap_or("(preset not recorded)"),
+        cfg.model.variant
+    );
+    eprintln!(
+        "train-trajectory {label}: {} train samples ({} scenes), {} val samples ({} scenes), {} test scenes held \
+         out; loaded in {:.1} s",
+        data.train().len(),
+        cfg.split.train.len(),
+        data.val().len(),
+        cfg.split.val.len(),
+        cfg.split.test.len(),
+        t_load.elapsed().as_secs_f64()
+    );
+    let curves = run.file("curves.png");
+    let title = format!("trajectory {label}: L1 loss");
+    let draw = |log: &CsvLog| -> anyhow::Result<()> {
+        let series = [
+            ("train", log.series("train_loss")?),
+            ("validation", log.series("val_loss")?),
+        ];
+        crate::write_file(&curves, &report::chart::line_chart(&title, "epoch", &series)?)
+    };
+    let summary = train(&run, &cfg, data, &device, args.resume, |log| {
+        if let Some(r) = log.rows().last() {
+            eprintln!(
+                "epoch {:>3}: train {:.4}  val {:.4}  {:.1} samples/s  {:.0} s",
+                r[0], r[1], r[2], r[3], r[4]
+            );
+        }
+        draw(log).map_err(|e| format!("drawing {}: {e:#}", curves.display()).into())
+    })?;
+    let provenance = Provenance {
+        command: std::env::args().collect::<Vec<_>>().join(" "),
+        commit,
+        summary: &summary,
+        threads: rayon::current_num_threads(),
+        device: args.device.to_string(),
+    };
+    run.write_json("provenance.json", &provenance)?;
+    println!("{}", serde_json::to_string(&provenance)?);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+    use std::path::Path;
+    use trajectory::train::TrainedModel;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: Args,
+    }
+
+    fn parse(extra: &[&str]) -> Result<Args, String> {
+        let base = ["train-trajectory", "--data", "d", "--out", "o"];
+        Cli::try_parse_from(base.iter().chain(extra))
+            .map(|c| c.args)
+            .map_err(|e| e.to_string())
+    }
+
+    /// Three one-minute generated scenes.
+    fn data_dir() -> tempfile::TempDir {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let cfg = dlp_synth::SynthConfig {
+            duration_s: 60.0,
+            ..dlp_synth::SynthConfig::with_seed(3)
+        };
+        for i in 1..=3 {
+            let out = dlp_synth::generate_scene(&cfg, &Lot::dlp(), i).expect("scene");
+            out.scene.save_json(dir.path().join(&out.stats.name)).expect("save");
+        }
+        dir
+    }
+
+    fn args(data: &Path, out: &Path, epochs: usize, resume: bool) -> Args {
+        let mut a = parse(&[
+            "--preset",
+            "tiny",
+            "--optimizer",
+            "adam",
+            "--max-samples",
+            "12",
+            "--batch",
+            "4",
+            "--val-fraction",
+            "0.34",
+            "--test-fraction",
+            "0",
+            "--every-frames",
+            "5",
+            "--seed",
+            "3",
+        ])
+        .expect("parse");
+        (a.data, a.out, a.epochs, a.resume) = (data.to_path_buf(), out.to_path_buf(), epochs, resume);
+        a
+    }
+
+    #[test]
+    fn names_are_checked_while_parsing() {
+        let a = parse(&[]).expect("defaults");
+        assert_eq!(
+            (a.preset.as_str(), a.variant, a.optimizer),
+            ("small", Variant::Full, OptimizerKind::Sgd)
+        );
+        let a = parse(&["--variant", "no-intent", "--optimizer", "adam", "--preset", "tiny"]).expect("names");
+        assert_eq!((a.variant, a.optimizer), (Variant::NoIntent, OptimizerKind::Adam));
+        for (flag, value) in [
+            ("--optimizer", "rmsprop"),
+            ("--variant", "no_intent"),
+            ("--preset", "huge"),
+            ("--lr", "-1"),
+            ("--max-samples", "0"),
+        ] {
+            let pair = format!("{flag}={value}");
+            let err = parse(&[&pair]).err().unwrap_or_else(|| panic!("{pair} was accepted"));
+            assert!(err.contains(flag) && err.contains(value), "{pair}: {err}");
+        }
+        // `--max-minutes` is gone: budgets are epochs.
+        assert!(parse(&["--max-minutes", "3"]).is_err());
+    }
+
+    #[test]
+    fn a_run_writes_its_folder_refuses_a_second_start_and_resumes() {
+        let data = data_dir();
+        let out = tempfile::tempdir().expect("out");
+        let dir = out.path().join("run");
+        run(&args(data.path(), &dir, 1, false)).expect("one epoch");
+        for f in [
+            "config.json",
+            "checkpoint.safetensors",
+            "model.safetensors",
+            "log.csv",
+            "curves.png",
+            "provenance.json",
+        ] {
+            assert!(dir.join(f).exists(), "{f}");
+        }
+        assert!(!dir.join("checkpoint").exists(), "the old checkpoint folder");
+        let config = std::fs::read_to_string(dir.join("config.json")).expect("config");
+        // A second start in the same folder is refused, naming it and --resume, and leaves it as it was.
+        let err = format!("{:#}", run(&args(data.path(), &dir, 1, false)).expect_err("started"));
+        assert!(
+            err.contains(&dir.display().to_string()) && err.contains("--resume"),
+            "{err}"
+        );
+        assert_eq!(
+            std::fs::read_to_string(dir.join("config.json")).expect("config"),
+            config
+        );
+        run(&args(data.path(), &dir, 2, true)).expect("resume to 2 epochs");
+        let log = std::fs::read_to_string(dir.join("log.csv")).expect("log");
+        assert_eq!(
+            log.lines().next(),
+            Some("epoch,train_loss,val_loss,items_per_s,train_s")
+        );
+        assert_eq!(log.lines().count(), 3, "{log}");
+        let p: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("provenance.json")).expect("provenance"))
+                .expect("json");
+        for key in [
+            "command",
+            "commit",
+            "preset",
+            "variant",
+            "split",
+            "train_samples",
+            "best_val_loss",
+            "device",
+        ] {
+            assert!(p.get(key).is_some(), "provenance lacks {key}: {p}");
+        }
+        assert_eq!((p["epochs"].as_u64(), p["preset"].as_str()), (Some(2), Some("tiny")));
+        let trained = TrainedModel::load(&dir).expect("load");
+        let (cfg, run_cfg) = (trained.config().clone(), trained.run);
+        assert_eq!(cfg.variant, Variant::Full);
+        let run_cfg = run_cfg.expect("run config");
+        assert_eq!(run_cfg.schema_version, trajectory::train::RUN_SCHEMA_VERSION);
+        assert_eq!((run_cfg.split.train.len(), run_cfg.split.val.len()), (2, 1));
+    }
+
+    #[test]
+    fn refusals_come_before_anything_is_written() {
+        let data = data_dir();
+        let out = tempfile::tempdir().expect("out");
+        let dir = out.path().join("run");
+        // No scenes in the data folder.
+        let empty = out.path().join("empty");
+        std::fs::create_dir_all(&empty).expect("mkdir");
+        assert!(run(&args(&empty, &dir, 1, false)).is_err());
+        // No validation scene.
+        let mut no_val = args(data.path(), &dir, 1, false);
+        no_val.val_fraction = 0.0;
+        let err = format!("{:#}", run(&no_val).expect_err("no validation scene"));
+        assert!(err.contains("validation"), "{err}");
+        // A decay factor outside (0, 1].
+        let mut bad = args(data.path(), &dir, 1, false);
+        bad.lr_decay_factor = 1.5;
+        assert!(run(&bad).is_err());
+        // Nothing to resume.
+        assert!(run(&args(data.path(), &dir, 1, true)).is_err());
+        #[cfg(not(feature = "cuda"))]
+        {
+            let mut cuda = args(data.path(), &dir, 1, false);
+            cuda.device = DeviceSpec::Cuda(0);
+            let err = format!("{:#}", run(&cuda).expect_err("no CUDA in this build"));
+            assert!(err.contains("--features cuda"), "{err}");
+        }
+        assert!(!dir.exists(), "a refused run wrote {}", dir.display());
+    }
+}
