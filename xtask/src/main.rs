@@ -1,4 +1,5 @@
-//! `cargo xtask`: the project's pipelines (demo, inspect, synth, render, bench-models, ci). Only this binary uses `anyhow`.
+//! `cargo xtask`: the project's pipelines, one module per subcommand under `commands/` (demo, inspect, synth, render,
+//! train and evaluate both models, reproduce, benchmarks, ci). Only this binary uses `anyhow`.
 
 mod cli;
 mod commands;

@@ -14,9 +14,6 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 
-/// Frames per second of DLP scenes (the grid stride converts to seconds with it).
-pub const FRAMES_PER_S: f64 = 25.0;
-
 /// Which inputs a model sees. Ablations are trained separately (the reference zeroes inputs of one trained model
 /// at test time instead; [`crate::model::InputMask`] reproduces that for comparison).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
@@ -247,7 +244,8 @@ impl TrajectoryConfig {
 
     /// Seconds between grid points.
     pub fn dt_s(&self) -> f64 {
-        self.stride_frames as f64 / FRAMES_PER_S
+        // Divided by the frame rate (25, exact), not multiplied by the period: k · 0.04 is not k / 25 in floats.
+        self.stride_frames as f64 / (1.0 / dlp_data::FRAME_PERIOD_S)
     }
 
     /// Whether the model has a CNN over history images.

@@ -13,8 +13,8 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use anyhow::{bail, Context};
+use intent::eval::IntentEval;
 use serde::de::DeserializeOwned;
-use serde_json::Value;
 
 use training::device::DeviceSpec;
 use trajectory::eval::{Predictor, TrajectoryEval};
@@ -144,7 +144,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     let plan = Plan::of(args.scale);
     let root = workspace_root();
     if let Some(dir) = &args.report_from {
-        let intent_json: Value = read_json(&dir.join("eval-intent.json"))?;
+        let intent_json: IntentEval = read_json(&dir.join("eval-intent.json"))?;
         let traj_json: TrajectoryEval = read_json(&dir.join("eval-trajectory.json"))?;
         let source_path = dir.join("SOURCE.md");
         let source = std::fs::read_to_string(&source_path)
@@ -254,7 +254,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         traj_runs.push(run);
     }
 
-    let intent_json = json_stage(
+    let intent_json: IntentEval = json_stage(
         &work.join("eval-intent.json"),
         &[
             s("eval-intent"),
@@ -329,15 +329,14 @@ fn train_stage_command(out: &Path, args: &[String], extra: &[String]) -> Option<
     Some(command)
 }
 
-/// Reads a saved evaluation output (`--report-from`) as `T` (a `serde_json::Value`, or a typed result such as
-/// [`TrajectoryEval`]).
+/// Reads a saved evaluation output (`--report-from`) as its typed result ([`IntentEval`], [`TrajectoryEval`]).
 fn read_json<T: DeserializeOwned>(p: &Path) -> anyhow::Result<T> {
     let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
     serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))
 }
 
-/// Runs an evaluation with `--json`, keeps its last stdout line as `out`, and returns it parsed as `T` (a
-/// `serde_json::Value`, or the evaluation's typed result: `eval-trajectory` prints a [`TrajectoryEval`]).
+/// Runs an evaluation with `--json`, keeps its last stdout line as `out`, and returns it parsed as its typed
+/// result (`eval-intent` prints an [`IntentEval`], `eval-trajectory` a [`TrajectoryEval`]).
 fn json_stage<T: DeserializeOwned + serde::Serialize>(out: &Path, args: &[String]) -> anyhow::Result<T> {
     let stdout = run_xtask_capture(args)?;
     let last = stdout
@@ -419,14 +418,6 @@ fn per_step<'a>(series: &'a trajectory::eval::PerStep, key: Predictor, what: &st
         .with_context(|| format!("eval-trajectory's {what} has no {key}"))
 }
 
-fn f64s(v: &Value, what: &str) -> anyhow::Result<Vec<f64>> {
-    v.as_array()
-        .with_context(|| format!("{what} is not an array"))?
-        .iter()
-        .map(|x| x.as_f64().with_context(|| format!("{what} holds a non-number")))
-        .collect()
-}
-
 /// Where the figures came from, for a full reproduction.
 pub(crate) fn plan_source(plan: &Plan, seed: u64) -> String {
     format!(
@@ -461,11 +452,10 @@ fn topk_table(md: &mut String, cnn: &[f64], ekf: &[f64]) -> std::fmt::Result {
 }
 
 /// RESULTS.md from the two evaluation outputs (the `--json` lines of eval-intent and eval-trajectory).
-pub(crate) fn results_markdown(source: &str, intent: &Value, traj: &TrajectoryEval) -> anyhow::Result<String> {
+pub(crate) fn results_markdown(source: &str, intent: &IntentEval, traj: &TrajectoryEval) -> anyhow::Result<String> {
     use std::fmt::Write;
     let mut md = String::new();
-    let cnn = f64s(&intent["models"]["cnn"], "models.cnn")?;
-    let ekf = f64s(&intent["models"]["ekf"], "models.ekf")?;
+    let (cnn, ekf) = (&intent.models.cnn, &intent.models.ekf);
     anyhow::ensure!(
         cnn.len() >= 5 && ekf.len() >= 5,
         "eval-intent gave fewer than 5 top-k values"
@@ -481,9 +471,9 @@ pub(crate) fn results_markdown(source: &str, intent: &Value, traj: &TrajectoryEv
     writeln!(
         md,
         "Held-out test scenes, {} (vehicle, frame) groups.\n",
-        intent["samples"]
+        intent.samples
     )?;
-    topk_table(&mut md, &cnn, &ekf)?;
+    topk_table(&mut md, cnn, ekf)?;
     let [c1, c3, c5] = paper::TOPK_CNN;
     let [e1, e3, e5] = paper::TOPK_EKF;
     writeln!(
@@ -495,47 +485,42 @@ pub(crate) fn results_markdown(source: &str, intent: &Value, traj: &TrajectoryEv
         "| \"EKF\" (paper, constants typed into a notebook) | {e1:.3} | | {e3:.3} | | {e5:.3} |\n"
     )?;
     // Top-1 is read against the share of bypass labels (what always answering "bypass" scores), and beside it the
-    // ranking of the spot a driver takes, on the spot-labelled groups alone (evaluations that carry them).
-    if let Some(floor) = intent["always_bypass_top1"].as_f64() {
+    // ranking of the spot a driver takes, on the spot-labelled groups alone.
+    {
+        let floor = intent.always_bypass_top1;
         writeln!(
             md,
             "{:.1}% of the groups are labelled bypass, so a predictor that always answers \"bypass\" scores top-1 \
              {floor:.3}.",
             100.0 * floor
         )?;
-        let spots = &intent["spot_labelled"];
-        if let (Ok(c), Ok(e)) = (
-            f64s(&spots["cnn"], "spot_labelled.cnn"),
-            f64s(&spots["ekf"], "spot_labelled.ekf"),
-        ) {
-            if c.len() >= 5 && e.len() >= 5 {
-                writeln!(md, "On the {} spot-labelled groups alone:\n", spots["samples"])?;
-                topk_table(&mut md, &c, &e)?;
-            }
+        let spots = &intent.spot_labelled;
+        let nan = |v: &[Option<f64>]| v.iter().map(|x| x.unwrap_or(f64::NAN)).collect::<Vec<_>>();
+        let (c, e) = (nan(&spots.cnn), nan(&spots.ekf));
+        if spots.samples > 0 && c.len() >= 5 && e.len() >= 5 {
+            writeln!(md, "On the {} spot-labelled groups alone:\n", spots.samples)?;
+            topk_table(&mut md, &c, &e)?;
         }
-        if let Some(bins) = intent["spot_labelled_by_distance"].as_array() {
+        writeln!(
+            md,
+            "\nThe same groups by the distance from the vehicle to the spot it takes:\n\n\
+             | distance | groups | CNN top-1 | CNN top-3 | EKF top-1 | EKF top-3 |\n|---|---|---|---|---|---|"
+        )?;
+        let cell = |v: Option<f64>| v.map_or("–".to_string(), |x| format!("{x:.3}"));
+        for b in &intent.spot_labelled_by_distance {
+            let range = match b.to_m {
+                Some(to) => format!("{:.0}–{to:.0} m", b.from_m),
+                None => format!("≥ {:.0} m", b.from_m),
+            };
             writeln!(
                 md,
-                "\nThe same groups by the distance from the vehicle to the spot it takes:\n\n\
-                 | distance | groups | CNN top-1 | CNN top-3 | EKF top-1 | EKF top-3 |\n|---|---|---|---|---|---|"
+                "| {range} | {} | {} | {} | {} | {} |",
+                b.samples,
+                cell(b.cnn[0]),
+                cell(b.cnn[1]),
+                cell(b.ekf[0]),
+                cell(b.ekf[1])
             )?;
-            let cell = |v: &serde_json::Value| v.as_f64().map_or("–".to_string(), |x| format!("{x:.3}"));
-            for b in bins {
-                let from = b["from_m"].as_f64().unwrap_or(f64::NAN);
-                let range = match b["to_m"].as_f64() {
-                    Some(to) => format!("{from:.0}–{to:.0} m"),
-                    None => format!("≥ {from:.0} m"),
-                };
-                writeln!(
-                    md,
-                    "| {range} | {} | {} | {} | {} | {} |",
-                    b["samples"],
-                    cell(&b["cnn"][0]),
-                    cell(&b["cnn"][1]),
-                    cell(&b["ekf"][0]),
-                    cell(&b["ekf"][1])
-                )?;
-            }
         }
         writeln!(md)?;
     }
@@ -617,20 +602,19 @@ fn write_results(path: &Path, generated: String) -> anyhow::Result<()> {
 }
 
 /// The top-k bar chart (drawn as lines per model over k) and the per-step error curves.
-fn write_plots(img: &Path, intent: &Value, traj: &TrajectoryEval) -> anyhow::Result<()> {
-    let k_series = |key: &str| -> anyhow::Result<Vec<(f64, f64)>> {
-        Ok(f64s(&intent["models"][key], key)?
-            .iter()
-            .enumerate()
-            .map(|(i, &a)| ((i + 1) as f64, a))
-            .collect())
+fn write_plots(img: &Path, intent: &IntentEval, traj: &TrajectoryEval) -> anyhow::Result<()> {
+    let k_series = |v: &[f64]| -> anyhow::Result<Vec<(f64, f64)>> {
+        Ok(v.iter().enumerate().map(|(i, &a)| ((i + 1) as f64, a)).collect())
     };
     crate::write_file(
         &img.join("intent_topk.png"),
         &report::chart::line_chart(
             "top-k intent accuracy",
             "k",
-            &[("CNN", k_series("cnn")?), ("EKF", k_series("ekf")?)],
+            &[
+                ("CNN", k_series(&intent.models.cnn)?),
+                ("EKF", k_series(&intent.models.ekf)?),
+            ],
         )?,
     )?;
     let mut series = Vec::new();
@@ -655,8 +639,15 @@ fn write_plots(img: &Path, intent: &Value, traj: &TrajectoryEval) -> anyhow::Res
 mod tests {
     use super::*;
 
-    fn sample_outputs() -> (Value, TrajectoryEval) {
-        let intent = serde_json::json!({"samples": 12, "models": {"cnn": [0.8, 0.9, 1.0, 1.0, 1.0], "ekf": [0.5, 0.7, 0.9, 1.0, 1.0]}});
+    fn sample_outputs() -> (serde_json::Value, TrajectoryEval) {
+        let intent = serde_json::json!({"samples": 12, "models": {"cnn": [0.8, 0.9, 1.0, 1.0, 1.0], "ekf": [0.5, 0.7, 0.9, 1.0, 1.0]},
+            "ci95": {"cnn": [], "ekf": []}, "ci_method": "Wilson score, 95%", "always_bypass_top1": 0.75,
+            "spot_labelled": {"samples": 3, "cnn": [0.33, 0.66, 1.0, 1.0, 1.0], "ekf": [0.0, 0.33, 0.66, 1.0, 1.0]},
+            "spot_labelled_by_distance": [
+                {"from_m": 0.0, "to_m": 5.0, "samples": 2, "cnn": [0.5, 1.0], "ekf": [0.0, 1.0]},
+                {"from_m": 5.0, "to_m": null, "samples": 0, "cnn": [null, null], "ekf": [null, null]}],
+            "test_scenes": ["T"], "bypass_labels": 9, "mean_candidates": 4.0, "ekf_temperature_m": 1.0,
+            "ekf_bypass_distance_m": 5.0});
         let ten = |a: f64| (1..=10).map(|i| a * i as f64).collect::<Vec<_>>();
         let per = serde_json::json!({"full": ten(0.1), "no_intent": ten(0.2), "no_image": ten(0.3), "ekf": ten(0.25)});
         let mm = serde_json::json!({"minADE": 0.5, "minFDE": 1.0, "MR": 0.1, "brier_minFDE": 1.2, "agents": 7,
@@ -673,7 +664,8 @@ mod tests {
     #[test]
     fn markdown_holds_our_numbers_and_the_papers_labelled() -> anyhow::Result<()> {
         let (intent, traj) = sample_outputs();
-        let md = results_markdown(&plan_source(&Plan::of(Scale::Small), 3), &intent, &traj)?;
+        let typed: IntentEval = serde_json::from_value(intent.clone())?;
+        let md = results_markdown(&plan_source(&Plan::of(Scale::Small), 3), &typed, &traj)?;
         assert!(
             md.contains("| CNN (ours, synthetic) | 0.800 | 0.900 | 1.000 | 1.000 | 1.000 |"),
             "{md}"
@@ -682,18 +674,7 @@ mod tests {
         assert!(md.contains("| full (paper) | 0.054 |"));
         assert!(md.contains("**The data is synthetic**"));
         assert!(md.contains("| model | 0.500 | 1.000 | 0.100 | 1.200 |"));
-        // Without the label split (older evaluations) there is no floor line; with it, the floor and the
-        // spot-labelled table.
-        assert!(!md.contains("always answers"));
-        let mut split = intent.clone();
-        split["always_bypass_top1"] = serde_json::json!(0.75);
-        split["spot_labelled"] =
-            serde_json::json!({"samples": 3, "cnn": [0.33, 0.66, 1.0, 1.0, 1.0], "ekf": [0.0, 0.33, 0.66, 1.0, 1.0]});
-        split["spot_labelled_by_distance"] = serde_json::json!([
-            {"from_m": 0.0, "to_m": 5.0, "samples": 2, "cnn": [0.5, 1.0], "ekf": [0.0, 1.0]},
-            {"from_m": 5.0, "to_m": null, "samples": 0, "cnn": [null, null], "ekf": [null, null]},
-        ]);
-        let md = results_markdown(&plan_source(&Plan::of(Scale::Small), 3), &split, &traj)?;
+        // The floor, the spot-labelled table and the distance bins (an empty bin shows dashes).
         assert!(md.contains("| 0–5 m | 2 | 0.500 | 1.000 | 0.000 | 1.000 |"), "{md}");
         assert!(md.contains("| ≥ 5 m | 0 | – | – | – | – |"), "{md}");
         assert!(md.contains("75.0% of the groups are labelled bypass"), "{md}");
@@ -702,10 +683,10 @@ mod tests {
             md.contains("| EKF (ours, synthetic) | 0.000 | 0.330 | 0.660 | 1.000 | 1.000 |"),
             "{md}"
         );
-        // A malformed evaluation output is an error, not a half-written file.
+        // A malformed evaluation output is refused when it is read, naming the field.
         let mut bad = intent.clone();
         bad["models"]["cnn"] = serde_json::json!([0.8, "x"]);
-        assert!(results_markdown(&plan_source(&Plan::of(Scale::Small), 3), &bad, &traj).is_err());
+        assert!(serde_json::from_value::<IntentEval>(bad).is_err());
         Ok(())
     }
 
@@ -777,7 +758,7 @@ mod tests {
     fn plots_are_written() -> anyhow::Result<()> {
         let (intent, traj) = sample_outputs();
         let dir = std::env::temp_dir().join(format!("xtask-reproduce-{}", std::process::id()));
-        write_plots(&dir, &intent, &traj)?;
+        write_plots(&dir, &serde_json::from_value(intent)?, &traj)?;
         assert!(dir.join("intent_topk.png").exists() && dir.join("position_error.png").exists());
         std::fs::remove_dir_all(&dir)?;
         Ok(())
