@@ -10,24 +10,6 @@ use crate::token::TokenScheme;
 use crate::types::{Acceleration, Agent, AgentType, Frame, Instance, Obstacle, SceneRecord, Size};
 use crate::{Result, FRAME_PERIOD_S};
 
-/// A small deterministic generator (SplitMix64).
-struct SplitMix(u64);
-
-impl SplitMix {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [0, 1).
-    fn unit(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
 fn round_to(v: f64, step: f64) -> f64 {
     (v / step).round() * step
 }
@@ -36,21 +18,21 @@ fn round_to(v: f64, step: f64) -> f64 {
 /// scene, plus `obstacles` static cars; deterministic in `seed`.
 pub fn random_walk_scene(name: &str, frames: usize, agents: usize, obstacles: usize, seed: u64) -> Result<Scene> {
     let scheme = TokenScheme::new(name, "2026-01-01 00:00:00");
-    let mut rng = SplitMix(seed);
+    let mut rng = seeded::SplitMix64::new(seed);
     let frame_count = frames.max(1);
     let mut per_frame: Vec<Vec<crate::token::InstanceToken>> = vec![Vec::new(); frame_count];
     let mut agent_recs = Vec::with_capacity(agents);
     let mut instances = Vec::new();
     for id in 1..=agents as u64 {
-        let len = 2 + (rng.unit() * (frame_count.saturating_sub(2)) as f64) as usize;
+        let len = 2 + (rng.unit_f64() * (frame_count.saturating_sub(2)) as f64) as usize;
         let len = len.min(frame_count);
-        let start = (rng.unit() * (frame_count - len + 1) as f64) as usize;
-        let mut p = DVec2::new(5.0 + rng.unit() * 130.0, 5.0 + rng.unit() * 70.0);
-        let mut heading = (rng.unit() * 2.0 - 1.0) * std::f64::consts::PI;
-        let speed = 0.5 + rng.unit() * 4.0;
+        let start = (rng.unit_f64() * (frame_count - len + 1) as f64) as usize;
+        let mut p = DVec2::new(5.0 + rng.unit_f64() * 130.0, 5.0 + rng.unit_f64() * 70.0);
+        let mut heading = (rng.unit_f64() * 2.0 - 1.0) * std::f64::consts::PI;
+        let speed = 0.5 + rng.unit_f64() * 4.0;
         let tok = scheme.agent(id);
         for (k, frame_list) in per_frame.iter_mut().enumerate().skip(start).take(len) {
-            heading += (rng.unit() - 0.5) * 0.05;
+            heading += (rng.unit_f64() - 0.5) * 0.05;
             p += DVec2::from_angle(heading) * speed * FRAME_PERIOD_S;
             let it = scheme.instance(k as u64, id);
             frame_list.push(it);
@@ -62,8 +44,8 @@ pub fn random_walk_scene(name: &str, frames: usize, agents: usize, obstacles: us
                 heading_rad: round_to(heading, 1e-4),
                 speed_mps: round_to(speed, 0.01),
                 acceleration: Acceleration {
-                    lateral_mps2: round_to(rng.unit() - 0.5, 1e-4),
-                    tangential_mps2: round_to(rng.unit() - 0.5, 1e-4),
+                    lateral_mps2: round_to(rng.unit_f64() - 0.5, 1e-4),
+                    tangential_mps2: round_to(rng.unit_f64() - 0.5, 1e-4),
                 },
                 mode: String::new(),
                 prev: (k > start).then(|| scheme.instance(k as u64 - 1, id)),
@@ -101,8 +83,11 @@ pub fn random_walk_scene(name: &str, frames: usize, agents: usize, obstacles: us
                 length_m: 4.5,
                 width_m: 1.8,
             },
-            coords_m: DVec2::new(round_to(rng.unit() * 140.0, 0.01), round_to(rng.unit() * 80.0, 0.01)),
-            heading_rad: round_to(rng.unit() * 3.0, 1e-4),
+            coords_m: DVec2::new(
+                round_to(rng.unit_f64() * 140.0, 0.01),
+                round_to(rng.unit_f64() * 80.0, 0.01),
+            ),
+            heading_rad: round_to(rng.unit_f64() * 3.0, 1e-4),
         })
         .collect();
     let record = SceneRecord {

@@ -53,15 +53,13 @@ impl SimRng {
     }
 }
 
-/// SplitMix64-style mixing of three words.
+/// Mixing of three words: a weighted sum through the SplitMix64 finaliser ([`seeded::finalize`]).
 pub(crate) fn mix(a: u64, b: u64, c: u64) -> u64 {
-    let mut z = a
-        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        .wrapping_add(b.wrapping_mul(0xC2B2_AE3D_27D4_EB4F))
-        .wrapping_add(c.wrapping_mul(0x1656_67B1_9E37_79F9));
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
+    seeded::finalize(
+        a.wrapping_mul(seeded::GOLDEN_GAMMA)
+            .wrapping_add(b.wrapping_mul(0xC2B2_AE3D_27D4_EB4F))
+            .wrapping_add(c.wrapping_mul(0x1656_67B1_9E37_79F9)),
+    )
 }
 
 /// A stateless standard-normal-like value (sum of uniforms) from three words.

@@ -25,6 +25,16 @@ use crate::csv_log::{CsvLog, CsvLogError};
 use crate::fsio::write_atomic;
 use crate::optim::Optimizer;
 
+/// The layout version new runs write into their `config.json` (`schema_version`). Version 1 (files without the
+/// field) is the run folder of earlier toolkits (checkpoints in several files): such runs still load for
+/// evaluation, but cannot be resumed. Version 2: the one-file `checkpoint.safetensors` of [`RunDir`].
+pub const RUN_SCHEMA_VERSION: u32 = 2;
+
+/// The schema of a `config.json` without `schema_version` (serde default).
+pub fn schema_v1() -> u32 {
+    1
+}
+
 /// Metadata key of the loop state in `checkpoint.safetensors`.
 const STATE_KEY: &str = "loop_state";
 
@@ -60,6 +70,15 @@ pub enum RunDirError {
         epoch: usize,
         /// The callback's error.
         message: String,
+    },
+    /// The folder cannot be used as asked: a new run in a started folder, a resume of nothing or of an older
+    /// layout, a config of a newer toolkit.
+    #[error("run folder {dir}: {reason}")]
+    Layout {
+        /// The folder.
+        dir: PathBuf,
+        /// Why, and what to do instead.
+        reason: String,
     },
     /// The checkpoint's parts do not fit the model or the optimizer.
     #[error("{path}: {message}")]
@@ -113,6 +132,50 @@ impl RunDir {
     /// Whether the run has been started (its config exists).
     pub fn has_config(&self) -> bool {
         self.config_path().exists()
+    }
+
+    /// Refuses to start a new run here when the folder already holds one (its `config.json` exists).
+    pub fn check_new(&self) -> Result<()> {
+        if self.has_config() {
+            return Err(self.layout("already holds a run (config.json): resume it (--resume) or choose another folder"));
+        }
+        Ok(())
+    }
+
+    /// The schema version of `config.json`, read before anything else in it: a version newer than
+    /// [`RUN_SCHEMA_VERSION`] is refused; when `resuming`, so are a missing config and an older layout (its
+    /// checkpoints are not where [`RunDir::load_checkpoint`] looks, so a resume would silently start over).
+    pub fn check_schema(&self, resuming: bool) -> Result<u32> {
+        #[derive(serde::Deserialize)]
+        struct Version {
+            #[serde(default = "schema_v1")]
+            schema_version: u32,
+        }
+        if !self.has_config() {
+            return Err(self.layout("holds no config.json: there is no run to resume"));
+        }
+        let v: Version = self.read_config()?;
+        if v.schema_version > RUN_SCHEMA_VERSION {
+            return Err(self.layout(&format!(
+                "config.json has schema {}, newer than this build's {RUN_SCHEMA_VERSION}: update the toolkit",
+                v.schema_version
+            )));
+        }
+        if resuming && v.schema_version < RUN_SCHEMA_VERSION {
+            return Err(self.layout(&format!(
+                "a run of schema {} (an earlier toolkit, checkpoints in another layout) cannot be resumed: start \
+                 a new run in another folder",
+                v.schema_version
+            )));
+        }
+        Ok(v.schema_version)
+    }
+
+    fn layout(&self, reason: &str) -> RunDirError {
+        RunDirError::Layout {
+            dir: self.root.clone(),
+            reason: reason.to_string(),
+        }
     }
 
     /// Writes `value` as pretty JSON to `name` in the folder, atomically.

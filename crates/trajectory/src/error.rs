@@ -73,14 +73,6 @@ pub enum Error {
         /// The newest version this build reads.
         supported: u32,
     },
-    /// A run folder cannot be used as asked (a new run into a started one, a resume of an old layout).
-    #[error("run folder {dir}: {reason}")]
-    RunFolder {
-        /// The folder.
-        dir: std::path::PathBuf,
-        /// Why, and what to do instead.
-        reason: String,
-    },
     /// The runs of an evaluation do not fit together (two of one variant, different grids).
     #[error("runs: {reason}")]
     Runs {

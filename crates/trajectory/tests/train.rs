@@ -189,7 +189,7 @@ fn a_new_run_refuses_a_started_folder_and_weights_refuse_another_config() {
     run(&dir, &cfg, false).expect("train");
     let before = std::fs::read_to_string(dir.join("config.json")).expect("config");
     let err = run(&dir, &cfg, false).expect_err("a second new run in the same folder");
-    assert!(matches!(err, Error::RunFolder { .. }), "{err}");
+    assert!(matches!(err, Error::Run(_)), "{err}");
     assert!(err.to_string().contains(&dir.display().to_string()) && err.to_string().contains("--resume"));
     assert_eq!(
         std::fs::read_to_string(dir.join("config.json")).expect("config"),

@@ -189,20 +189,24 @@ fn write_outputs(out: &Path, eval: &Evaluation) -> anyhow::Result<()> {
             .filter_map(|p| eval.per_step.get(p).map(|s| (p.to_string(), f(s).clone())))
             .collect()
     };
-    plot_errors(
-        &out.join("position_error.png"),
-        "mean position error, ground-truth intent (95% CI)",
-        "e_p (m)",
-        dt,
-        &pick(|s| &s.position_error_m),
-    )?;
-    plot_errors(
-        &out.join("heading_error.png"),
-        "mean heading error (wrapped), ground-truth intent (95% CI)",
-        "e_a (rad)",
-        dt,
-        &pick(|s| &s.heading_error_rad),
-    )?;
+    let position = pick(|s| &s.position_error_m);
+    let heading = pick(|s| &s.heading_error_rad);
+    for (file, title, y_label, series) in [
+        (
+            "position_error.png",
+            "mean position error, ground-truth intent (95% CI)",
+            "e_p (m)",
+            &position,
+        ),
+        (
+            "heading_error.png",
+            "mean heading error (wrapped), ground-truth intent (95% CI)",
+            "e_a (rad)",
+            &heading,
+        ),
+    ] {
+        plot_errors(&out.join(file), title, y_label, dt, series)?;
+    }
     crate::write_file(
         &out.join("summary.json"),
         serde_json::to_string_pretty(&eval.report)?.as_bytes(),

@@ -132,22 +132,12 @@ pub(crate) fn train(args: &Args) -> anyhow::Result<TrainSummary> {
     let run_dir = RunDir::new(&args.out);
     let names = dlp_data::scene_names(&args.data)?;
     let mut run = if args.resume {
-        if !run_dir.has_config() {
-            bail!(
-                "{}: no config.json to resume (drop --resume to start the run)",
-                args.out.display()
-            );
-        }
+        run_dir.check_schema(true)?;
         let mut run: IntentRunConfig = run_dir.read_config()?;
         run.train.epochs = args.epochs;
         run
     } else {
-        if run_dir.has_config() {
-            bail!(
-                "{} already holds a run: pass --resume to continue it, or choose another --out",
-                args.out.display()
-            );
-        }
+        run_dir.check_new()?;
         new_run(args, &names)?
     };
     run.validate()
@@ -383,7 +373,21 @@ mod tests {
                 ..tiny_args(&d, &root.join("none"), &cfg_path, 2)
             })
             .expect_err("nothing to resume");
-            assert!(format!("{err:#}").contains("no config.json"), "{err:#}");
+            assert!(format!("{err:#}").contains("holds no config.json"), "{err:#}");
+            // A run of the old layout (schema 1: its checkpoints elsewhere) is refused, not silently restarted.
+            let old = root.join("old");
+            std::fs::create_dir_all(&old)?;
+            let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(a.join("config.json"))?)?;
+            v.as_object_mut()
+                .ok_or_else(|| anyhow::anyhow!("config is not an object"))?
+                .remove("schema_version");
+            std::fs::write(old.join("config.json"), v.to_string())?;
+            let err = train(&Args {
+                resume: true,
+                ..tiny_args(&d, &old, &cfg_path, 2)
+            })
+            .expect_err("schema 1");
+            assert!(format!("{err:#}").contains("schema 1"), "{err:#}");
 
             Ok(())
         })?;

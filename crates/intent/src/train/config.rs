@@ -13,12 +13,7 @@ use crate::config::{IntentConfig, Normalisation};
 use crate::dataset::SampleConfig;
 use crate::error::{Error, Result};
 
-/// The schema version new runs write into `config.json` (files without one are version 1).
-pub const RUN_SCHEMA_VERSION: u32 = 2;
-
-fn schema_v1() -> u32 {
-    1
-}
+use training::run_dir::{schema_v1, RUN_SCHEMA_VERSION};
 
 /// The training loss of the intent CNN.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]

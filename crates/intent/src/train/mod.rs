@@ -22,7 +22,7 @@ use training::optim::{named_vars, Adam, Optimizer};
 use training::run_dir::RunDir;
 
 pub use batcher::{epoch_batches, render_batch, Batch};
-pub use config::{BaselineSettings, IntentLoss, IntentRunConfig, TrainSettings, RUN_SCHEMA_VERSION};
+pub use config::{BaselineSettings, IntentLoss, IntentRunConfig, TrainSettings};
 
 use crate::config::IntentConfig;
 use crate::dataset::{pose_history, scene_samples, Sample, SampleConfig};

@@ -12,15 +12,11 @@ use crate::config::TrajectoryConfig;
 use crate::error::{Error, Result};
 use crate::sample::SampleConfig;
 
-/// The schema version new runs write into `config.json`. Version 1 (files without the field) is the run folder
-/// of earlier toolkits (`checkpoint/` with three files; model configs with `image_*` fields): such runs still
-/// load for evaluation, but cannot be resumed. Version 2: one-file checkpoints (`training::run_dir`), the whole
-/// raster config in the model config, the preset recorded.
-pub const RUN_SCHEMA_VERSION: u32 = 2;
-
-fn schema_v1() -> u32 {
-    1
-}
+use training::run_dir::schema_v1;
+/// The schema version new runs write ([`training::run_dir::RUN_SCHEMA_VERSION`]). Version 1 (files without the
+/// field): `checkpoint/` with three files and model configs with `image_*` fields; version 2: one-file
+/// checkpoints, the whole raster config in the model config, the preset recorded.
+pub use training::run_dir::RUN_SCHEMA_VERSION;
 
 /// Everything a run was made with (`config.json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -113,33 +109,15 @@ impl TrajectoryRunConfig {
 
     /// Refuses to start a new run in `run` when it already holds one (its `config.json` exists).
     pub fn check_new(run: &RunDir) -> Result<()> {
-        if run.has_config() {
-            return Err(Error::RunFolder {
-                dir: run.root().to_path_buf(),
-                reason: "already holds a run (config.json): resume it (--resume) or choose another folder".into(),
-            });
-        }
-        Ok(())
+        Ok(run.check_new()?)
     }
 
-    /// Reads the `config.json` of `run`: its schema version first (a newer one is an [`Error::SchemaVersion`]
-    /// naming the file, whatever else the file holds), then the whole config (a parse error names the file and
+    /// Reads the `config.json` of `run`: its schema version first (a newer one is refused naming the folder,
+    /// whatever else the file holds: [`RunDir::check_schema`]), then the whole config (a parse error names the file and
     /// the field). Not validated.
     pub fn read(run: &RunDir) -> Result<TrajectoryRunConfig> {
-        #[derive(Deserialize)]
-        struct Version {
-            #[serde(default = "schema_v1")]
-            schema_version: u32,
-        }
-        let v: Version = run.read_config()?;
-        if v.schema_version > RUN_SCHEMA_VERSION {
-            return Err(Error::InFile {
-                path: run.config_path(),
-                source: Box::new(Error::SchemaVersion {
-                    found: v.schema_version,
-                    supported: RUN_SCHEMA_VERSION,
-                }),
-            });
+        if run.has_config() {
+            run.check_schema(false)?;
         }
         Ok(run.read_config()?)
     }
@@ -148,23 +126,8 @@ impl TrajectoryRunConfig {
     /// ([`TrajectoryRunConfig::read`]), refused when written by an earlier toolkit (its checkpoints are in
     /// another layout), and validated (an error names `config.json`).
     pub fn resume(run: &RunDir, max_epochs: usize) -> Result<TrajectoryRunConfig> {
-        if !run.has_config() {
-            return Err(Error::RunFolder {
-                dir: run.root().to_path_buf(),
-                reason: "holds no config.json: there is no run to resume".into(),
-            });
-        }
+        run.check_schema(true)?;
         let mut cfg = TrajectoryRunConfig::read(run)?;
-        if cfg.schema_version < RUN_SCHEMA_VERSION {
-            return Err(Error::RunFolder {
-                dir: run.root().to_path_buf(),
-                reason: format!(
-                    "a run of schema {} (an earlier toolkit, checkpoints under checkpoint/) cannot be resumed: \
-                     start a new run in another folder",
-                    cfg.schema_version
-                ),
-            });
-        }
         cfg.train.max_epochs = max_epochs;
         cfg.validate().map_err(|e| Error::InFile {
             path: run.config_path(),
@@ -247,7 +210,7 @@ mod tests {
         let dir = tempfile::tempdir().expect("tempdir");
         let run = RunDir::new(dir.path().join("run"));
         let e = TrajectoryRunConfig::resume(&run, 3).expect_err("nothing to resume");
-        assert!(matches!(e, Error::RunFolder { .. }), "{e}");
+        assert!(e.to_string().contains("holds no config.json"), "{e}");
         TrajectoryRunConfig::check_new(&run).expect("a fresh folder");
         let c = config();
         run.write_config(&c).expect("write");
@@ -275,10 +238,7 @@ mod tests {
         newer["schema_version"] = 9.into();
         newer["a_later_field"] = true.into();
         run.write_config(&newer).expect("write");
-        let e = TrajectoryRunConfig::resume(&run, 3).expect_err("newer");
-        assert!(
-            matches!(e, Error::InFile { ref source, .. } if matches!(**source, Error::SchemaVersion { found: 9, .. })),
-            "{e}"
-        );
+        let e = TrajectoryRunConfig::resume(&run, 3).expect_err("newer").to_string();
+        assert!(e.contains("schema 9") && e.contains("newer"), "{e}");
     }
 }
