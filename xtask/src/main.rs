@@ -62,6 +62,17 @@ pub(crate) fn write_file(path: &std::path::Path, bytes: &[u8]) -> anyhow::Result
     training::fsio::write_atomic(path, bytes).map_err(|(p, e)| anyhow::anyhow!("writing {}: {e}", p.display()))
 }
 
+/// Writes an intent evaluation's outputs into `dir`: `topk.csv`, `groups.csv` and the bar chart `topk.png`
+/// (what `eval-intent` and the demo leave behind).
+pub(crate) fn write_intent_eval(dir: &std::path::Path, e: &intent::eval::Evaluation) -> anyhow::Result<()> {
+    write_file(&dir.join("topk.csv"), e.topk_csv.as_bytes())?;
+    write_file(&dir.join("groups.csv"), e.groups_csv.as_bytes())?;
+    write_file(
+        &dir.join("topk.png"),
+        &report::chart::topk_png(&e.cnn.bars(), &e.ekf.bars())?,
+    )
+}
+
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Demo => demo::run(),

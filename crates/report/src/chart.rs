@@ -57,6 +57,32 @@ pub fn chart_png(
     png_bytes(&img, what)
 }
 
+/// The f64 × f64 chart every picture here draws on.
+type Chart<'a, 'b> = ChartContext<
+    'a,
+    BitMapBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+/// The project's chart frame on `root`: `title` at `caption_px`, 12 px margin, label areas of 40 (x) and 60 (y) px,
+/// axes `x` × `y` (the mesh, which differs per chart, is configured by the caller).
+fn axes<'a, 'b>(
+    root: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
+    title: &str,
+    caption_px: u32,
+    x: std::ops::Range<f64>,
+    y: std::ops::Range<f64>,
+    draw: DrawError<'_>,
+) -> Result<Chart<'a, 'b>> {
+    ChartBuilder::on(root)
+        .caption(title, ("sans-serif", caption_px))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x, y)
+        .map_err(|e| draw(&e))
+}
+
 /// Draws the series legend of `chart` at `position`, boxed on translucent white.
 pub fn draw_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
     chart: &mut ChartContext<'a, DB, CT>,
@@ -96,13 +122,7 @@ pub fn line_chart(title: &str, x_label: &str, series: &[(&str, Vec<(f64, f64)>)]
     }
     let pad = ((y1 - y0) * 0.05).max(1e-6);
     chart_png(title, |root, draw| {
-        let mut chart = ChartBuilder::on(root)
-            .caption(title, ("sans-serif", 24))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
-            .build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad))
-            .map_err(|e| draw(&e))?;
+        let mut chart = axes(root, title, 24, x0..x1, (y0 - pad)..(y1 + pad), draw)?;
         chart
             .configure_mesh()
             .x_desc(x_label)
@@ -138,13 +158,7 @@ pub fn band_chart(title: &str, y_label: &str, dt_s: f64, series: &[BandSeries]) 
         * 1.05;
     let n = series.iter().map(|(_, v)| v.len()).max().unwrap_or(1);
     chart_png(title, |root, draw| {
-        let mut chart = ChartBuilder::on(root)
-            .caption(title, ("sans-serif", 22))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0.0..dt_s * (n as f64 + 0.2), 0.0..ymax.max(1e-6))
-            .map_err(|e| draw(&e))?;
+        let mut chart = axes(root, title, 22, 0.0..dt_s * (n as f64 + 0.2), 0.0..ymax.max(1e-6), draw)?;
         chart
             .configure_mesh()
             .x_desc("t (s)")
@@ -187,13 +201,7 @@ pub fn bar_chart(title: &str, x_label: &str, y_label: &str, models: &[BarSeries<
         });
     }
     chart_png(title, |root, draw| {
-        let mut chart = ChartBuilder::on(root)
-            .caption(title, ("sans-serif", 22))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0.5f64..(n_x as f64 + 0.5), 0f64..1.05f64)
-            .map_err(|e| draw(&e))?;
+        let mut chart = axes(root, title, 22, 0.5f64..(n_x as f64 + 0.5), 0f64..1.05f64, draw)?;
         chart
             .configure_mesh()
             .x_desc(x_label)

@@ -243,15 +243,8 @@ pub(crate) fn run() -> anyhow::Result<()> {
     // 5. summary.md.
     let intent_eval = {
         let test = intent_run.held_out(dlp_data::scene_names(&scene_dir)?);
-        let ip_model = intent::train::load_run(&RunDir::new(&intent_dir))?.1;
-        let e = intent::eval::evaluate_dir(&intent_run, &ip_model, &scene_dir, test, &lot, None)?;
-        let dir = out.join("eval-intent");
-        write_file(&dir.join("topk.csv"), e.topk_csv.as_bytes())?;
-        write_file(&dir.join("groups.csv"), e.groups_csv.as_bytes())?;
-        write_file(
-            &dir.join("topk.png"),
-            &report::chart::topk_png(&e.cnn.bars(), &e.ekf.bars())?,
-        )?;
+        let e = intent::eval::evaluate_dir(&intent_run, ip.model(), &scene_dir, test, &lot, None)?;
+        crate::write_intent_eval(&out.join("eval-intent"), &e)?;
         e.figures
     };
     let summary = summary_markdown(scene, &forecasts, &tcfg, &intent_eval, t0.elapsed().as_secs_f64())?;

@@ -107,12 +107,7 @@ pub(crate) fn evaluate(
         );
     }
     let e = intent::eval::evaluate_dir(&run, &model, data, test, &Lot::dlp(), max_samples)?;
-    crate::write_file(&out.join("topk.csv"), e.topk_csv.as_bytes())?;
-    crate::write_file(&out.join("groups.csv"), e.groups_csv.as_bytes())?;
-    crate::write_file(
-        &out.join("topk.png"),
-        &report::chart::topk_png(&e.cnn.bars(), &e.ekf.bars())?,
-    )?;
+    crate::write_intent_eval(out, &e)?;
     Ok(e.figures)
 }
 
