@@ -57,6 +57,18 @@ pub(crate) fn workspace_root() -> PathBuf {
     here.parent().map(PathBuf::from).unwrap_or(here)
 }
 
+/// The commit checked out at the workspace root (git HEAD), or `unknown` outside a git checkout.
+pub(crate) fn git_commit() -> String {
+    std::process::Command::new("git")
+        .args(["rev-parse", "HEAD"])
+        .current_dir(workspace_root())
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned())
+        .unwrap_or_else(|| "unknown".into())
+}
+
 /// Writes an output file atomically ([`training::fsio::write_atomic`], the workspace's one atomic write).
 pub(crate) fn write_file(path: &std::path::Path, bytes: &[u8]) -> anyhow::Result<()> {
     training::fsio::write_atomic(path, bytes).map_err(|(p, e)| anyhow::anyhow!("writing {}: {e}", p.display()))

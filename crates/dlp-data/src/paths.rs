@@ -12,6 +12,46 @@ const SCENE_SUFFIX: &str = "_scene.json";
 /// Suffixes of the four other files every scene has, in the order [`Error::IncompleteScene`] lists them.
 const SIBLING_SUFFIXES: [&str; 4] = ["_agents.json", "_frames.json", "_instances.json", "_obstacles.json"];
 
+/// The suffixes of a scene's five DLP files, `_scene.json` first.
+pub const SUFFIXES: [&str; 5] = [
+    SCENE_SUFFIX,
+    "_frames.json",
+    "_agents.json",
+    "_instances.json",
+    "_obstacles.json",
+];
+
+/// A SHA-1 (40 hex digits) of the scenes of `dir`: each scene's name and the bytes of its five files, scenes in
+/// [`scene_names`] order. Two folders have the same fingerprint when they hold the same scenes under the same
+/// names, whatever the files' times; other files in the folder do not count. It reads every byte (a folder of
+/// the real DLP data, about 8 GB, takes a while).
+///
+/// # Errors
+///
+/// Those of [`scene_names`], and [`Error::Io`] naming a file that cannot be read.
+pub fn folder_fingerprint(dir: &Path) -> Result<String> {
+    use sha1::{Digest, Sha1};
+    use std::io::Read;
+    let mut hash = Sha1::new();
+    let mut buf = vec![0u8; 1 << 16];
+    for name in scene_names(dir)? {
+        for suffix in SUFFIXES {
+            let path = dir.join(format!("{name}{suffix}"));
+            let mut file = std::fs::File::open(&path).map_err(|e| Error::io(e, &path))?;
+            let len = file.metadata().map_err(|e| Error::io(e, &path))?.len();
+            hash.update(format!("{name}{suffix}:{len}:").as_bytes());
+            loop {
+                let n = file.read(&mut buf).map_err(|e| Error::io(e, &path))?;
+                if n == 0 {
+                    break;
+                }
+                hash.update(&buf[..n]);
+            }
+        }
+    }
+    Ok(hash.finalize().iter().map(|b| format!("{b:02x}")).collect())
+}
+
 /// Paths of one scene's five DLP files.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ScenePaths {

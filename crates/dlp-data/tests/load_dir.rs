@@ -8,17 +8,9 @@ use dlp_data::dataset::load_scene;
 use dlp_data::synthetic::random_walk_scene;
 use dlp_data::{scene_names, CachePolicy, Dataset, Error, LoadOptions, Scene, FRAME_PERIOD_S};
 
-const SUFFIXES: [&str; 5] = [
-    "_scene.json",
-    "_frames.json",
-    "_agents.json",
-    "_instances.json",
-    "_obstacles.json",
-];
-
 /// Copies the fixture scene `fixture` into `dir` under the name `name` (same records, so the same scene token).
 fn copy_as(fixture: &str, dir: &Path, name: &str) -> PathBuf {
-    for suffix in SUFFIXES {
+    for suffix in dlp_data::paths::SUFFIXES {
         let from = common::scene_prefix(fixture).with_file_name(format!("{fixture}{suffix}"));
         std::fs::copy(&from, dir.join(format!("{name}{suffix}"))).expect("copy fixture");
     }
@@ -266,4 +258,28 @@ fn a_bad_scene_error_names_the_first_bad_scene_in_order() {
             "SYN_0003",
         );
     }
+}
+
+#[test]
+fn a_folder_fingerprint_follows_the_scenes_not_the_other_files() {
+    let (dir, _) = mixed_folder();
+    let first = dlp_data::folder_fingerprint(dir.path()).expect("fingerprint");
+    assert_eq!(first.len(), 40);
+    // Other files do not count; a copy of the same scenes elsewhere has the same fingerprint.
+    std::fs::write(dir.path().join("README.md"), "edited").expect("write");
+    assert_eq!(dlp_data::folder_fingerprint(dir.path()).expect("again"), first);
+    let copy = tempfile::tempdir().expect("tempdir");
+    for name in scene_names(dir.path()).expect("names") {
+        for suffix in dlp_data::paths::SUFFIXES {
+            let file = format!("{name}{suffix}");
+            std::fs::copy(dir.path().join(&file), copy.path().join(&file)).expect("copy");
+        }
+    }
+    assert_eq!(dlp_data::folder_fingerprint(copy.path()).expect("copy"), first);
+    // Another scene (same name, other content), or a scene more, changes it.
+    write_synthetic(copy.path(), "SYN_0003", 4);
+    let other = dlp_data::folder_fingerprint(copy.path()).expect("other");
+    assert_ne!(other, first);
+    write_synthetic(copy.path(), "SYN_0004", 4);
+    assert_ne!(dlp_data::folder_fingerprint(copy.path()).expect("more"), other);
 }

@@ -6,14 +6,6 @@ use dlp_data::lot::Lot;
 use dlp_data::Scene;
 use proptest::prelude::*;
 
-const SUFFIXES: [&str; 5] = [
-    "_scene.json",
-    "_frames.json",
-    "_agents.json",
-    "_instances.json",
-    "_obstacles.json",
-];
-
 /// One edit of a byte string.
 #[derive(Debug, Clone)]
 enum Mutation {
@@ -73,7 +65,7 @@ proptest! {
     fn mutated_scene_files_never_panic(file in 0usize..5, edits in prop::collection::vec(mutation(), 1..4)) {
         let dir = tempfile::tempdir().expect("tempdir");
         let prefix = common::copy_scene("FIX_0002", dir.path());
-        let path = dir.path().join(format!("FIX_0002{}", SUFFIXES[file]));
+        let path = dir.path().join(format!("FIX_0002{}", dlp_data::paths::SUFFIXES[file]));
         let mut bytes = std::fs::read(&path).expect("read");
         for e in &edits {
             apply(&mut bytes, e);

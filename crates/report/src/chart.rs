@@ -100,7 +100,7 @@ pub fn draw_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTransl
 }
 
 /// Line series `(label, points)` titled `title`, non-finite points skipped; an error if no point is finite.
-pub fn line_chart(title: &str, x_label: &str, series: &[(&str, Vec<(f64, f64)>)]) -> Result<Vec<u8>> {
+pub fn line_chart<S: AsRef<str>>(title: &str, x_label: &str, series: &[(S, Vec<(f64, f64)>)]) -> Result<Vec<u8>> {
     let pts = series
         .iter()
         .flat_map(|(_, s)| s.iter())
@@ -137,7 +137,7 @@ pub fn line_chart(title: &str, x_label: &str, series: &[(&str, Vec<(f64, f64)>)]
                     c.stroke_width(2),
                 ))
                 .map_err(|e| draw(&e))?
-                .label(*label)
+                .label(label.as_ref())
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
         }
         draw_legend(&mut chart, SeriesLabelPosition::MiddleRight, draw)

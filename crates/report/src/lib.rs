@@ -1,6 +1,7 @@
 //! The pipelines' pictures, as encoded bytes (the caller writes them, atomically): [`chart`] draws line charts
 //! (training curves, per-step errors) and bar charts (top-k with intervals) on the embedded font; [`figure`]
-//! draws Fig. 7-style prediction figures on bird's-eye images and encodes PNGs and looping GIFs.
+//! draws Fig. 7-style prediction figures on bird's-eye images and encodes PNGs and looping GIFs; [`markdown`]
+//! regenerates a document while keeping its hand-written tail.
 //!
 //! Knows nothing of models or files: it takes numbers and images and returns bytes.
 //!
@@ -12,6 +13,7 @@
 
 pub mod chart;
 pub mod figure;
+pub mod markdown;
 
 /// Why a picture could not be drawn or encoded.
 #[derive(Debug, thiserror::Error)]

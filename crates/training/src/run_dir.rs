@@ -92,6 +92,41 @@ pub enum RunDirError {
 
 type Result<T> = std::result::Result<T, RunDirError>;
 
+/// Appends `path: stored X, asked Y` to `out` for every leaf where `a` (stored) and `b` (asked) differ.
+fn json_differences(path: &str, a: &serde_json::Value, b: &serde_json::Value, out: &mut Vec<String>) {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            let keys: std::collections::BTreeSet<&String> = x.keys().chain(y.keys()).collect();
+            for k in keys {
+                let sub = if path.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{path}.{k}")
+                };
+                json_differences(
+                    &sub,
+                    x.get(k).unwrap_or(&Value::Null),
+                    y.get(k).unwrap_or(&Value::Null),
+                    out,
+                );
+            }
+        }
+        _ if a != b => {
+            let short = |v: &Value| {
+                let t = v.to_string();
+                if t.chars().count() > 60 {
+                    format!("{}…", t.chars().take(60).collect::<String>())
+                } else {
+                    t
+                }
+            };
+            out.push(format!("`{path}`: stored {}, asked {}", short(a), short(b)));
+        }
+        _ => {}
+    }
+}
+
 /// A training run's folder (see the module docs).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RunDir {
@@ -169,6 +204,45 @@ impl RunDir {
             )));
         }
         Ok(v.schema_version)
+    }
+
+    /// Refuses a resume whose command asks for another run than the one stored: `asked` is the config the
+    /// command would have written for a new run (with the fields that may change on resume, such as the epoch
+    /// budget, set as stored). The error names every differing field with both values.
+    pub fn check_resumed_config<C: Serialize>(&self, stored: &C, asked: &C) -> Result<()> {
+        let json = |c: &C| {
+            serde_json::to_value(c).map_err(|e| RunDirError::Json {
+                path: self.config_path(),
+                message: e.to_string(),
+            })
+        };
+        let mut differences = Vec::new();
+        json_differences("", &json(stored)?, &json(asked)?, &mut differences);
+        if differences.is_empty() {
+            return Ok(());
+        }
+        Err(self.layout(&format!(
+            "was started with other settings than this command asks for ({}): resume with the flags it was \
+             started with, pass --restart to start it over, or choose another folder",
+            differences.join("; ")
+        )))
+    }
+
+    /// Removes the run's own files (config, checkpoint, best weights, log) so that a new run can start here;
+    /// other files in the folder are left alone. A folder without a run is left as it is.
+    pub fn restart(&self) -> Result<()> {
+        for path in [
+            self.checkpoint_path(),
+            self.best_weights_path(),
+            self.file("log.csv"),
+            self.config_path(),
+        ] {
+            match std::fs::remove_file(&path) {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(RunDirError::Io { path, source: e }),
+                _ => {}
+            }
+        }
+        Ok(())
     }
 
     fn layout(&self, reason: &str) -> RunDirError {

@@ -131,3 +131,49 @@ fn the_log_resumes_at_the_checkpoint_epoch() {
     assert_eq!(run.log(&["epoch", "loss"], 2).expect("resume").rows().len(), 2);
     assert!(run.log(&["epoch", "other"], 2).is_err());
 }
+
+#[test]
+fn a_resume_that_asks_for_another_run_is_refused_naming_each_field_and_restart_clears_the_run() {
+    #[derive(Debug, Serialize)]
+    struct Config {
+        seed: u64,
+        train: LoopState,
+    }
+    let dir = tempfile::tempdir().expect("tempdir");
+    let run = RunDir::new(dir.path());
+    let stored = Config {
+        seed: 1,
+        train: LoopState {
+            epochs_done: 3,
+            best: 0.5,
+        },
+    };
+    run.write_config(&stored).expect("write");
+    run.check_resumed_config(&stored, &stored).expect("the same run");
+    let asked = Config {
+        seed: 2,
+        train: LoopState {
+            epochs_done: 3,
+            best: 0.25,
+        },
+    };
+    let err = run
+        .check_resumed_config(&stored, &asked)
+        .expect_err("another seed")
+        .to_string();
+    for part in [
+        "`seed`: stored 1, asked 2",
+        "`train.best`: stored 0.5, asked 0.25",
+        "--restart",
+    ] {
+        assert!(err.contains(part), "{part} not in {err}");
+    }
+    assert!(!err.contains("epochs_done"), "{err}");
+    // --restart: the run's files go, others stay, and the folder takes a new run.
+    std::fs::write(run.file("notes.txt"), "mine").expect("notes");
+    assert!(run.check_new().is_err());
+    run.restart().expect("restart");
+    run.check_new().expect("a new run may start");
+    assert!(run.file("notes.txt").exists());
+    run.restart().expect("nothing to remove is no error");
+}

@@ -22,8 +22,10 @@ pub enum Variant {
     /// History poses, history images and the intent.
     Full,
     /// No intent: the intent input is fixed to zero in training and inference (same weight layout as `full`).
+    #[serde(alias = "no_intent")]
     NoIntent,
     /// No images: no CNN, the encoder sees the history poses only.
+    #[serde(alias = "no_image")]
     NoImage,
 }
 
@@ -40,9 +42,22 @@ impl Variant {
     /// Every variant, in the order of the paper's figure.
     pub const ALL: [Variant; 3] = [Variant::Full, Variant::NoIntent, Variant::NoImage];
 
-    /// The variant of a name from [`Variant::as_str`].
+    /// The spelling in the keys of evaluation JSON (`full`, `no_intent`, `no_image`): [`Variant::as_str`] with
+    /// `_` for `-`, kept because every evaluation output written so far uses it.
+    pub fn json_key(self) -> &'static str {
+        match self {
+            Variant::Full => "full",
+            Variant::NoIntent => "no_intent",
+            Variant::NoImage => "no_image",
+        }
+    }
+
+    /// The variant of a name in either spelling ([`Variant::as_str`] or [`Variant::json_key`]), so that a user
+    /// may type the one they have read.
     pub fn parse(name: &str) -> Option<Variant> {
-        Variant::ALL.into_iter().find(|v| v.as_str() == name)
+        Variant::ALL
+            .into_iter()
+            .find(|v| v.as_str() == name || v.json_key() == name)
     }
 }
 
@@ -55,7 +70,8 @@ impl fmt::Display for Variant {
 impl FromStr for Variant {
     type Err = Error;
 
-    /// `full`, `no-intent` or `no-image` (for clap: an unknown name is refused while parsing the command line).
+    /// `full`, `no-intent` or `no-image` (or `no_intent`, `no_image`; for clap: an unknown name is refused while
+    /// parsing the command line).
     fn from_str(s: &str) -> Result<Variant> {
         Variant::parse(s).ok_or_else(|| Error::InvalidConfig {
             field: "variant",
@@ -584,10 +600,10 @@ mod tests {
         for v in Variant::ALL {
             assert_eq!(Variant::parse(v.as_str()), Some(v));
             assert_eq!(v.to_string().parse::<Variant>().expect("round trip"), v);
+            // Either spelling reads as the variant: the one of the command line and the one of the JSON keys.
+            assert_eq!(Variant::parse(v.json_key()), Some(v));
         }
-        let err = "no_intent"
-            .parse::<Variant>()
-            .expect_err("the JSON key is not a variant name");
+        let err = "no-intents".parse::<Variant>().expect_err("not a variant");
         assert!(err.to_string().contains("no-intent"), "{err}");
     }
 }

@@ -91,7 +91,7 @@ fn the_report_holds_every_predictor_and_reads_back_from_its_json() {
     let mm = r.multimodal_k3.as_ref().expect("a full model decodes k modes");
     assert_eq!((mm.model.agents, mm.ekf.agents), (6, 6));
     assert_eq!(mm.intents.temperature_m, 2.5);
-    assert!(mm.model.min_ade_m.is_finite() && mm.ekf.min_fde_m.is_finite());
+    assert!(mm.model.argoverse.min_ade_m.is_finite() && mm.ekf.argoverse.min_fde_m.is_finite());
     // The JSON keeps the pipelines' key names and reads back as the same value.
     let json = serde_json::to_value(r).expect("json");
     for key in [

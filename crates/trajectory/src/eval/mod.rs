@@ -10,6 +10,7 @@
 //! [`evaluate`] returns the report ([`TrajectoryEval`], what `eval-trajectory --json` prints) and the per-step
 //! means with their 95% intervals (for CSV files and plots).
 
+mod markdown;
 mod report;
 
 use std::collections::{BTreeMap, BTreeSet};
@@ -22,8 +23,9 @@ use metrics::{MultimodalAccumulator, TrajectoryErrorSummary, TrajectoryErrors};
 use physics::{Ekf, EkfConfig};
 use raster::Renderer;
 
+pub use markdown::{paper, PAPER_ORDER};
 pub use report::{
-    IntentsUsed, ModeMetrics, MultimodalEval, NuscenesMetrics, PerStep, PredictLatency, Predictor, TrajectoryEval,
+    BestMode, IntentsUsed, ModeMetrics, MultimodalEval, PerStep, PredictLatency, Predictor, TrajectoryEval,
 };
 
 use crate::config::{TrajectoryConfig, Variant};

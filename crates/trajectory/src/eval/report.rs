@@ -31,23 +31,14 @@ pub enum Predictor {
     TeacherForced(Variant),
 }
 
-/// The JSON key of a variant (`no_intent`, where the command line says `no-intent`).
-fn variant_key(v: Variant) -> &'static str {
-    match v {
-        Variant::Full => "full",
-        Variant::NoIntent => "no_intent",
-        Variant::NoImage => "no_image",
-    }
-}
-
 impl fmt::Display for Predictor {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Predictor::Model(v) => f.write_str(variant_key(*v)),
+            Predictor::Model(v) => f.write_str(v.json_key()),
             Predictor::Ekf => f.write_str("ekf"),
             Predictor::FullZeroedIntent => f.write_str("full_zeroed_intent"),
             Predictor::FullZeroedImages => f.write_str("full_zeroed_images"),
-            Predictor::TeacherForced(v) => write!(f, "{}_teacher_forced", variant_key(*v)),
+            Predictor::TeacherForced(v) => write!(f, "{}_teacher_forced", v.json_key()),
         }
     }
 }
@@ -55,7 +46,10 @@ impl fmt::Display for Predictor {
 impl FromStr for Predictor {
     type Err = Error;
 
-    fn from_str(s: &str) -> Result<Predictor, Error> {
+    /// A key as [`Predictor`]'s `Display` writes it; a variant may also be spelled as on the command line
+    /// (`no-intent_teacher_forced` reads as `no_intent_teacher_forced`).
+    fn from_str(key: &str) -> Result<Predictor, Error> {
+        let s = key.replace('-', "_");
         let fixed = [Predictor::Ekf, Predictor::FullZeroedIntent, Predictor::FullZeroedImages];
         Variant::ALL
             .into_iter()
@@ -64,7 +58,7 @@ impl FromStr for Predictor {
             .find(|p| p.to_string() == s)
             .ok_or_else(|| Error::InvalidConfig {
                 field: "predictor",
-                reason: format!("unknown predictor key {s:?}"),
+                reason: format!("unknown predictor key {key:?}"),
             })
     }
 }
@@ -128,27 +122,21 @@ pub struct MultimodalEval {
 /// Multimodal metrics over the agents: Argoverse 2 conventions at the top level, nuScenes' beside them.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ModeMetrics {
-    /// minADE_k (the ADE of the mode with the best FDE), m.
-    #[serde(rename = "minADE", deserialize_with = "nan_if_null")]
-    pub min_ade_m: f64,
-    /// minFDE_k, m.
-    #[serde(rename = "minFDE", deserialize_with = "nan_if_null")]
-    pub min_fde_m: f64,
-    /// Miss rate (FDE of the best mode > 2 m).
-    #[serde(rename = "MR", deserialize_with = "nan_if_null")]
-    pub miss_rate: f64,
+    /// minADE_k (the ADE of the mode with the best FDE), minFDE_k and the miss rate (FDE of the best mode > 2 m).
+    #[serde(flatten)]
+    pub argoverse: BestMode,
     /// brier-minFDE_k.
     #[serde(rename = "brier_minFDE", deserialize_with = "nan_if_null")]
     pub brier_min_fde: f64,
     /// Agents scored.
     pub agents: u64,
-    /// The nuScenes conventions.
-    pub nuscenes: NuscenesMetrics,
+    /// The nuScenes conventions (true minima; an agent misses when every mode's largest error is 2 m or more).
+    pub nuscenes: BestMode,
 }
 
-/// nuScenes' multimodal metrics (true minima; an agent misses when every mode's largest error is 2 m or more).
+/// The best-of-k errors of one convention.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct NuscenesMetrics {
+pub struct BestMode {
     /// minADE_k, m.
     #[serde(rename = "minADE", deserialize_with = "nan_if_null")]
     pub min_ade_m: f64,
@@ -162,16 +150,19 @@ pub struct NuscenesMetrics {
 
 impl From<&metrics::MultimodalSummary> for ModeMetrics {
     fn from(s: &metrics::MultimodalSummary) -> Self {
+        let (a, n) = (&s.argoverse, &s.nuscenes);
         ModeMetrics {
-            min_ade_m: s.argoverse.min_ade_m.mean,
-            min_fde_m: s.argoverse.min_fde_m.mean,
-            miss_rate: s.argoverse.miss_rate.value,
-            brier_min_fde: s.argoverse.brier_min_fde.mean,
+            argoverse: BestMode {
+                min_ade_m: a.min_ade_m.mean,
+                min_fde_m: a.min_fde_m.mean,
+                miss_rate: a.miss_rate.value,
+            },
+            brier_min_fde: a.brier_min_fde.mean,
             agents: s.agents,
-            nuscenes: NuscenesMetrics {
-                min_ade_m: s.nuscenes.min_ade_m.mean,
-                min_fde_m: s.nuscenes.min_fde_m.mean,
-                miss_rate: s.nuscenes.miss_rate.value,
+            nuscenes: BestMode {
+                min_ade_m: n.min_ade_m.mean,
+                min_fde_m: n.min_fde_m.mean,
+                miss_rate: n.miss_rate.value,
             },
         }
     }
@@ -259,7 +250,12 @@ mod tests {
             Predictor::TeacherForced(Variant::NoImage).to_string(),
             "no_image_teacher_forced"
         );
-        assert!("no-intent".parse::<Predictor>().is_err());
+        // The command line's spelling of a variant reads as the same predictor; unknown keys are refused.
+        assert_eq!(
+            "no-intent".parse::<Predictor>().ok(),
+            Some(Predictor::Model(Variant::NoIntent))
+        );
+        assert!("no-intents".parse::<Predictor>().is_err());
     }
 
     #[test]
@@ -276,12 +272,14 @@ mod tests {
         assert_eq!(json["multimodal_k3"], serde_json::json!({}));
         assert_eq!(json["position_error_m"]["full"][1], serde_json::Value::Null);
         let nan = ModeMetrics {
-            min_ade_m: f64::NAN,
-            min_fde_m: 1.0,
-            miss_rate: 0.5,
+            argoverse: BestMode {
+                min_ade_m: f64::NAN,
+                min_fde_m: 1.0,
+                miss_rate: 0.5,
+            },
             brier_min_fde: 1.5,
             agents: 0,
-            nuscenes: NuscenesMetrics {
+            nuscenes: BestMode {
                 min_ade_m: 1.0,
                 min_fde_m: 1.0,
                 miss_rate: 0.0,
@@ -312,7 +310,7 @@ mod tests {
         );
         let back: TrajectoryEval = serde_json::from_str(&json).expect("back");
         let mm = back.multimodal_k3.expect("multimodal");
-        assert!(mm.model.min_ade_m.is_nan());
+        assert!(mm.model.argoverse.min_ade_m.is_nan());
         assert_eq!(mm.predict_ms.p95, Some(3.0));
     }
 }

@@ -87,10 +87,13 @@ pub(crate) struct Args {
     /// run's config: a run may be resumed on another device.
     #[arg(long, default_value = "cpu")]
     device: DeviceSpec,
-    /// Continue the run in RUN_DIR from its last checkpoint (its config.json wins over these flags, except
-    /// --epochs and --device).
-    #[arg(long)]
+    /// Continue the run in RUN_DIR from its last checkpoint. The other flags must ask for the run that is there
+    /// (a difference is refused, naming each field), except --epochs and --device.
+    #[arg(long, conflicts_with = "restart")]
     resume: bool,
+    /// Start the run in RUN_DIR over: its config, checkpoint, best weights and log are removed first.
+    #[arg(long)]
+    restart: bool,
 }
 
 /// A model preset name of [`TrajectoryConfig::PRESETS`] (refused by clap otherwise, with the flag named).
@@ -114,17 +117,6 @@ struct Provenance<'a> {
     summary: &'a TrainSummary,
     threads: usize,
     device: String,
-}
-
-fn git_commit() -> String {
-    std::process::Command::new("git")
-        .args(["rev-parse", "HEAD"])
-        .current_dir(crate::workspace_root())
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned())
-        .unwrap_or_else(|| "unknown".into())
 }
 
 /// The config of a new run from the flags, validated.
@@ -168,12 +160,18 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     let device = args.device.open()?;
     let run = RunDir::new(&args.out);
     // The code that trains: HEAD when the run starts (HEAD may move while a long run goes on).
-    let commit = git_commit();
+    let commit = crate::git_commit();
+    let asked = new_run(args)?;
     let cfg = if args.resume {
-        TrajectoryRunConfig::resume(&run, args.epochs)?
+        let stored = TrajectoryRunConfig::resume(&run, args.epochs)?;
+        run.check_resumed_config(&stored, &asked)?;
+        stored
     } else {
+        if args.restart {
+            run.restart()?;
+        }
         TrajectoryRunConfig::check_new(&run)?;
-        new_run(args)?
+        asked
     };
     let lot = Lot::dlp();
     let t_load = Instant::now();
@@ -224,173 +222,4 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use clap::Parser;
-    use std::path::Path;
-    use trajectory::train::TrainedModel;
-
-    #[derive(Parser)]
-    struct Cli {
-        #[command(flatten)]
-        args: Args,
-    }
-
-    fn parse(extra: &[&str]) -> Result<Args, String> {
-        let base = ["train-trajectory", "--data", "d", "--out", "o"];
-        Cli::try_parse_from(base.iter().chain(extra))
-            .map(|c| c.args)
-            .map_err(|e| e.to_string())
-    }
-
-    /// Three one-minute generated scenes.
-    fn data_dir() -> tempfile::TempDir {
-        let dir = tempfile::tempdir().expect("tempdir");
-        let cfg = dlp_synth::SynthConfig {
-            duration_s: 60.0,
-            ..dlp_synth::SynthConfig::with_seed(3)
-        };
-        for i in 1..=3 {
-            let out = dlp_synth::generate_scene(&cfg, &Lot::dlp(), i).expect("scene");
-            out.scene.save_json(dir.path().join(&out.stats.name)).expect("save");
-        }
-        dir
-    }
-
-    fn args(data: &Path, out: &Path, epochs: usize, resume: bool) -> Args {
-        let mut a = parse(&[
-            "--preset",
-            "tiny",
-            "--optimizer",
-            "adam",
-            "--max-samples",
-            "12",
-            "--batch",
-            "4",
-            "--val-fraction",
-            "0.34",
-            "--test-fraction",
-            "0",
-            "--every-frames",
-            "5",
-            "--seed",
-            "3",
-        ])
-        .expect("parse");
-        (a.data, a.out, a.epochs, a.resume) = (data.to_path_buf(), out.to_path_buf(), epochs, resume);
-        a
-    }
-
-    #[test]
-    fn names_are_checked_while_parsing() {
-        let a = parse(&[]).expect("defaults");
-        assert_eq!(
-            (a.preset.as_str(), a.variant, a.optimizer),
-            ("small", Variant::Full, OptimizerKind::Sgd)
-        );
-        let a = parse(&["--variant", "no-intent", "--optimizer", "adam", "--preset", "tiny"]).expect("names");
-        assert_eq!((a.variant, a.optimizer), (Variant::NoIntent, OptimizerKind::Adam));
-        for (flag, value) in [
-            ("--optimizer", "rmsprop"),
-            ("--variant", "no_intent"),
-            ("--preset", "huge"),
-            ("--lr", "-1"),
-            ("--max-samples", "0"),
-        ] {
-            let pair = format!("{flag}={value}");
-            let err = parse(&[&pair]).err().unwrap_or_else(|| panic!("{pair} was accepted"));
-            assert!(err.contains(flag) && err.contains(value), "{pair}: {err}");
-        }
-        // `--max-minutes` is gone: budgets are epochs.
-        assert!(parse(&["--max-minutes", "3"]).is_err());
-    }
-
-    #[test]
-    fn a_run_writes_its_folder_refuses_a_second_start_and_resumes() {
-        let data = data_dir();
-        let out = tempfile::tempdir().expect("out");
-        let dir = out.path().join("run");
-        run(&args(data.path(), &dir, 1, false)).expect("one epoch");
-        for f in [
-            "config.json",
-            "checkpoint.safetensors",
-            "model.safetensors",
-            "log.csv",
-            "curves.png",
-            "provenance.json",
-        ] {
-            assert!(dir.join(f).exists(), "{f}");
-        }
-        assert!(!dir.join("checkpoint").exists(), "the old checkpoint folder");
-        let config = std::fs::read_to_string(dir.join("config.json")).expect("config");
-        // A second start in the same folder is refused, naming it and --resume, and leaves it as it was.
-        let err = format!("{:#}", run(&args(data.path(), &dir, 1, false)).expect_err("started"));
-        assert!(
-            err.contains(&dir.display().to_string()) && err.contains("--resume"),
-            "{err}"
-        );
-        assert_eq!(
-            std::fs::read_to_string(dir.join("config.json")).expect("config"),
-            config
-        );
-        run(&args(data.path(), &dir, 2, true)).expect("resume to 2 epochs");
-        let log = std::fs::read_to_string(dir.join("log.csv")).expect("log");
-        assert_eq!(
-            log.lines().next(),
-            Some("epoch,train_loss,val_loss,items_per_s,train_s")
-        );
-        assert_eq!(log.lines().count(), 3, "{log}");
-        let p: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(dir.join("provenance.json")).expect("provenance"))
-                .expect("json");
-        for key in [
-            "command",
-            "commit",
-            "preset",
-            "variant",
-            "split",
-            "train_samples",
-            "best_val_loss",
-            "device",
-        ] {
-            assert!(p.get(key).is_some(), "provenance lacks {key}: {p}");
-        }
-        assert_eq!((p["epochs"].as_u64(), p["preset"].as_str()), (Some(2), Some("tiny")));
-        let trained = TrainedModel::load(&dir).expect("load");
-        let (cfg, run_cfg) = (trained.config().clone(), trained.run);
-        assert_eq!(cfg.variant, Variant::Full);
-        let run_cfg = run_cfg.expect("run config");
-        assert_eq!(run_cfg.schema_version, trajectory::train::RUN_SCHEMA_VERSION);
-        assert_eq!((run_cfg.split.train.len(), run_cfg.split.val.len()), (2, 1));
-    }
-
-    #[test]
-    fn refusals_come_before_anything_is_written() {
-        let data = data_dir();
-        let out = tempfile::tempdir().expect("out");
-        let dir = out.path().join("run");
-        // No scenes in the data folder.
-        let empty = out.path().join("empty");
-        std::fs::create_dir_all(&empty).expect("mkdir");
-        assert!(run(&args(&empty, &dir, 1, false)).is_err());
-        // No validation scene.
-        let mut no_val = args(data.path(), &dir, 1, false);
-        no_val.val_fraction = 0.0;
-        let err = format!("{:#}", run(&no_val).expect_err("no validation scene"));
-        assert!(err.contains("validation"), "{err}");
-        // A decay factor outside (0, 1].
-        let mut bad = args(data.path(), &dir, 1, false);
-        bad.lr_decay_factor = 1.5;
-        assert!(run(&bad).is_err());
-        // Nothing to resume.
-        assert!(run(&args(data.path(), &dir, 1, true)).is_err());
-        #[cfg(not(feature = "cuda"))]
-        {
-            let mut cuda = args(data.path(), &dir, 1, false);
-            cuda.device = DeviceSpec::Cuda(0);
-            let err = format!("{:#}", run(&cuda).expect_err("no CUDA in this build"));
-            assert!(err.contains("--features cuda"), "{err}");
-        }
-        assert!(!dir.exists(), "a refused run wrote {}", dir.display());
-    }
-}
+mod tests;

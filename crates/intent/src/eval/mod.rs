@@ -3,6 +3,10 @@
 //! each group's ranks. [`IntentEval`] is the typed result that `eval-intent --json` prints and every pipeline
 //! (`reproduce`, `demo`, the regression test) reads back.
 
+mod markdown;
+
+pub use markdown::paper;
+
 use dlp_data::Scene;
 use metrics::topk::TopKAccumulator;
 use metrics::Proportion;
