@@ -14,11 +14,20 @@ use crate::rotate::RotateMap;
 use crate::shapes::{ego_shapes, frame_shapes, quads_overlap, ColoredQuad, FrameShapes, Region};
 
 /// World metres → integer pixel of the global canvas, as the toolkit: `astype(int32)` of `coord / res`
-/// (truncation toward zero, division rather than multiplication).
+/// (truncation toward zero, division rather than multiplication). Never panics: a quotient beyond the `i32` range
+/// saturates to `i32::MIN` or `i32::MAX` (far outside any canvas) and NaN gives 0. The renderer refuses lots whose
+/// geometry would lie beyond ±2^28 pixels (see [`Renderer::new`]), so lot shapes are always placed exactly.
 #[inline]
 pub fn global_pixel(p: DVec2, resolution_m_per_px: f64) -> [i32; 2] {
+    // `as` from f64 to i32 saturates (and maps NaN to 0) by definition.
     [(p.x / resolution_m_per_px) as i32, (p.y / resolution_m_per_px) as i32]
 }
+
+/// The largest global-canvas pixel coordinate magnitude (2^28) that a lot's spots and drivable shapes may reach:
+/// the polygon filler clamps vertices to this bound, and spot windows (±1024 px) around such pixels stay far from
+/// `i32` overflow. With coordinates within ±[`dlp_data::MAX_ABS_COORD_M`] it only excludes resolutions below about
+/// 0.4 mm per pixel.
+const MAX_LOT_PIXEL: f64 = (1u32 << 28) as f64;
 
 /// Renders a [`RasterConfig`] for one lot. Cheap to build; precomputes the spot and drivable geometry.
 #[derive(Debug, Clone)]
@@ -91,6 +100,9 @@ impl PreparedFrame {
 
 impl<'a> Renderer<'a> {
     /// A renderer of `cfg` (validated here) for `lot`; the drivable layer comes from `lot.drivable_area()`.
+    /// Fails with [`Error::InvalidConfig`] (`resolution_m_per_px`) when the canvas would be empty or larger than
+    /// [`MAX_SIDE_PX`] on a side, or when a spot or drivable vertex would lie beyond ±2^28 pixels of the origin
+    /// (where the pixel arithmetic could no longer place it exactly).
     pub fn new(lot: &'a Lot, cfg: RasterConfig) -> Result<Renderer<'a>> {
         cfg.validate()?;
         let res = cfg.resolution_m_per_px;
@@ -103,6 +115,28 @@ impl<'a> Renderer<'a> {
             });
         }
         let spots_m: Vec<[DVec2; 4]> = lot.spots().iter().map(|s| s.inset(cfg.spot_margin_m)).collect();
+        let drivable_m: Vec<Vec<DVec2>> = lot
+            .drivable_area()
+            .shapes()
+            .iter()
+            .map(|s| s.shape.outline_m())
+            .collect();
+        let extent_m = spots_m
+            .iter()
+            .flatten()
+            .chain(drivable_m.iter().flatten())
+            .map(|p| p.abs().max_element())
+            .fold(0.0, f64::max);
+        let extent_px = extent_m / res;
+        if extent_px.is_nan() || extent_px > MAX_LOT_PIXEL {
+            return Err(Error::InvalidConfig {
+                field: "resolution_m_per_px",
+                reason: format!(
+                    "the lot reaches {extent_m} m from the origin, {extent_px:.3e} px at {res} m/px, beyond the \
+                     ±2^28 px the rasterizer can place"
+                ),
+            });
+        }
         let spot_centers_px = spots_m
             .iter()
             .map(|q| {
@@ -117,12 +151,6 @@ impl<'a> Renderer<'a> {
             .iter()
             .map(|q| q[0].distance(q[2]).max(q[1].distance(q[3])))
             .fold(0.0, f64::max);
-        let drivable_m = lot
-            .drivable_area()
-            .shapes()
-            .iter()
-            .map(|s| s.shape.outline_m())
-            .collect();
         Ok(Renderer {
             lot,
             canvas_w: w as i32,
@@ -215,8 +243,9 @@ impl<'a> Renderer<'a> {
             }
             SpotTest::OccupancyWindow => {
                 let [cx, cy] = self.spot_centers_px[index];
-                let h = self.cfg.spot_window_half_px as i32;
-                let (x0, x1, y0, y1) = (cx - h, cx + h, cy - h, cy + h);
+                let h = i32::try_from(self.cfg.spot_window_half_px).unwrap_or(i32::MAX);
+                let (x0, x1) = (cx.saturating_sub(h), cx.saturating_add(h));
+                let (y0, y1) = (cy.saturating_sub(h), cy.saturating_add(h));
                 for occ in occupants {
                     let (lo, hi) = (occ.lo, occ.hi);
                     if hi[0].saturating_add(2) < x0 || lo[0].saturating_sub(2) >= x1 || hi[1] < y0 || lo[1] >= y1 {
@@ -438,6 +467,7 @@ impl<'a> Renderer<'a> {
     ) -> Result<BevImage> {
         let i = scene.instance(inst)?;
         let center = center.unwrap_or(Pose::new(i.coords_m, i.heading_rad));
+        check_center(center)?;
         let ego = ego_shapes(scene, inst, &self.cfg)?;
         let mut out = BevImage::default();
         self.crop_compat(global.clone(), &ego, center, &mut out);
@@ -464,13 +494,15 @@ impl<'a> Renderer<'a> {
         let center_px = Pose::new(DVec2::new(f64::from(c[0]), f64::from(c[1])) * res, center.heading_rad);
         let pixel_from_world = pixel_from_ego * center_px.ego_from_world();
         out.reset(n, n, bg, pixel_from_world, pixel_from_ego);
-        let (gw, gh) = (global.width() as i32, global.height() as i32);
+        // The source pixel in i64: a centre far off the canvas saturates to ±2^31 in `c`, and must not overflow.
+        let (gw, gh) = (i64::from(global.width()), i64::from(global.height()));
+        let (cx, cy) = (i64::from(c[0]) - i64::from(o), i64::from(c[1]) - i64::from(o));
         for y in 0..n as i32 {
             for x in 0..n as i32 {
                 let Some((sx, sy)) = map.source(x + o - s, y + o - s) else {
                     continue;
                 };
-                let (gx, gy) = (c[0] - o + sx, c[1] - o + sy);
+                let (gx, gy) = (cx + i64::from(sx), cy + i64::from(sy));
                 if gx >= 0 && gy >= 0 && gx < gw && gy < gh {
                     if let Some(col) = global.get(gx as u32, gy as u32) {
                         out.put(x as u32, y as u32, col);
@@ -632,7 +664,7 @@ fn check_center(center: Pose) -> Result<()> {
 
 /// Whether the pixel bounding box of `px` meets an `n × n` image (with a 2 px margin for Pillow's corner tweak).
 fn visible(px: &[[i32; 2]], n: u32) -> bool {
-    let n = n as i32;
+    let n = i32::try_from(n).unwrap_or(i32::MAX);
     let (mut lo, mut hi) = ([i32::MAX; 2], [i32::MIN; 2]);
     for p in px {
         for k in 0..2 {
@@ -640,7 +672,7 @@ fn visible(px: &[[i32; 2]], n: u32) -> bool {
             hi[k] = hi[k].max(p[k]);
         }
     }
-    hi[0] >= -2 && hi[1] >= -2 && lo[0] < n + 2 && lo[1] < n + 2
+    hi[0] >= -2 && hi[1] >= -2 && lo[0] < n.saturating_add(2) && lo[1] < n.saturating_add(2)
 }
 
 fn fill_visible(img: &mut BevImage, px: &[[i32; 2]], pen: &Pen) {

@@ -1,13 +1,41 @@
-//! Validation helpers: turn raw numbers into checked values, or an [`Error::InvalidMap`] naming the field path.
+//! Validation helpers: turn raw numbers into checked values, or an [`Error::InvalidMap`] naming the field path;
+//! and the size limits of a lot file, checked while it is loaded.
+//!
+//! The limits keep the loader's time and memory (and the rasterizer's pixel arithmetic) bounded on hostile or
+//! corrupt files; each is far above what a real lot needs (the DLP lot: 7.7 kB, 364 spots, 40 segments of at
+//! most 27 points, 333 waypoints, 52 lane links, coordinates within 0–140 m).
 
 use std::path::Path;
 
 use glam::DVec2;
 
-use crate::{Error, Result};
+use crate::{Error, Result, MAX_ABS_COORD_M};
 
-/// Largest accepted `rows`, `cols` or `nums`, so that a typo cannot make the loader allocate without bound.
-pub(crate) const MAX_COUNT: usize = 100_000;
+/// Largest accepted lot file, bytes (1 MiB), checked before parsing: it bounds the parser's event list.
+pub const MAX_LOT_FILE_BYTES: usize = 1 << 20;
+
+/// Largest number of YAML values (scalars, sequences and mappings, counted after aliases are expanded) that the
+/// loader reads from a lot file, so that anchors and aliases (`&a` / `*a`, which the parser expands by replaying
+/// the anchored values) cannot turn a small file into unbounded work (a "billion laughs" file). A file within
+/// [`MAX_LOT_FILE_BYTES`] and without aliases holds fewer values than this.
+pub const MAX_LOT_YAML_VALUES: usize = 1_000_000;
+
+/// Largest number of spots in a lot (the sum of `rows × cols` over all sub-areas); `rows` and `cols` are each at
+/// most this too.
+pub const MAX_SPOTS: usize = 100_000;
+
+/// Largest `nums` of one waypoint segment.
+pub const MAX_WAYPOINTS_PER_SEGMENT: usize = 1_000;
+
+/// Largest number of waypoints in a lot (the sum of `nums`; so also the largest number of segments). Linking
+/// segments costs at most about `MAX_WAYPOINTS²` point-pair distances.
+pub const MAX_WAYPOINTS: usize = 10_000;
+
+/// Largest number of `LANE_LINKS` entries.
+pub const MAX_LANE_LINKS: usize = 10_000;
+
+/// Largest number of `DRIVABLE_AREA` vertices in a lot (a rectangle counts 4).
+pub const MAX_DRIVABLE_VERTICES: usize = 100_000;
 
 /// The file being validated; every error it makes names that file.
 #[derive(Clone, Copy)]
@@ -34,16 +62,29 @@ impl Check<'_> {
         }
     }
 
-    /// A point with finite coordinates.
+    /// A finite coordinate within ±[`MAX_ABS_COORD_M`].
+    pub fn coord(&self, field: &str, v: f64) -> Result<f64> {
+        let v = self.finite(field, v)?;
+        if v.abs() > MAX_ABS_COORD_M {
+            Err(self.invalid(
+                field,
+                format!("{v} m is beyond the limit MAX_ABS_COORD_M = ±{MAX_ABS_COORD_M} m"),
+            ))
+        } else {
+            Ok(v)
+        }
+    }
+
+    /// A point whose coordinates pass [`Check::coord`].
     pub fn point(&self, field: &str, p: [f64; 2]) -> Result<DVec2> {
         let [x, y] = p;
         Ok(DVec2::new(
-            self.finite(&format!("{field}[0]"), x)?,
-            self.finite(&format!("{field}[1]"), y)?,
+            self.coord(&format!("{field}[0]"), x)?,
+            self.coord(&format!("{field}[1]"), y)?,
         ))
     }
 
-    /// A list of points with finite coordinates.
+    /// A list of points whose coordinates pass [`Check::coord`].
     pub fn points(&self, field: &str, ps: &[[f64; 2]]) -> Result<Vec<DVec2>> {
         ps.iter()
             .enumerate()
@@ -51,18 +92,30 @@ impl Check<'_> {
             .collect()
     }
 
-    /// Exactly four finite corners.
+    /// Exactly four corners whose coordinates pass [`Check::coord`].
     pub fn corners4(&self, field: &str, ps: &[[f64; 2]]) -> Result<[DVec2; 4]> {
         let pts = self.points(field, ps)?;
         <[DVec2; 4]>::try_from(pts)
             .map_err(|v| self.invalid(field, format!("expected 4 corners [TL, TR, BR, BL], found {}", v.len())))
     }
 
-    /// A count in `1..=MAX_COUNT`.
-    pub fn count(&self, field: &str, n: i64) -> Result<usize> {
+    /// A count in `1..=max`, where `max` is the limit called `limit`.
+    pub fn count(&self, field: &str, n: i64, max: usize, limit: &str) -> Result<usize> {
         match usize::try_from(n) {
-            Ok(n) if (1..=MAX_COUNT).contains(&n) => Ok(n),
-            _ => Err(self.invalid(field, format!("{n} is not in 1..={MAX_COUNT}"))),
+            Ok(n) if (1..=max).contains(&n) => Ok(n),
+            _ => Err(self.invalid(field, format!("{n} is not in 1..={max} (limit {limit})"))),
+        }
+    }
+
+    /// Fails when a running `total` of `what` exceeds `max`, the limit called `limit`.
+    pub fn total(&self, field: &str, total: usize, what: &str, max: usize, limit: &str) -> Result<()> {
+        if total > max {
+            Err(self.invalid(
+                field,
+                format!("brings the lot to {total} {what}, more than the limit {limit} = {max}"),
+            ))
+        } else {
+            Ok(())
         }
     }
 

@@ -2,7 +2,7 @@
 
 use glam::DVec2;
 
-use super::check::Check;
+use super::check::{Check, MAX_DRIVABLE_VERTICES};
 use super::geom::{polygon_contains, Aabb};
 use super::lane_graph::LaneGraph;
 use super::raw::{OrderedMap, RawShape};
@@ -82,12 +82,21 @@ impl DrivableArea {
     }
 }
 
-/// Validates the file's `DRIVABLE_AREA`.
+/// Validates the file's `DRIVABLE_AREA` (at most [`MAX_DRIVABLE_VERTICES`] vertices in all).
 pub(crate) fn from_raw(ck: Check<'_>, raw: &OrderedMap<RawShape>) -> Result<DrivableArea> {
     ck.unique("DRIVABLE_AREA", raw.0.iter().map(|(k, _)| k.as_str()))?;
     let mut shapes = Vec::with_capacity(raw.0.len());
+    let mut vertices = 0usize;
     for (name, s) in &raw.0 {
         let field = format!("DRIVABLE_AREA.{name}");
+        vertices = vertices.saturating_add(s.polygon.as_ref().map_or(4, Vec::len));
+        ck.total(
+            &field,
+            vertices,
+            "drivable vertices",
+            MAX_DRIVABLE_VERTICES,
+            "MAX_DRIVABLE_VERTICES",
+        )?;
         let shape = match (s.min, s.max, &s.polygon) {
             (Some(min), Some(max), None) => {
                 let min_m = ck.point(&format!("{field}.min"), min)?;

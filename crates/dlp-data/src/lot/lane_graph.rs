@@ -1,11 +1,11 @@
 //! The lane graph: the waypoints as nodes, joined along each segment and between segments, with A* routing.
 
 use std::cmp::Ordering;
-use std::collections::BinaryHeap;
+use std::collections::{BinaryHeap, HashMap, HashSet};
 
 use glam::DVec2;
 
-use super::check::Check;
+use super::check::{Check, MAX_LANE_LINKS};
 use super::waypoints::{Segment, Waypoint};
 use crate::Result;
 
@@ -243,7 +243,10 @@ fn closest_pair(pos: &[DVec2], a: &Segment, b: &Segment) -> Option<(usize, usize
 }
 
 /// Builds the graph: consecutive points of each segment, then `LANE_LINKS` when the file has them, else automatic
-/// links (see [`AUTO_LINK_RADIUS_M`]). Fails when a link names an unknown segment or is not a pair of two segments.
+/// links (see [`AUTO_LINK_RADIUS_M`]). Fails when a link names an unknown segment or is not a pair of two segments,
+/// or when there are more than [`MAX_LANE_LINKS`] links. A link repeated in the same order joins the same points
+/// again, so its closest pair is searched once: the links cost at most one `|a|·|b|` search per ordered pair of
+/// segments, `MAX_WAYPOINTS²` distances in all (see [`super::check::MAX_WAYPOINTS`]).
 pub(crate) fn build(
     ck: Check<'_>,
     segments: &[Segment],
@@ -263,6 +266,17 @@ pub(crate) fn build(
     }
     match links {
         Some(links) => {
+            if links.len() > MAX_LANE_LINKS {
+                return Err(ck.invalid(
+                    "LANE_LINKS",
+                    format!(
+                        "{} links, more than the limit MAX_LANE_LINKS = {MAX_LANE_LINKS}",
+                        links.len()
+                    ),
+                ));
+            }
+            let by_name: HashMap<&str, &Segment> = segments.iter().map(|s| (s.name.as_str(), s)).collect();
+            let mut linked: HashSet<(usize, usize)> = HashSet::new();
             for (k, link) in links.iter().enumerate() {
                 let field = format!("LANE_LINKS[{k}]");
                 let [a, b] = <[&String; 2]>::try_from(link.iter().collect::<Vec<_>>()).map_err(|v| {
@@ -272,14 +286,17 @@ pub(crate) fn build(
                     )
                 })?;
                 let find = |name: &str| {
-                    segments
-                        .iter()
-                        .find(|s| s.name == name)
+                    by_name
+                        .get(name)
+                        .copied()
                         .ok_or_else(|| ck.invalid(&field, format!("unknown segment `{name}`")))
                 };
                 let (sa, sb) = (find(a)?, find(b)?);
                 if sa.name == sb.name {
                     return Err(ck.invalid(&field, format!("links segment `{a}` to itself")));
+                }
+                if !linked.insert((sa.indices.start, sb.indices.start)) {
+                    continue;
                 }
                 if let Some((i, j)) = closest_pair(&graph.positions_m, sa, sb) {
                     graph.add_edge(i, j);

@@ -20,6 +20,7 @@
 //! assert!(route.length_m > 0.0);
 //! ```
 
+mod budget;
 mod check;
 mod drivable;
 mod geom;
@@ -28,10 +29,15 @@ mod raw;
 mod spots;
 mod waypoints;
 
+use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use glam::DVec2;
 
+pub use check::{
+    MAX_DRIVABLE_VERTICES, MAX_LANE_LINKS, MAX_LOT_FILE_BYTES, MAX_LOT_YAML_VALUES, MAX_SPOTS, MAX_WAYPOINTS,
+    MAX_WAYPOINTS_PER_SEGMENT,
+};
 pub use drivable::{DrivableArea, DrivableShape, DrivableSource, NamedShape, FALLBACK_CORRIDOR_HALF_WIDTH_M};
 pub use geom::Aabb;
 pub use lane_graph::{Edge, LaneGraph, Links, Route, AUTO_LINK_RADIUS_M};
@@ -75,26 +81,44 @@ impl Lot {
         Lot::from_yaml_str(DLP_YML, Path::new(DLP_MAP_PATH)).expect("the built-in fixtures/maps/dlp.yml is valid")
     }
 
-    /// Reads and validates the lot file at `path`. Errors name the file.
+    /// Reads and validates the lot file at `path`. Errors name the file. At most [`MAX_LOT_FILE_BYTES`] (and one
+    /// more, to tell a file that is too large) are read.
     pub fn load(path: impl AsRef<Path>) -> Result<Lot> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(e, path))?;
+        let mut bytes = Vec::new();
+        std::fs::File::open(path)
+            .and_then(|f| f.take(MAX_LOT_FILE_BYTES as u64 + 1).read_to_end(&mut bytes))
+            .map_err(|e| Error::io(e, path))?;
+        if bytes.len() > MAX_LOT_FILE_BYTES {
+            return Err(too_large(path));
+        }
+        let text = String::from_utf8(bytes)
+            .map_err(|e| Error::io(std::io::Error::new(std::io::ErrorKind::InvalidData, e), path))?;
         Lot::from_yaml_str(&text, path)
     }
 
     /// Parses and validates lot-file text; `path` only names the file in errors. Syntax and type errors are
-    /// [`Error::Yaml`] (with the parser's field path, line and column); bad values (NaN or infinite numbers, zero
-    /// rows, columns or points, wrong corner counts, duplicate or unknown names) are [`Error::InvalidMap`] with the
-    /// field path, e.g. `PARKING_AREAS.B.areas[0].shape`. Unknown extra keys are ignored.
+    /// [`Error::Yaml`] (with the parser's field path, line and column); so are a text over [`MAX_LOT_FILE_BYTES`]
+    /// and one that holds more than [`MAX_LOT_YAML_VALUES`] values once its aliases are expanded, or values nested
+    /// deeper than the parser's limit (128). Bad values (NaN or infinite numbers, coordinates beyond
+    /// ±[`crate::MAX_ABS_COORD_M`], zero rows, columns or points, counts over [`MAX_SPOTS`],
+    /// [`MAX_WAYPOINTS_PER_SEGMENT`], [`MAX_WAYPOINTS`], [`MAX_LANE_LINKS`] or [`MAX_DRIVABLE_VERTICES`], wrong
+    /// corner counts, duplicate or unknown names) are [`Error::InvalidMap`] with the field path, e.g.
+    /// `PARKING_AREAS.B.areas[0].shape`, and a reason naming the limit. Unknown extra keys are ignored.
     pub fn from_yaml_str(text: &str, path: &Path) -> Result<Lot> {
-        let raw: raw::RawLot = serde_yaml::from_str(text).map_err(|e| Error::Yaml {
-            message: e.to_string(),
-            path: PathBuf::from(path),
-        })?;
+        if text.len() > MAX_LOT_FILE_BYTES {
+            return Err(too_large(path));
+        }
+        let de = serde_yaml::Deserializer::from_str(text);
+        let raw: raw::RawLot =
+            budget::deserialize_bounded(de, MAX_LOT_YAML_VALUES, "MAX_LOT_YAML_VALUES").map_err(|e| Error::Yaml {
+                message: e.to_string(),
+                path: PathBuf::from(path),
+            })?;
         let ck = Check { path };
         let map_size_m = DVec2::new(
-            ck.finite("MAP_SIZE.x", raw.map_size.x)?,
-            ck.finite("MAP_SIZE.y", raw.map_size.y)?,
+            ck.coord("MAP_SIZE.x", raw.map_size.x)?,
+            ck.coord("MAP_SIZE.y", raw.map_size.y)?,
         );
         if map_size_m.x <= 0.0 || map_size_m.y <= 0.0 {
             return Err(ck.invalid("MAP_SIZE", "the size must be positive"));
@@ -200,6 +224,14 @@ impl Lot {
     /// True when `p` (metres) is inside or on the border of a drivable shape.
     pub fn is_drivable(&self, p: DVec2) -> bool {
         self.drivable.contains(p)
+    }
+}
+
+/// The [`Error::Yaml`] of a file over [`MAX_LOT_FILE_BYTES`].
+fn too_large(path: &Path) -> Error {
+    Error::Yaml {
+        message: format!("the file is larger than the limit MAX_LOT_FILE_BYTES = {MAX_LOT_FILE_BYTES} bytes"),
+        path: PathBuf::from(path),
     }
 }
 

@@ -87,7 +87,8 @@ impl<'de, V: Deserialize<'de>> Deserialize<'de> for OrderedMap<V> {
             }
 
             fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Self::Value, A::Error> {
-                let mut entries = Vec::with_capacity(map.size_hint().unwrap_or(0));
+                // The hint is the parser's: trust it only for a small head start.
+                let mut entries = Vec::with_capacity(map.size_hint().unwrap_or(0).min(1024));
                 while let Some((key, value)) = map.next_entry::<String, V>()? {
                     entries.push((key, value));
                 }

@@ -4,7 +4,7 @@ use std::ops::Range;
 
 use glam::DVec2;
 
-use super::check::{Check, MAX_COUNT};
+use super::check::{Check, MAX_SPOTS};
 use super::geom::{linspace, polygon_contains, Aabb};
 use super::raw::{OrderedMap, RawArea};
 use crate::Result;
@@ -127,7 +127,7 @@ pub(crate) fn divide_rect(corners: [DVec2; 4], rows: usize, cols: usize, start: 
     spots
 }
 
-/// Validates `PARKING_AREAS` and cuts every area into spots.
+/// Validates `PARKING_AREAS` and cuts every area into spots (at most [`MAX_SPOTS`], checked before any is cut).
 pub(crate) fn build(ck: Check<'_>, raw: &OrderedMap<RawArea>) -> Result<(Vec<ParkingArea>, Vec<Spot>)> {
     ck.unique("PARKING_AREAS", raw.0.iter().map(|(k, _)| k.as_str()))?;
     let mut areas = Vec::with_capacity(raw.0.len());
@@ -150,15 +150,14 @@ pub(crate) fn build(ck: Check<'_>, raw: &OrderedMap<RawArea>) -> Result<(Vec<Par
                     format!("expected [rows, cols], found {} numbers", sub.shape.len()),
                 )
             })?;
-            let rows = ck.count(&shape_field, rows)?;
-            let cols = ck.count(&shape_field, cols)?;
+            let rows = ck.count(&shape_field, rows, MAX_SPOTS, "MAX_SPOTS")?;
+            let cols = ck.count(&shape_field, cols, MAX_SPOTS, "MAX_SPOTS")?;
             let corners_m = match &sub.coords {
                 Some(c) => ck.corners4(&format!("{sub_field}.coords"), c)?,
                 None => bounds_m,
             };
-            if spots.len().saturating_add(rows.saturating_mul(cols)) > MAX_COUNT * 10 {
-                return Err(ck.invalid(&shape_field, format!("more than {} spots in the lot", MAX_COUNT * 10)));
-            }
+            let total = spots.len().saturating_add(rows.saturating_mul(cols));
+            ck.total(&shape_field, total, "spots", MAX_SPOTS, "MAX_SPOTS")?;
             spots.extend(divide_rect(corners_m, rows, cols, spots.len() as u32, name));
             sub_areas.push(SubArea { rows, cols, corners_m });
         }

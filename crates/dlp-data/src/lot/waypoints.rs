@@ -4,7 +4,7 @@ use std::ops::Range;
 
 use glam::DVec2;
 
-use super::check::Check;
+use super::check::{Check, MAX_WAYPOINTS, MAX_WAYPOINTS_PER_SEGMENT};
 use super::geom::linspace2;
 use super::raw::{OrderedMap, RawSegment};
 use crate::Result;
@@ -35,7 +35,8 @@ pub struct Waypoint {
     pub position_m: DVec2,
 }
 
-/// Validates `WAYPOINTS` and expands every segment, in file order.
+/// Validates `WAYPOINTS` and expands every segment, in file order: at most [`MAX_WAYPOINTS_PER_SEGMENT`] points per
+/// segment and [`MAX_WAYPOINTS`] in all, checked before a segment is expanded.
 pub(crate) fn build(ck: Check<'_>, raw: &OrderedMap<RawSegment>) -> Result<(Vec<Segment>, Vec<Waypoint>)> {
     ck.unique("WAYPOINTS", raw.0.iter().map(|(k, _)| k.as_str()))?;
     let mut segments = Vec::with_capacity(raw.0.len());
@@ -50,7 +51,20 @@ pub(crate) fn build(ck: Check<'_>, raw: &OrderedMap<RawSegment>) -> Result<(Vec<
                 format!("expected [start, end], found {} points", v.len()),
             )
         })?;
-        let nums = ck.count(&format!("{field}.nums"), seg.nums)?;
+        let nums_field = format!("{field}.nums");
+        let nums = ck.count(
+            &nums_field,
+            seg.nums,
+            MAX_WAYPOINTS_PER_SEGMENT,
+            "MAX_WAYPOINTS_PER_SEGMENT",
+        )?;
+        ck.total(
+            &nums_field,
+            waypoints.len() + nums,
+            "waypoints",
+            MAX_WAYPOINTS,
+            "MAX_WAYPOINTS",
+        )?;
         let first = waypoints.len();
         waypoints.extend(
             linspace2(start_m, end_m, nums)
