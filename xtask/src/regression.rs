@@ -18,18 +18,18 @@ use trajectory::sample::{extract_samples, make_batch, SampleConfig};
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub(crate) struct Regression {
     /// dlp-synth seed of the scene.
-    pub(crate) seed: u64,
+    seed: u64,
     /// Its length, s.
-    pub(crate) duration_s: f64,
+    duration_s: f64,
     /// Its arrivals per minute.
-    pub(crate) arrivals_per_min: f64,
+    arrivals_per_min: f64,
     /// The intent CNN's top-3 accuracy on the scene (eval-intent), and how much lower it may go.
-    pub(crate) intent_top3: f64,
-    pub(crate) intent_top3_tolerance: f64,
+    intent_top3: f64,
+    intent_top3_tolerance: f64,
     /// The full trajectory model's mean position error at the last step with the ground-truth intent, m, and how
     /// much higher it may go.
-    pub(crate) trajectory_full_final_error_m: f64,
-    pub(crate) trajectory_full_final_error_tolerance_m: f64,
+    trajectory_full_final_error_m: f64,
+    trajectory_full_final_error_tolerance_m: f64,
 }
 
 /// The scene of `r`, written as DLP files under `dir` (named `REG_0001`, never a training scene's name).

@@ -10,9 +10,9 @@
 //! junction areas (corner connectors), whose conflicts the junction reservations resolve. Nothing about the lot
 //! is hard-coded: the orientation is derived from the lane graph of whatever lot is loaded.
 
-use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
+use dlp_data::lot::Frontier;
 use dlp_data::Lot;
 use glam::DVec2;
 
@@ -35,30 +35,6 @@ pub(crate) struct Circulation {
     /// Per node, all its lane-graph neighbours (ascending): the predecessor slot of a routing state.
     nbr: Vec<Vec<usize>>,
     pos: Vec<DVec2>,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Open {
-    cost: f64,
-    state: usize,
-}
-
-impl Eq for Open {}
-
-impl Ord for Open {
-    fn cmp(&self, other: &Self) -> Ordering {
-        // Min-heap on cost, then on the state index (deterministic ties).
-        other
-            .cost
-            .total_cmp(&self.cost)
-            .then_with(|| other.state.cmp(&self.state))
-    }
-}
-
-impl PartialOrd for Open {
-    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
-        Some(self.cmp(other))
-    }
 }
 
 /// The bridges of the lane graph (edges on no cycle), as `(min, max)` node pairs, sorted.
@@ -309,12 +285,12 @@ impl Circulation {
         let mut heap = BinaryHeap::new();
         let start_state = idx(start, deg_max - 1);
         cost[start_state] = 0.0;
-        heap.push(Open {
+        heap.push(Frontier {
             cost: 0.0,
-            state: start_state,
+            node: start_state,
         });
         let mut prev_of: Vec<usize> = vec![usize::MAX; total];
-        while let Some(Open { cost: c, state }) = heap.pop() {
+        while let Some(Frontier { cost: c, node: state }) = heap.pop() {
             if c > cost[state] {
                 continue;
             }
@@ -350,7 +326,7 @@ impl Circulation {
                     cost[s2] = c2;
                     came[s2] = state;
                     prev_of[s2] = node;
-                    heap.push(Open { cost: c2, state: s2 });
+                    heap.push(Frontier { cost: c2, node: s2 });
                 }
             }
         }

@@ -1,22 +1,22 @@
 //! Samples and labels on the fixture scenes.
 
-use dlp_data::{Dataset, Lot};
+use dlp_data::dataset::load_scene;
+use dlp_data::{LoadOptions, Lot, Scene};
 use intent::dataset::{candidate_item, group_inputs, label_of, scene_samples, SampleConfig};
 use intent::IntentConfig;
 use raster::Renderer;
 
-fn fixture(ds: &mut Dataset, name: &str) -> anyhow::Result<dlp_data::token::SceneToken> {
-    let prefix = format!("{}/../../fixtures/scenes/{name}", env!("CARGO_MANIFEST_DIR"));
-    Ok(ds.load(prefix)?)
+/// The fixture scene FIX_0001, the DLP lot and the `cpu` preset.
+fn fix_0001() -> anyhow::Result<(Scene, Lot, IntentConfig)> {
+    let prefix = format!("{}/../../fixtures/scenes/FIX_0001", env!("CARGO_MANIFEST_DIR"));
+    let (scene, _) = load_scene(std::path::Path::new(&prefix), &LoadOptions::default())?;
+    Ok((scene, Lot::dlp(), IntentConfig::preset("cpu")?))
 }
 
 #[test]
 fn incoming_car_is_labelled_with_the_spot_it_parks_in() -> anyhow::Result<()> {
-    let mut ds = Dataset::new();
-    let t = fixture(&mut ds, "FIX_0001")?;
-    let scene = ds.scene(t)?;
-    let lot = Lot::dlp();
-    let cfg = IntentConfig::preset("cpu")?;
+    let (owned, lot, cfg) = fix_0001()?;
+    let scene = &owned;
     let renderer = Renderer::new(&lot, cfg.raster.clone())?;
     let samples = scene_samples(0, scene, &renderer, &SampleConfig::default())?;
     // Agent 1 is incoming on frames 0-48 and parks in spot 78; agent 4 (incoming, frames 20-99) never resolves
@@ -35,11 +35,8 @@ fn incoming_car_is_labelled_with_the_spot_it_parks_in() -> anyhow::Result<()> {
 
 #[test]
 fn labels_follow_the_first_hit_and_the_window() -> anyhow::Result<()> {
-    let mut ds = Dataset::new();
-    let t = fixture(&mut ds, "FIX_0001")?;
-    let scene = ds.scene(t)?;
-    let lot = Lot::dlp();
-    let cfg = IntentConfig::preset("cpu")?;
+    let (owned, lot, cfg) = fix_0001()?;
+    let scene = &owned;
     let renderer = Renderer::new(&lot, cfg.raster.clone())?;
     let s = scene_samples(0, scene, &renderer, &SampleConfig::default())?
         .into_iter()
@@ -68,11 +65,8 @@ fn labels_follow_the_first_hit_and_the_window() -> anyhow::Result<()> {
 
 #[test]
 fn rendered_items_match_the_group() -> anyhow::Result<()> {
-    let mut ds = Dataset::new();
-    let t = fixture(&mut ds, "FIX_0001")?;
-    let scene = ds.scene(t)?;
-    let lot = Lot::dlp();
-    let mut cfg = IntentConfig::preset("cpu")?;
+    let (owned, lot, mut cfg) = fix_0001()?;
+    let scene = &owned;
     cfg.raster.size_px = 64;
     cfg.raster.resolution_m_per_px = 40.0 / 64.0;
     cfg.raster.spot_window_half_px = 2;

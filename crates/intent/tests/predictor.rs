@@ -2,8 +2,17 @@
 
 use candle_core::{DType, Device};
 use candle_nn::{VarBuilder, VarMap};
-use dlp_data::{Dataset, Lot};
+use dlp_data::dataset::load_scene;
+use dlp_data::token::AgentToken;
+use dlp_data::{LoadOptions, Lot, Scene};
 use intent::{IntentConfig, IntentKind, IntentModel, IntentPredictor};
+
+/// The fixture scene FIX_0001 and its car 1 (incoming, parks in spot 78).
+fn fix_0001_car1() -> anyhow::Result<(Scene, AgentToken)> {
+    let prefix = concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/scenes/FIX_0001");
+    let (scene, _) = load_scene(std::path::Path::new(prefix), &LoadOptions::default())?;
+    Ok((scene, "9b1778d96e3db86af41585a94daab1b297a5920b".parse()?))
+}
 
 #[test]
 fn predictions_are_sorted_distributions_over_the_candidates() -> anyhow::Result<()> {
@@ -16,11 +25,8 @@ fn predictions_are_sorted_distributions_over_the_candidates() -> anyhow::Result<
     training::init::init_uniform_fan_in(&vm, 1)?;
     let lot = Lot::dlp();
     let predictor = IntentPredictor::new(model, &lot)?;
-    let prefix = concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/scenes/FIX_0001");
-    let mut ds = Dataset::new();
-    let token = ds.load(prefix)?;
-    let scene = ds.scene(token)?;
-    let car1: dlp_data::token::AgentToken = "9b1778d96e3db86af41585a94daab1b297a5920b".parse()?;
+    let (owned, car1) = fix_0001_car1()?;
+    let scene = &owned;
     let p = predictor.predict_at(scene, 10, car1)?;
     let cands = predictor.renderer().intent_candidates(scene, p.instance)?;
     assert_eq!(p.logits.len(), cands.spots.len() + 1);
@@ -74,10 +80,8 @@ fn predictions_are_sorted_distributions_over_the_candidates() -> anyhow::Result<
 #[test]
 fn reference_features_are_computed() -> anyhow::Result<()> {
     let lot = Lot::dlp();
-    let prefix = concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/scenes/FIX_0001");
-    let mut ds = Dataset::new();
-    let token = ds.load(prefix)?;
-    let scene = ds.scene(token)?;
+    let (owned, _) = fix_0001_car1()?;
+    let scene = &owned;
     let cfg = IntentConfig::preset("reference")?;
     let renderer = raster::Renderer::new(&lot, cfg.raster.clone())?;
     let inst = scene
@@ -105,19 +109,12 @@ fn reference_features_are_computed() -> anyhow::Result<()> {
 #[test]
 fn shipped_weights_load_and_score_consistently() -> anyhow::Result<()> {
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/models/intent");
-    let run: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(format!("{dir}/config.json"))?)?;
-    let cfg: IntentConfig = serde_json::from_value(run["model"].clone())?;
-    cfg.validate()?;
-    let vm = VarMap::new();
-    let model = IntentModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))?;
-    training::checkpoint::load_varmap(&vm, std::path::Path::new(&format!("{dir}/model.safetensors")))?;
+    let (run, model) = intent::train::load_run(&training::run_dir::RunDir::new(dir))?;
+    let cfg = run.model;
     let lot = Lot::dlp();
     let predictor = IntentPredictor::new(model, &lot)?;
-    let prefix = concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/scenes/FIX_0001");
-    let mut ds = Dataset::new();
-    let token = ds.load(prefix)?;
-    let scene = ds.scene(token)?;
-    let car1: dlp_data::token::AgentToken = "9b1778d96e3db86af41585a94daab1b297a5920b".parse()?;
+    let (owned, car1) = fix_0001_car1()?;
+    let scene = &owned;
     let p = predictor.predict_at(scene, 20, car1)?;
     let total: f64 = p.intents.iter().map(|i| i.probability).sum();
     assert!((total - 1.0).abs() < 1e-9 && p.logits.iter().all(|x| x.is_finite()));

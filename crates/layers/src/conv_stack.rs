@@ -6,7 +6,7 @@ use candle_core::{Module, ModuleT, Result, Tensor, Var};
 use candle_nn::{Init, VarBuilder};
 use serde::{Deserialize, Serialize};
 
-use std::sync::atomic::{AtomicU64, Ordering};
+use crate::dropout::DropoutClock;
 
 use crate::ops::{self, PostConvParams};
 
@@ -215,12 +215,20 @@ pub struct ConvStack {
     blocks: Vec<Block>,
     cfg: ConvStackConfig,
     dropout: candle_nn::Dropout,
-    calls: AtomicU64,
+    clock: DropoutClock,
 }
 
 impl ConvStack {
-    /// Builds the stack; convolution weights use PyTorch's default initialisation (Kaiming-uniform bounds).
+    /// Builds the stack; convolution weights use PyTorch's default initialisation (Kaiming-uniform bounds). Its
+    /// dropout masks come from a clock of its own at `cfg.dropout_seed`.
     pub fn new(cfg: &ConvStackConfig, vb: VarBuilder<'_>) -> Result<Self> {
+        Self::with_clock(cfg, &DropoutClock::new(cfg.dropout_seed), vb)
+    }
+
+    /// [`ConvStack::new`] with the fast backend's dropout masks from `clock` (shared with the other layers of a
+    /// model, reseeded by its trainer every epoch): call `k` since the last reseed, block `i`, seed `s` draw the
+    /// masks of seed `mix(mix(s, k), i)`.
+    pub fn with_clock(cfg: &ConvStackConfig, clock: &DropoutClock, vb: VarBuilder<'_>) -> Result<Self> {
         let mut blocks = Vec::with_capacity(cfg.blocks.len());
         for (i, b) in cfg.blocks.iter().enumerate() {
             let vb = vb.pp(format!("blocks.{i}"));
@@ -244,7 +252,7 @@ impl ConvStack {
             blocks,
             cfg: cfg.clone(),
             dropout: candle_nn::Dropout::new(cfg.dropout),
-            calls: AtomicU64::new(0),
+            clock: clock.clone(),
         })
     }
 
@@ -259,10 +267,10 @@ impl ConvStack {
     /// `x: [B, C_in, H, W]` → `[B, flat_dim(H, W)]`.
     pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
         let (b, _, _, _) = x.dims4()?;
-        let call = if train {
-            self.calls.fetch_add(1, Ordering::Relaxed)
+        let (seed, call) = if train {
+            self.clock.tick()
         } else {
-            0
+            (self.cfg.dropout_seed, 0)
         };
         let mut h = x.clone();
         for (i, block) in self.blocks.iter().enumerate() {
@@ -275,7 +283,7 @@ impl ConvStack {
                         dropout: self.cfg.dropout,
                         slope: self.cfg.leaky_slope as f32,
                         train,
-                        seed: mix_seed(self.cfg.dropout_seed, call, i as u64),
+                        seed: mix_seed(seed, call, i as u64),
                     };
                     ops::bn_dropout_leaky_pool(&z, &stats, &affine, &params)?
                 }

@@ -333,7 +333,11 @@ mod tests {
                 d_ff: 40,
                 dropout: 0.0,
             };
-            let layer = DecoderLayer::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &dev))?;
+            let layer = DecoderLayer::new(
+                &cfg,
+                &crate::dropout::DropoutClock::default(),
+                VarBuilder::from_varmap(&vm, DType::F32, &dev),
+            )?;
             // Non-trivial layer norms.
             for (name, var) in vm.data().lock().expect("lock").iter() {
                 if name.contains("norm") {

@@ -18,6 +18,7 @@
 
 pub mod conv_stack;
 pub mod decoder_step;
+pub mod dropout;
 mod gemm;
 pub mod ops;
 pub mod threads;

@@ -5,8 +5,10 @@
 //! The decoder layer carries the ParkPredict+ "intent attention" block: after self-attention and cross-attention to
 //! the encoder output, a third attention whose keys and values are the intent embedding.
 
-use candle_core::{Module, ModuleT, Result, Tensor, D};
-use candle_nn::{linear, Dropout, Init, Linear, VarBuilder};
+use candle_core::{Module, Result, Tensor, D};
+use candle_nn::{linear, Init, Linear, VarBuilder};
+
+use crate::dropout::{DropoutClock, SeededDropout};
 
 /// Layer norm over the last dimension, built from differentiable ops. Variables `weight`, `bias`.
 pub struct LayerNorm {
@@ -50,12 +52,12 @@ pub struct MultiHeadAttention {
     v: Linear,
     out: Linear,
     heads: usize,
-    dropout: Dropout,
+    dropout: SeededDropout,
 }
 
 impl MultiHeadAttention {
-    /// `d_model` split over `heads`, with dropout on the attention weights.
-    pub fn new(d_model: usize, heads: usize, dropout: f32, vb: VarBuilder<'_>) -> Result<Self> {
+    /// `d_model` split over `heads`, with dropout on the attention weights (masks from `clock`).
+    pub fn new(d_model: usize, heads: usize, dropout: f32, clock: &DropoutClock, vb: VarBuilder<'_>) -> Result<Self> {
         if heads == 0 || d_model % heads != 0 {
             candle_core::bail!("attention: d_model {d_model} is not divisible by {heads} heads");
         }
@@ -65,7 +67,7 @@ impl MultiHeadAttention {
             v: linear(d_model, d_model, vb.pp("v"))?,
             out: linear(d_model, d_model, vb.pp("out"))?,
             heads,
-            dropout: Dropout::new(dropout),
+            dropout: SeededDropout::new(dropout, clock, &vb.prefix()),
         })
     }
 
@@ -182,19 +184,19 @@ pub struct EncoderLayer {
     ff2: Linear,
     norm1: LayerNorm,
     norm2: LayerNorm,
-    dropout: Dropout,
+    dropout: SeededDropout,
 }
 
 impl EncoderLayer {
-    /// Builds the layer (`self_attn`, `ff1`, `ff2`, `norm1`, `norm2`).
-    pub fn new(c: &LayerConfig, vb: VarBuilder<'_>) -> Result<Self> {
+    /// Builds the layer (`self_attn`, `ff1`, `ff2`, `norm1`, `norm2`); its dropout masks come from `clock`.
+    pub fn new(c: &LayerConfig, clock: &DropoutClock, vb: VarBuilder<'_>) -> Result<Self> {
         Ok(EncoderLayer {
-            attn: MultiHeadAttention::new(c.d_model, c.heads, c.dropout, vb.pp("self_attn"))?,
+            attn: MultiHeadAttention::new(c.d_model, c.heads, c.dropout, clock, vb.pp("self_attn"))?,
             ff1: linear(c.d_model, c.d_ff, vb.pp("ff1"))?,
             ff2: linear(c.d_ff, c.d_model, vb.pp("ff2"))?,
             norm1: LayerNorm::new(c.d_model, vb.pp("norm1"))?,
             norm2: LayerNorm::new(c.d_model, vb.pp("norm2"))?,
-            dropout: Dropout::new(c.dropout),
+            dropout: SeededDropout::new(c.dropout, clock, &vb.prefix()),
         })
     }
 
@@ -220,21 +222,23 @@ pub struct DecoderLayer {
     ff1: Linear,
     ff2: Linear,
     norms: [LayerNorm; 4],
-    dropout: Dropout,
+    dropout: SeededDropout,
 }
 
 impl DecoderLayer {
-    /// Builds the layer (`self_attn`, `cross_attn`, `intent_attn`, `ff1`, `ff2`, `norm{1..4}`).
-    pub fn new(c: &LayerConfig, vb: VarBuilder<'_>) -> Result<Self> {
+    /// Builds the layer (`self_attn`, `cross_attn`, `intent_attn`, `ff1`, `ff2`, `norm{1..4}`); its dropout masks
+    /// come from `clock`.
+    pub fn new(c: &LayerConfig, clock: &DropoutClock, vb: VarBuilder<'_>) -> Result<Self> {
         let n = |i: usize| LayerNorm::new(c.d_model, vb.pp(format!("norm{i}")));
+        let attn = |name: &str| MultiHeadAttention::new(c.d_model, c.heads, c.dropout, clock, vb.pp(name));
         Ok(DecoderLayer {
-            self_attn: MultiHeadAttention::new(c.d_model, c.heads, c.dropout, vb.pp("self_attn"))?,
-            cross_attn: MultiHeadAttention::new(c.d_model, c.heads, c.dropout, vb.pp("cross_attn"))?,
-            intent_attn: MultiHeadAttention::new(c.d_model, c.heads, c.dropout, vb.pp("intent_attn"))?,
+            self_attn: attn("self_attn")?,
+            cross_attn: attn("cross_attn")?,
+            intent_attn: attn("intent_attn")?,
             ff1: linear(c.d_model, c.d_ff, vb.pp("ff1"))?,
             ff2: linear(c.d_ff, c.d_model, vb.pp("ff2"))?,
             norms: [n(1)?, n(2)?, n(3)?, n(4)?],
-            dropout: Dropout::new(c.dropout),
+            dropout: SeededDropout::new(c.dropout, clock, &vb.prefix()),
         })
     }
 

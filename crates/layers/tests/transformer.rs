@@ -15,8 +15,9 @@ fn build(d_model: usize, heads: usize, d_ff: usize) -> (VarMap, EncoderLayer, De
         d_ff,
         dropout: 0.0,
     };
-    let enc = EncoderLayer::new(&c, vb.pp("enc")).expect("enc");
-    let dec = DecoderLayer::new(&c, vb.pp("dec")).expect("dec");
+    let clock = layers::dropout::DropoutClock::default();
+    let enc = EncoderLayer::new(&c, &clock, vb.pp("enc")).expect("enc");
+    let dec = DecoderLayer::new(&c, &clock, vb.pp("dec")).expect("dec");
     (varmap, enc, dec)
 }
 

@@ -14,6 +14,7 @@
 //!   paper's (flagged) convention.
 //! - [`multimodal`]: minADE_k, minFDE_k, miss rate at 2 m and brier-minFDE_k, in the Argoverse 2 and the nuScenes
 //!   conventions, each function naming its own.
+//! - [`latency`]: quantiles of timings and the latency summary of a replay.
 //!
 //! ```
 //! use metrics::TopKAccumulator;
@@ -40,6 +41,7 @@
 //! ```
 
 pub mod error;
+pub mod latency;
 pub mod mean;
 pub mod multimodal;
 pub mod per_step;
@@ -48,6 +50,7 @@ pub mod proportion;
 pub mod topk;
 
 pub use error::{MetricsError, Result};
+pub use latency::{quantile, LatencySummary};
 pub use mean::{MeanCi, RunningMean};
 pub use multimodal::{
     argoverse, displacement_errors, nuscenes, ArgoverseAgent, MultimodalAccumulator, MultimodalSummary, NuscenesAgent,

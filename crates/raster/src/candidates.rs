@@ -1,9 +1,9 @@
 //! Intent candidates of a vehicle at a frame: free spots inside the sensing window and lane exits.
 
-use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
 use dlp_data::geometry::{wrap_angle, Pose};
+use dlp_data::lot::Frontier;
 use dlp_data::token::InstanceToken;
 use dlp_data::Scene;
 use glam::DVec2;
@@ -63,29 +63,6 @@ fn inside(pose: &Pose, limit_m: f64, p: DVec2) -> bool {
     e.x.abs() < limit_m && e.y.abs() < limit_m
 }
 
-#[derive(PartialEq)]
-struct Open {
-    cost: f64,
-    node: usize,
-}
-
-impl Eq for Open {}
-
-impl Ord for Open {
-    fn cmp(&self, other: &Self) -> Ordering {
-        other
-            .cost
-            .total_cmp(&self.cost)
-            .then_with(|| other.node.cmp(&self.node))
-    }
-}
-
-impl PartialOrd for Open {
-    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
-        Some(self.cmp(other))
-    }
-}
-
 impl Renderer<'_> {
     /// The intent candidates of `inst` at its frame, with the renderer's sensing window (`L = size_px·res/2`),
     /// spot margin and free-spot test. Deterministic.
@@ -127,8 +104,8 @@ impl Renderer<'_> {
                 let mut prev = vec![usize::MAX; graph.node_count()];
                 let mut heap = BinaryHeap::new();
                 dist[start] = 0.0;
-                heap.push(Open { cost: 0.0, node: start });
-                while let Some(Open { cost, node }) = heap.pop() {
+                heap.push(Frontier { cost: 0.0, node: start });
+                while let Some(Frontier { cost, node }) = heap.pop() {
                     if cost > dist[node] {
                         continue;
                     }
@@ -140,7 +117,7 @@ impl Renderer<'_> {
                         if c < dist[e.to] {
                             dist[e.to] = c;
                             prev[e.to] = node;
-                            heap.push(Open { cost: c, node: e.to });
+                            heap.push(Frontier { cost: c, node: e.to });
                         }
                     }
                 }

@@ -28,6 +28,7 @@ pub mod fit;
 pub mod fsio;
 pub mod init;
 pub mod loader;
+pub mod named;
 pub mod optim;
 pub mod progress;
 pub mod run_dir;

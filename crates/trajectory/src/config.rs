@@ -202,30 +202,25 @@ impl TrajectoryConfig {
         }
     }
 
-    /// A tiny model for tests: D = 8, one layer each, 2 heads, 4 history and 4 future poses, 32 × 32 images.
+    /// A tiny model for tests: [`TrajectoryConfig::small`] with D = 8, one layer each, 2 heads, FF 16, 4 history
+    /// and 4 future poses, 32 × 32 images at 1.25 m/px with 2 tail steps.
     pub fn tiny() -> TrajectoryConfig {
+        let small = TrajectoryConfig::small();
         TrajectoryConfig {
             d_model: 8,
             heads: 2,
             encoder_layers: 1,
             decoder_layers: 1,
             d_ff: 16,
-            dropout: 0.0,
             history_steps: 4,
             future_steps: 4,
             raster: RasterConfig {
                 size_px: 32,
                 resolution_m_per_px: 1.25,
                 tail_steps: 2,
-                ..TrajectoryConfig::paper().raster
+                ..small.raster.clone()
             },
-            conv: ConvStackConfig {
-                dropout: 0.0,
-                ..ConvStackConfig::table_i()
-            },
-            output: OutputMode::Delta,
-            position_scale_m: 10.0,
-            ..TrajectoryConfig::paper()
+            ..small
         }
     }
 

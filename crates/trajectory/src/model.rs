@@ -18,6 +18,7 @@ use std::f64::consts::TAU;
 
 use candle_core::{DType, Device, Module, Tensor};
 use candle_nn::{linear, Init, Linear, VarBuilder, VarMap};
+use layers::dropout::DropoutClock;
 use layers::transformer::{causal_mask, sinusoidal_encoding, DecoderLayer, EncoderLayer, LayerConfig, LayerNorm};
 use layers::ConvStack;
 
@@ -91,6 +92,7 @@ pub struct TrajectoryModel {
     pe: Tensor,
     in_scale: Tensor,
     out_scale: Tensor,
+    dropout_clock: DropoutClock,
 }
 
 impl TrajectoryModel {
@@ -104,16 +106,17 @@ impl TrajectoryModel {
             d_ff: cfg.d_ff,
             dropout: cfg.dropout,
         };
+        let clock = DropoutClock::new(cfg.conv.dropout_seed);
         let cnn = if cfg.uses_images() {
-            Some(ConvStack::new(&cfg.conv, vb.pp("cnn"))?)
+            Some(ConvStack::with_clock(&cfg.conv, &clock, vb.pp("cnn"))?)
         } else {
             None
         };
         let encoder = (0..cfg.encoder_layers)
-            .map(|i| EncoderLayer::new(&lc, vb.pp(format!("encoder.{i}"))))
+            .map(|i| EncoderLayer::new(&lc, &clock, vb.pp(format!("encoder.{i}"))))
             .collect::<candle_core::Result<Vec<_>>>()?;
         let decoder = (0..cfg.decoder_layers)
-            .map(|i| DecoderLayer::new(&lc, vb.pp(format!("decoder.{i}"))))
+            .map(|i| DecoderLayer::new(&lc, &clock, vb.pp(format!("decoder.{i}"))))
             .collect::<candle_core::Result<Vec<_>>>()?;
         let dev = vb.device().clone();
         let s = 1.0 / cfg.position_scale_m as f32;
@@ -136,7 +139,15 @@ impl TrajectoryModel {
             in_scale: Tensor::new(&[s, s, 1.0], &dev)?,
             out_scale: Tensor::new(&[cfg.position_scale_m as f32, cfg.position_scale_m as f32, 1.0], &dev)?,
             cfg: cfg.clone(),
+            dropout_clock: clock,
         })
+    }
+
+    /// Restarts every dropout mask sequence of the model (conv stack and transformer layers) at `seed`: the
+    /// trainer calls it at the start of each epoch with a seed of the run and the epoch, so the masks of an epoch
+    /// are the same whether the run was interrupted before it or not.
+    pub fn reseed_dropout(&self, seed: u64) {
+        self.dropout_clock.reseed(seed);
     }
 
     /// A model with fresh weights on the CPU: its variables (in `VarMap`) initialised from `cfg.seed`

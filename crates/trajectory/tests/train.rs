@@ -10,6 +10,7 @@ use std::sync::OnceLock;
 use candle_core::{DType, Device};
 use dlp_data::split::SceneSplit;
 use dlp_data::{Dataset, Lot, Scene};
+use layers::ConvStackConfig;
 use training::run_dir::RunDir;
 use trajectory::sample::SampleConfig;
 use trajectory::train::{
@@ -32,9 +33,16 @@ fn scenes() -> &'static [Scene; 2] {
 }
 
 fn run_config(optimizer: OptimizerKind, lr_decay: LrDecay, epochs: usize) -> TrajectoryRunConfig {
+    // Dropout in the transformer and the conv stack: a resumed run must draw the masks the uninterrupted run drew.
+    let tiny = TrajectoryConfig::tiny();
     let model = TrajectoryConfig {
         seed: 3,
-        ..TrajectoryConfig::tiny()
+        dropout: 0.1,
+        conv: ConvStackConfig {
+            dropout: 0.2,
+            ..tiny.conv.clone()
+        },
+        ..tiny
     };
     let [a, b] = scenes();
     TrajectoryRunConfig {
@@ -230,4 +238,25 @@ fn a_new_run_refuses_a_started_folder_and_weights_refuse_another_config() {
         err.contains("model.safetensors") && err.contains(&format!("future_steps: {steps} (weights)")),
         "{err}"
     );
+}
+
+#[test]
+fn the_same_seed_gives_the_same_weights_on_one_and_two_threads() {
+    let out = tempfile::tempdir().expect("out");
+    let cfg = run_config(OptimizerKind::Adam, decay_from_epoch_2(0.5), 2);
+    let on = |threads: usize| {
+        let dir = out.path().join(format!("threads-{threads}"));
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("pool");
+        pool.install(|| run(&dir, &cfg, false)).expect("run");
+        (checkpoint(&dir), losses(&dir))
+    };
+    let (one, two) = (on(1), on(2));
+    assert_eq!(one.0.len(), two.0.len());
+    for (name, w) in &one.0 {
+        assert!(two.0.get(name) == Some(w), "{name} differs between 1 and 2 threads");
+    }
+    assert_eq!(one.1, two.1);
 }

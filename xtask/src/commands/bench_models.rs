@@ -95,17 +95,18 @@ impl TrajTf {
             d_ff: 2048,
             dropout: 0.14,
         };
+        let clock = layers::dropout::DropoutClock::default();
         Ok(TrajTf {
-            cnn: ConvStack::new(&cfg, vb.pp("cnn"))?,
+            cnn: ConvStack::with_clock(&cfg, &clock, vb.pp("cnn"))?,
             enc_in: linear(flat + 3, DM, vb.pp("enc_in"))?,
             dec_in: linear(3, DM, vb.pp("dec_in"))?,
             intent_in: linear(2, DM, vb.pp("intent_in"))?,
             enc: (0..16)
-                .map(|i| EncoderLayer::new(&lc, vb.pp(format!("enc.{i}"))))
+                .map(|i| EncoderLayer::new(&lc, &clock, vb.pp(format!("enc.{i}"))))
                 .collect::<candle_core::Result<_>>()?,
             enc_norm: LayerNorm::new(DM, vb.pp("enc_norm"))?,
             dec: (0..8)
-                .map(|i| DecoderLayer::new(&lc, vb.pp(format!("dec.{i}"))))
+                .map(|i| DecoderLayer::new(&lc, &clock, vb.pp(format!("dec.{i}"))))
                 .collect::<candle_core::Result<_>>()?,
             dec_norm: LayerNorm::new(DM, vb.pp("dec_norm"))?,
             out: linear(DM, 3, vb.pp("out"))?,

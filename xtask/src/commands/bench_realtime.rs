@@ -48,39 +48,6 @@ pub(crate) struct Args {
     json: bool,
 }
 
-/// Latency summary of a replay.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub(crate) struct Summary {
-    pub(crate) frames: usize,
-    pub(crate) vehicles_per_frame: f64,
-    pub(crate) p50_ms: f64,
-    pub(crate) p95_ms: f64,
-    pub(crate) max_ms: f64,
-}
-
-/// The `q` quantile (0..=1) of sorted values, by linear interpolation between closest ranks.
-pub(crate) fn quantile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let pos = q.clamp(0.0, 1.0) * (sorted.len() - 1) as f64;
-    let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
-    sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - lo as f64)
-}
-
-/// Summarises per-frame latencies (ms) and predicted-vehicle counts.
-pub(crate) fn summarise(latencies_ms: &[f64], vehicles: &[usize]) -> Summary {
-    let mut s = latencies_ms.to_vec();
-    s.sort_by(f64::total_cmp);
-    Summary {
-        frames: s.len(),
-        vehicles_per_frame: vehicles.iter().sum::<usize>() as f64 / vehicles.len().max(1) as f64,
-        p50_ms: quantile(&s, 0.5),
-        p95_ms: quantile(&s, 0.95),
-        max_ms: s.last().copied().unwrap_or(f64::NAN),
-    }
-}
-
 fn fresh_intent(preset: &str) -> anyhow::Result<IntentModel> {
     let cfg = IntentConfig::preset(preset)?;
     let vm = VarMap::new();
@@ -172,7 +139,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             veh.push(out.agents.len());
         }
     }
-    let s = summarise(&lat, &veh);
+    let s = metrics::LatencySummary::of(&lat, &veh);
     println!("models: {label}");
     println!(
         "{} frames at {:.1} s steps, {:.2} vehicles predicted per frame ({} modes): p50 {:.1} ms, p95 {:.1} ms, max {:.1} ms",
@@ -188,29 +155,4 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string(&s)?);
     }
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn quantiles_and_summary_by_hand() {
-        let s = [1.0, 2.0, 3.0, 4.0, 5.0];
-        assert_eq!(quantile(&s, 0.5), 3.0);
-        assert_eq!(quantile(&s, 0.95), 4.8);
-        assert_eq!(quantile(&s, 1.0), 5.0);
-        assert!(quantile(&[], 0.5).is_nan());
-        let sum = summarise(&[5.0, 1.0, 3.0, 2.0, 4.0], &[1, 2, 3, 0, 4]);
-        assert_eq!(
-            sum,
-            Summary {
-                frames: 5,
-                vehicles_per_frame: 2.0,
-                p50_ms: 3.0,
-                p95_ms: 4.8,
-                max_ms: 5.0
-            }
-        );
-    }
 }

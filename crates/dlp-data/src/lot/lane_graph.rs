@@ -143,11 +143,11 @@ impl LaneGraph {
         let mut closed = vec![false; n];
         let mut open = BinaryHeap::new();
         g[start] = 0.0;
-        open.push(Open {
-            f: self.positions_m[start].distance(goal_pos),
+        open.push(Frontier {
+            cost: self.positions_m[start].distance(goal_pos),
             node: start,
         });
-        while let Some(Open { node, .. }) = open.pop() {
+        while let Some(Frontier { node, .. }) = open.pop() {
             if closed[node] {
                 continue;
             }
@@ -160,8 +160,8 @@ impl LaneGraph {
                 if tentative < g[e.to] {
                     g[e.to] = tentative;
                     came_from[e.to] = Some(node);
-                    open.push(Open {
-                        f: tentative + self.positions_m[e.to].distance(goal_pos),
+                    open.push(Frontier {
+                        cost: tentative + self.positions_m[e.to].distance(goal_pos),
                         node: e.to,
                     });
                 }
@@ -207,22 +207,28 @@ impl LaneGraph {
     }
 }
 
-/// An open-set entry ordered so that `BinaryHeap` pops the smallest `f`, then the smallest node index.
-#[derive(Debug, PartialEq)]
-struct Open {
-    f: f64,
-    node: usize,
+/// An entry of a best-first search's open set (Dijkstra, A*): `BinaryHeap<Frontier>` pops the smallest `cost`
+/// first, ties going to the smallest `node` index, so searches are deterministic.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Frontier {
+    /// The entry's priority (path cost, or cost plus heuristic), m.
+    pub cost: f64,
+    /// The search state (a node index, or any state numbered by the caller).
+    pub node: usize,
 }
 
-impl Eq for Open {}
+impl Eq for Frontier {}
 
-impl Ord for Open {
+impl Ord for Frontier {
     fn cmp(&self, other: &Self) -> Ordering {
-        other.f.total_cmp(&self.f).then_with(|| other.node.cmp(&self.node))
+        other
+            .cost
+            .total_cmp(&self.cost)
+            .then_with(|| other.node.cmp(&self.node))
     }
 }
 
-impl PartialOrd for Open {
+impl PartialOrd for Frontier {
     fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
         Some(self.cmp(other))
     }

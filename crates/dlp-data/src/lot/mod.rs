@@ -40,7 +40,7 @@ pub use check::{
 };
 pub use drivable::{DrivableArea, DrivableShape, DrivableSource, NamedShape, FALLBACK_CORRIDOR_HALF_WIDTH_M};
 pub use geom::Aabb;
-pub use lane_graph::{Edge, LaneGraph, Links, Route, AUTO_LINK_RADIUS_M};
+pub use lane_graph::{Edge, Frontier, LaneGraph, Links, Route, AUTO_LINK_RADIUS_M};
 pub use spots::{ParkingArea, Spot, SubArea};
 pub use waypoints::{Segment, Waypoint};
 

@@ -7,6 +7,7 @@ use std::str::FromStr;
 use dlp_data::split::{SceneSplit, SplitConfig};
 use physics::{Ekf, EkfConfig, IntentBaseline};
 use serde::{Deserialize, Serialize};
+use training::named::Named;
 use training::optim::AdamConfig;
 
 use crate::config::{IntentConfig, Normalisation};
@@ -40,25 +41,24 @@ impl IntentLoss {
     }
 }
 
+impl Named for IntentLoss {
+    const NAMES: &'static [(&'static str, IntentLoss)] = &IntentLoss::ALL;
+}
+
 impl FromStr for IntentLoss {
     type Err = Error;
 
     fn from_str(s: &str) -> Result<Self> {
-        IntentLoss::ALL
-            .iter()
-            .find(|(n, _)| *n == s)
-            .map(|(_, l)| *l)
-            .ok_or_else(|| Error::InvalidConfig {
-                field: "loss",
-                reason: format!("unknown loss `{s}` (known: bce, group-softmax)"),
-            })
+        IntentLoss::from_name(s).ok_or_else(|| Error::InvalidConfig {
+            field: "loss",
+            reason: format!("unknown loss `{s}` (known: {})", IntentLoss::known()),
+        })
     }
 }
 
 impl fmt::Display for IntentLoss {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let name = IntentLoss::ALL.iter().find(|(_, l)| l == self).map_or("?", |(n, _)| n);
-        f.write_str(name)
+        f.write_str(self.name())
     }
 }
 

@@ -209,6 +209,9 @@ impl CustomOp3 for Conv2dFwd {
     }
 }
 
+/// Items whose weight gradients are accumulated into one buffer before the buffers are summed (in order).
+const GRAD_ITEMS_PER_GROUP: usize = 4;
+
 /// `(x, grad_out) → [grad_w (O·C·K·K, flattened) ++ grad_bias (O)]`.
 struct Conv2dGradWeight {
     /// The forward's shapes.
@@ -249,31 +252,34 @@ impl CustomOp2 for Conv2dGradWeight {
                 );
             }
         };
-        let total = if g.b >= threads() {
-            (0..g.b)
-                .into_par_iter()
-                .fold(
-                    || (vec![0f32; g.o * g.ckk()], Vec::new()),
-                    |(mut acc, mut cols), i| {
-                        item(i, &mut acc, &mut cols, 1);
-                        (acc, cols)
-                    },
-                )
-                .map(|(acc, _)| acc)
-                .reduce(
-                    || vec![0f32; g.o * g.ckk()],
-                    |mut a, b| {
-                        a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
-                        a
-                    },
-                )
+        // Fixed-order reduction: items are summed in groups of GRAD_ITEMS_PER_GROUP, in item order within a group,
+        // and the groups' sums are added in group order, whatever the thread count or rayon's work stealing, so
+        // the same inputs give the same bits on 1 or 16 threads (gemm's own result does not depend on its
+        // thread count: it splits the output, not the k sum). Only the schedule depends on the threads: groups
+        // in parallel when there are enough of them, else one group at a time with a parallel gemm.
+        let groups = g.b.div_ceil(GRAD_ITEMS_PER_GROUP);
+        let (group_parallel, inner) = if groups >= threads() {
+            (true, 1)
         } else {
+            (false, threads())
+        };
+        let group_sum = |k: usize| {
             let (mut acc, mut cols) = (vec![0f32; g.o * g.ckk()], Vec::new());
-            (0..g.b).for_each(|i| item(i, &mut acc, &mut cols, threads()));
+            let items = k * GRAD_ITEMS_PER_GROUP..((k + 1) * GRAD_ITEMS_PER_GROUP).min(g.b);
+            items.for_each(|i| item(i, &mut acc, &mut cols, inner));
             acc
         };
+        let sums: Vec<Vec<f32>> = if group_parallel {
+            (0..groups).into_par_iter().map(group_sum).collect()
+        } else {
+            (0..groups).map(group_sum).collect()
+        };
+        let mut sums = sums.into_iter();
+        let mut total = sums.next().unwrap_or_else(|| vec![0f32; g.o * g.ckk()]);
+        for s in sums {
+            total.iter_mut().zip(&s).for_each(|(x, y)| *x += y);
+        }
         // The bias gradient: per output channel, the sum of the output gradient.
-        let mut total = total;
         let gb: Vec<f32> = (0..g.o)
             .into_par_iter()
             .map(|o| {

@@ -28,6 +28,9 @@ pub mod paper {
     ];
 }
 
+/// A labelled line of `(x, y)` points, for a chart.
+pub type LineSeries = (String, Vec<(f64, f64)>);
+
 /// The predictors of the paper's tables and plots, in its order.
 pub const PAPER_ORDER: [Predictor; 4] = [
     Predictor::Model(Variant::Full),
@@ -108,7 +111,7 @@ impl TrajectoryEval {
 
     /// Mean position error over t for each predictor of [`PAPER_ORDER`], as `(label, [(t s, m)])` series for a
     /// line chart.
-    pub fn position_error_series(&self) -> Result<Vec<(String, Vec<(f64, f64)>)>> {
+    pub fn position_error_series(&self) -> Result<Vec<LineSeries>> {
         PAPER_ORDER
             .iter()
             .map(|&key| {

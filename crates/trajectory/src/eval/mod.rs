@@ -23,7 +23,7 @@ use metrics::{MultimodalAccumulator, TrajectoryErrorSummary, TrajectoryErrors};
 use physics::{Ekf, EkfConfig};
 use raster::Renderer;
 
-pub use markdown::{paper, PAPER_ORDER};
+pub use markdown::{paper, LineSeries, PAPER_ORDER};
 pub use report::{
     BestMode, IntentsUsed, ModeMetrics, MultimodalEval, PerStep, PredictLatency, Predictor, TrajectoryEval,
 };
@@ -326,11 +326,7 @@ fn multimodal(
     }
     bar.finish_and_clear();
     latency_ms.sort_by(f64::total_cmp);
-    let pct = |q: f64| {
-        latency_ms
-            .get(((latency_ms.len() as f64 - 1.0) * q).round() as usize)
-            .copied()
-    };
+    let pct = |q: f64| metrics::quantile(&latency_ms, q);
     Ok(MultimodalEval {
         model: ModeMetrics::from(&acc_model.summary()),
         ekf: ModeMetrics::from(&acc_ekf.summary()),

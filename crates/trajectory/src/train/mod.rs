@@ -40,7 +40,7 @@ use training::run_dir::RunDir;
 
 pub use data::{BatchSource, TrainingData};
 pub use run_config::{TrajectoryRunConfig, RUN_SCHEMA_VERSION};
-pub use settings::{batch_loss, batches, epoch_order, LrDecay, OptimizerKind, TrainSettings};
+pub use settings::{batch_loss, batches, epoch_dropout_seed, epoch_order, LrDecay, OptimizerKind, TrainSettings};
 pub use trained::TrainedModel;
 pub use trainer::TrajectoryTrainer;
 

@@ -4,6 +4,7 @@ use std::fmt;
 use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
+use training::named::Named;
 use training::optim::AdamConfig;
 
 use crate::error::{Error, Result};
@@ -34,29 +35,25 @@ impl OptimizerKind {
     }
 }
 
+impl Named for OptimizerKind {
+    const NAMES: &'static [(&'static str, OptimizerKind)] = &OptimizerKind::ALL;
+}
+
 impl FromStr for OptimizerKind {
     type Err = Error;
 
     /// `sgd` or `adam` (for clap: an unknown name is refused while parsing the command line).
     fn from_str(s: &str) -> Result<OptimizerKind> {
-        OptimizerKind::ALL
-            .iter()
-            .find(|(n, _)| *n == s)
-            .map(|(_, k)| *k)
-            .ok_or_else(|| Error::InvalidConfig {
-                field: "optimizer",
-                reason: format!("unknown optimizer {s:?} (known: sgd, adam)"),
-            })
+        OptimizerKind::from_name(s).ok_or_else(|| Error::InvalidConfig {
+            field: "optimizer",
+            reason: format!("unknown optimizer {s:?} (known: {})", OptimizerKind::known()),
+        })
     }
 }
 
 impl fmt::Display for OptimizerKind {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let name = OptimizerKind::ALL
-            .iter()
-            .find(|(_, k)| k == self)
-            .map_or("?", |(n, _)| n);
-        f.write_str(name)
+        f.write_str(self.name())
     }
 }
 
@@ -178,6 +175,14 @@ pub fn epoch_order(n: usize, seed: u64, epoch: usize) -> Vec<usize> {
     let mut order: Vec<usize> = (0..n).collect();
     seeded::shuffle(&mut order, seeded::mix(seed, epoch as u64));
     order
+}
+
+/// Salt of the dropout seeds of the epochs ([`epoch_dropout_seed`]).
+const DROPOUT_SALT: u64 = 0xD20F_0000;
+
+/// The dropout seed of epoch `epoch` (the model's masks restart from it: [`crate::TrajectoryModel::reseed_dropout`]).
+pub fn epoch_dropout_seed(seed: u64, epoch: usize) -> u64 {
+    seeded::mix(seed, DROPOUT_SALT + epoch as u64)
 }
 
 /// Batches of an epoch: consecutive chunks of `order` of `batch_size` samples (the last may be shorter).

@@ -9,7 +9,7 @@ use training::fit::{EpochTraining, Trainee, Validation};
 use training::optim::{named_vars, Adam, AdamConfig, Optimizer, SgdMomentum};
 
 use super::data::{BatchSource, TrainingData};
-use super::settings::{batch_loss, epoch_order, OptimizerKind, TrainSettings};
+use super::settings::{batch_loss, epoch_dropout_seed, epoch_order, OptimizerKind, TrainSettings};
 use crate::config::TrajectoryConfig;
 use crate::error::{Error, Result};
 use crate::model::TrajectoryModel;
@@ -99,6 +99,7 @@ impl Trainee for TrajectoryTrainer {
         let ts = &self.settings;
         self.opt.set_learning_rate(ts.lr_decay.rate(ts.learning_rate, epoch));
         let order = epoch_order(self.train.len(), ts.seed, epoch);
+        self.model.reseed_dropout(epoch_dropout_seed(ts.seed, epoch));
         let n_batches = order.len().div_ceil(ts.batch_size);
         let bar = training::progress::bar(n_batches as u64, &format!("epoch {}", epoch + 1));
         let (mut sum, mut n) = (0.0, 0usize);

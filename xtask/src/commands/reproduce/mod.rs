@@ -179,22 +179,15 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         &work.join("config.json"),
         serde_json::to_string_pretty(&serde_json::json!({"plan": plan, "seed": args.seed}))?.as_bytes(),
     )?;
-    let stages = Stages {
-        data: work.join("data"),
-        runs: work.join("runs"),
-        seed: args.seed.to_string(),
-        code: crate::git_commit(),
-        device: args.device.to_string(),
-        restart: args.restart,
-    };
+    let stages = Stages::new(&work, args.seed, args.device.to_string(), args.restart);
     stages.synth(&plan)?;
-    let fingerprint = dlp_data::folder_fingerprint(&stages.data)?;
+    let fingerprint = dlp_data::folder_fingerprint(stages.data())?;
     let intent_run = stages.train_intent(&plan, &fingerprint)?;
     let traj_runs = Variant::ALL
         .iter()
         .map(|&v| stages.train_trajectory(&plan, v, &fingerprint))
         .collect::<anyhow::Result<Vec<_>>>()?;
-    let (data, intent_run) = (path(&stages.data), path(&intent_run));
+    let (data, intent_run) = (path(stages.data()), path(&intent_run));
     let eval_intent = ["eval-intent", "--data", &data, "--run", &intent_run, "--json"];
     let intent: IntentEval = json_stage(&work.join("eval-intent.json"), &words(&eval_intent))?;
     let mut eval_traj = words(&["eval-trajectory", "--data", &data, "--json", "--runs"]);

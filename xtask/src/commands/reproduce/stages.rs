@@ -71,21 +71,33 @@ pub(super) fn action(out: &Path, mark: &StageMark, restart: bool) -> anyhow::Res
 
 /// The stages of one reproduction, in their folders.
 pub(super) struct Stages {
-    /// The generated scenes.
-    pub(super) data: PathBuf,
-    /// The training runs' folders.
-    pub(super) runs: PathBuf,
-    /// `--seed` of every stage.
-    pub(super) seed: String,
-    /// The code version in every mark.
-    pub(super) code: String,
-    /// `--device` of the training stages (not in their marks).
-    pub(super) device: String,
-    /// Redo stages whose folders hold another mark's output.
-    pub(super) restart: bool,
+    data: PathBuf,
+    runs: PathBuf,
+    seed: String,
+    code: String,
+    device: String,
+    restart: bool,
 }
 
 impl Stages {
+    /// The stages under `work` (`data/`, `runs/`), marked with the current code version; training runs on
+    /// `device`; `restart` redoes stages whose folders hold another mark's output.
+    pub(super) fn new(work: &Path, seed: u64, device: String, restart: bool) -> Stages {
+        Stages {
+            data: work.join("data"),
+            runs: work.join("runs"),
+            seed: seed.to_string(),
+            code: crate::git_commit(),
+            device,
+            restart,
+        }
+    }
+
+    /// The generated scenes' folder.
+    pub(super) fn data(&self) -> &Path {
+        &self.data
+    }
+
     fn mark(&self, command: Vec<String>, data: Option<&str>) -> StageMark {
         StageMark {
             command,
@@ -141,6 +153,18 @@ impl Stages {
         self.run(&self.data, &mark, &[], None)
     }
 
+    /// A training stage: the device is passed on but not marked; `--restart` starts the run over.
+    fn train(&self, out: PathBuf, cmd: Vec<String>, data_fingerprint: &str) -> anyhow::Result<PathBuf> {
+        let device = words(&["--device", &self.device]);
+        self.run(
+            &out,
+            &self.mark(cmd, Some(data_fingerprint)),
+            &device,
+            Some("--restart"),
+        )?;
+        Ok(out)
+    }
+
     pub(super) fn train_intent(&self, plan: &Plan, data_fingerprint: &str) -> anyhow::Result<PathBuf> {
         let out = self.runs.join("intent");
         let (data, run, epochs) = (path(&self.data), path(&out), plan.intent_epochs.to_string());
@@ -164,14 +188,7 @@ impl Stages {
         if let Some(k) = plan.intent_max_samples {
             cmd.extend(words(&["--max-samples", &k.to_string()]));
         }
-        let device = words(&["--device", &self.device]);
-        self.run(
-            &out,
-            &self.mark(cmd, Some(data_fingerprint)),
-            &device,
-            Some("--restart"),
-        )?;
-        Ok(out)
+        self.train(out, cmd, data_fingerprint)
     }
 
     pub(super) fn train_trajectory(
@@ -211,14 +228,7 @@ impl Stages {
                 &e,
             ]));
         }
-        let device = words(&["--device", &self.device]);
-        self.run(
-            &out,
-            &self.mark(cmd, Some(data_fingerprint)),
-            &device,
-            Some("--restart"),
-        )?;
-        Ok(out)
+        self.train(out, cmd, data_fingerprint)
     }
 }
 
