@@ -69,6 +69,13 @@ pub(crate) fn git_commit() -> String {
         .unwrap_or_else(|| "unknown".into())
 }
 
+/// Says on stderr which scenes an evaluation leaves out, and why.
+pub(crate) fn report_skipped(skipped: &[(String, String)]) {
+    for (scene, why) in skipped {
+        eprintln!("skipping scene {scene}: {why}");
+    }
+}
+
 /// Writes an output file atomically ([`training::fsio::write_atomic`], the workspace's one atomic write).
 pub(crate) fn write_file(path: &std::path::Path, bytes: &[u8]) -> anyhow::Result<()> {
     training::fsio::write_atomic(path, bytes).map_err(|(p, e)| anyhow::anyhow!("writing {}: {e}", p.display()))

@@ -11,7 +11,6 @@ use dlp_data::{Lot, Scene};
 use metrics::TrajectoryErrors;
 use raster::Renderer;
 use serde::{Deserialize, Serialize};
-use training::run_dir::RunDir;
 use trajectory::sample::{extract_samples, make_batch, SampleConfig};
 
 /// The recorded figures and their tolerances.
@@ -51,8 +50,10 @@ fn scene(r: &Regression, dir: &Path) -> anyhow::Result<Scene> {
 pub(crate) fn measure(r: &Regression, dir: &Path) -> anyhow::Result<(f64, f64, intent::eval::IntentEval)> {
     let root = crate::workspace_root();
     let scene = scene(r, &dir.join("scene"))?;
-    let (run, model) = intent::train::load_run(&RunDir::new(root.join("fixtures/models/intent")))?;
-    let test = run.held_out(dlp_data::scene_names(&dir.join("scene"))?);
+    let intent::train::TrainedIntent { run, model, .. } =
+        intent::train::TrainedIntent::load(&root.join("fixtures/models/intent"))?;
+    let scene_dir = dir.join("scene");
+    let test = run.held_out(&scene_dir, &dlp_data::scene_names(&scene_dir)?)?.test;
     let v = intent::eval::evaluate_dir(&run, &model, &dir.join("scene"), test, &Lot::dlp(), None)?.figures;
     let top3 = *v.models.cnn.get(2).context("eval-intent top-3")?;
 
@@ -106,7 +107,7 @@ mod tests {
     #[test]
     fn shipped_weights_record_the_configs_they_ship_with() -> anyhow::Result<()> {
         let models = crate::workspace_root().join("fixtures/models");
-        let (run, _) = intent::train::load_run(&RunDir::new(models.join("intent")))?;
+        let run = intent::train::TrainedIntent::load(&models.join("intent"))?.run;
         let weights = models.join("intent/model.safetensors");
         assert!(
             training::checkpoint::check_config(&weights, &run.model)?,

@@ -52,6 +52,31 @@ pub fn folder_fingerprint(dir: &Path) -> Result<String> {
     Ok(hash.finalize().iter().map(|b| format!("{b:02x}")).collect())
 }
 
+/// What identifies scene `name` of `dir` across folders, 40 hex digits: a SHA-1 of its `_scene.json`,
+/// `_agents.json` and `_obstacles.json` bytes and of the lengths of its `_frames.json` and `_instances.json`
+/// (reading the large two whole would cost seconds a scene on the real data). Generated scenes of two seeds share
+/// names and scene tokens but not identities; a copy of a scene under another name keeps its identity.
+///
+/// # Errors
+///
+/// [`Error::Io`] naming a file that cannot be read.
+pub fn scene_identity(dir: &Path, name: &str) -> Result<String> {
+    use sha1::{Digest, Sha1};
+    let mut hash = Sha1::new();
+    for suffix in SUFFIXES {
+        let path = dir.join(format!("{name}{suffix}"));
+        if matches!(suffix, "_frames.json" | "_instances.json") {
+            let len = std::fs::metadata(&path).map_err(|e| Error::io(e, &path))?.len();
+            hash.update(format!("{suffix}:{len};").as_bytes());
+        } else {
+            let bytes = std::fs::read(&path).map_err(|e| Error::io(e, &path))?;
+            hash.update(format!("{suffix}:{};", bytes.len()).as_bytes());
+            hash.update(&bytes);
+        }
+    }
+    Ok(hash.finalize().iter().map(|b| format!("{b:02x}")).collect())
+}
+
 /// Paths of one scene's five DLP files.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ScenePaths {

@@ -16,7 +16,12 @@
 //! # let _ = SplitRole::Train;
 //! ```
 
+use std::collections::BTreeMap;
+use std::path::Path;
+
 use sha1::{Digest, Sha1};
+
+use crate::Result;
 
 /// Fractions and seed of a split.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -41,7 +46,8 @@ pub enum SplitRole {
     Test,
 }
 
-/// Scene names by part, each sorted by name. Recorded in a run's `config.json`.
+/// Scene names by part, each sorted by name, and what identifies the scenes a run learnt from. Recorded in a run's
+/// `config.json`.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct SceneSplit {
     /// Training scenes.
@@ -50,6 +56,19 @@ pub struct SceneSplit {
     pub val: Vec<String>,
     /// Test scenes.
     pub test: Vec<String>,
+    /// The [`crate::scene_identity`] of each training and validation scene, by name ([`SceneSplit::with_identities`];
+    /// empty in runs written before identities were recorded, whose scenes are recognised by name only).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub identities: BTreeMap<String, String>,
+}
+
+/// The scenes of a folder a run may be evaluated on, and those it may not, with why.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct HeldOut {
+    /// Scenes the run neither trained nor validated on, in the order given.
+    pub test: Vec<String>,
+    /// `(scene, why)` for each scene left out.
+    pub skipped: Vec<(String, String)>,
 }
 
 impl SceneSplit {
@@ -80,7 +99,76 @@ impl SceneSplit {
         let test = part(0..n_test);
         let val = part(n_test..n_test + n_val);
         let train = part(n_test + n_val..n);
-        Self { train, val, test }
+        Self {
+            train,
+            val,
+            test,
+            identities: BTreeMap::new(),
+        }
+    }
+
+    /// The split with the identity of each training and validation scene, read from `dir`.
+    ///
+    /// # Errors
+    ///
+    /// [`crate::Error::Io`] naming a scene file that cannot be read.
+    pub fn with_identities(mut self, dir: &Path) -> Result<Self> {
+        self.identities = self
+            .train
+            .iter()
+            .chain(&self.val)
+            .map(|n| Ok((n.clone(), crate::scene_identity(dir, n)?)))
+            .collect::<Result<_>>()?;
+        Ok(self)
+    }
+
+    /// Which of the scenes `names` of `dir` this split's run may be evaluated on. With identities recorded, a scene
+    /// is left out when its content is one the run trained or validated on (whatever its name), and evaluated
+    /// otherwise, even under a training scene's name; without them (an older run), by name.
+    ///
+    /// # Errors
+    ///
+    /// [`crate::Error::Io`] naming a scene file that cannot be read.
+    pub fn held_out(&self, dir: &Path, names: &[String]) -> Result<HeldOut> {
+        let mut out = HeldOut::default();
+        if self.identities.is_empty() {
+            for n in names {
+                match self.role(n) {
+                    Some(role @ (SplitRole::Train | SplitRole::Val)) => out.skipped.push((
+                        n.clone(),
+                        format!(
+                            "the run {} on a scene of this name (it records no scene identities, an older run: \
+                             scenes are matched by name)",
+                            if role == SplitRole::Train {
+                                "trained"
+                            } else {
+                                "validated"
+                            }
+                        ),
+                    )),
+                    _ => out.test.push(n.clone()),
+                }
+            }
+            return Ok(out);
+        }
+        let learnt: BTreeMap<&String, &String> = self.identities.iter().map(|(n, id)| (id, n)).collect();
+        for n in names {
+            match learnt.get(&crate::scene_identity(dir, n)?) {
+                Some(seen) => out.skipped.push((
+                    n.clone(),
+                    format!(
+                        "the same scene as the run's {} scene {seen}",
+                        if self.val.contains(seen) {
+                            "validation"
+                        } else {
+                            "training"
+                        }
+                    ),
+                )),
+                None => out.test.push(n.clone()),
+            }
+        }
+        Ok(out)
     }
 
     /// The part `name` belongs to, or `None` for a scene the split never saw (evaluation treats those as test).
@@ -97,7 +185,8 @@ impl SceneSplit {
         }
     }
 
-    /// Whether `name` was neither trained nor validated on: a test scene or one the split never saw.
+    /// Whether `name` was neither trained nor validated on: a test scene or one the split never saw (by name alone:
+    /// [`SceneSplit::held_out`] recognises scenes by content).
     pub fn is_held_out(&self, name: &str) -> bool {
         !matches!(self.role(name), Some(SplitRole::Train | SplitRole::Val))
     }

@@ -283,3 +283,63 @@ fn a_folder_fingerprint_follows_the_scenes_not_the_other_files() {
     write_synthetic(copy.path(), "SYN_0004", 4);
     assert_ne!(dlp_data::folder_fingerprint(copy.path()).expect("more"), other);
 }
+
+#[test]
+fn held_out_scenes_are_recognised_by_content_not_by_name() {
+    use dlp_data::split::{SceneSplit, SplitConfig};
+    // A run trained on SYN_0001 and validated on SYN_0002 of one seed.
+    let train_dir = tempfile::tempdir().expect("tempdir");
+    write_synthetic(train_dir.path(), "SYN_0001", 1);
+    write_synthetic(train_dir.path(), "SYN_0002", 2);
+    let names = scene_names(train_dir.path()).expect("names");
+    let cfg = SplitConfig {
+        val_fraction: 0.5,
+        test_fraction: 0.0,
+        seed: 1,
+    };
+    let split = SceneSplit::new(&names, &cfg)
+        .with_identities(train_dir.path())
+        .expect("identities");
+    assert_eq!(split.identities.len(), 2);
+    // Another seed's scenes under the same names are new scenes: all evaluated. A training scene copied under
+    // another name is still the training scene: skipped, naming it.
+    let eval_dir = tempfile::tempdir().expect("tempdir");
+    write_synthetic(eval_dir.path(), "SYN_0001", 11);
+    write_synthetic(eval_dir.path(), "SYN_0002", 12);
+    for suffix in dlp_data::paths::SUFFIXES {
+        let from = train_dir.path().join(format!("{}{suffix}", split.train[0]));
+        std::fs::copy(from, eval_dir.path().join(format!("COPY{suffix}"))).expect("copy");
+    }
+    let eval_names = scene_names(eval_dir.path()).expect("names");
+    let held = split.held_out(eval_dir.path(), &eval_names).expect("held out");
+    assert_eq!(held.test, vec!["SYN_0001".to_string(), "SYN_0002".to_string()]);
+    assert_eq!(held.skipped.len(), 1);
+    assert_eq!(held.skipped[0].0, "COPY");
+    assert!(
+        held.skipped[0]
+            .1
+            .contains(&format!("training scene {}", split.train[0])),
+        "{:?}",
+        held.skipped
+    );
+    // A run without identities (an older one) matches by name, and says so.
+    let old = SceneSplit {
+        identities: Default::default(),
+        ..split.clone()
+    };
+    let held = old.held_out(eval_dir.path(), &eval_names).expect("by name");
+    assert_eq!(held.test, vec!["COPY".to_string()]);
+    assert!(
+        held.skipped.iter().all(|(_, why)| why.contains("matched by name")),
+        "{:?}",
+        held.skipped
+    );
+    // The identities survive the run config's JSON, and an old config without them still reads.
+    let json = serde_json::to_string(&split).expect("json");
+    assert_eq!(serde_json::from_str::<SceneSplit>(&json).expect("back"), split);
+    let old_json = r#"{"train": ["A"], "val": [], "test": []}"#;
+    assert!(serde_json::from_str::<SceneSplit>(old_json)
+        .expect("old")
+        .identities
+        .is_empty());
+}

@@ -109,7 +109,8 @@ fn reference_features_are_computed() -> anyhow::Result<()> {
 #[test]
 fn shipped_weights_load_and_score_consistently() -> anyhow::Result<()> {
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/models/intent");
-    let (run, model) = intent::train::load_run(&training::run_dir::RunDir::new(dir))?;
+    let intent::train::TrainedIntent { run, model, .. } =
+        intent::train::TrainedIntent::load(std::path::Path::new(dir))?;
     let cfg = run.model;
     let lot = Lot::dlp();
     let predictor = IntentPredictor::new(model, &lot)?;

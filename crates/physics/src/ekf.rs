@@ -110,7 +110,7 @@ impl Ekf {
     /// Filters a pose history (oldest first, evenly spaced `dt_s` apart) and returns the estimate at the time of
     /// its last pose. An empty history, a non-finite pose or a non-positive `dt_s` is an error.
     pub fn filter<P: PoseLike>(&self, history: &[P], dt_s: f64) -> Result<EkfState> {
-        check_dt(dt_s)?;
+        crate::error::check_positive("dt_s", dt_s)?;
         let poses = checked_poses(history)?;
         let cfg = &self.cfg;
         let first = poses[0];
@@ -186,7 +186,7 @@ impl Ekf {
     /// curvature limit, stop floor and speed decay (see [`EkfConfig`]). Headings are continuous (not wrapped), so a path turning past
     /// ±π stays smooth; wrap them where needed. `steps = 0` gives an empty path.
     pub fn propagate(&self, state: &EkfState, steps: usize, dt_s: f64) -> Result<Vec<[f64; 3]>> {
-        check_dt(dt_s)?;
+        crate::error::check_positive("dt_s", dt_s)?;
         let mut x = state.vector();
         if let Some((index, &value)) = x.iter().enumerate().find(|(_, v)| !v.is_finite()) {
             return Err(PhysicsError::NotFinite {
@@ -219,17 +219,6 @@ impl Ekf {
     pub fn predict<P: PoseLike>(&self, history: &[P], steps: usize, dt_s: f64) -> Result<Vec<[f64; 3]>> {
         let state = self.filter(history, dt_s)?;
         self.propagate(&state, steps, dt_s)
-    }
-}
-
-fn check_dt(dt_s: f64) -> Result<()> {
-    if dt_s.is_finite() && dt_s > 0.0 {
-        Ok(())
-    } else {
-        Err(PhysicsError::NotPositive {
-            what: "dt_s",
-            value: dt_s,
-        })
     }
 }
 

@@ -58,3 +58,12 @@ pub enum PhysicsError {
         reason: &'static str,
     },
 }
+
+/// [`PhysicsError::NotPositive`] unless `value` (the argument `what`) is finite and positive.
+pub(crate) fn check_positive(what: &'static str, value: f64) -> Result<()> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(PhysicsError::NotPositive { what, value })
+    }
+}

@@ -47,7 +47,7 @@ pub fn candidate_distances<P: PoseLike>(path: &[P], candidates: &[[f64; 2]]) -> 
 /// `softmax(−d / T)` over one group's distances (computed stably, by subtracting the smallest distance first).
 /// Empty or non-finite distances and a temperature that is not finite and positive are errors.
 pub fn softmax_probabilities(distances: &[f64], temperature_m: f64) -> Result<Vec<f64>> {
-    check_temperature(temperature_m)?;
+    crate::error::check_positive("temperature_m", temperature_m)?;
     check_distances(distances)?;
     let d_min = distances.iter().copied().fold(f64::INFINITY, f64::min);
     let weights: Vec<f64> = distances.iter().map(|d| (-(d - d_min) / temperature_m).exp()).collect();
@@ -58,7 +58,7 @@ pub fn softmax_probabilities(distances: &[f64], temperature_m: f64) -> Result<Ve
 /// The log-likelihood `Σ_groups log softmax(−d / T)[label]` of labelled groups (distances of all candidates, index
 /// of the true one).
 pub fn log_likelihood(groups: &[(Vec<f64>, usize)], temperature_m: f64) -> Result<f64> {
-    check_temperature(temperature_m)?;
+    crate::error::check_positive("temperature_m", temperature_m)?;
     check_groups(groups)?;
     Ok(log_likelihood_unchecked(groups, temperature_m))
 }
@@ -201,17 +201,6 @@ fn check_finite(what: &'static str, index: usize, v: &[f64]) -> Result<()> {
     match v.iter().find(|x| !x.is_finite()) {
         Some(&value) => Err(PhysicsError::NotFinite { what, index, value }),
         None => Ok(()),
-    }
-}
-
-fn check_temperature(temperature_m: f64) -> Result<()> {
-    if temperature_m.is_finite() && temperature_m > 0.0 {
-        Ok(())
-    } else {
-        Err(PhysicsError::NotPositive {
-            what: "temperature_m",
-            value: temperature_m,
-        })
     }
 }
 

@@ -32,3 +32,4 @@ pub mod named;
 pub mod optim;
 pub mod progress;
 pub mod run_dir;
+pub mod trained;

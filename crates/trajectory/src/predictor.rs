@@ -136,20 +136,8 @@ impl<'a> MultimodalPredictor<'a> {
         let Some(renderer) = &self.renderer else {
             return Ok(Vec::new());
         };
-        buf.resize_with(history.instances.len(), BevImage::default);
-        let mut base = BevImage::default();
-        let mut data = Vec::new();
-        for (img, &inst) in buf.iter_mut().zip(&history.instances) {
-            match spot {
-                Some(id) => {
-                    renderer.crop_at_into(scene, inst, history.origin, &mut base)?;
-                    renderer.paint_spot_into(&base, id, img)?;
-                }
-                None => renderer.crop_at_into(scene, inst, history.origin, img)?,
-            }
-            data.extend(img.to_chw_f32());
-        }
-        Ok(data)
+        crate::sample::render_crops(renderer, scene, &history.instances, history.origin, spot, buf)?;
+        Ok(buf.iter().flat_map(|img| img.to_chw_f32()).collect())
     }
 
     /// Predicts one mode per intent for the agent of `inst` at its frame (modes in the intents' order).

@@ -269,15 +269,28 @@ pub fn render_history(
     spot: Option<u32>,
     out: &mut Vec<BevImage>,
 ) -> Result<()> {
-    out.resize_with(sample.history_instances.len(), BevImage::default);
+    render_crops(renderer, scene, &sample.history_instances, sample.origin, spot, out)
+}
+
+/// Renders the crops of `instances` in the frame of `origin` into `out` (one per instance, reusing its buffers),
+/// with `spot` painted purple into each when given: the history images of a sample or of a live agent.
+pub fn render_crops(
+    renderer: &Renderer<'_>,
+    scene: &Scene,
+    instances: &[InstanceToken],
+    origin: Pose,
+    spot: Option<u32>,
+    out: &mut Vec<BevImage>,
+) -> Result<()> {
+    out.resize_with(instances.len(), BevImage::default);
     let mut base = BevImage::default();
-    for (img, &inst) in out.iter_mut().zip(&sample.history_instances) {
+    for (img, &inst) in out.iter_mut().zip(instances) {
         match spot {
             Some(id) => {
-                renderer.crop_at_into(scene, inst, sample.origin, &mut base)?;
+                renderer.crop_at_into(scene, inst, origin, &mut base)?;
                 renderer.paint_spot_into(&base, id, img)?;
             }
-            None => renderer.crop_at_into(scene, inst, sample.origin, img)?,
+            None => renderer.crop_at_into(scene, inst, origin, img)?,
         }
     }
     Ok(())

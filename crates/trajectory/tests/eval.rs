@@ -60,6 +60,7 @@ fn the_report_holds_every_predictor_and_reads_back_from_its_json() {
         names: vec![name.clone()],
         scenes,
         samples,
+        skipped: Vec::new(),
     };
     let intents = ModeIntents {
         source: &AroundTheAgent,

@@ -74,6 +74,7 @@ fn run_config(optimizer: OptimizerKind, lr_decay: LrDecay, epochs: usize) -> Tra
             train: vec![a.name().to_owned()],
             val: vec![b.name().to_owned()],
             test: Vec::new(),
+            identities: Default::default(),
         },
     }
 }

@@ -98,7 +98,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
                 .trajectory
                 .clone()
                 .unwrap_or_else(|| root.join("fixtures/models/trajectory-full"));
-            let (_, im) = intent::train::load_run(&training::run_dir::RunDir::new(&idir))?;
+            let im = intent::train::TrainedIntent::load(&idir)?.model;
             let tm = trajectory::train::TrainedModel::load(&tdir)?.model;
             (im, tm, format!("{} + {}", idir.display(), tdir.display()))
         }

@@ -25,7 +25,6 @@ use realtime::{AgentForecast, FrameForecast, RealtimeConfig, RealtimePredictor};
 use trajectory::MultimodalPredictor;
 
 use report::figure::{draw_prediction, figure_png, gif_bytes, ModeOverlay, PredictionFigure};
-use training::run_dir::RunDir;
 
 use crate::workspace_root;
 use crate::write_file;
@@ -83,7 +82,11 @@ pub(crate) fn run() -> anyhow::Result<()> {
     // 2. The shipped models.
     let intent_dir = root.join("fixtures/models/intent");
     let traj_dir = root.join("fixtures/models/trajectory-full");
-    let (intent_run, intent_model) = intent::train::load_run(&RunDir::new(&intent_dir))
+    let intent::train::TrainedIntent {
+        run: intent_run,
+        model: intent_model,
+        ..
+    } = intent::train::TrainedIntent::load(&intent_dir)
         .with_context(|| format!("loading the shipped intent model from {}", intent_dir.display()))?;
     let traj_model = trajectory::train::TrainedModel::load(&traj_dir)
         .map(|t| t.model)
@@ -242,7 +245,9 @@ pub(crate) fn run() -> anyhow::Result<()> {
 
     // 5. summary.md.
     let intent_eval = {
-        let test = intent_run.held_out(dlp_data::scene_names(&scene_dir)?);
+        let held_out = intent_run.held_out(&scene_dir, &dlp_data::scene_names(&scene_dir)?)?;
+        crate::report_skipped(&held_out.skipped);
+        let test = held_out.test;
         let e = intent::eval::evaluate_dir(&intent_run, ip.model(), &scene_dir, test, &lot, None)?;
         crate::write_intent_eval(&out.join("eval-intent"), &e)?;
         e.figures

@@ -10,7 +10,6 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context};
 use dlp_data::Lot;
 use intent::eval::IntentEval;
-use training::run_dir::RunDir;
 
 /// Arguments of `eval-intent`.
 #[derive(clap::Args, Clone, Debug)]
@@ -97,8 +96,10 @@ pub(crate) fn evaluate(
     out: &Path,
     max_samples: Option<usize>,
 ) -> anyhow::Result<IntentEval> {
-    let (run, model) = intent::train::load_run(&RunDir::new(run_dir))?;
-    let test = run.held_out(dlp_data::scene_names(data)?);
+    let intent::train::TrainedIntent { run, model, .. } = intent::train::TrainedIntent::load(run_dir)?;
+    let held_out = run.held_out(data, &dlp_data::scene_names(data)?)?;
+    crate::report_skipped(&held_out.skipped);
+    let test = held_out.test;
     if test.is_empty() {
         bail!(
             "{}: every scene was used for training or validation by {}",

@@ -16,7 +16,6 @@ use anyhow::Context;
 use dlp_data::{Dataset, LoadOptions, Lot};
 use metrics::{MeanCi, TrajectoryErrorSummary};
 use raster::{RasterConfig, Renderer};
-use training::run_dir::RunDir;
 use trajectory::eval::{evaluate, EvalRuns, Evaluation, ModeIntents, Predictor, TestSet};
 use trajectory::sample::extract_subset;
 use trajectory::train::TrainedModel;
@@ -76,6 +75,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     let lot = Lot::dlp();
     let names = dlp_data::scene_names(&args.data)?;
     let test = TestSet::load(&args.data, &names, &runs, &lot, args.max_samples, args.seed)?;
+    crate::report_skipped(&test.skipped);
     eprintln!(
         "eval-trajectory: {} samples from test scenes {:?}",
         test.samples.len(),
@@ -94,7 +94,8 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     };
     let intent_predictor = match (&intent_dir, runs.full()) {
         (Some(d), Some(_)) => {
-            let (_, m) = intent::train::load_run(&RunDir::new(d))
+            let m = intent::train::TrainedIntent::load(d)
+                .map(|t| t.model)
                 .with_context(|| format!("loading the intent run {}", d.display()))?;
             Some(intent::IntentPredictor::new(m, &lot)?)
         }

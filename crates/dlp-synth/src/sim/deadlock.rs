@@ -153,13 +153,7 @@ impl<'a> World<'a> {
             let v = &mut self.vehicles[vi];
             v.reservation = region;
             v.wait_s = 0.0;
-            v.mode = Mode::Maneuver {
-                pieces,
-                idx: 0,
-                s: 0.0,
-                pause: 0.2,
-                purpose: Purpose::BackOff,
-            };
+            v.mode = Mode::maneuver(pieces, 0.2, Purpose::BackOff);
             return true;
         }
         false

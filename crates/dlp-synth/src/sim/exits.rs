@@ -88,13 +88,7 @@ impl<'a> World<'a> {
             v.reservation = region;
             v.goal = Goal::Exit;
             v.outcome.in_spot = false;
-            v.mode = Mode::Maneuver {
-                pieces,
-                idx: 0,
-                s: 0.0,
-                pause: 0.6,
-                purpose: Purpose::Unpark,
-            };
+            v.mode = Mode::maneuver(pieces, 0.6, Purpose::Unpark);
             return;
         }
         let t = self.t;
@@ -154,13 +148,7 @@ impl<'a> World<'a> {
                 v.goal = Goal::Exit;
                 v.outcome.left = true;
                 v.reservation = region;
-                v.mode = Mode::Maneuver {
-                    pieces,
-                    idx: 0,
-                    s: 0.0,
-                    pause: 0.5,
-                    purpose: Purpose::Turn(a),
-                };
+                v.mode = Mode::maneuver(pieces, 0.5, Purpose::Turn(a));
                 return;
             }
         }

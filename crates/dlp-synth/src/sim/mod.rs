@@ -103,6 +103,19 @@ enum Mode {
     Gone,
 }
 
+impl Mode {
+    /// A maneuver through `pieces` from the start of the first, after a planned pause of `pause_s`.
+    fn maneuver(pieces: Vec<Piece>, pause_s: f64, purpose: Purpose) -> Mode {
+        Mode::Maneuver {
+            pieces,
+            idx: 0,
+            s: 0.0,
+            pause: pause_s,
+            purpose,
+        }
+    }
+}
+
 /// What happened to a vehicle, for statistics and tests.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Outcome {

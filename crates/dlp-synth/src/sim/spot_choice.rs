@@ -127,13 +127,7 @@ impl<'a> World<'a> {
         self.spots[info.id as usize - 1] = SpotState::Reserved;
         let v = &mut self.vehicles[vi];
         v.reservation = region;
-        v.mode = Mode::Maneuver {
-            pieces,
-            idx: 0,
-            s: 0.0,
-            pause: 0.0,
-            purpose: Purpose::Park(info.id, style),
-        };
+        v.mode = Mode::maneuver(pieces, 0.0, Purpose::Park(info.id, style));
     }
 
     /// `vi` gives up on spot `id` (it cannot plan or clear the maneuver in time).

@@ -54,13 +54,7 @@ impl<'a> World<'a> {
         let v = &mut self.vehicles[vi];
         v.reservation = region;
         v.target = None;
-        v.mode = Mode::Maneuver {
-            pieces,
-            idx: 0,
-            s: 0.0,
-            pause: 0.3,
-            purpose: Purpose::Turn(a),
-        };
+        v.mode = Mode::maneuver(pieces, 0.3, Purpose::Turn(a));
     }
 
     /// After a turnaround in aisle `a`: cruise back along it towards its open end and search on the way.

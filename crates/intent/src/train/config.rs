@@ -230,12 +230,11 @@ impl IntentRunConfig {
         }
     }
 
-    /// The names among `names` that the run neither trained nor validated on (its test scenes there).
-    pub fn held_out(&self, names: Vec<String>) -> Vec<String> {
-        names
-            .into_iter()
-            .filter(|n| !self.split.train.contains(n) && !self.split.val.contains(n))
-            .collect()
+    /// The scenes among `names` of `dir` that the run neither trained nor validated on (its test scenes there),
+    /// and those it did, with why ([`SceneSplit::held_out`]: by content where the run records its scenes'
+    /// identities, else by name).
+    pub fn held_out(&self, dir: &std::path::Path, names: &[String]) -> Result<dlp_data::split::HeldOut> {
+        Ok(self.split.held_out(dir, names)?)
     }
 
     /// Checks every part (the error names the field).

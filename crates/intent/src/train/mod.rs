@@ -20,6 +20,7 @@ use training::fit::{EpochTraining, FitPlan, Trainee, Validation};
 use training::loader::Prefetcher;
 use training::optim::{named_vars, Adam, Optimizer};
 use training::run_dir::RunDir;
+use training::trained::{FromRunDir, Trained};
 
 pub use batcher::{epoch_batches, render_batch, Batch};
 pub use config::{BaselineSettings, IntentLoss, IntentRunConfig, TrainSettings};
@@ -383,16 +384,29 @@ pub fn train(
     })
 }
 
-/// Loads the model of a run folder (its `config.json`, validated, and `model.safetensors`, checked against the
-/// config it records) onto the CPU.
-pub fn load_run(run_dir: &RunDir) -> Result<(IntentRunConfig, IntentModel)> {
-    let run: IntentRunConfig = run_dir.read_config()?;
-    run.validate().map_err(|e| Error::InFile {
-        path: run_dir.config_path().display().to_string(),
-        source: Box::new(e),
-    })?;
-    let vm = VarMap::new();
-    let model = IntentModel::new(&run.model, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))?;
-    training::checkpoint::load_varmap_checked(&vm, &run_dir.best_weights_path(), &run.model)?;
-    Ok((run, model))
+/// A trained intent model on the CPU with its run folder and run config: `TrainedIntent::load(dir)`.
+pub type TrainedIntent = Trained<IntentModel>;
+
+impl FromRunDir for IntentModel {
+    type Run = IntentRunConfig;
+    type Config = IntentConfig;
+    type Error = Error;
+
+    /// The model of a run folder: its `config.json`, validated, and `model.safetensors`, checked against the
+    /// config it records, onto the CPU.
+    fn from_run_dir(run_dir: &RunDir) -> Result<(IntentRunConfig, VarMap, IntentModel)> {
+        let run: IntentRunConfig = run_dir.read_config()?;
+        run.validate().map_err(|e| Error::InFile {
+            path: run_dir.config_path().display().to_string(),
+            source: Box::new(e),
+        })?;
+        let vm = VarMap::new();
+        let model = IntentModel::new(&run.model, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))?;
+        training::checkpoint::load_varmap_checked(&vm, &run_dir.best_weights_path(), &run.model)?;
+        Ok((run, vm, model))
+    }
+
+    fn model_config(&self) -> &IntentConfig {
+        self.config()
+    }
 }

@@ -93,17 +93,19 @@ impl EvalRuns {
             .unwrap_or_default()
     }
 
-    /// The scenes of `names` that no run trained or validated on.
-    pub fn test_scenes(&self, names: &[String]) -> Vec<String> {
-        names
-            .iter()
-            .filter(|n| {
-                self.models
-                    .iter()
-                    .all(|m| m.run.as_ref().is_none_or(|r| r.split.is_held_out(n)))
-            })
-            .cloned()
-            .collect()
+    /// The scenes of `names` in `dir` that no run trained or validated on, and the others with why
+    /// ([`dlp_data::split::SceneSplit::held_out`]: by content where a run records its scenes' identities).
+    pub fn test_scenes(&self, dir: &Path, names: &[String]) -> Result<dlp_data::split::HeldOut> {
+        let mut held = dlp_data::split::HeldOut {
+            test: names.to_vec(),
+            skipped: Vec::new(),
+        };
+        for run in self.models.iter().filter_map(|m| m.run.as_ref()) {
+            let h = run.split.held_out(dir, &held.test)?;
+            held.test = h.test;
+            held.skipped.extend(h.skipped);
+        }
+        Ok(held)
     }
 
     /// The scenes of `names` some run trained on, sorted (the EKF intent baseline is fitted on them).
@@ -127,6 +129,8 @@ pub struct TestSet {
     pub scenes: Dataset,
     /// The samples.
     pub samples: Vec<Sample>,
+    /// `(scene, why)` for each scene of the folder left out (a run trained or validated on it).
+    pub skipped: Vec<(String, String)>,
 }
 
 impl TestSet {
@@ -141,10 +145,19 @@ impl TestSet {
         max_samples: usize,
         seed: u64,
     ) -> Result<TestSet> {
-        let test = runs.test_scenes(names);
+        let held = runs.test_scenes(dir, names)?;
+        let (test, skipped) = (held.test, held.skipped);
         if test.is_empty() {
             return Err(Error::NoData {
-                what: format!("every scene of {} was used for training or validation", dir.display()),
+                what: format!(
+                    "every scene of {} was used for training or validation ({})",
+                    dir.display(),
+                    skipped
+                        .iter()
+                        .map(|(n, why)| format!("{n}: {why}"))
+                        .collect::<Vec<_>>()
+                        .join("; ")
+                ),
             });
         }
         let scenes = Dataset::load_named(dir, &test, &LoadOptions::default())?;
@@ -165,6 +178,7 @@ impl TestSet {
             names: test,
             scenes,
             samples,
+            skipped,
         })
     }
 }

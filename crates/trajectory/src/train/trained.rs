@@ -1,43 +1,37 @@
 //! A trained model loaded from a run folder (`config.json` holding a [`TrajectoryRunConfig`], and
 //! `model.safetensors`) or a model folder (a bare [`TrajectoryConfig`] beside the weights).
 
-use std::path::{Path, PathBuf};
-
 use candle_core::Device;
 use candle_nn::VarMap;
 use training::run_dir::RunDir;
+use training::trained::{FromRunDir, Trained};
 
 use super::run_config::TrajectoryRunConfig;
 use crate::config::TrajectoryConfig;
 use crate::error::{Error, Result};
 use crate::model::TrajectoryModel;
 
-/// A trained model on the CPU, with the run it came from.
-pub struct TrainedModel {
-    /// The run or model folder.
-    pub dir: PathBuf,
-    /// The run's config (`None` for a model folder).
-    pub run: Option<TrajectoryRunConfig>,
-    /// The model's variables.
-    pub varmap: VarMap,
-    /// The model.
-    pub model: TrajectoryModel,
-}
+/// A trained trajectory model on the CPU, with its folder and the run it came from (`None` for a model folder):
+/// `TrainedModel::load(dir)`.
+pub type TrainedModel = Trained<TrajectoryModel>;
 
-impl TrainedModel {
+impl FromRunDir for TrajectoryModel {
+    type Run = Option<TrajectoryRunConfig>;
+    type Config = TrajectoryConfig;
+    type Error = Error;
+
     /// Loads the model of `dir` (see the module docs): the config is read (a newer run schema is refused, a parse
     /// error names the file and the field) and validated (an error names `config.json`); the weights must record
     /// the same model config, when they record one, and fit the model (missing, extra, mis-shaped or non-finite
     /// tensors are errors naming `model.safetensors`).
-    pub fn load(dir: &Path) -> Result<TrainedModel> {
-        let run_dir = RunDir::new(dir);
+    fn from_run_dir(run_dir: &RunDir) -> Result<(Self::Run, VarMap, TrajectoryModel)> {
         let in_config = |e: Error| Error::InFile {
             path: run_dir.config_path(),
             source: Box::new(e),
         };
         let value: serde_json::Value = run_dir.read_config()?;
         let (cfg, run) = if value.get("model").is_some() {
-            let run = TrajectoryRunConfig::read(&run_dir)?;
+            let run = TrajectoryRunConfig::read(run_dir)?;
             run.samples.validate().map_err(in_config)?;
             (run.model.clone(), Some(run))
         } else {
@@ -50,16 +44,10 @@ impl TrainedModel {
             path: weights,
             source: Box::new(e),
         })?;
-        Ok(TrainedModel {
-            dir: dir.to_path_buf(),
-            run,
-            varmap,
-            model,
-        })
+        Ok((run, varmap, model))
     }
 
-    /// The model's config.
-    pub fn config(&self) -> &TrajectoryConfig {
-        self.model.config()
+    fn model_config(&self) -> &TrajectoryConfig {
+        self.config()
     }
 }

@@ -119,7 +119,7 @@ fn new_run(args: &Args, names: &[String]) -> anyhow::Result<IntentRunConfig> {
         patience: args.patience,
         seed: args.seed,
     };
-    let split = SceneSplit::new(names, &split_config);
+    let split = SceneSplit::new(names, &split_config).with_identities(&args.data)?;
     Ok(IntentRunConfig::new(
         model,
         split_config,

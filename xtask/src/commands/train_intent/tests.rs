@@ -7,7 +7,8 @@ use std::collections::HashMap;
 use std::path::Path;
 
 fn load_run(dir: &Path) -> anyhow::Result<(IntentRunConfig, IntentModel)> {
-    Ok(intent::train::load_run(&RunDir::new(dir))?)
+    let t = intent::train::TrainedIntent::load(dir)?;
+    Ok((t.run, t.model))
 }
 
 fn tmp(tag: &str) -> PathBuf {

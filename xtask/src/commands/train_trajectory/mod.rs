@@ -148,6 +148,7 @@ fn new_run(args: &Args) -> anyhow::Result<TrajectoryRunConfig> {
     };
     let names = dlp_data::scene_names(&args.data)?;
     let mut cfg = TrajectoryRunConfig::new(&args.preset, model, train, args.data.clone(), &names, split);
+    cfg.split = cfg.split.with_identities(&args.data)?;
     cfg.samples.every_frames = args.every_frames;
     cfg.max_samples = args.max_samples;
     cfg.validate()
