@@ -76,9 +76,9 @@ pub(crate) fn report_skipped(skipped: &[(String, String)]) {
     }
 }
 
-/// Writes an output file atomically ([`training::fsio::write_atomic`], the workspace's one atomic write).
+/// Writes an output file atomically ([`fsio::write_atomic`], the workspace's one atomic write).
 pub(crate) fn write_file(path: &std::path::Path, bytes: &[u8]) -> anyhow::Result<()> {
-    training::fsio::write_atomic(path, bytes).map_err(|(p, e)| anyhow::anyhow!("writing {}: {e}", p.display()))
+    fsio::write_atomic(path, bytes).map_err(|(p, e)| anyhow::anyhow!("writing {}: {e}", p.display()))
 }
 
 /// Writes an intent evaluation's outputs into `dir`: `topk.csv`, `groups.csv` and the bar chart `topk.png`

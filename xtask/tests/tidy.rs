@@ -37,6 +37,7 @@ const DEPENDENCY_RULES: &[(&str, &[&str], &[&str])] = &[
     ("trajectory", &["intent", "realtime"], &[]),
     ("realtime",   &["dlp-synth"], &[]),
     ("seeded",     &[ANYTHING], &[]),
+    ("fsio",       &[ANYTHING], &[]),
     ("training",   &["dlp-data", "dlp-synth", "raster", "intent", "trajectory", "realtime"], &[]),
     ("report",     &["candle-nn", "layers", "training", "intent", "trajectory", "realtime"], &[]),
 ];
@@ -47,16 +48,16 @@ const ONLY_XTASK: &[(&str, &[&str])] = &[("anyhow", &[]), ("clap", &[]), ("plott
 
 /// The library sources (`crates/*/src`) that may use `std::fs`; xtask, tests, benches and examples may anyway.
 const FS_ALLOWED: &[&str] = &[
-    // dlp-data reads and writes the DLP format: the five files, folder listings, the scene cache, the lot file.
-    "crates/dlp-data/src/atomic.rs",
+    // fsio: the one atomic write.
+    "crates/fsio/src/lib.rs",
+    // dlp-data reads the DLP format: the five files, folder listings, the scene cache, the lot file.
     "crates/dlp-data/src/cache.rs",
     "crates/dlp-data/src/io.rs",
     "crates/dlp-data/src/lot/mod.rs",
     "crates/dlp-data/src/paths.rs",
-    // training: checkpoints, run folders, atomic writes, the per-epoch CSV log.
+    // training: checkpoints, run folders, the per-epoch CSV log.
     "crates/training/src/checkpoint.rs",
     "crates/training/src/csv_log.rs",
-    "crates/training/src/fsio.rs",
     "crates/training/src/run_dir.rs",
 ];
 

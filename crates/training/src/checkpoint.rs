@@ -394,9 +394,9 @@ pub fn set_varmap(varmap: &VarMap, path: &Path, mut file: HashMap<String, Tensor
     Ok(())
 }
 
-/// Writes `bytes` to `path` atomically ([`crate::fsio::write_atomic`]).
+/// Writes `bytes` to `path` atomically ([`fsio::write_atomic`]).
 pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
-    crate::fsio::write_atomic(path, bytes).map_err(|(path, source)| CheckpointError::Io { path, source })
+    fsio::write_atomic(path, bytes).map_err(|(path, source)| CheckpointError::Io { path, source })
 }
 
 #[cfg(test)]

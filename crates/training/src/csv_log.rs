@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::fsio::write_atomic;
+use fsio::write_atomic;
 
 /// Why a log could not be read or written.
 #[derive(Debug, thiserror::Error)]

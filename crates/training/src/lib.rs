@@ -25,7 +25,6 @@ pub mod csv_log;
 pub mod device;
 pub mod early_stop;
 pub mod fit;
-pub mod fsio;
 pub mod init;
 pub mod loader;
 pub mod named;

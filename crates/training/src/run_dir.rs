@@ -22,8 +22,8 @@ use serde::Serialize;
 
 use crate::checkpoint::{self, CheckpointError};
 use crate::csv_log::{CsvLog, CsvLogError};
-use crate::fsio::write_atomic;
 use crate::optim::Optimizer;
+use fsio::write_atomic;
 
 /// The layout version new runs write into their `config.json` (`schema_version`). Version 1 (files without the
 /// field) is the run folder of earlier toolkits (checkpoints in several files): such runs still load for
