@@ -155,3 +155,40 @@ mod tests {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod held_out {
+    use super::*;
+
+    /// The shipped runs record what their training and validation scenes were, so freshly generated scenes of
+    /// another seed are evaluated even where their names (`SYN_0001`, ...) are those of training scenes.
+    #[test]
+    fn fresh_scenes_under_training_scene_names_are_test_scenes_of_the_shipped_runs() -> anyhow::Result<()> {
+        let models = crate::workspace_root().join("fixtures/models");
+        let dir = tempfile::tempdir()?;
+        let cfg = dlp_synth::SynthConfig {
+            duration_s: 20.0,
+            ..dlp_synth::SynthConfig::with_seed(60613)
+        };
+        for index in 1..=2 {
+            let out = dlp_synth::generate_scene(&cfg, &Lot::dlp(), index)?;
+            out.scene.save_json(dir.path().join(&out.stats.name))?;
+        }
+        let names = dlp_data::scene_names(dir.path())?;
+        assert_eq!(names, ["SYN_0001", "SYN_0002"]);
+        let intent = intent::train::TrainedIntent::load(&models.join("intent"))?.run;
+        assert!(
+            intent.split.train.contains(&names[1]),
+            "SYN_0002 is a training scene's name"
+        );
+        let held = intent.held_out(dir.path(), &names)?;
+        assert_eq!((held.test, held.skipped), (names.clone(), Vec::new()));
+        for v in ["trajectory-full", "trajectory-no-intent", "trajectory-no-image"] {
+            let run = trajectory::train::TrainedModel::load(&models.join(v))?
+                .run
+                .context("a run folder")?;
+            assert_eq!(run.split.held_out(dir.path(), &names)?.test, names, "{v}");
+        }
+        Ok(())
+    }
+}

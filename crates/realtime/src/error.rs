@@ -32,6 +32,9 @@ pub enum Error {
     /// The EKF intent baseline failed.
     #[error(transparent)]
     Physics(#[from] physics::PhysicsError),
+    /// A metric could not be computed (scoring a replay).
+    #[error(transparent)]
+    Metrics(#[from] metrics::MetricsError),
     /// A configuration field holds an unusable value.
     #[error("realtime config field `{field}`: {reason}")]
     InvalidConfig {

@@ -41,8 +41,10 @@
 
 pub mod error;
 pub mod predictor;
+pub mod score;
 pub mod source;
 
 pub use error::{Error, Result};
 pub use predictor::{AgentForecast, FrameForecast, RealtimeConfig, RealtimePredictor, Skipped};
+pub use score::ReplayScore;
 pub use source::{hypotheses, EkfIntents, ModelIntents};

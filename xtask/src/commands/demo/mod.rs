@@ -10,21 +10,20 @@
 //!    `summary.md` (intent top-k of the CNN and the EKF baseline on this scene, per-step position errors of the
 //!    model's modes against the EKF), and prints where everything is.
 
-use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Context;
 use dlp_data::token::{AgentToken, FrameToken};
-use dlp_data::{Lot, Pose, Scene};
+use dlp_data::{Lot, Scene};
 use glam::DVec2;
-use metrics::{MultimodalAccumulator, TrajectoryErrors};
-use physics::{Ekf, EkfConfig};
 use raster::{RasterConfig, Renderer};
 use realtime::{AgentForecast, FrameForecast, RealtimeConfig, RealtimePredictor};
 use trajectory::MultimodalPredictor;
 
 use report::figure::{draw_prediction, figure_png, gif_bytes, ModeOverlay, PredictionFigure};
+
+mod summary;
 
 use crate::workspace_root;
 use crate::write_file;
@@ -252,7 +251,8 @@ pub(crate) fn run() -> anyhow::Result<()> {
         crate::write_intent_eval(&out.join("eval-intent"), &e)?;
         e.figures
     };
-    let summary = summary_markdown(scene, &forecasts, &tcfg, &intent_eval, t0.elapsed().as_secs_f64())?;
+    let score = realtime::ReplayScore::of(scene, &forecasts, &tcfg, 3)?;
+    let summary = summary::summary_markdown(&score, tcfg.dt_s(), &intent_eval, t0.elapsed().as_secs_f64())?;
     let summary_path = out.join("summary.md");
     write_file(&summary_path, summary.as_bytes())?;
 
@@ -296,111 +296,4 @@ fn vehicle_figure(
     };
     let scale = (600 / base.width().max(1)).max(1);
     Ok(draw_prediction(&base, &fig, scale)?)
-}
-
-/// The scene's figures: intent top-k (CNN vs EKF, from eval-intent on this scene) and per-step position errors of
-/// the model's most likely mode, of its best of k, and of the EKF, on the vehicle-frames with a full future.
-fn summary_markdown(
-    scene: &Scene,
-    forecasts: &[FrameForecast],
-    tcfg: &trajectory::TrajectoryConfig,
-    intent_eval: &intent::eval::IntentEval,
-    seconds: f64,
-) -> anyhow::Result<String> {
-    let n = tcfg.future_steps;
-    let dt = tcfg.dt_s();
-    let ekf = Ekf::new(EkfConfig::default())?;
-    let (mut top1, mut ekf_err) = (TrajectoryErrors::new(n), TrajectoryErrors::new(n));
-    let mut mm = MultimodalAccumulator::new(3)?;
-    let mut mm_ekf = MultimodalAccumulator::new(1)?;
-    for f in forecasts {
-        for a in &f.agents {
-            let g = scene.states_on_grid(a.instance, tcfg.history_steps - 1, n, tcfg.stride_frames)?;
-            let Some(states) = g.states.iter().copied().collect::<Option<Vec<_>>>() else {
-                continue;
-            };
-            let origin: Pose = states[tcfg.history_steps - 1].pose;
-            let body = |p: &Pose| -> [f64; 3] {
-                let r = p.relative_to(&origin);
-                [r.position_m.x, r.position_m.y, r.heading_rad]
-            };
-            let hist: Vec<[f64; 3]> = states[..tcfg.history_steps].iter().map(|s| body(&s.pose)).collect();
-            let fut: Vec<[f64; 3]> = states[tcfg.history_steps..].iter().map(|s| body(&s.pose)).collect();
-            let modes: Vec<Vec<[f64; 3]>> = a
-                .modes
-                .iter()
-                .map(|m| {
-                    m.body
-                        .iter()
-                        .map(|q| [f64::from(q[0]), f64::from(q[1]), f64::from(q[2])])
-                        .collect()
-                })
-                .collect();
-            let probs: Vec<f64> = a.modes.iter().map(|m| m.probability).collect();
-            top1.push(&modes[0], &fut)?;
-            mm.push(&modes, &probs, &fut)?;
-            let e = ekf.predict(&hist, n, dt)?;
-            ekf_err.push(&e, &fut)?;
-            mm_ekf.push(&[e], &[1.0], &fut)?;
-        }
-    }
-    let mut md = String::new();
-    writeln!(md, "# Demo summary\n")?;
-    writeln!(
-        md,
-        "One generated scene ({DEMO_SECONDS:.0} s, seed {DEMO_SEED}) that the shipped models never saw; \
-         the data is synthetic. Produced by `cargo xtask demo` in {seconds:.0} s.\n"
-    )?;
-    writeln!(
-        md,
-        "## Intent top-k ({} (vehicle, frame) groups)\n",
-        intent_eval.samples
-    )?;
-    writeln!(
-        md,
-        "| model | top-1 | top-2 | top-3 | top-4 | top-5 |\n|---|---|---|---|---|---|"
-    )?;
-    for (name, figures) in [
-        ("CNN (shipped)", &intent_eval.models.cnn),
-        ("EKF baseline", &intent_eval.models.ekf),
-    ] {
-        let v: Vec<String> = (0..5)
-            .map(|k| {
-                figures
-                    .get(k)
-                    .filter(|x| x.is_finite())
-                    .map_or("n/a".into(), |x| format!("{x:.3}"))
-            })
-            .collect();
-        writeln!(md, "| {name} | {} |", v.join(" | "))?;
-    }
-    let (s1, se) = (top1.summary(), ekf_err.summary());
-    writeln!(
-        md,
-        "\n## Position error per step, predicted intents ({} vehicle-frames)\n",
-        top1.samples()
-    )?;
-    let steps: Vec<String> = (1..=n).map(|i| format!("{:.1} s", dt * i as f64)).collect();
-    writeln!(md, "| model | {} |\n|---|{}", steps.join(" | "), "---|".repeat(n))?;
-    for (name, s) in [("most likely mode", &s1), ("EKF", &se)] {
-        let v: Vec<String> = s.position_error_m.iter().map(|m| format!("{:.2}", m.mean)).collect();
-        writeln!(md, "| {name} | {} |", v.join(" | "))?;
-    }
-    let (a3, a1) = (mm.summary().argoverse, mm_ekf.summary().argoverse);
-    writeln!(md, "\n## Multimodal (Argoverse 2 conventions)\n")?;
-    writeln!(
-        md,
-        "| model | minADE (m) | minFDE (m) | MR (2 m) | brier-minFDE |\n|---|---|---|---|---|"
-    )?;
-    writeln!(
-        md,
-        "| model, k = 3 | {:.2} | {:.2} | {:.3} | {:.2} |",
-        a3.min_ade_m.mean, a3.min_fde_m.mean, a3.miss_rate.value, a3.brier_min_fde.mean
-    )?;
-    writeln!(
-        md,
-        "| EKF, k = 1 | {:.2} | {:.2} | {:.3} | {:.2} |",
-        a1.min_ade_m.mean, a1.min_fde_m.mean, a1.miss_rate.value, a1.brier_min_fde.mean
-    )?;
-    Ok(md)
 }

@@ -4,15 +4,14 @@
 
 use std::time::Instant;
 
-use anyhow::Context;
 use candle_core::{DType, Device, Module, Tensor};
-use candle_nn::{linear, AdamW, Linear, Optimizer, ParamsAdamW, VarBuilder, VarMap};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
 use layers::decoder_step::{FastCache, FastDecoderLayer, FastMemory};
-use layers::transformer::{
-    causal_mask, sinusoidal_encoding, DecoderLayer, DecoderMemory, EncoderLayer, LayerConfig, LayerNorm,
-};
-use layers::{Backend, ConvStack, ConvStackConfig};
+use layers::Backend;
 use serde_json::json;
+
+mod peer_models;
+use peer_models::{IntentCnn, TrajTf, DM};
 
 /// Arguments of `bench-models`.
 #[derive(clap::Args)]
@@ -35,129 +34,6 @@ pub(crate) struct Args {
     /// Also print all figures as one JSON array on the last line.
     #[arg(long)]
     json: bool,
-}
-
-/// The intent CNN of Table I with the paper's 2 scalar features, as the peer defines it (logits out).
-struct IntentCnn {
-    stack: ConvStack,
-    fc1: Linear,
-    fc2: Linear,
-}
-
-impl IntentCnn {
-    fn new(size: usize, backend: Backend, vb: VarBuilder<'_>) -> anyhow::Result<Self> {
-        let cfg = ConvStackConfig {
-            backend,
-            ..ConvStackConfig::table_i()
-        };
-        let flat = cfg.flat_dim(size, size).context("image too small for the conv stack")?;
-        Ok(IntentCnn {
-            stack: ConvStack::new(&cfg, vb.pp("stack"))?,
-            fc1: linear(flat + 2, 100, vb.pp("fc1"))?,
-            fc2: linear(100, 1, vb.pp("fc2"))?,
-        })
-    }
-
-    fn forward_t(&self, img: &Tensor, feat: &Tensor, train: bool) -> candle_core::Result<Tensor> {
-        let f = Tensor::cat(&[&self.stack.forward_t(img, train)?, feat], 1)?;
-        self.fc2.forward(&self.fc1.forward(&f)?)
-    }
-}
-
-/// The trajectory model at the peer's sizes: the conv stack per history image, concat with (x, y, psi), Linear to
-/// D = 52, positional encoding, 16 encoder and 8 decoder layers (4 heads, FF 2048, dropout 0.14), intent
-/// embedding Linear(2, D) as the intent-attention token, output Linear(D, 3).
-struct TrajTf {
-    cnn: ConvStack,
-    enc_in: Linear,
-    dec_in: Linear,
-    intent_in: Linear,
-    enc: Vec<EncoderLayer>,
-    enc_norm: LayerNorm,
-    dec: Vec<DecoderLayer>,
-    dec_norm: LayerNorm,
-    out: Linear,
-    pe: Tensor,
-}
-
-const DM: usize = 52;
-
-impl TrajTf {
-    fn new(size: usize, backend: Backend, vb: VarBuilder<'_>) -> anyhow::Result<Self> {
-        let cfg = ConvStackConfig {
-            backend,
-            ..ConvStackConfig::table_i()
-        };
-        let flat = cfg.flat_dim(size, size).context("image too small for the conv stack")?;
-        let lc = LayerConfig {
-            d_model: DM,
-            heads: 4,
-            d_ff: 2048,
-            dropout: 0.14,
-        };
-        let clock = layers::dropout::DropoutClock::default();
-        Ok(TrajTf {
-            cnn: ConvStack::with_clock(&cfg, &clock, vb.pp("cnn"))?,
-            enc_in: linear(flat + 3, DM, vb.pp("enc_in"))?,
-            dec_in: linear(3, DM, vb.pp("dec_in"))?,
-            intent_in: linear(2, DM, vb.pp("intent_in"))?,
-            enc: (0..16)
-                .map(|i| EncoderLayer::new(&lc, &clock, vb.pp(format!("enc.{i}"))))
-                .collect::<candle_core::Result<_>>()?,
-            enc_norm: LayerNorm::new(DM, vb.pp("enc_norm"))?,
-            dec: (0..8)
-                .map(|i| DecoderLayer::new(&lc, &clock, vb.pp(format!("dec.{i}"))))
-                .collect::<candle_core::Result<_>>()?,
-            dec_norm: LayerNorm::new(DM, vb.pp("dec_norm"))?,
-            out: linear(DM, 3, vb.pp("out"))?,
-            pe: sinusoidal_encoding(64, DM, vb.device())?,
-        })
-    }
-
-    fn encode(
-        &self,
-        imgs: &Tensor,
-        traj: &Tensor,
-        intent: &Tensor,
-        train: bool,
-    ) -> candle_core::Result<(Tensor, Tensor)> {
-        let (b, t, c, h, w) = imgs.dims5()?;
-        let f = self
-            .cnn
-            .forward_t(&imgs.reshape((b * t, c, h, w))?, train)?
-            .reshape((b, t, ()))?;
-        let x = self
-            .enc_in
-            .forward(&Tensor::cat(&[&f, traj], 2)?)?
-            .broadcast_add(&self.pe.narrow(0, 0, t)?)?;
-        let mut x = x;
-        for l in &self.enc {
-            x = l.forward_t(&x, train)?;
-        }
-        Ok((
-            self.enc_norm.forward_t(&x, train)?,
-            self.intent_in.forward(intent)?.unsqueeze(1)?,
-        ))
-    }
-
-    /// Per decoder layer, the keys and values of the encoder output and intent embedding (fixed over decoding).
-    fn precompute(&self, mem: &Tensor, ie: &Tensor) -> candle_core::Result<Vec<DecoderMemory>> {
-        self.dec.iter().map(|l| l.precompute(mem, ie)).collect()
-    }
-
-    fn decode_cached(&self, tgt: &Tensor, mems: &[DecoderMemory], train: bool) -> candle_core::Result<Tensor> {
-        let t2 = tgt.dim(1)?;
-        let mask = causal_mask(t2, tgt.device())?;
-        let mut y = self.dec_in.forward(tgt)?.broadcast_add(&self.pe.narrow(0, 0, t2)?)?;
-        for (l, m) in self.dec.iter().zip(mems) {
-            y = l.forward_cached(&y, m, &mask, train)?;
-        }
-        self.out.forward(&self.dec_norm.forward_t(&y, train)?)
-    }
-
-    fn decode(&self, tgt: &Tensor, mem: &Tensor, ie: &Tensor, train: bool) -> candle_core::Result<Tensor> {
-        self.decode_cached(tgt, &self.precompute(mem, ie)?, train)
-    }
 }
 
 /// Numerically stable BCE with logits: mean(relu(x) − x·y + log(1 + exp(−|x|))).
