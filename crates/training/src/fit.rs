@@ -116,6 +116,7 @@ pub fn fit<T: Trainee, C: Serialize>(
     mut after_epoch: impl FnMut(&CsvLog) -> Result<(), CallbackError>,
 ) -> Result<LoopState, T::Error> {
     let header = columns(&trainee.validation_columns());
+    run.remove_stale_temporaries()?;
     let mut state = {
         let (vm, opt) = trainee.parts();
         run.load_checkpoint::<LoopState>(vm, opt)?

@@ -245,6 +245,37 @@ impl RunDir {
         Ok(())
     }
 
+    /// Removes the temporary files that a killed write of the run's own files left behind (`<file>.tmp<pid>`
+    /// beside `config.json`, the checkpoint, the best weights, the log; a kill cannot clean up after itself).
+    /// Called by the epoch loop when it starts, so a resumed run leaves a clean folder.
+    pub fn remove_stale_temporaries(&self) -> Result<()> {
+        let owned = ["config.json", "checkpoint.safetensors", "model.safetensors", "log.csv"];
+        let entries = match std::fs::read_dir(&self.root) {
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+            entries => entries.map_err(|source| RunDirError::Io {
+                path: self.root.clone(),
+                source,
+            })?,
+        };
+        for entry in entries {
+            let entry = entry.map_err(|source| RunDirError::Io {
+                path: self.root.clone(),
+                source,
+            })?;
+            let name = entry.file_name().to_string_lossy().into_owned();
+            let stale = owned.iter().any(|f| {
+                name.strip_prefix(f)
+                    .and_then(|rest| rest.strip_prefix(".tmp"))
+                    .is_some_and(|pid| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))
+            });
+            if stale {
+                let path = entry.path();
+                std::fs::remove_file(&path).map_err(|source| RunDirError::Io { path, source })?;
+            }
+        }
+        Ok(())
+    }
+
     fn layout(&self, reason: &str) -> RunDirError {
         RunDirError::Layout {
             dir: self.root.clone(),

@@ -177,3 +177,28 @@ fn a_resume_that_asks_for_another_run_is_refused_naming_each_field_and_restart_c
     assert!(run.file("notes.txt").exists());
     run.restart().expect("nothing to remove is no error");
 }
+
+#[test]
+fn stale_temporaries_of_the_run_files_are_removed_and_nothing_else() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let run = RunDir::new(dir.path());
+    for name in [
+        "checkpoint.safetensors.tmp123",
+        "log.csv.tmp9",
+        "config.json",
+        "notes.tmp1",
+        "model.safetensors.tmpx",
+    ] {
+        std::fs::write(run.file(name), "x").expect("write");
+    }
+    run.remove_stale_temporaries().expect("clean");
+    let mut left: Vec<String> = std::fs::read_dir(dir.path())
+        .expect("list")
+        .map(|e| e.expect("entry").file_name().to_string_lossy().into_owned())
+        .collect();
+    left.sort();
+    assert_eq!(left, ["config.json", "model.safetensors.tmpx", "notes.tmp1"]);
+    RunDir::new(dir.path().join("absent"))
+        .remove_stale_temporaries()
+        .expect("no folder is no error");
+}
