@@ -20,6 +20,14 @@ pub(crate) fn positive_finite(s: &str) -> Result<f64, String> {
     }
 }
 
+/// `--split`: `paper` (the built-in protocol) or a manifest file (read when the command runs).
+pub(crate) fn split_source(s: &str) -> Result<dlp_data::split_manifest::SplitSource, String> {
+    if s.trim().is_empty() {
+        return Err("give `paper` or a manifest file".into());
+    }
+    Ok(dlp_data::split_manifest::SplitSource::parse(s))
+}
+
 /// A share of the scenes in [0, 1).
 pub(crate) fn fraction(s: &str) -> Result<f64, String> {
     match s.trim().parse::<f64>() {

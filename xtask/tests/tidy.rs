@@ -55,6 +55,7 @@ const FS_ALLOWED: &[&str] = &[
     "crates/dlp-data/src/io.rs",
     "crates/dlp-data/src/lot/mod.rs",
     "crates/dlp-data/src/paths.rs",
+    "crates/dlp-data/src/split_manifest.rs",
     // training: checkpoints, run folders, the per-epoch CSV log.
     "crates/training/src/checkpoint.rs",
     "crates/training/src/csv_log.rs",

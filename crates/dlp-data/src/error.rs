@@ -135,6 +135,14 @@ pub enum Error {
         /// The folder.
         dir: PathBuf,
     },
+    /// A split manifest (`--split`) is malformed or names scenes it cannot split.
+    #[error("split manifest {path}: {reason}")]
+    Manifest {
+        /// The manifest file (or `the built-in paper split`).
+        path: PathBuf,
+        /// What is wrong, naming the scene or field.
+        reason: String,
+    },
     /// A scene asked for by name is not in the folder (no file `NAME_scene.json` there, or `NAME` is not a plain
     /// file name).
     #[error("{dir}: no scene {name} (no {name}_scene.json)")]

@@ -42,6 +42,7 @@ mod query;
 pub mod resample;
 pub mod scene;
 pub mod split;
+pub mod split_manifest;
 pub mod synthetic;
 pub mod token;
 pub mod types;

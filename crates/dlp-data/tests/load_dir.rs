@@ -343,3 +343,79 @@ fn held_out_scenes_are_recognised_by_content_not_by_name() {
         .identities
         .is_empty());
 }
+
+#[test]
+fn split_manifests_name_the_parts_and_refuse_what_they_cannot_split() {
+    use dlp_data::split_manifest::{SplitManifest, SplitSource};
+    // A folder with the real data's names: the paper's protocol splits it as the paper did.
+    let dir = tempfile::tempdir().expect("tempdir");
+    for (i, n) in [12, 13, 14, 15, 16, 17, 18, 21].iter().enumerate() {
+        write_synthetic(dir.path(), &format!("DJI_{n:04}"), i as u64);
+    }
+    let split = SplitSource::parse("paper").split_of(dir.path()).expect("paper split");
+    assert_eq!(
+        split.train,
+        ["DJI_0012", "DJI_0013", "DJI_0014", "DJI_0015", "DJI_0016"]
+    );
+    assert_eq!(
+        (split.val, split.test),
+        (vec!["DJI_0017".to_string()], vec!["DJI_0021".to_string()])
+    );
+    assert_eq!(
+        split.identities.len(),
+        6,
+        "training and validation scenes are identified"
+    );
+    // A manifest file; its parts are sorted.
+    let manifest = dir.path().join("split.json");
+    std::fs::write(
+        &manifest,
+        r#"{"train": ["DJI_0014", "DJI_0012"], "val": ["DJI_0013"], "test": ["DJI_0021"]}"#,
+    )
+    .expect("write");
+    let split = SplitSource::parse(manifest.to_str().expect("utf-8"))
+        .split_of(dir.path())
+        .expect("file split");
+    assert_eq!(
+        (split.train.clone(), split.test.len()),
+        (vec!["DJI_0012".into(), "DJI_0014".into()], 1)
+    );
+    // Refusals name the manifest and the scene or field.
+    let names = scene_names(dir.path()).expect("names");
+    let refuse = |m: SplitManifest, want: &str| {
+        let err = m.to_split(&manifest, &names, dir.path()).expect_err(want).to_string();
+        assert!(err.contains("split.json") && err.contains(want), "{err}");
+    };
+    let base = SplitManifest::paper();
+    refuse(
+        SplitManifest {
+            test: vec!["DJI_0030".into()],
+            ..base.clone()
+        },
+        "DJI_0030, which",
+    );
+    refuse(
+        SplitManifest {
+            val: vec!["DJI_0012".into()],
+            ..base.clone()
+        },
+        "DJI_0012 is named twice",
+    );
+    refuse(
+        SplitManifest {
+            val: vec![],
+            ..base.clone()
+        },
+        "`val` names no scene",
+    );
+    std::fs::write(&manifest, r#"{"train": ["DJI_0012"], "val": "DJI_0013"}"#).expect("write");
+    let err = SplitManifest::load(&manifest)
+        .expect_err("val is not a list")
+        .to_string();
+    assert!(err.contains("split.json") && err.contains("`val`"), "{err}");
+    std::fs::write(&manifest, r#"{"train": [], "val": [], "tset": []}"#).expect("write");
+    assert!(SplitManifest::load(&manifest)
+        .expect_err("unknown field")
+        .to_string()
+        .contains("tset"));
+}

@@ -70,6 +70,7 @@ fn run_config(optimizer: OptimizerKind, lr_decay: LrDecay, epochs: usize) -> Tra
         max_samples: Some(12),
         data: "generated".into(),
         split_config: None,
+        split_source: None,
         split: SceneSplit {
             train: vec![a.name().to_owned()],
             val: vec![b.name().to_owned()],

@@ -29,13 +29,17 @@ pub(crate) struct Args {
     /// Print the figures as one JSON object on the last line.
     #[arg(long)]
     pub(crate) json: bool,
+    /// Evaluate the test scenes of a split manifest (`paper` or a file) instead of every scene of `--data`; scenes
+    /// the run trained or validated on are still left out.
+    #[arg(long, value_name = "FILE|paper", value_parser = crate::cli::split_source)]
+    pub(crate) split: Option<dlp_data::split_manifest::SplitSource>,
 }
 
 pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     let root = crate::workspace_root();
     let run_dir = args.run.clone().unwrap_or_else(|| root.join("fixtures/models/intent"));
     let out = args.out.clone().unwrap_or_else(|| root.join("target/eval-intent"));
-    let v = evaluate(&args.data, &run_dir, &out, args.max_samples)?;
+    let v = evaluate(&args.data, args.split.as_ref(), &run_dir, &out, args.max_samples)?;
     println!("intent top-k on {} test groups ({})", v.samples, run_dir.display());
     for (name, acc, ci) in [("CNN", &v.models.cnn, &v.ci95.cnn), ("EKF", &v.models.ekf, &v.ci95.ekf)] {
         let mut line = format!("  {name:<4}");
@@ -92,12 +96,17 @@ pub(crate) fn json_line(eval: &IntentEval) -> anyhow::Result<String> {
 /// writes `topk.csv`, `groups.csv` and `topk.png` into `out`; returns the figures.
 pub(crate) fn evaluate(
     data: &Path,
+    split: Option<&dlp_data::split_manifest::SplitSource>,
     run_dir: &Path,
     out: &Path,
     max_samples: Option<usize>,
 ) -> anyhow::Result<IntentEval> {
     let intent::train::TrainedIntent { run, model, .. } = intent::train::TrainedIntent::load(run_dir)?;
-    let held_out = run.held_out(data, &dlp_data::scene_names(data)?)?;
+    let names = match split {
+        Some(source) => source.test_scenes(data)?,
+        None => dlp_data::scene_names(data)?,
+    };
+    let held_out = run.held_out(data, &names)?;
     crate::report_skipped(&held_out.skipped);
     let test = held_out.test;
     if test.is_empty() {
@@ -129,7 +138,17 @@ mod tests {
         let out = dlp_synth::generate_scene(&cfg, &Lot::dlp(), 901)?;
         out.scene.save_json(data.join(&out.stats.name))?;
         let shipped = crate::workspace_root().join("fixtures/models/intent");
-        let v = evaluate(&data, &shipped, &root.path().join("eval"), Some(20))?;
+        // A second scene, left out by a split manifest whose test part names only the first.
+        let other = dlp_synth::generate_scene(&cfg, &Lot::dlp(), 902)?;
+        other.scene.save_json(data.join(&other.stats.name))?;
+        let manifest = root.path().join("split.json");
+        let text = format!(
+            r#"{{"train": ["{n}"], "val": ["{n}"], "test": ["{n}"]}}"#,
+            n = out.stats.name
+        );
+        std::fs::write(&manifest, text)?;
+        let source = dlp_data::split_manifest::SplitSource::File(manifest);
+        let v = evaluate(&data, Some(&source), &shipped, &root.path().join("eval"), Some(20))?;
         assert_eq!(v.test_scenes, vec![out.stats.name.clone()]);
         let line = json_line(&v)?;
         let head = format!("{{\"samples\": {}, \"models\": {{\"cnn\": [", v.samples);

@@ -52,6 +52,10 @@ pub(crate) struct Args {
     /// Print the summary as one JSON object on the last line.
     #[arg(long)]
     json: bool,
+    /// Evaluate the test scenes of a split manifest (`paper` or a file) instead of every scene of `--data`; scenes
+    /// a run trained or validated on are still left out.
+    #[arg(long, value_name = "FILE|paper", value_parser = crate::cli::split_source)]
+    split: Option<dlp_data::split_manifest::SplitSource>,
 }
 
 /// Training samples the EKF intent baseline's temperature is fitted on (a seeded subset).
@@ -74,7 +78,11 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     let runs = EvalRuns::new(models)?;
     let lot = Lot::dlp();
     let names = dlp_data::scene_names(&args.data)?;
-    let test = TestSet::load(&args.data, &names, &runs, &lot, args.max_samples, args.seed)?;
+    let candidates = match &args.split {
+        Some(source) => source.test_scenes(&args.data)?,
+        None => names.clone(),
+    };
+    let test = TestSet::load(&args.data, &candidates, &runs, &lot, args.max_samples, args.seed)?;
     crate::report_skipped(&test.skipped);
     eprintln!(
         "eval-trajectory: {} samples from test scenes {:?}",
@@ -254,6 +262,7 @@ mod tests {
             seed: 1,
             intent_run: Some("ekf".into()),
             json: true,
+            split: None,
         };
         run(&args)?;
         let text = std::fs::read_to_string(out.path().join("summary.json"))?;

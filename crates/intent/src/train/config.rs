@@ -200,6 +200,9 @@ pub struct IntentRunConfig {
     pub split_config: SplitConfig,
     /// The scene split.
     pub split: SceneSplit,
+    /// Where an explicit split came from (`--split`; `None`: `split_config` split the folder's scenes).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub split_source: Option<dlp_data::split_manifest::SplitSource>,
     /// Optimisation.
     pub train: TrainSettings,
     /// The physics baseline.
@@ -224,6 +227,7 @@ impl IntentRunConfig {
             samples: SampleConfig::default(),
             split_config,
             split,
+            split_source: None,
             train,
             baseline: BaselineSettings::default(),
             data,

@@ -43,6 +43,9 @@ pub struct TrajectoryRunConfig {
     pub split_config: Option<SplitConfig>,
     /// The scene split.
     pub split: SceneSplit,
+    /// Where an explicit split came from (`--split`; `None`: `split_config` split the folder's scenes).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub split_source: Option<dlp_data::split_manifest::SplitSource>,
 }
 
 impl TrajectoryRunConfig {
@@ -70,6 +73,7 @@ impl TrajectoryRunConfig {
             data,
             split: SceneSplit::new(names, &split_config),
             split_config: Some(split_config),
+            split_source: None,
         }
     }
 

@@ -80,6 +80,11 @@ pub(crate) struct Args {
     /// (a difference is refused, naming each field), except `--epochs`, `--workers` and `--device`.
     #[arg(long, conflicts_with = "restart")]
     pub(crate) resume: bool,
+    /// Explicit split: `paper` (train DJI_0012-DJI_0016, validate DJI_0017, test DJI_0021) or a manifest file
+    /// (`{"train": [...], "val": [...], "test": [...]}`); recorded in the run. Without it, `--val-fraction` and
+    /// `--test-fraction` split the folder's scenes.
+    #[arg(long, value_name = "FILE|paper", value_parser = crate::cli::split_source)]
+    pub(crate) split: Option<dlp_data::split_manifest::SplitSource>,
     /// Start the run in `--out` over: its config, checkpoint, best weights and log are removed first.
     #[arg(long)]
     pub(crate) restart: bool,
@@ -119,14 +124,13 @@ fn new_run(args: &Args, names: &[String]) -> anyhow::Result<IntentRunConfig> {
         patience: args.patience,
         seed: args.seed,
     };
-    let split = SceneSplit::new(names, &split_config).with_identities(&args.data)?;
-    Ok(IntentRunConfig::new(
-        model,
-        split_config,
-        split,
-        train,
-        args.data.display().to_string(),
-    ))
+    let split = match &args.split {
+        Some(source) => source.split_of(&args.data)?,
+        None => SceneSplit::new(names, &split_config).with_identities(&args.data)?,
+    };
+    let mut run = IntentRunConfig::new(model, split_config, split, train, args.data.display().to_string());
+    run.split_source = args.split.clone();
+    Ok(run)
 }
 
 /// Trains; returns the summary.

@@ -52,6 +52,7 @@ fn tiny_args(data: &Path, out: &Path, cfg: &Path, epochs: usize) -> Args {
         device: DeviceSpec::Cpu,
         resume: false,
         restart: false,
+        split: None,
     }
 }
 

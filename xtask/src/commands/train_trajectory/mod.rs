@@ -91,6 +91,11 @@ pub(crate) struct Args {
     /// (a difference is refused, naming each field), except --epochs and --device.
     #[arg(long, conflicts_with = "restart")]
     resume: bool,
+    /// Explicit split: `paper` (train DJI_0012-DJI_0016, validate DJI_0017, test DJI_0021) or a manifest file
+    /// (`{"train": [...], "val": [...], "test": [...]}`); recorded in the run. Without it, `--val-fraction` and
+    /// `--test-fraction` split the folder's scenes.
+    #[arg(long, value_name = "FILE|paper", value_parser = crate::cli::split_source)]
+    split: Option<dlp_data::split_manifest::SplitSource>,
     /// Start the run in RUN_DIR over: its config, checkpoint, best weights and log are removed first.
     #[arg(long)]
     restart: bool,
@@ -148,7 +153,14 @@ fn new_run(args: &Args) -> anyhow::Result<TrajectoryRunConfig> {
     };
     let names = dlp_data::scene_names(&args.data)?;
     let mut cfg = TrajectoryRunConfig::new(&args.preset, model, train, args.data.clone(), &names, split);
-    cfg.split = cfg.split.with_identities(&args.data)?;
+    match &args.split {
+        Some(source) => {
+            cfg.split = source.split_of(&args.data)?;
+            cfg.split_config = None;
+        }
+        None => cfg.split = cfg.split.with_identities(&args.data)?,
+    }
+    cfg.split_source = args.split.clone();
     cfg.samples.every_frames = args.every_frames;
     cfg.max_samples = args.max_samples;
     cfg.validate()

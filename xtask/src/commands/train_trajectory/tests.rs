@@ -195,3 +195,39 @@ fn refusals_come_before_anything_is_written() {
     }
     assert!(!dir.exists(), "a refused run wrote {}", dir.display());
 }
+
+#[test]
+fn an_explicit_split_is_used_and_recorded() {
+    let data = data_dir();
+    let out = tempfile::tempdir().expect("out");
+    let names = dlp_data::scene_names(data.path()).expect("names");
+    let manifest = out.path().join("split.json");
+    let text = format!(
+        r#"{{"train": ["{}"], "val": ["{}"], "test": ["{}"]}}"#,
+        names[2], names[0], names[1]
+    );
+    std::fs::write(&manifest, text).expect("manifest");
+    let dir = out.path().join("run");
+    let mut a = args(data.path(), &dir, 1, false);
+    a.split = Some(dlp_data::split_manifest::SplitSource::File(manifest.clone()));
+    run(&a).expect("a run on the manifest's split");
+    let cfg = TrainedModel::load(&dir).expect("load").run.expect("run config");
+    assert_eq!(
+        (cfg.split.train.clone(), cfg.split.val.clone()),
+        (vec![names[2].clone()], vec![names[0].clone()])
+    );
+    assert_eq!(cfg.split.test, vec![names[1].clone()]);
+    assert_eq!(
+        cfg.split_source,
+        Some(dlp_data::split_manifest::SplitSource::File(manifest.clone()))
+    );
+    assert_eq!(cfg.split_config, None);
+    // A manifest naming a scene the folder lacks is refused before anything is written.
+    std::fs::write(&manifest, r#"{"train": ["NOPE"], "val": ["X"]}"#).expect("manifest");
+    let other = out.path().join("other");
+    let mut b = args(data.path(), &other, 1, false);
+    b.split = Some(dlp_data::split_manifest::SplitSource::File(manifest));
+    let err = format!("{:#}", run(&b).expect_err("unknown scene"));
+    assert!(err.contains("split.json") && err.contains("NOPE"), "{err}");
+    assert!(!other.exists());
+}
