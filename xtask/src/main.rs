@@ -69,6 +69,14 @@ pub(crate) fn git_commit() -> String {
         .unwrap_or_else(|| "unknown".into())
 }
 
+/// The lot of `--lot FILE` (a `parking_map.yml`-style file), or the bundled DLP lot without one.
+pub(crate) fn load_lot(path: Option<&std::path::Path>) -> anyhow::Result<dlp_data::Lot> {
+    match path {
+        Some(p) => Ok(dlp_data::Lot::load(p)?),
+        None => Ok(dlp_data::Lot::dlp()),
+    }
+}
+
 /// Says on stderr which scenes an evaluation leaves out, and why.
 pub(crate) fn report_skipped(skipped: &[(String, String)]) {
     for (scene, why) in skipped {

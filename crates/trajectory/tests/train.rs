@@ -71,6 +71,7 @@ fn run_config(optimizer: OptimizerKind, lr_decay: LrDecay, epochs: usize) -> Tra
         data: "generated".into(),
         split_config: None,
         split_source: None,
+        lot: None,
         split: SceneSplit {
             train: vec![a.name().to_owned()],
             val: vec![b.name().to_owned()],

@@ -11,7 +11,6 @@ use std::time::Instant;
 use anyhow::Context;
 use candle_core::{DType, Device};
 use candle_nn::{VarBuilder, VarMap};
-use dlp_data::Lot;
 use intent::{IntentConfig, IntentModel, IntentPredictor};
 use realtime::{RealtimeConfig, RealtimePredictor};
 use trajectory::{MultimodalPredictor, TrajectoryConfig, TrajectoryModel};
@@ -40,6 +39,9 @@ pub(crate) struct Args {
     /// Scene seed.
     #[arg(long, default_value_t = 7)]
     seed: u64,
+    /// Lot file of the replayed scene (default: the bundled DLP lot).
+    #[arg(long, value_name = "FILE")]
+    lot: Option<PathBuf>,
     /// Modes per vehicle.
     #[arg(long, default_value_t = 3)]
     modes: usize,
@@ -73,7 +75,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             p.display()
         );
     }
-    let lot = Lot::dlp();
+    let lot = crate::load_lot(args.lot.as_deref())?;
     let root = workspace_root();
     let (intent_model, traj_model, label) = match &args.untrained {
         Some(spec) => {

@@ -8,7 +8,6 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
-use dlp_data::Lot;
 use intent::eval::IntentEval;
 
 /// Arguments of `eval-intent`.
@@ -33,13 +32,23 @@ pub(crate) struct Args {
     /// the run trained or validated on are still left out.
     #[arg(long, value_name = "FILE|paper", value_parser = crate::cli::split_source)]
     pub(crate) split: Option<dlp_data::split_manifest::SplitSource>,
+    /// Lot file of the scenes (default: the lot the run records, else the bundled DLP lot).
+    #[arg(long, value_name = "FILE")]
+    pub(crate) lot: Option<PathBuf>,
 }
 
 pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     let root = crate::workspace_root();
     let run_dir = args.run.clone().unwrap_or_else(|| root.join("fixtures/models/intent"));
     let out = args.out.clone().unwrap_or_else(|| root.join("target/eval-intent"));
-    let v = evaluate(&args.data, args.split.as_ref(), &run_dir, &out, args.max_samples)?;
+    let v = evaluate(
+        &args.data,
+        args.split.as_ref(),
+        args.lot.as_deref(),
+        &run_dir,
+        &out,
+        args.max_samples,
+    )?;
     println!("intent top-k on {} test groups ({})", v.samples, run_dir.display());
     for (name, acc, ci) in [("CNN", &v.models.cnn, &v.ci95.cnn), ("EKF", &v.models.ekf, &v.ci95.ekf)] {
         let mut line = format!("  {name:<4}");
@@ -97,6 +106,7 @@ pub(crate) fn json_line(eval: &IntentEval) -> anyhow::Result<String> {
 pub(crate) fn evaluate(
     data: &Path,
     split: Option<&dlp_data::split_manifest::SplitSource>,
+    lot: Option<&Path>,
     run_dir: &Path,
     out: &Path,
     max_samples: Option<usize>,
@@ -116,7 +126,8 @@ pub(crate) fn evaluate(
             run_dir.display()
         );
     }
-    let e = intent::eval::evaluate_dir(&run, &model, data, test, &Lot::dlp(), max_samples)?;
+    let lot = crate::load_lot(lot.or(run.lot.as_deref()))?;
+    let e = intent::eval::evaluate_dir(&run, &model, data, test, &lot, max_samples)?;
     crate::write_intent_eval(out, &e)?;
     Ok(e.figures)
 }
@@ -124,6 +135,7 @@ pub(crate) fn evaluate(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use dlp_data::Lot;
 
     #[test]
     fn the_shipped_model_evaluates_on_a_new_scene_and_prints_its_json_contract() -> anyhow::Result<()> {
@@ -148,7 +160,14 @@ mod tests {
         );
         std::fs::write(&manifest, text)?;
         let source = dlp_data::split_manifest::SplitSource::File(manifest);
-        let v = evaluate(&data, Some(&source), &shipped, &root.path().join("eval"), Some(20))?;
+        let v = evaluate(
+            &data,
+            Some(&source),
+            None,
+            &shipped,
+            &root.path().join("eval"),
+            Some(20),
+        )?;
         assert_eq!(v.test_scenes, vec![out.stats.name.clone()]);
         let line = json_line(&v)?;
         let head = format!("{{\"samples\": {}, \"models\": {{\"cnn\": [", v.samples);

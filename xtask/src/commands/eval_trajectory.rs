@@ -13,7 +13,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use dlp_data::{Dataset, LoadOptions, Lot};
+use dlp_data::{Dataset, LoadOptions};
 use metrics::{MeanCi, TrajectoryErrorSummary};
 use raster::{RasterConfig, Renderer};
 use trajectory::eval::{evaluate, EvalRuns, Evaluation, ModeIntents, Predictor, TestSet};
@@ -56,6 +56,9 @@ pub(crate) struct Args {
     /// a run trained or validated on are still left out.
     #[arg(long, value_name = "FILE|paper", value_parser = crate::cli::split_source)]
     split: Option<dlp_data::split_manifest::SplitSource>,
+    /// Lot file of the scenes (default: the lot the first run that records one records, else the bundled DLP lot).
+    #[arg(long, value_name = "FILE")]
+    lot: Option<PathBuf>,
 }
 
 /// Training samples the EKF intent baseline's temperature is fitted on (a seeded subset).
@@ -76,7 +79,11 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         .map(|d| TrainedModel::load(d))
         .collect::<Result<Vec<_>, _>>()?;
     let runs = EvalRuns::new(models)?;
-    let lot = Lot::dlp();
+    let recorded = runs
+        .models()
+        .iter()
+        .find_map(|m| m.run.as_ref().and_then(|r| r.lot.clone()));
+    let lot = crate::load_lot(args.lot.as_deref().or(recorded.as_deref()))?;
     let names = dlp_data::scene_names(&args.data)?;
     let candidates = match &args.split {
         Some(source) => source.test_scenes(&args.data)?,
@@ -240,6 +247,7 @@ fn plot_errors(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use dlp_data::Lot;
 
     #[test]
     fn the_shipped_weights_evaluate_on_a_generated_scene_and_print_a_trajectory_eval() -> anyhow::Result<()> {
@@ -263,6 +271,7 @@ mod tests {
             intent_run: Some("ekf".into()),
             json: true,
             split: None,
+            lot: None,
         };
         run(&args)?;
         let text = std::fs::read_to_string(out.path().join("summary.json"))?;

@@ -31,10 +31,7 @@ pub(crate) struct Args {
 
 pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     let scene = Scene::load_json(&args.prefix).with_context(|| format!("loading {}", args.prefix.display()))?;
-    let lot = match &args.lot {
-        Some(p) => Lot::load(p)?,
-        None => Lot::dlp(),
-    };
+    let lot = crate::load_lot(args.lot.as_deref())?;
     let out = match &args.instance {
         Some(tok) => instance_report(&scene, &lot, tok, args.steps)?,
         None => scene_report(&scene, &lot)?,

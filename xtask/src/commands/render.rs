@@ -4,7 +4,6 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Context};
-use dlp_data::lot::Lot;
 use dlp_data::token::AgentToken;
 use dlp_data::Scene;
 use raster::{BaseMap, RasterConfig, RenderMode, Renderer};
@@ -51,10 +50,7 @@ pub(crate) struct Args {
 
 pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     let scene = Scene::load_json(&args.prefix).with_context(|| format!("loading {}", args.prefix.display()))?;
-    let lot = match &args.lot {
-        Some(p) => Lot::load(p).with_context(|| format!("loading lot {}", p.display()))?,
-        None => Lot::dlp(),
-    };
+    let lot = crate::load_lot(args.lot.as_deref())?;
     let Some(mut cfg) = RasterConfig::preset(&args.preset) else {
         bail!(
             "unknown preset {:?}; known: {}",

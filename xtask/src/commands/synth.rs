@@ -3,7 +3,6 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use dlp_data::Lot;
 use dlp_synth::{audit_scene, generate_scene, AuditLimits, SynthConfig};
 
 /// Arguments of `synth`.
@@ -34,10 +33,7 @@ pub(crate) struct Args {
 }
 
 pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
-    let lot = match &args.lot {
-        Some(p) => Lot::load(p).with_context(|| format!("loading lot {}", p.display()))?,
-        None => Lot::dlp(),
-    };
+    let lot = crate::load_lot(args.lot.as_deref())?;
     let cfg = SynthConfig {
         duration_s: args.minutes * 60.0,
         ..SynthConfig::with_seed(args.seed)

@@ -203,6 +203,9 @@ pub struct IntentRunConfig {
     /// Where an explicit split came from (`--split`; `None`: `split_config` split the folder's scenes).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub split_source: Option<dlp_data::split_manifest::SplitSource>,
+    /// The lot file the scenes are of (`None`: the bundled DLP lot).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lot: Option<std::path::PathBuf>,
     /// Optimisation.
     pub train: TrainSettings,
     /// The physics baseline.
@@ -228,6 +231,7 @@ impl IntentRunConfig {
             split_config,
             split,
             split_source: None,
+            lot: None,
             train,
             baseline: BaselineSettings::default(),
             data,

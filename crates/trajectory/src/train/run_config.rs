@@ -46,6 +46,9 @@ pub struct TrajectoryRunConfig {
     /// Where an explicit split came from (`--split`; `None`: `split_config` split the folder's scenes).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub split_source: Option<dlp_data::split_manifest::SplitSource>,
+    /// The lot file the scenes are of (`None`: the bundled DLP lot).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lot: Option<std::path::PathBuf>,
 }
 
 impl TrajectoryRunConfig {
@@ -74,6 +77,7 @@ impl TrajectoryRunConfig {
             split: SceneSplit::new(names, &split_config),
             split_config: Some(split_config),
             split_source: None,
+            lot: None,
         }
     }
 

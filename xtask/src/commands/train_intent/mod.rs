@@ -85,6 +85,9 @@ pub(crate) struct Args {
     /// `--test-fraction` split the folder's scenes.
     #[arg(long, value_name = "FILE|paper", value_parser = crate::cli::split_source)]
     pub(crate) split: Option<dlp_data::split_manifest::SplitSource>,
+    /// Lot file in the `parking_map.yml` format (default: the bundled DLP lot); recorded in the run.
+    #[arg(long, value_name = "FILE")]
+    pub(crate) lot: Option<PathBuf>,
     /// Start the run in `--out` over: its config, checkpoint, best weights and log are removed first.
     #[arg(long)]
     pub(crate) restart: bool,
@@ -130,6 +133,7 @@ fn new_run(args: &Args, names: &[String]) -> anyhow::Result<IntentRunConfig> {
     };
     let mut run = IntentRunConfig::new(model, split_config, split, train, args.data.display().to_string());
     run.split_source = args.split.clone();
+    run.lot = args.lot.clone();
     Ok(run)
 }
 
@@ -174,7 +178,7 @@ pub(crate) fn train(args: &Args) -> anyhow::Result<TrainSummary> {
     }
     let wanted: Vec<String> = run.split.train.iter().chain(&run.split.val).cloned().collect();
     let scenes = Dataset::load_named(&args.data, &wanted, &LoadOptions::default())?;
-    let lot: &'static Lot = Box::leak(Box::new(Lot::dlp()));
+    let lot: &'static Lot = Box::leak(Box::new(crate::load_lot(run.lot.as_deref())?));
     let curves = run_dir.file("curves.png");
     let summary = intent::train::train(
         &run_dir,

@@ -53,6 +53,7 @@ fn tiny_args(data: &Path, out: &Path, cfg: &Path, epochs: usize) -> Args {
         resume: false,
         restart: false,
         split: None,
+        lot: None,
     }
 }
 

@@ -15,7 +15,6 @@ use std::time::Instant;
 
 use anyhow::Context;
 use dlp_data::split::SplitConfig;
-use dlp_data::Lot;
 use serde::Serialize;
 use training::csv_log::CsvLog;
 use training::device::DeviceSpec;
@@ -96,6 +95,9 @@ pub(crate) struct Args {
     /// `--test-fraction` split the folder's scenes.
     #[arg(long, value_name = "FILE|paper", value_parser = crate::cli::split_source)]
     split: Option<dlp_data::split_manifest::SplitSource>,
+    /// Lot file in the `parking_map.yml` format (default: the bundled DLP lot); recorded in the run.
+    #[arg(long, value_name = "FILE")]
+    lot: Option<PathBuf>,
     /// Start the run in RUN_DIR over: its config, checkpoint, best weights and log are removed first.
     #[arg(long)]
     restart: bool,
@@ -161,6 +163,7 @@ fn new_run(args: &Args) -> anyhow::Result<TrajectoryRunConfig> {
         None => cfg.split = cfg.split.with_identities(&args.data)?,
     }
     cfg.split_source = args.split.clone();
+    cfg.lot = args.lot.clone();
     cfg.samples.every_frames = args.every_frames;
     cfg.max_samples = args.max_samples;
     cfg.validate()
@@ -186,7 +189,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         TrajectoryRunConfig::check_new(&run)?;
         asked
     };
-    let lot = Lot::dlp();
+    let lot = crate::load_lot(cfg.lot.as_deref())?;
     let t_load = Instant::now();
     let data = TrainingData::load(&cfg, &lot)?;
     let label = format!(

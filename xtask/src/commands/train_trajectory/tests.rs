@@ -2,6 +2,7 @@
 
 use super::*;
 use clap::Parser;
+use dlp_data::Lot;
 use std::path::Path;
 use trajectory::train::TrainedModel;
 
@@ -230,4 +231,25 @@ fn an_explicit_split_is_used_and_recorded() {
     let err = format!("{:#}", run(&b).expect_err("unknown scene"));
     assert!(err.contains("split.json") && err.contains("NOPE"), "{err}");
     assert!(!other.exists());
+}
+
+#[test]
+fn the_lot_file_is_used_and_recorded_and_a_bad_one_refused_before_anything_is_written() {
+    let data = data_dir();
+    let out = tempfile::tempdir().expect("out");
+    let lot_file = crate::workspace_root().join("fixtures/maps/dlp.yml");
+    let dir = out.path().join("run");
+    let mut a = args(data.path(), &dir, 1, false);
+    a.lot = Some(lot_file.clone());
+    run(&a).expect("a run on the lot file");
+    let cfg = TrainedModel::load(&dir).expect("load").run.expect("run config");
+    assert_eq!(cfg.lot, Some(lot_file));
+    let bad = out.path().join("bad.yml");
+    std::fs::write(&bad, "PARKING_AREAS: [").expect("write");
+    let other = out.path().join("other");
+    let mut b = args(data.path(), &other, 1, false);
+    b.lot = Some(bad);
+    let err = format!("{:#}", run(&b).expect_err("bad lot"));
+    assert!(err.contains("bad.yml"), "{err}");
+    assert!(!other.join("config.json").exists());
 }
