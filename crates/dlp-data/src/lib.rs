@@ -52,6 +52,7 @@ pub use cache::{CacheOutcome, CachePolicy};
 pub use dataset::{Dataset, LoadOptions, LoadReport};
 pub use error::{Error, Result};
 pub use geometry::{wrap_angle, Pose};
+pub use io::STREAM_ABOVE_BYTES;
 pub use json::raw::{MAX_ABS_COORD_M, MAX_SIZE_M};
 pub use lot::Lot;
 pub use paths::{folder_fingerprint, scene_identity, scene_names, ScenePaths};

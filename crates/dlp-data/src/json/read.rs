@@ -40,6 +40,39 @@ where
     }
 }
 
+/// [`read_keyed`] streaming from `reader` (the file `path`), so the file's bytes are never all in memory at once
+/// (a 240 MB instance file costs its records, not its text as well). A parse error gets the file's bytes from
+/// `reread` to name the record and field.
+pub(crate) fn read_keyed_reader<R, T>(
+    path: &Path,
+    reader: impl std::io::Read,
+    reread: impl FnOnce() -> Result<Vec<u8>>,
+    validate: impl FnMut(RawToken, R) -> Result<T>,
+) -> Result<Vec<T>>
+where
+    R: for<'de> Deserialize<'de>,
+{
+    let mut out = Vec::new();
+    let mut failure = None;
+    let seed = KeyedSeed {
+        validate,
+        out: &mut out,
+        failure: &mut failure,
+        raw: PhantomData,
+    };
+    let mut de = serde_json::Deserializer::from_reader(std::io::BufReader::with_capacity(1 << 20, reader));
+    let parsed = seed.deserialize(&mut de).and_then(|()| de.end());
+    match (parsed, failure) {
+        (_, Some(err)) => Err(err),
+        (Ok(()), None) => Ok(out),
+        (Err(err), None) if err.is_io() => Err(Error::io(std::io::Error::other(err.to_string()), path)),
+        (Err(err), None) => {
+            drop(out);
+            Err(locate_error::<R>(path, &reread()?, err))
+        }
+    }
+}
+
 /// Parses the unkeyed `_scene.json` object.
 pub(crate) fn read_scene(path: &Path, bytes: &[u8]) -> Result<RawScene> {
     let mut de = serde_json::Deserializer::from_slice(bytes);
