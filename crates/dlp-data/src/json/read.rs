@@ -20,24 +20,12 @@ pub(crate) fn read_keyed<R, T>(
 where
     R: for<'de> Deserialize<'de>,
 {
-    let mut out = Vec::new();
-    let mut failure = None;
-    let seed = KeyedSeed {
+    read_keyed_from(
+        path,
+        serde_json::Deserializer::from_slice(bytes),
+        || Ok(bytes.to_vec()),
         validate,
-        out: &mut out,
-        failure: &mut failure,
-        raw: PhantomData,
-    };
-    let mut de = serde_json::Deserializer::from_slice(bytes);
-    let parsed = seed.deserialize(&mut de).and_then(|()| de.end());
-    match (parsed, failure) {
-        (_, Some(err)) => Err(err),
-        (Ok(()), None) => Ok(out),
-        (Err(err), None) => {
-            drop(out);
-            Err(locate_error::<R>(path, bytes, err))
-        }
-    }
+    )
 }
 
 /// [`read_keyed`] streaming from `reader` (the file `path`), so the file's bytes are never all in memory at once
@@ -52,6 +40,22 @@ pub(crate) fn read_keyed_reader<R, T>(
 where
     R: for<'de> Deserialize<'de>,
 {
+    let buffered = std::io::BufReader::with_capacity(1 << 20, reader);
+    read_keyed_from(path, serde_json::Deserializer::from_reader(buffered), reread, validate)
+}
+
+/// The keyed parse on any serde_json source; on a syntax or type error, the bytes from `reread` are parsed again
+/// to locate it.
+fn read_keyed_from<'de, S, R, T>(
+    path: &Path,
+    mut de: serde_json::Deserializer<S>,
+    reread: impl FnOnce() -> Result<Vec<u8>>,
+    validate: impl FnMut(RawToken, R) -> Result<T>,
+) -> Result<Vec<T>>
+where
+    S: serde_json::de::Read<'de>,
+    R: for<'a> Deserialize<'a>,
+{
     let mut out = Vec::new();
     let mut failure = None;
     let seed = KeyedSeed {
@@ -60,7 +64,6 @@ where
         failure: &mut failure,
         raw: PhantomData,
     };
-    let mut de = serde_json::Deserializer::from_reader(std::io::BufReader::with_capacity(1 << 20, reader));
     let parsed = seed.deserialize(&mut de).and_then(|()| de.end());
     match (parsed, failure) {
         (_, Some(err)) => Err(err),
