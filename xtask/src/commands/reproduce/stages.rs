@@ -232,14 +232,14 @@ impl Stages {
     }
 }
 
-/// Reads a saved evaluation output (`--report-from`) as its typed result ([`IntentEval`], [`TrajectoryEval`]).
+/// Reads a saved evaluation output (`--report-from`) as its typed result ([`IntentEval`](intent::eval::IntentEval), [`TrajectoryEval`](trajectory::eval::TrajectoryEval)).
 pub(super) fn read_json<T: DeserializeOwned>(p: &Path) -> anyhow::Result<T> {
     let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
     serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))
 }
 
 /// Runs an evaluation with `--json`, keeps its last stdout line as `out`, and returns it parsed as its typed
-/// result (`eval-intent` prints an [`IntentEval`], `eval-trajectory` a [`TrajectoryEval`]).
+/// result (`eval-intent` prints an [`IntentEval`](intent::eval::IntentEval), `eval-trajectory` a [`TrajectoryEval`](trajectory::eval::TrajectoryEval)).
 pub(super) fn json_stage<T: DeserializeOwned + serde::Serialize>(out: &Path, args: &[String]) -> anyhow::Result<T> {
     let stdout = run_xtask_capture(args)?;
     let last = stdout
