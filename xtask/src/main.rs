@@ -11,7 +11,7 @@ use std::path::PathBuf;
 use clap::{Parser, Subcommand};
 
 use commands::{
-    bench_models, bench_realtime, ci, demo, eval_intent, eval_trajectory, inspect, render, reproduce, synth,
+    bench_models, bench_realtime, ci, demo, eval_intent, eval_trajectory, fuzz, inspect, render, reproduce, synth,
     train_intent, train_trajectory,
 };
 
@@ -47,6 +47,8 @@ enum Command {
     EvalIntent(eval_intent::Args),
     /// Per-frame latency of the realtime predictor replaying a busy generated scene.
     BenchRealtime(bench_realtime::Args),
+    /// Seeded mutation fuzzing of the readers of users' files: executions, distinct failures, reproducers.
+    Fuzz(fuzz::Args),
     /// What CI runs: fmt check, clippy -D warnings on all targets, tests, docs with warnings denied.
     Ci,
 }
@@ -107,6 +109,7 @@ fn main() -> anyhow::Result<()> {
         Command::Synth(args) => synth::run(&args),
         Command::Render(args) => render::run(&args),
         Command::Ci => ci::run(),
+        Command::Fuzz(args) => fuzz::run(&args),
         Command::BenchRealtime(args) => bench_realtime::run(&args),
         Command::Reproduce(args) => reproduce::run(&args),
         Command::BenchModels(args) => bench_models::run(&args),

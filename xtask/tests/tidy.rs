@@ -38,6 +38,7 @@ const DEPENDENCY_RULES: &[(&str, &[&str], &[&str])] = &[
     ("realtime",   &["dlp-synth"], &[]),
     ("seeded",     &[ANYTHING], &[]),
     ("fsio",       &[ANYTHING], &[]),
+    ("fuzzing",    &["realtime", "dlp-synth", "report"], &[]),
     ("training",   &["dlp-data", "dlp-synth", "raster", "intent", "trajectory", "realtime"], &[]),
     ("report",     &["candle-nn", "layers", "training", "intent", "trajectory", "realtime"], &[]),
 ];
@@ -56,6 +57,9 @@ const FS_ALLOWED: &[&str] = &[
     "crates/dlp-data/src/lot/mod.rs",
     "crates/dlp-data/src/paths.rs",
     "crates/dlp-data/src/split_manifest.rs",
+    // fuzzing: the scratch files of the targets that read files.
+    "crates/fuzzing/src/targets.rs",
+    "crates/fuzzing/src/lib.rs",
     // training: checkpoints, run folders, the per-epoch CSV log.
     "crates/training/src/checkpoint.rs",
     "crates/training/src/csv_log.rs",

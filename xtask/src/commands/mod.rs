@@ -9,6 +9,7 @@ pub(crate) mod ci;
 pub(crate) mod demo;
 pub(crate) mod eval_intent;
 pub(crate) mod eval_trajectory;
+pub(crate) mod fuzz;
 pub(crate) mod inspect;
 pub(crate) mod render;
 pub(crate) mod reproduce;

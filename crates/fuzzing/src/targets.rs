@@ -1,0 +1,114 @@
+//! The fuzz targets: each turns an input into a call of one of the toolkit's readers. A reader's `Err` is the
+//! correct answer to a bad input; only a panic or a hang is a failure.
+
+use std::path::Path;
+
+use candle_core::Device;
+
+/// What a target reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Target {
+    /// The five DLP files of a scene (`Scene::load_json`); an input's first byte picks the file it replaces.
+    Scene,
+    /// A lot file (`Lot::from_yaml_str`).
+    Lot,
+    /// A run's `config.json`, intent or trajectory by the first byte (parse, then `validate`).
+    RunConfig,
+    /// A `--split` manifest (parse, then split the fixture folder's scenes).
+    Manifest,
+    /// A safetensors checkpoint (`training::checkpoint::load_tensors`).
+    Checkpoint,
+}
+
+/// Every target, by name.
+pub const TARGETS: [(&str, Target); 5] = [
+    ("scene", Target::Scene),
+    ("lot", Target::Lot),
+    ("run-config", Target::RunConfig),
+    ("manifest", Target::Manifest),
+    ("checkpoint", Target::Checkpoint),
+];
+
+macro_rules! fixture {
+    ($path:literal) => {
+        include_bytes!(concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/", $path)).as_slice()
+    };
+}
+
+/// The fixture scene's five files, in the order of `dlp_data::paths::SUFFIXES`.
+const SCENE: [&[u8]; 5] = [
+    fixture!("scenes/FIX_0002_scene.json"),
+    fixture!("scenes/FIX_0002_frames.json"),
+    fixture!("scenes/FIX_0002_agents.json"),
+    fixture!("scenes/FIX_0002_instances.json"),
+    fixture!("scenes/FIX_0002_obstacles.json"),
+];
+
+impl Target {
+    /// The target's name.
+    pub fn name(self) -> &'static str {
+        TARGETS.iter().find(|(_, t)| *t == self).map_or("?", |(n, _)| n)
+    }
+
+    /// The target named `name`.
+    pub fn from_name(name: &str) -> Option<Target> {
+        TARGETS.iter().find(|(n, _)| *n == name).map(|(_, t)| *t)
+    }
+
+    /// The valid inputs mutations start from.
+    pub fn corpus(self) -> Vec<Vec<u8>> {
+        let tagged = |tag: u8, bytes: &[u8]| [&[tag], bytes].concat();
+        match self {
+            Target::Scene => SCENE.iter().enumerate().map(|(i, f)| tagged(i as u8, f)).collect(),
+            Target::Lot => vec![fixture!("maps/dlp.yml").to_vec()],
+            Target::RunConfig => vec![
+                tagged(0, fixture!("models/intent/config.json")),
+                tagged(1, fixture!("models/trajectory-full/config.json")),
+            ],
+            Target::Manifest => vec![br#"{"train": ["FIX_0001"], "val": ["FIX_0002"], "test": []}"#.to_vec()],
+            Target::Checkpoint => vec![fixture!("models/trajectory-full/model.safetensors").to_vec()],
+        }
+    }
+
+    /// Runs the reader on `input`, in the scratch folder `dir` where it needs files.
+    pub fn exec(self, input: &[u8], dir: &Path) {
+        let (tag, body) = input.split_first().map_or((0, input), |(t, b)| (*t, b));
+        match self {
+            Target::Scene => {
+                let prefix = dir.join("FUZZ");
+                let which = usize::from(tag) % 5;
+                for (i, suffix) in dlp_data::paths::SUFFIXES.iter().enumerate() {
+                    let bytes = if i == which { body } else { SCENE[i] };
+                    if std::fs::write(dir.join(format!("FUZZ{suffix}")), bytes).is_err() {
+                        return;
+                    }
+                }
+                let _ = dlp_data::Scene::load_json(&prefix);
+            }
+            Target::Lot => {
+                let _ = dlp_data::Lot::from_yaml_str(&String::from_utf8_lossy(input), Path::new("fuzz.yml"));
+            }
+            Target::RunConfig => {
+                if tag % 2 == 0 {
+                    if let Ok(c) = serde_json::from_slice::<intent::train::IntentRunConfig>(body) {
+                        let _ = c.validate();
+                    }
+                } else if let Ok(c) = serde_json::from_slice::<trajectory::train::TrajectoryRunConfig>(body) {
+                    let _ = c.validate();
+                }
+            }
+            Target::Manifest => {
+                if let Ok(m) = serde_json::from_slice::<dlp_data::split_manifest::SplitManifest>(input) {
+                    let names = ["FIX_0001".to_string(), "FIX_0002".to_string()];
+                    let _ = m.to_split(Path::new("fuzz.json"), &names, dir);
+                }
+            }
+            Target::Checkpoint => {
+                let path = dir.join("fuzz.safetensors");
+                if std::fs::write(&path, input).is_ok() {
+                    let _ = training::checkpoint::load_tensors(&path, &Device::Cpu);
+                }
+            }
+        }
+    }
+}
