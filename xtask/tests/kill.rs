@@ -115,6 +115,15 @@ fn log(run: &Path) -> Vec<String> {
         .collect()
 }
 
+/// `cmd`, with `--resume` once the run in `out` has started (its config exists).
+fn start_or_resume(cmd: &[String], out: &Path) -> Vec<String> {
+    let mut args = cmd.to_vec();
+    if out.join("config.json").exists() {
+        args.push("--resume".into());
+    }
+    args
+}
+
 /// Runs `cmd` in `out`, killing it at `kills` seeded moments and resuming after each, then lets it finish; with
 /// `(start, epoch)` the time a start and an epoch take, a kill lands between `start / 2` and `start + 2·epoch` after
 /// the spawn. Returns how many kills hit a running trainer.
@@ -122,10 +131,7 @@ fn run_with_kills(cmd: &[String], out: &Path, kills: usize, (start, epoch): (Dur
     let mut rng = seeded::SplitMix64::new(seed);
     let (mut hits, mut early) = (0, 0);
     for _ in 0..kills {
-        let mut args = cmd.to_vec();
-        if out.join("config.json").exists() {
-            args.push("--resume".into());
-        }
+        let args = start_or_resume(cmd, out);
         let mut child = xtask(&args).spawn().expect("spawn trainer");
         let at = start.mul_f64(0.5) + (start.mul_f64(0.5) + epoch * 2).mul_f64(rng.unit_f64());
         let t0 = Instant::now();
@@ -151,10 +157,7 @@ fn run_with_kills(cmd: &[String], out: &Path, kills: usize, (start, epoch): (Dur
         }
     }
     eprintln!("  {early} of the kills came before the run's first checkpoint");
-    let mut args = cmd.to_vec();
-    if out.join("config.json").exists() {
-        args.push("--resume".into());
-    }
+    let args = start_or_resume(cmd, out);
     assert!(xtask(&args).status().expect("final run").success(), "{args:?}");
     hits
 }

@@ -1,6 +1,7 @@
 //! Loading a scene from its five JSON files and saving it back.
 
 use std::fs;
+use std::io::Read;
 use std::path::Path;
 
 use crate::atomic::write_atomic;
@@ -39,8 +40,11 @@ impl SceneParts {
         let instances = if len > stream_above {
             read::read_keyed_reader(&paths.instances, file, || read_bytes(&paths.instances), validate)?
         } else {
-            drop(file);
-            read::read_keyed(&paths.instances, &read_bytes(&paths.instances)?, validate)?
+            let mut bytes = Vec::with_capacity(usize::try_from(len).unwrap_or(0));
+            (&file)
+                .read_to_end(&mut bytes)
+                .map_err(|e| Error::io(e, &paths.instances))?;
+            read::read_keyed(&paths.instances, &bytes, validate)?
         };
         let obstacles = read::read_keyed(
             &paths.obstacles,

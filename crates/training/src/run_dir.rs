@@ -38,6 +38,15 @@ pub fn schema_v1() -> u32 {
 /// Metadata key of the loop state in `checkpoint.safetensors`.
 const STATE_KEY: &str = "loop_state";
 
+/// The files a run folder owns (see the module docs).
+const CONFIG: &str = "config.json";
+const CHECKPOINT: &str = "checkpoint.safetensors";
+const BEST_WEIGHTS: &str = "model.safetensors";
+const LOG: &str = "log.csv";
+/// Every file of a run, in the order `--restart` removes them (the config last: until it goes, the folder still
+/// holds a run).
+const OWN_FILES: [&str; 4] = [CHECKPOINT, BEST_WEIGHTS, LOG, CONFIG];
+
 /// Why a run folder could not be read or written.
 #[derive(Debug, thiserror::Error)]
 pub enum RunDirError {
@@ -151,17 +160,17 @@ impl RunDir {
 
     /// `config.json`.
     pub fn config_path(&self) -> PathBuf {
-        self.file("config.json")
+        self.file(CONFIG)
     }
 
     /// `checkpoint.safetensors`.
     pub fn checkpoint_path(&self) -> PathBuf {
-        self.file("checkpoint.safetensors")
+        self.file(CHECKPOINT)
     }
 
     /// `model.safetensors`, the best epoch's weights.
     pub fn best_weights_path(&self) -> PathBuf {
-        self.file("model.safetensors")
+        self.file(BEST_WEIGHTS)
     }
 
     /// Whether the run has been started (its config exists).
@@ -231,12 +240,7 @@ impl RunDir {
     /// Removes the run's own files (config, checkpoint, best weights, log) so that a new run can start here;
     /// other files in the folder are left alone. A folder without a run is left as it is.
     pub fn restart(&self) -> Result<()> {
-        for path in [
-            self.checkpoint_path(),
-            self.best_weights_path(),
-            self.file("log.csv"),
-            self.config_path(),
-        ] {
+        for path in OWN_FILES.map(|name| self.file(name)) {
             match std::fs::remove_file(&path) {
                 Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(RunDirError::Io { path, source: e }),
                 _ => {}
@@ -249,7 +253,6 @@ impl RunDir {
     /// beside `config.json`, the checkpoint, the best weights, the log; a kill cannot clean up after itself).
     /// Called by the epoch loop when it starts, so a resumed run leaves a clean folder.
     pub fn remove_stale_temporaries(&self) -> Result<()> {
-        let owned = ["config.json", "checkpoint.safetensors", "model.safetensors", "log.csv"];
         let entries = match std::fs::read_dir(&self.root) {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
             entries => entries.map_err(|source| RunDirError::Io {
@@ -263,7 +266,7 @@ impl RunDir {
                 source,
             })?;
             let name = entry.file_name().to_string_lossy().into_owned();
-            let stale = owned.iter().any(|f| {
+            let stale = OWN_FILES.iter().any(|f| {
                 name.strip_prefix(f)
                     .and_then(|rest| rest.strip_prefix(".tmp"))
                     .is_some_and(|pid| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))
@@ -302,12 +305,12 @@ impl RunDir {
 
     /// Writes the run's config (`config.json`).
     pub fn write_config<C: Serialize>(&self, config: &C) -> Result<PathBuf> {
-        self.write_json("config.json", config)
+        self.write_json(CONFIG, config)
     }
 
     /// Reads the run's config.
     pub fn read_config<C: DeserializeOwned>(&self) -> Result<C> {
-        self.read_json("config.json")
+        self.read_json(CONFIG)
     }
 
     /// Saves the epoch just finished: `model`'s variables, `optimizer`'s state and the loop `state`, as one
@@ -384,7 +387,7 @@ impl RunDir {
     /// The run's `log.csv` with these columns: the rows of the first `epochs_done` epochs of the existing file
     /// (an epoch logged after the last checkpoint is run again), or an empty log when `epochs_done` is 0.
     pub fn log(&self, header: &[&str], epochs_done: usize) -> Result<CsvLog> {
-        let path = self.file("log.csv");
+        let path = self.file(LOG);
         if epochs_done == 0 {
             return Ok(CsvLog::new(&path, header));
         }

@@ -69,6 +69,14 @@ pub(super) fn action(out: &Path, mark: &StageMark, restart: bool) -> anyhow::Res
     )
 }
 
+/// How a stage whose folder holds another mark's output starts over.
+enum Fresh {
+    /// The command takes this flag (a trainer's `--restart`).
+    Flag(&'static str),
+    /// The folder's scenes are removed first (the synthesis writes beside whatever is there).
+    RemoveScenes,
+}
+
 /// The stages of one reproduction, in their folders.
 pub(super) struct Stages {
     data: PathBuf,
@@ -107,8 +115,8 @@ impl Stages {
     }
 
     /// Runs `mark`'s command in `out` as its [`action`] says, with `extra` flags that are not part of the mark
-    /// (`fresh_flag` when starting over, `--resume` when continuing).
-    fn run(&self, out: &Path, mark: &StageMark, extra: &[String], fresh_flag: Option<&str>) -> anyhow::Result<()> {
+    /// (`--resume` when continuing), starting over as `fresh` says.
+    fn run(&self, out: &Path, mark: &StageMark, extra: &[String], fresh: Fresh) -> anyhow::Result<()> {
         let mut command = [mark.command.as_slice(), extra].concat();
         match action(out, mark, self.restart)? {
             Action::Skip => {
@@ -117,7 +125,18 @@ impl Stages {
             }
             Action::Run { resume: true } if out.join("config.json").exists() => command.push("--resume".into()),
             Action::Run { .. } => {}
-            Action::Restart => command.extend(fresh_flag.map(String::from)),
+            Action::Restart => match fresh {
+                Fresh::Flag(flag) => command.push(flag.into()),
+                // Scenes of another synthesis would mix with the new ones: the folder's scenes go first.
+                Fresh::RemoveScenes => {
+                    for name in dlp_data::scene_names(out).unwrap_or_default() {
+                        for suffix in dlp_data::paths::SUFFIXES {
+                            let file = out.join(format!("{name}{suffix}"));
+                            std::fs::remove_file(&file).with_context(|| format!("removing {}", file.display()))?;
+                        }
+                    }
+                }
+            },
         }
         std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
         let _ = std::fs::remove_file(out.join(".done"));
@@ -140,17 +159,7 @@ impl Stages {
             "--seed",
             &self.seed,
         ];
-        let mark = self.mark(words(&cmd), None);
-        if action(&self.data, &mark, self.restart)? == Action::Restart {
-            // Scenes of another synthesis would mix with the new ones: the folder's scenes go first.
-            for name in dlp_data::scene_names(&self.data).unwrap_or_default() {
-                for suffix in dlp_data::paths::SUFFIXES {
-                    let file = self.data.join(format!("{name}{suffix}"));
-                    std::fs::remove_file(&file).with_context(|| format!("removing {}", file.display()))?;
-                }
-            }
-        }
-        self.run(&self.data, &mark, &[], None)
+        self.run(&self.data, &self.mark(words(&cmd), None), &[], Fresh::RemoveScenes)
     }
 
     /// A training stage: the device is passed on but not marked; `--restart` starts the run over.
@@ -160,7 +169,7 @@ impl Stages {
             &out,
             &self.mark(cmd, Some(data_fingerprint)),
             &device,
-            Some("--restart"),
+            Fresh::Flag("--restart"),
         )?;
         Ok(out)
     }
