@@ -1,5 +1,5 @@
 //! Seeded mutation fuzzing on stable Rust of the readers that take a user's files: the five DLP scene files, the
-//! lot YAML, run configs, `--split` manifests and checkpoints ([`targets`]). Each execution mutates a valid input
+//! lot YAML, run configs, `--split` manifests, checkpoints and base-map PNGs ([`targets`]). Each execution mutates a valid input
 //! ([`mutate`]) and runs the reader; a reader's error is the right answer, a panic or a run over the time limit is
 //! a failure. Failures are grouped by their panic message and location, each with an input shrunk to a minimal
 //! reproducer. `cargo xtask fuzz --target T --iters N --seed S` runs it; the same seed gives the same inputs.
@@ -10,7 +10,9 @@
 //! # Ok::<(), std::io::Error>(())
 //! ```
 
+pub mod argv;
 pub mod mutate;
+pub mod png;
 pub mod targets;
 
 use std::collections::BTreeMap;
@@ -52,6 +54,9 @@ pub struct FuzzReport {
 
 /// A reader under test: called with an input and a scratch folder.
 pub type Exec = Arc<dyn Fn(&[u8], &Path) + Send + Sync>;
+
+/// How a valid input becomes a mutated one ([`mutate::mutate`] for text, [`png::mutate_png`] for PNGs).
+pub type Mutator = fn(&[u8], &mut seeded::SplitMix64) -> Vec<u8>;
 
 /// The outcome of one execution: fine, a panic with its key, or a hang.
 fn run_once(exec: &Exec, input: &[u8], dir: &Path, last_panic: &Arc<Mutex<String>>) -> (Option<String>, Duration) {
@@ -110,13 +115,22 @@ fn shrink(exec: &Exec, input: &[u8], key: &str, dir: &Path, last: &Arc<Mutex<Str
 /// writes. Panics of the target are caught (and kept off stderr while the run lasts).
 pub fn fuzz(target: Target, iters: u64, seed: u64, scratch: &Path) -> std::io::Result<FuzzReport> {
     let exec: Exec = Arc::new(move |input: &[u8], dir: &Path| target.exec(input, dir));
-    fuzz_with(target.name(), &target.corpus(), exec, iters, seed, scratch)
+    fuzz_with(
+        target.name(),
+        &target.corpus(),
+        target.mutator(),
+        exec,
+        iters,
+        seed,
+        scratch,
+    )
 }
 
-/// [`fuzz`] of any reader `exec`, from the valid inputs `corpus`.
+/// [`fuzz`] of any reader `exec`, from the valid inputs `corpus` changed by `mutator`.
 pub fn fuzz_with(
     name: &str,
     corpus: &[Vec<u8>],
+    mutator: Mutator,
     exec: Exec,
     iters: u64,
     seed: u64,
@@ -152,7 +166,7 @@ pub fn fuzz_with(
         let Some(base) = corpus.get(mutate::below(&mut rng, corpus.len())) else {
             break;
         };
-        let input = mutate::mutate(base, &mut rng);
+        let input = mutator(base, &mut rng);
         let (failure, took) = run_once(&exec, &input, &dir, &last);
         slowest = slowest.max(took);
         if let Some(key) = failure {

@@ -18,15 +18,19 @@ pub enum Target {
     Manifest,
     /// A safetensors checkpoint (`training::checkpoint::load_tensors`).
     Checkpoint,
+    /// A base-map PNG (`raster::BaseMap::from_png`, then sampled over canvases of several sizes), mutated by
+    /// chunk ([`crate::png`]).
+    BaseMap,
 }
 
 /// Every target, by name.
-pub const TARGETS: [(&str, Target); 5] = [
+pub const TARGETS: [(&str, Target); 6] = [
     ("scene", Target::Scene),
     ("lot", Target::Lot),
     ("run-config", Target::RunConfig),
     ("manifest", Target::Manifest),
     ("checkpoint", Target::Checkpoint),
+    ("base-map", Target::BaseMap),
 ];
 
 macro_rules! fixture {
@@ -67,6 +71,15 @@ impl Target {
             ],
             Target::Manifest => vec![br#"{"train": ["FIX_0001"], "val": ["FIX_0002"], "test": []}"#.to_vec()],
             Target::Checkpoint => vec![fixture!("models/trajectory-full/model.safetensors").to_vec()],
+            Target::BaseMap => base_map_corpus(),
+        }
+    }
+
+    /// How the target's inputs are mutated: PNGs by chunk, everything else as bytes.
+    pub fn mutator(self) -> crate::Mutator {
+        match self {
+            Target::BaseMap => crate::png::mutate_png,
+            _ => crate::mutate::mutate,
         }
     }
 
@@ -109,6 +122,48 @@ impl Target {
                     let _ = training::checkpoint::load_tensors(&path, &Device::Cpu);
                 }
             }
+            Target::BaseMap => {
+                if let Ok(map) = raster::BaseMap::from_png(input) {
+                    let (w, h) = map.dimensions();
+                    let own = (
+                        i32::try_from(w).unwrap_or(i32::MAX),
+                        i32::try_from(h).unwrap_or(i32::MAX),
+                    );
+                    for (cw, ch) in [own, (140, 80), (1400, 800), (1, 1)] {
+                        for k in 0..=32 {
+                            let (col, row) = (cw / 32 * k - 1, ch / 32 * k - 1);
+                            let _ = map.sample(col, row, cw, ch);
+                            let _ = map.sample(cw - 1 - col, row, cw, ch);
+                        }
+                    }
+                }
+            }
         }
     }
+}
+
+/// Base maps of each colour type the rasterizer must convert (RGB, RGBA, 16-bit grey, grey with alpha), with
+/// drivable-grey bands like the official file's, small enough for quick executions.
+fn base_map_corpus() -> Vec<Vec<u8>> {
+    use image::{DynamicImage, ImageFormat, Rgb, RgbImage};
+    let rgb = RgbImage::from_fn(140, 80, |x, y| {
+        if (y / 10) % 2 == 0 || x % 35 < 6 {
+            Rgb([193, 193, 193])
+        } else {
+            Rgb([255, 255, 255])
+        }
+    });
+    let base = DynamicImage::ImageRgb8(rgb);
+    [
+        base.clone(),
+        DynamicImage::ImageRgba8(base.to_rgba8()),
+        DynamicImage::ImageLuma16(base.to_luma16()),
+        DynamicImage::ImageLumaA8(base.to_luma_alpha8()),
+    ]
+    .iter()
+    .filter_map(|img| {
+        let mut out = std::io::Cursor::new(Vec::new());
+        img.write_to(&mut out, ImageFormat::Png).ok().map(|()| out.into_inner())
+    })
+    .collect()
 }

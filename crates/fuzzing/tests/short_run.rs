@@ -23,7 +23,16 @@ fn a_planted_panic_is_caught_keyed_and_shrunk_and_runs_repeat_by_seed() {
             panic!("two brackets");
         }
     });
-    let a = fuzzing::fuzz_with("planted", &corpus, exec.clone(), 400, 3, scratch.path()).expect("fuzz");
+    let a = fuzzing::fuzz_with(
+        "planted",
+        &corpus,
+        fuzzing::mutate::mutate,
+        exec.clone(),
+        400,
+        3,
+        scratch.path(),
+    )
+    .expect("fuzz");
     assert_eq!(a.failures.len(), 1, "{:#?}", a.failures);
     let f = &a.failures[0];
     assert!(
@@ -32,6 +41,15 @@ fn a_planted_panic_is_caught_keyed_and_shrunk_and_runs_repeat_by_seed() {
         f.key
     );
     assert_eq!(f.input, b"[[", "shrunk to the two bytes that matter");
-    let b = fuzzing::fuzz_with("planted", &corpus, exec, 400, 3, scratch.path()).expect("again");
+    let b = fuzzing::fuzz_with(
+        "planted",
+        &corpus,
+        fuzzing::mutate::mutate,
+        exec,
+        400,
+        3,
+        scratch.path(),
+    )
+    .expect("again");
     assert_eq!((a.failures, a.executions), (b.failures, b.executions));
 }

@@ -78,4 +78,14 @@ pub enum Error {
         /// The stated height.
         height: u32,
     },
+    /// An input exceeds a stated limit (named by `what`; the limits are public constants beside the reader).
+    #[error("{what} is {got}, over the limit of {limit}")]
+    TooLarge {
+        /// The quantity, with its unit.
+        what: String,
+        /// Its value.
+        got: u64,
+        /// The limit.
+        limit: u64,
+    },
 }

@@ -68,7 +68,7 @@ mod render;
 pub mod rotate;
 pub mod shapes;
 
-pub use basemap::BaseMap;
+pub use basemap::{BaseMap, MAX_BASE_MAP_BYTES, MAX_BASE_MAP_PIXELS, MAX_BASE_MAP_SIDE_PX};
 pub use candidates::{IntentCandidates, LaneCandidate, SpotCandidate};
 pub use color::{color_band, Palette, Rgb};
 pub use config::{RasterConfig, RenderMode, SpotTest};
