@@ -41,11 +41,14 @@ pub enum Error {
         /// The file.
         path: PathBuf,
     },
-    /// Two records share a token, or a JSON key differs from the token inside its record.
-    #[error("{path}: duplicate token {token}")]
+    /// Two records of one keyed file share a token (a key listed twice, such as a frame repeated in
+    /// `_frames.json`).
+    #[error("{path}: record {token}: field `{field}`: two records have this token")]
     DuplicateToken {
         /// The repeated token.
         token: String,
+        /// The key's field name: `frame_token`, `agent_token`, `instance_token` or `obstacle_token`.
+        field: &'static str,
         /// The file.
         path: PathBuf,
     },

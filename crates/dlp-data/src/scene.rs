@@ -48,8 +48,10 @@ pub struct Scene {
     pub(crate) dangling_links: usize,
 }
 
+/// Indexes the keys of one keyed file; `field` is the key's field name (`frame_token`, ...), named in errors.
 fn build_index<K: Copy + Eq + std::hash::Hash + std::fmt::Display>(
     keys: impl ExactSizeIterator<Item = K>,
+    field: &'static str,
     path: &Path,
 ) -> Result<TokenMap<K>> {
     let mut map = TokenMap::with_capacity_and_hasher(keys.len(), Default::default());
@@ -57,13 +59,14 @@ fn build_index<K: Copy + Eq + std::hash::Hash + std::fmt::Display>(
         // Record counts are bounded by file size; u32 holds 4 billion records.
         let pos = u32::try_from(i).map_err(|_| Error::InvalidField {
             token: k.to_string(),
-            field: "(record count)".into(),
+            field: format!("{field} (record count)"),
             reason: "more than 2^32 records".into(),
             path: path.to_path_buf(),
         })?;
         if map.insert(k, pos).is_some() {
             return Err(Error::DuplicateToken {
                 token: k.to_string(),
+                field,
                 path: path.to_path_buf(),
             });
         }
@@ -132,10 +135,18 @@ impl Scene {
             }
         }
         Ok(Scene {
-            frame_ix: build_index(parts.frames.iter().map(|f| f.token), &paths.frames)?,
-            agent_ix: build_index(parts.agents.iter().map(|a| a.token), &paths.agents)?,
-            instance_ix: build_index(parts.instances.iter().map(|i| i.token), &paths.instances)?,
-            obstacle_ix: build_index(parts.obstacles.iter().map(|o| o.token), &paths.obstacles)?,
+            frame_ix: build_index(parts.frames.iter().map(|f| f.token), "frame_token", &paths.frames)?,
+            agent_ix: build_index(parts.agents.iter().map(|a| a.token), "agent_token", &paths.agents)?,
+            instance_ix: build_index(
+                parts.instances.iter().map(|i| i.token),
+                "instance_token",
+                &paths.instances,
+            )?,
+            obstacle_ix: build_index(
+                parts.obstacles.iter().map(|o| o.token),
+                "obstacle_token",
+                &paths.obstacles,
+            )?,
             parts,
             name: paths.scene_name(),
             paths,
@@ -148,10 +159,18 @@ impl Scene {
     /// Validates `parts`; `paths` are named in errors (use [`ScenePaths::from_prefix`] with any label for in-memory
     /// scenes).
     pub fn from_parts(parts: SceneParts, paths: ScenePaths) -> Result<Scene> {
-        let frame_ix = build_index(parts.frames.iter().map(|f| f.token), &paths.frames)?;
-        let agent_ix = build_index(parts.agents.iter().map(|a| a.token), &paths.agents)?;
-        let instance_ix = build_index(parts.instances.iter().map(|i| i.token), &paths.instances)?;
-        let obstacle_ix = build_index(parts.obstacles.iter().map(|o| o.token), &paths.obstacles)?;
+        let frame_ix = build_index(parts.frames.iter().map(|f| f.token), "frame_token", &paths.frames)?;
+        let agent_ix = build_index(parts.agents.iter().map(|a| a.token), "agent_token", &paths.agents)?;
+        let instance_ix = build_index(
+            parts.instances.iter().map(|i| i.token),
+            "instance_token",
+            &paths.instances,
+        )?;
+        let obstacle_ix = build_index(
+            parts.obstacles.iter().map(|o| o.token),
+            "obstacle_token",
+            &paths.obstacles,
+        )?;
         let mut scene = Scene {
             parts,
             name: paths.scene_name(),
