@@ -24,7 +24,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         CachePolicy::Off
     };
     let t = Instant::now();
-    let (scene, outcome) = load_scene(prefix.as_ref(), &LoadOptions { cache })?;
+    let (scene, outcome) = load_scene(
+        prefix.as_ref(),
+        &LoadOptions {
+            cache,
+            ..LoadOptions::default()
+        },
+    )?;
     println!(
         "{} frames, {} agents, {} instances in {:.3} s ({outcome:?})",
         scene.frame_count(),

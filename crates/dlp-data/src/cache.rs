@@ -2,7 +2,7 @@
 //!
 //! Layout: magic `DLPCACHE`, format version (u32 LE), for each of the five source files its length (u64) and
 //! modification time (seconds u64 + nanoseconds u32), payload length (u64), payload checksum (u64), then the payload:
-//! the bincode of the validated scene (records, frame chain, dangling-link count), so a valid cache is not
+//! the bincode of the validated scene (records, frame chain, dangling links), so a valid cache is not
 //! validated again, only indexed. A cache whose header, fingerprint, checksum or payload does not match is rebuilt.
 
 use std::fs;
@@ -15,8 +15,9 @@ use crate::scene::{CachedScene, Scene};
 use crate::{Error, Result};
 
 const MAGIC: &[u8; 8] = b"DLPCACHE";
-/// Bumped whenever the payload's layout (the domain types) changes.
-pub const CACHE_FORMAT_VERSION: u32 = 1;
+/// Bumped whenever the payload's layout (the domain types) changes (2: the dangling links themselves, not their
+/// count).
+pub const CACHE_FORMAT_VERSION: u32 = 2;
 const FILE_PRINT_LEN: usize = 8 + 8 + 4;
 const HEADER_LEN: usize = 8 + 4 + 5 * FILE_PRINT_LEN + 8 + 8;
 

@@ -18,6 +18,11 @@ use crate::{Error, Result};
 pub struct LoadOptions {
     /// Where to keep the binary cache.
     pub cache: CachePolicy,
+    /// Refuse instance links to missing instances instead of tolerating them: the first one (see
+    /// [`Scene::dangling`]) becomes [`Error::DanglingToken`] naming the instances file, the instance, the field
+    /// (`next` or `prev`) and the missing target. Off by default, since the official data may have such links
+    /// (a track with a gap); with a cache, a scene refused this way is not cached.
+    pub strict_links: bool,
 }
 
 /// What a load did.
@@ -27,8 +32,9 @@ pub struct LoadReport {
     pub scene: SceneToken,
     /// What happened to the cache.
     pub cache: CacheOutcome,
-    /// Instance links pointing to missing instances (tolerated).
-    pub dangling_links: usize,
+    /// Instance links pointing to missing instances (tolerated; [`Scene::dangling`]), each printable as a line
+    /// naming the file, the instance, the field and the target.
+    pub dangling: Vec<crate::scene::DanglingLink>,
 }
 
 /// Scenes in load order, keyed by token. Loading a scene whose token is already present with [`Dataset::load`],
@@ -57,7 +63,7 @@ impl Dataset {
         let report = LoadReport {
             scene: scene.token(),
             cache,
-            dangling_links: scene.dangling_links(),
+            dangling: scene.dangling().to_vec(),
         };
         self.insert(scene);
         Ok(report)
@@ -193,18 +199,23 @@ fn load_all(dir: &Path, names: &[String], options: &LoadOptions) -> Result<Datas
     Ok(Dataset { scenes })
 }
 
-/// Loads one scene, through the cache when `options` asks for one.
+/// Loads one scene, through the cache when `options` asks for one, refusing dangling instance links when
+/// [`LoadOptions::strict_links`] says so.
 pub fn load_scene(prefix: &Path, options: &LoadOptions) -> Result<(Scene, CacheOutcome)> {
+    let strict = |scene: Scene| match scene.dangling().first() {
+        Some(link) if options.strict_links => Err(link.to_error()),
+        _ => Ok(scene),
+    };
     let paths = ScenePaths::from_prefix(prefix);
     let Some(cache_path) = options.cache.cache_path(prefix) else {
         let parts = SceneParts::read_json(&paths)?;
-        return Ok((Scene::from_parts(parts, paths)?, CacheOutcome::Off));
+        return Ok((strict(Scene::from_parts(parts, paths)?)?, CacheOutcome::Off));
     };
     let stale = match read_cache(&cache_path, &paths) {
-        Ok(scene) => return Ok((scene, CacheOutcome::Hit)),
+        Ok(scene) => return Ok((strict(scene)?, CacheOutcome::Hit)),
         Err(reason) => reason,
     };
-    let scene = Scene::from_parts(SceneParts::read_json(&paths)?, paths.clone())?;
+    let scene = strict(Scene::from_parts(SceneParts::read_json(&paths)?, paths.clone())?)?;
     let outcome = match write_cache(&cache_path, &paths, &scene) {
         Ok(()) => CacheOutcome::Rebuilt(stale),
         Err(e) => CacheOutcome::WriteFailed(e.to_string()),

@@ -57,4 +57,4 @@ pub use json::raw::{MAX_ABS_COORD_M, MAX_SIZE_M};
 pub use lot::Lot;
 pub use paths::{folder_fingerprint, scene_identity, scene_names, ScenePaths};
 pub use query::{FRAME_PERIOD_S, FRAME_TIME_TOL_S, LOCATION_EXCLUDED_TYPES, STATIC_THRESHOLD_MPS};
-pub use scene::{Scene, SceneParts};
+pub use scene::{DanglingLink, Scene, SceneParts};

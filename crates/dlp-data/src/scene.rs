@@ -1,6 +1,7 @@
 //! One scene's graph: its records, the token indices and the validated frame chain.
 
-use std::path::Path;
+use std::fmt;
+use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
@@ -30,7 +31,8 @@ pub struct SceneParts {
 /// every agent's instance chain is acyclic and consistent (`a.next = b` ⇔ `b.prev = a`).
 ///
 /// Instance `prev`/`next` links that point to a missing instance are tolerated, as the official toolkit's data may
-/// have them (pointers are built as frame ± 1): the chain simply ends there, and [`Scene::dangling_links`] counts them.
+/// have them (pointers are built as frame ± 1): the chain simply ends there, and [`Scene::dangling`] records each one
+/// ([`crate::LoadOptions::strict_links`] refuses them instead).
 #[derive(Debug, Clone)]
 pub struct Scene {
     pub(crate) parts: SceneParts,
@@ -45,7 +47,58 @@ pub struct Scene {
     pub(crate) chain: Vec<u32>,
     /// Chain position of every frame, by `parts.frames` position.
     pub(crate) chain_pos: Vec<u32>,
-    pub(crate) dangling_links: usize,
+    /// The tolerated dangling instance links, in file order (`next` before `prev` within an instance).
+    pub(crate) dangling: Vec<DanglingLink>,
+}
+
+/// An instance `prev` / `next` link to an instance the scene does not have: tolerated (the official data builds
+/// links as frame ± 1, so a track with a gap points into it), the agent's chain simply ends (or starts) there. Its
+/// [`Display`](fmt::Display) names the file, the instance, the field and the missing target:
+///
+/// ```text
+/// data/DJI_0012_instances.json: instance 1f0c… field `next` points to missing instance 9a3e… (tolerated: the track ends here)
+/// ```
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DanglingLink {
+    /// The instance holding the link.
+    pub instance: InstanceToken,
+    /// The link field: `"next"` or `"prev"`.
+    pub field: &'static str,
+    /// The missing instance it points to.
+    pub target: InstanceToken,
+    /// The instances file holding the instance.
+    pub path: PathBuf,
+}
+
+impl DanglingLink {
+    /// This link as the error that [`crate::LoadOptions::strict_links`] makes of it: [`Error::DanglingToken`] naming
+    /// the instances file, the instance, the field and the missing target.
+    pub fn to_error(&self) -> Error {
+        dangling(self.instance, self.field, "instance", self.target, &self.path)
+    }
+}
+
+impl fmt::Display for DanglingLink {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let end = if self.field == "prev" { "starts" } else { "ends" };
+        write!(
+            f,
+            "{}: instance {} field `{}` points to missing instance {} (tolerated: the track {end} here)",
+            self.path.display(),
+            self.instance,
+            self.field,
+            self.target
+        )
+    }
+}
+
+/// The cache form of a [`DanglingLink`] (the path is the scene's instances file, known when the cache is read).
+#[derive(Serialize, Deserialize)]
+pub(crate) struct CachedLink {
+    instance: InstanceToken,
+    /// `true` for `next`, `false` for `prev`.
+    next: bool,
+    target: InstanceToken,
 }
 
 /// Indexes the keys of one keyed file; `field` is the key's field name (`frame_token`, ...), named in errors.
@@ -90,7 +143,7 @@ fn dangling(token: impl ToString, field: &str, target_kind: &'static str, target
 pub(crate) struct CachedSceneRef<'a> {
     parts: &'a SceneParts,
     chain: &'a [u32],
-    dangling_links: usize,
+    dangling: Vec<CachedLink>,
 }
 
 /// The owned form of [`CachedSceneRef`].
@@ -98,7 +151,7 @@ pub(crate) struct CachedSceneRef<'a> {
 pub(crate) struct CachedScene {
     parts: SceneParts,
     chain: Vec<u32>,
-    dangling_links: usize,
+    dangling: Vec<CachedLink>,
 }
 
 impl Scene {
@@ -107,18 +160,23 @@ impl Scene {
         CachedSceneRef {
             parts: &self.parts,
             chain: &self.chain,
-            dangling_links: self.dangling_links,
+            dangling: self
+                .dangling
+                .iter()
+                .map(|d| CachedLink {
+                    instance: d.instance,
+                    next: d.field == "next",
+                    target: d.target,
+                })
+                .collect(),
         }
     }
 
     /// Rebuilds a scene from its cache form: indices only, plus a check that the chain is a permutation of the frames
-    /// (the links themselves were validated before the cache was written).
+    /// and that each recorded dangling link is one (the links themselves were validated before the cache was
+    /// written).
     pub(crate) fn from_cached(cached: CachedScene, paths: ScenePaths) -> Result<Scene> {
-        let CachedScene {
-            parts,
-            chain,
-            dangling_links,
-        } = cached;
+        let CachedScene { parts, chain, dangling } = cached;
         let mut chain_pos = vec![u32::MAX; parts.frames.len()];
         let corrupt = || Error::FrameOrder {
             token: parts.record.first_frame.to_string(),
@@ -134,14 +192,42 @@ impl Scene {
                 _ => return Err(corrupt()),
             }
         }
+        let instance_ix = build_index(
+            parts.instances.iter().map(|i| i.token),
+            "instance_token",
+            &paths.instances,
+        )?;
+        let dangling = dangling
+            .into_iter()
+            .map(|c| {
+                let link = DanglingLink {
+                    instance: c.instance,
+                    field: if c.next { "next" } else { "prev" },
+                    target: c.target,
+                    path: paths.instances.clone(),
+                };
+                match instance_ix.get(&c.instance) {
+                    Some(&k) if !instance_ix.contains_key(&c.target) => {
+                        let inst = &parts.instances[k as usize];
+                        let held = if c.next { inst.next } else { inst.prev };
+                        if held == Some(c.target) {
+                            return Ok(link);
+                        }
+                    }
+                    _ => {}
+                }
+                Err(Error::InvalidField {
+                    token: c.instance.to_string(),
+                    field: link.field.into(),
+                    reason: "cached dangling link does not match the instances".into(),
+                    path: paths.instances.clone(),
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
         Ok(Scene {
             frame_ix: build_index(parts.frames.iter().map(|f| f.token), "frame_token", &paths.frames)?,
             agent_ix: build_index(parts.agents.iter().map(|a| a.token), "agent_token", &paths.agents)?,
-            instance_ix: build_index(
-                parts.instances.iter().map(|i| i.token),
-                "instance_token",
-                &paths.instances,
-            )?,
+            instance_ix,
             obstacle_ix: build_index(
                 parts.obstacles.iter().map(|o| o.token),
                 "obstacle_token",
@@ -152,7 +238,7 @@ impl Scene {
             paths,
             chain,
             chain_pos,
-            dangling_links,
+            dangling,
         })
     }
 
@@ -181,7 +267,7 @@ impl Scene {
             obstacle_ix,
             chain: Vec::new(),
             chain_pos: Vec::new(),
-            dangling_links: 0,
+            dangling: Vec::new(),
         };
         scene.check_record()?;
         scene.build_chain()?;
@@ -322,7 +408,7 @@ impl Scene {
 
     fn check_instances(&mut self) -> Result<()> {
         let path = &self.paths.instances;
-        let mut dangling_links = 0;
+        let mut dangling_links = Vec::new();
         for inst in &self.parts.instances {
             if !self.agent_ix.contains_key(&inst.agent) {
                 return Err(dangling(inst.token, "agent_token", "agent", inst.agent, path));
@@ -333,7 +419,12 @@ impl Scene {
             for (field, link, back) in [("next", inst.next, true), ("prev", inst.prev, false)] {
                 let Some(t) = link else { continue };
                 let Some(&j) = self.instance_ix.get(&t) else {
-                    dangling_links += 1;
+                    dangling_links.push(DanglingLink {
+                        instance: inst.token,
+                        field,
+                        target: t,
+                        path: path.to_path_buf(),
+                    });
                     continue;
                 };
                 let other = &self.parts.instances[j as usize];
@@ -440,7 +531,7 @@ impl Scene {
                 }
             }
         }
-        self.dangling_links = dangling_links;
+        self.dangling = dangling_links;
         Ok(())
     }
 
@@ -469,8 +560,15 @@ impl Scene {
         &self.name
     }
 
-    /// Number of instance `prev`/`next` links that point to a missing instance (tolerated, see the type docs).
+    /// Number of instance `prev`/`next` links that point to a missing instance (tolerated, see the type docs):
+    /// `self.dangling().len()`.
     pub fn dangling_links(&self) -> usize {
-        self.dangling_links
+        self.dangling.len()
+    }
+
+    /// The instance `prev`/`next` links that point to a missing instance (tolerated, see the type docs), in
+    /// instances-file order, `next` before `prev` within an instance.
+    pub fn dangling(&self) -> &[DanglingLink] {
+        &self.dangling
     }
 }

@@ -5,7 +5,14 @@ mod common;
 use dlp_data::{CacheOutcome, CachePolicy, Dataset, LoadOptions, Scene};
 
 fn load(prefix: &std::path::Path, policy: &CachePolicy) -> (Scene, CacheOutcome) {
-    dlp_data::dataset::load_scene(prefix, &LoadOptions { cache: policy.clone() }).expect("load")
+    dlp_data::dataset::load_scene(
+        prefix,
+        &LoadOptions {
+            cache: policy.clone(),
+            ..LoadOptions::default()
+        },
+    )
+    .expect("load")
 }
 
 #[test]
@@ -79,6 +86,7 @@ fn unwritable_cache_dir_still_loads() {
             &prefix,
             &LoadOptions {
                 cache: CachePolicy::Dir(blocker.join("sub")),
+                ..LoadOptions::default()
             },
         )
         .expect("load");

@@ -85,6 +85,7 @@ fn load_dir_goes_through_the_cache() {
     let (dir, names) = mixed_folder();
     let opts = LoadOptions {
         cache: CachePolicy::Beside,
+        ..LoadOptions::default()
     };
     let first = Dataset::load_dir(dir.path(), &opts).expect("first load");
     for name in &names {
@@ -129,6 +130,7 @@ fn scene_name_is_the_prefix_file_name() {
     assert_eq!(scene.record().filename, "FIX_0001");
     let opts = LoadOptions {
         cache: CachePolicy::Dir(dir.path().join("cache")),
+        ..LoadOptions::default()
     };
     for _ in 0..2 {
         // Rebuilt, then a cache hit.

@@ -26,6 +26,7 @@ fn load(c: &mut Criterion) {
     g.bench_function("json", |b| b.iter(|| Scene::load_json(&prefix).expect("loads")));
     let options = LoadOptions {
         cache: CachePolicy::Beside,
+        ..LoadOptions::default()
     };
     load_scene(&prefix, &options).expect("build cache");
     g.bench_function("cache", |b| b.iter(|| load_scene(&prefix, &options).expect("loads")));
