@@ -30,6 +30,9 @@ pub struct SceneParts {
 /// A validated scene: every structural link resolves, frames form one chain with strictly increasing timestamps,
 /// every agent's instance chain is acyclic and consistent (`a.next = b` ⇔ `b.prev = a`).
 ///
+/// Each `next` link joins consecutive frames of the frame chain (one instance per frame of an agent's life), and no
+/// agent has two instances in one frame.
+///
 /// Instance `prev`/`next` links that point to a missing instance are tolerated, as the official toolkit's data may
 /// have them (pointers are built as frame ± 1): the chain simply ends there, and [`Scene::dangling`] records each one
 /// ([`crate::LoadOptions::strict_links`] refuses them instead).
@@ -408,7 +411,6 @@ impl Scene {
 
     fn check_instances(&mut self) -> Result<()> {
         let path = &self.paths.instances;
-        let mut dangling_links = Vec::new();
         for inst in &self.parts.instances {
             if !self.agent_ix.contains_key(&inst.agent) {
                 return Err(dangling(inst.token, "agent_token", "agent", inst.agent, path));
@@ -416,10 +418,29 @@ impl Scene {
             if !self.frame_ix.contains_key(&inst.frame) {
                 return Err(dangling(inst.token, "frame_token", "frame", inst.frame, path));
             }
+        }
+        self.check_frame_listings()?;
+        let chain_pos_of = |frame: &FrameToken| self.chain_pos[self.frame_ix[frame] as usize];
+        let not_after = |t: InstanceToken, inst: &Instance, prev: InstanceToken| Error::InvalidField {
+            token: t.to_string(),
+            field: "frame_token".into(),
+            reason: format!(
+                "frame {} is not after the frame of the previous instance {prev} of agent {}",
+                inst.frame, inst.agent
+            ),
+            path: path.to_path_buf(),
+        };
+        // Links are mutually inverse and of one agent; a link to a missing instance is recorded. That every `next`
+        // joins consecutive frames (a forward step of one frame: no track gap, no loop) is checked here for every
+        // link, including those of pieces past a dangling link that the walk below does not reach, but reported
+        // after the walk, whose errors name the agent's own fields.
+        let mut dangling = Vec::new();
+        let mut misordered: Option<Error> = None;
+        for inst in &self.parts.instances {
             for (field, link, back) in [("next", inst.next, true), ("prev", inst.prev, false)] {
                 let Some(t) = link else { continue };
                 let Some(&j) = self.instance_ix.get(&t) else {
-                    dangling_links.push(DanglingLink {
+                    dangling.push(DanglingLink {
                         instance: inst.token,
                         field,
                         target: t,
@@ -437,38 +458,29 @@ impl Scene {
                         path: path.to_path_buf(),
                     });
                 }
-            }
-        }
-        // Each frame lists exactly the instances that say they are in it, each once.
-        let mut listed = vec![false; self.parts.instances.len()];
-        for f in &self.parts.frames {
-            for &i in &f.instances {
-                let k = self.instance_ix[&i] as usize;
-                let inst = &self.parts.instances[k];
-                let reason = if inst.frame != f.token {
-                    format!("lists instance {i}, whose frame_token is {}", inst.frame)
-                } else if listed[k] {
-                    format!("lists instance {i} twice")
-                } else {
-                    listed[k] = true;
+                // A `prev` link is the inverse of a `next` one (just checked): that one's frames are checked.
+                if !back || misordered.is_some() {
                     continue;
-                };
-                return Err(Error::InvalidField {
-                    token: f.token.to_string(),
-                    field: "instances".into(),
-                    reason,
-                    path: self.paths.frames.clone(),
-                });
+                }
+                let (from, to) = (chain_pos_of(&inst.frame), chain_pos_of(&other.frame));
+                if to <= from {
+                    misordered = Some(not_after(t, other, inst.token));
+                } else if to - from > 1 {
+                    let skipped = to - from - 1;
+                    misordered = Some(Error::InvalidField {
+                        token: inst.token.to_string(),
+                        field: "next".into(),
+                        reason: format!(
+                            "links to instance {t} of the same agent {} frames later: the track skips {skipped} \
+                             frame{} (links join consecutive frames: an agent has one instance in every frame of \
+                             its life)",
+                            to - from,
+                            if skipped == 1 { "" } else { "s" }
+                        ),
+                        path: path.to_path_buf(),
+                    });
+                }
             }
-        }
-        if let Some(k) = listed.iter().position(|&l| !l) {
-            let inst = &self.parts.instances[k];
-            return Err(Error::InvalidField {
-                token: inst.token.to_string(),
-                field: "frame_token".into(),
-                reason: format!("frame {} does not list this instance", inst.frame),
-                path: path.to_path_buf(),
-            });
         }
         // Walk each agent's chain: it must start at an instance without a (present) prev, be the agent's own, run
         // forward in time (one instance per frame), and end at the agent's last_instance unless a dangling link
@@ -504,18 +516,10 @@ impl Scene {
                         format!("the agent's chain reaches instance {t} of agent {}", inst.agent),
                     ));
                 }
-                let pos = self.chain_pos[self.frame_ix[&inst.frame] as usize];
+                let pos = chain_pos_of(&inst.frame);
                 if let Some((prev, prev_pos)) = last {
                     if pos <= prev_pos {
-                        return Err(Error::InvalidField {
-                            token: t.to_string(),
-                            field: "frame_token".into(),
-                            reason: format!(
-                                "frame {} is not after the frame of the previous instance {prev} of agent {}",
-                                inst.frame, a.token
-                            ),
-                            path: path.to_path_buf(),
-                        });
+                        return Err(not_after(t, inst, prev));
                     }
                 }
                 last = Some((t, pos));
@@ -531,7 +535,64 @@ impl Scene {
                 }
             }
         }
-        self.dangling = dangling_links;
+        if let Some(err) = misordered {
+            return Err(err);
+        }
+        self.dangling = dangling;
+        Ok(())
+    }
+
+    /// Each frame lists exactly the instances that say they are in it, each once, and no agent twice.
+    fn check_frame_listings(&self) -> Result<()> {
+        let instances = &self.parts.instances;
+        let mut listed = vec![false; instances.len()];
+        // (agent position, instance position) of one frame's instances.
+        let mut agents_here: Vec<(u32, u32)> = Vec::new();
+        for f in &self.parts.frames {
+            agents_here.clear();
+            for &i in &f.instances {
+                let k = self.instance_ix[&i] as usize;
+                let inst = &instances[k];
+                let reason = if inst.frame != f.token {
+                    format!("lists instance {i}, whose frame_token is {}", inst.frame)
+                } else if listed[k] {
+                    format!("lists instance {i} twice")
+                } else {
+                    listed[k] = true;
+                    agents_here.push((self.agent_ix[&inst.agent], k as u32));
+                    continue;
+                };
+                return Err(Error::InvalidField {
+                    token: f.token.to_string(),
+                    field: "instances".into(),
+                    reason,
+                    path: self.paths.frames.clone(),
+                });
+            }
+            // Sorted by agent, then file position: of two instances of one agent, the later one is at fault.
+            agents_here.sort_unstable();
+            if let Some(w) = agents_here.windows(2).find(|w| w[0].0 == w[1].0) {
+                let (first, second) = (&instances[w[0].1 as usize], &instances[w[1].1 as usize]);
+                return Err(Error::InvalidField {
+                    token: second.token.to_string(),
+                    field: "frame_token".into(),
+                    reason: format!(
+                        "agent {} already has instance {} in frame {} (one instance per agent and frame)",
+                        second.agent, first.token, f.token
+                    ),
+                    path: self.paths.instances.clone(),
+                });
+            }
+        }
+        if let Some(k) = listed.iter().position(|&l| !l) {
+            let inst = &instances[k];
+            return Err(Error::InvalidField {
+                token: inst.token.to_string(),
+                field: "frame_token".into(),
+                reason: format!("frame {} does not list this instance", inst.frame),
+                path: self.paths.instances.clone(),
+            });
+        }
         Ok(())
     }
 
