@@ -94,3 +94,35 @@ fn bad_prefix_fails_naming_the_file() {
     assert!(!ok);
     assert!(err.contains("xyz"), "{err}");
 }
+
+#[test]
+fn a_tolerated_dangling_link_is_named_on_stderr_and_listed_in_the_json() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    for suffix in ["_scene.json", "_frames.json", "_agents.json", "_instances.json", "_obstacles.json"] {
+        let from = root().join(format!("fixtures/scenes/FIX_0001{suffix}"));
+        std::fs::copy(from, dir.path().join(format!("GAP_0001{suffix}"))).expect("copy");
+    }
+    let path = dir.path().join("GAP_0001_instances.json");
+    let mut v: Value = serde_json::from_slice(&std::fs::read(&path).expect("read")).expect("json");
+    let missing = "ab".repeat(20);
+    let (token, record) = v
+        .as_object_mut()
+        .expect("keyed")
+        .iter_mut()
+        .find(|(_, r)| r["next"] == "")
+        .expect("an instance ending its track");
+    let token = token.clone();
+    record["next"] = Value::String(missing.clone());
+    std::fs::write(&path, serde_json::to_vec(&v).expect("encode")).expect("write");
+    let prefix = dir.path().join("GAP_0001");
+    let (ok, out, err) = inspect(&[prefix.to_str().expect("utf-8"), "--json"]);
+    assert!(ok, "a dangling link is tolerated: {err}");
+    for part in ["GAP_0001_instances.json", token.as_str(), "field `next`", missing.as_str()] {
+        assert!(err.contains(part), "stderr names {part}: {err}");
+    }
+    let v = last_json(&out);
+    assert_eq!(v["dangling_links"], 1);
+    assert_eq!(v["dangling"][0]["instance"], token.as_str());
+    assert_eq!(v["dangling"][0]["field"], "next");
+    assert_eq!(v["dangling"][0]["target"], missing.as_str());
+}

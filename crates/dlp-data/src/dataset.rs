@@ -91,7 +91,7 @@ impl Dataset {
     /// the same scene token.
     pub fn load_dir(dir: &Path, options: &LoadOptions) -> Result<Dataset> {
         let names = scene_names(dir)?;
-        load_all(dir, &names, options)
+        load_all(dir, &names, options, &|_| {})
     }
 
     /// Loads the scenes `names` of `dir` (each `NAME` the prefix `dir/NAME`), in parallel, each through
@@ -105,10 +105,22 @@ impl Dataset {
     /// those of [`load_scene`] for the first failing scene in the order given; [`Error::DuplicateScene`] naming both
     /// prefixes if two of the scenes have the same scene token (as when a name is given twice).
     pub fn load_named(dir: &Path, names: &[String], options: &LoadOptions) -> Result<Dataset> {
+        Dataset::load_named_observed(dir, names, options, &|_| {})
+    }
+
+    /// [`Dataset::load_named`], calling `on_loaded` with each scene as soon as it is loaded (from the loading
+    /// threads, in any order): how a caller shows progress over a folder of large scenes and says what was
+    /// tolerated in each ([`Scene::dangling_summary`]).
+    pub fn load_named_observed(
+        dir: &Path,
+        names: &[String],
+        options: &LoadOptions,
+        on_loaded: &(dyn Fn(&Scene) + Sync),
+    ) -> Result<Dataset> {
         for name in names {
             check_named(dir, name)?;
         }
-        load_all(dir, names, options)
+        load_all(dir, names, options, on_loaded)
     }
 
     /// Adds a scene (replacing one with the same token in place).
@@ -179,10 +191,21 @@ impl Dataset {
 
 /// Loads `dir/NAME` for every name, in parallel, in the order of `names`; the first error in that order wins, and
 /// two scenes with one token are an error rather than a replacement.
-fn load_all(dir: &Path, names: &[String], options: &LoadOptions) -> Result<Dataset> {
+fn load_all(
+    dir: &Path,
+    names: &[String],
+    options: &LoadOptions,
+    on_loaded: &(dyn Fn(&Scene) + Sync),
+) -> Result<Dataset> {
     let loaded: Vec<Result<Scene>> = names
         .par_iter()
-        .map(|name| load_scene(&dir.join(name), options).map(|(scene, _)| scene))
+        .map(|name| {
+            let scene = load_scene(&dir.join(name), options).map(|(scene, _)| scene);
+            if let Ok(s) = &scene {
+                on_loaded(s);
+            }
+            scene
+        })
         .collect();
     let scenes = loaded.into_iter().collect::<Result<Vec<Scene>>>()?;
     let mut seen: HashMap<SceneToken, usize> = HashMap::with_capacity(scenes.len());

@@ -632,4 +632,15 @@ impl Scene {
     pub fn dangling(&self) -> &[DanglingLink] {
         &self.dangling
     }
+
+    /// One line for the user when the scene has tolerated dangling links: how many, and the first (file,
+    /// instance, field, missing target); `None` when it has none.
+    pub fn dangling_summary(&self) -> Option<String> {
+        let first = self.dangling.first()?;
+        Some(format!(
+            "{}: {} instance link(s) to missing instances tolerated, the first: {first}",
+            self.name,
+            self.dangling.len()
+        ))
+    }
 }

@@ -207,7 +207,18 @@ fn a_dangling_next_is_tolerated_recorded_and_printed_with_file_token_and_field()
     let report = Dataset::new()
         .load_with(&c.prefix, &LoadOptions::default())
         .expect("default options tolerate it");
-    assert_eq!(report.dangling, [want]);
+    assert_eq!(report.dangling, std::slice::from_ref(&want));
+    // A folder load shows it to the user: the observer sees the scene, whose summary counts and names it.
+    let dir = c.prefix.parent().expect("a folder");
+    let name = c.prefix.file_name().expect("a name").to_string_lossy().into_owned();
+    let seen = std::sync::Mutex::new(Vec::new());
+    Dataset::load_named_observed(dir, std::slice::from_ref(&name), &LoadOptions::default(), &|s| {
+        seen.lock().expect("lock").push(s.dangling_summary())
+    })
+    .expect("tolerated");
+    let summary = format!("{name}: 1 instance link(s) to missing instances tolerated, the first: {want}");
+    assert_eq!(seen.into_inner().expect("lock"), [Some(summary)]);
+    assert_eq!(copy().load().expect("clean").dangling_summary(), None);
     assert_strict_refuses(&c, last, "next", target);
 }
 

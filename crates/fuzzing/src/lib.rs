@@ -48,6 +48,8 @@ pub struct FuzzReport {
     pub executions: u64,
     /// The slowest execution.
     pub slowest: Duration,
+    /// The largest input executed, in bytes (what a memory bound is stated against).
+    pub largest_input: usize,
     /// Distinct failures, by key.
     pub failures: Vec<Failure>,
 }
@@ -162,11 +164,13 @@ pub fn fuzz_with(
     let mut rng = seeded::SplitMix64::new(seeded::mix(seed, 0xF022));
     let mut found: BTreeMap<String, (u64, Vec<u8>)> = BTreeMap::new();
     let mut slowest = Duration::ZERO;
+    let mut largest_input = 0;
     for _ in 0..iters {
         let Some(base) = corpus.get(mutate::below(&mut rng, corpus.len())) else {
             break;
         };
         let input = mutator(base, &mut rng);
+        largest_input = largest_input.max(input.len());
         let (failure, took) = run_once(&exec, &input, &dir, &last);
         slowest = slowest.max(took);
         if let Some(key) = failure {
@@ -194,6 +198,7 @@ pub fn fuzz_with(
         target: name.to_string(),
         executions: iters,
         slowest,
+        largest_input,
         failures,
     })
 }

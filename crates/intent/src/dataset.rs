@@ -134,9 +134,22 @@ pub fn scene_samples(
     renderer: &Renderer<'_>,
     cfg: &SampleConfig,
 ) -> Result<Vec<Sample>> {
+    scene_samples_observed(scene_index, scene, renderer, cfg, &|| {})
+}
+
+/// [`scene_samples`], its frames searched in parallel (the groups come back in frame order, as from
+/// [`scene_samples`]), calling `on_frame` after each sampled frame: a full-size scene holds 15,000 frames and
+/// takes tens of seconds.
+pub fn scene_samples_observed(
+    scene_index: usize,
+    scene: &Scene,
+    renderer: &Renderer<'_>,
+    cfg: &SampleConfig,
+    on_frame: &(dyn Fn() + Sync),
+) -> Result<Vec<Sample>> {
+    use rayon::prelude::*;
     cfg.validate()?;
     let lot = renderer.lot();
-    let limit = renderer.config().sensing_limit_m();
     let mut incoming = std::collections::HashSet::new();
     for agent in scene.agents() {
         if !agent.agent_type.is_known_vehicle() {
@@ -148,31 +161,49 @@ pub fn scene_samples(
             }
         }
     }
+    let frames: Vec<(usize, &dlp_data::types::Frame)> = scene.frames().enumerate().step_by(cfg.stride_frames).collect();
+    let per_frame: Vec<Result<Vec<Sample>>> = frames
+        .into_par_iter()
+        .map(|(frame_index, frame)| {
+            let groups = frame_samples(scene_index, scene, renderer, cfg, &incoming, frame_index, frame);
+            on_frame();
+            groups
+        })
+        .collect();
+    Ok(per_frame.into_iter().collect::<Result<Vec<_>>>()?.concat())
+}
+
+/// The groups of one frame: its incoming vehicles with spot candidates and a label.
+fn frame_samples(
+    scene_index: usize,
+    scene: &Scene,
+    renderer: &Renderer<'_>,
+    cfg: &SampleConfig,
+    incoming: &std::collections::HashSet<InstanceToken>,
+    frame_index: usize,
+    frame: &dlp_data::types::Frame,
+) -> Result<Vec<Sample>> {
+    let limit = renderer.config().sensing_limit_m();
     let mut out = Vec::new();
-    for (frame_index, frame) in scene.frames().enumerate() {
-        if frame_index % cfg.stride_frames != 0 {
+    for &inst in &frame.instances {
+        if !incoming.contains(&inst) {
             continue;
         }
-        for &inst in &frame.instances {
-            if !incoming.contains(&inst) {
-                continue;
-            }
-            let cands = renderer.intent_candidates(scene, inst)?;
-            if cands.spots.is_empty() {
-                continue;
-            }
-            let Some(label) = label_of(scene, inst, &cands.spots, limit, cfg.hit_radius_m)? else {
-                continue;
-            };
-            out.push(Sample {
-                scene: scene_index,
-                instance: inst,
-                frame_index,
-                lane_positions_m: cands.lanes.iter().map(|l| l.position_m).collect(),
-                spots: cands.spots,
-                label,
-            });
+        let cands = renderer.intent_candidates(scene, inst)?;
+        if cands.spots.is_empty() {
+            continue;
         }
+        let Some(label) = label_of(scene, inst, &cands.spots, limit, cfg.hit_radius_m)? else {
+            continue;
+        };
+        out.push(Sample {
+            scene: scene_index,
+            instance: inst,
+            frame_index,
+            lane_positions_m: cands.lanes.iter().map(|l| l.position_m).collect(),
+            spots: cands.spots,
+            label,
+        });
     }
     Ok(out)
 }

@@ -2,7 +2,7 @@
 //! what they load, [`optim`]izers whose state saves and resumes exactly, the [`device`] a run computes on, an
 //! ordered multithreaded batch [`loader`], seeded initial weights ([`init`]), the one atomic file write
 //! ([`fsio`]), run folders ([`run_dir`]: `config.json`, per-epoch CSV log, checkpoints written as one unit), early
-//! stopping, the shared epoch loop ([`fit`]) and progress bars.
+//! stopping, the shared epoch loop ([`fit`]), progress bars and the peak-[`memory`] probe.
 //!
 //! Together with `dlp-data`'s DLP reader and writer, this is the only library crate that touches the file
 //! system; the model crates keep their training logic free of paths and call into it.
@@ -27,6 +27,7 @@ pub mod early_stop;
 pub mod fit;
 pub mod init;
 pub mod loader;
+pub mod memory;
 pub mod named;
 pub mod optim;
 pub mod progress;

@@ -117,7 +117,12 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         _ => None,
     };
     if runs.full().is_some() {
-        let train = Dataset::load_named(&args.data, &runs.train_scenes(&names), &LoadOptions::default())?;
+        let wanted = runs.train_scenes(&names);
+        let train = training::progress::counted(wanted.len(), "loading scenes", |t| {
+            Dataset::load_named_observed(&args.data, &wanted, &LoadOptions::default(), &|s| {
+                t.tick_noting(s.dangling_summary())
+            })
+        })?;
         let fit = extract_subset(
             train.scenes(),
             &lot,

@@ -196,7 +196,10 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     };
     let mut failed = 0;
     for pick in targets {
+        training::memory::reset_peak_rss();
+        let start_rss_mb = training::memory::peak_rss_bytes().map(|b| b as f64 / 1e6);
         let report = fuzz_one(pick, args.iters as u64, args.seed)?;
+        let peak_rss_mb = training::memory::peak_rss_bytes().map(|b| b as f64 / 1e6);
         let name = report.target.as_str();
         for (k, f) in report.failures.iter().enumerate() {
             let path = out.join(name).join(format!("failure-{k}.bin"));
@@ -209,16 +212,21 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             "executions": report.executions,
             "failures": report.failures.len(),
             "slowest_ms": report.slowest.as_secs_f64() * 1e3,
+            "largest_input_bytes": report.largest_input,
+            "start_rss_mb": start_rss_mb,
+            "peak_rss_mb": peak_rss_mb,
             "seed": args.seed,
         });
         if args.json {
             println!("{line}");
         } else {
             println!(
-                "{name}: {} executions, {} distinct failures, slowest {:.1} ms",
+                "{name}: {} executions, {} distinct failures, slowest {:.1} ms, largest input {} B, peak RSS {}",
                 report.executions,
                 report.failures.len(),
-                report.slowest.as_secs_f64() * 1e3
+                report.slowest.as_secs_f64() * 1e3,
+                report.largest_input,
+                peak_rss_mb.map_or("unknown".into(), |m| format!("{m:.1} MB")),
             );
         }
     }

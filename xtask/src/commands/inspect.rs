@@ -31,6 +31,9 @@ pub(crate) struct Args {
 
 pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     let scene = Scene::load_json(&args.prefix).with_context(|| format!("loading {}", args.prefix.display()))?;
+    if let Some(note) = scene.dangling_summary() {
+        eprintln!("{note}");
+    }
     let lot = crate::load_lot(args.lot.as_deref())?;
     let out = match &args.instance {
         Some(tok) => instance_report(&scene, &lot, tok, args.steps)?,
@@ -55,6 +58,11 @@ pub(crate) fn scene_report(scene: &Scene, lot: &Lot) -> anyhow::Result<serde_jso
         }
     }
     let r = scene.record();
+    let dangling: Vec<_> = scene
+        .dangling()
+        .iter()
+        .map(|d| json!({"instance": d.instance.to_string(), "field": d.field, "target": d.target.to_string()}))
+        .collect();
     Ok(json!({
         "scene_token": r.token.to_string(),
         "filename": r.filename,
@@ -64,6 +72,7 @@ pub(crate) fn scene_report(scene: &Scene, lot: &Lot) -> anyhow::Result<serde_jso
         "obstacles": scene.obstacles().len(),
         "duration_s": scene.duration_s(),
         "dangling_links": scene.dangling_links(),
+        "dangling": dangling,
         "agent_types": types,
         "instance_modes": modes,
     }))

@@ -68,12 +68,15 @@ pub fn rank_groups_by_label(
     samples: &[Sample],
 ) -> Result<TopKByLabel> {
     let mut acc = TopKByLabel::default();
+    let pb = training::progress::bar(samples.len() as u64, "scoring groups");
     for s in samples {
+        pb.inc(1);
         let g = group_inputs(&scenes[s.scene], renderer, model.config(), s)?;
         let logits = model.score_group_shared(&g.base, &g.painted, &g.features)?;
         let logits: Vec<f64> = logits.iter().map(|&x| f64::from(x)).collect();
         acc.push(&crate::probs::probabilities(&logits, model.config().normalisation), s)?;
     }
+    pb.finish_and_clear();
     Ok(acc)
 }
 
@@ -271,7 +274,12 @@ pub fn evaluate_dir(
     lot: &dlp_data::Lot,
     max_samples: Option<usize>,
 ) -> Result<Evaluation> {
-    let scenes = dlp_data::Dataset::load_named(data, &test, &dlp_data::LoadOptions::default())?.into_scenes();
+    let scenes = training::progress::counted(test.len(), "loading scenes", |t| {
+        dlp_data::Dataset::load_named_observed(data, &test, &dlp_data::LoadOptions::default(), &|s| {
+            t.tick_noting(s.dangling_summary())
+        })
+    })?
+    .into_scenes();
     let renderer = Renderer::new(lot, run.model.raster.clone())?;
     let samples = seeded::subset(
         crate::train::samples_of(&scenes, &test, &renderer, &run.samples)?,

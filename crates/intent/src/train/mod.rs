@@ -26,7 +26,7 @@ pub use batcher::{epoch_batches, render_batch, Batch};
 pub use config::{BaselineSettings, IntentLoss, IntentRunConfig, TrainSettings};
 
 use crate::config::IntentConfig;
-use crate::dataset::{pose_history, scene_samples, Sample, SampleConfig};
+use crate::dataset::{pose_history, scene_samples_observed, Sample, SampleConfig};
 use crate::error::{Error, Result};
 use crate::eval::rank_groups_by_label;
 use crate::model::{bce_with_logits, group_softmax_loss, IntentModel};
@@ -49,12 +49,19 @@ pub fn samples_of(
     cfg: &SampleConfig,
 ) -> Result<Vec<Sample>> {
     use rayon::prelude::*;
-    let per: Vec<Result<Vec<Sample>>> = scenes
-        .par_iter()
+    let wanted: Vec<(usize, &Scene)> = scenes
+        .iter()
         .enumerate()
         .filter(|(_, s)| names.iter().any(|n| n == s.name()))
-        .map(|(i, s)| scene_samples(i, s, renderer, cfg))
         .collect();
+    let stride = cfg.stride_frames.max(1);
+    let frames: usize = wanted.iter().map(|(_, s)| s.frames().len().div_ceil(stride)).sum();
+    let per: Vec<Result<Vec<Sample>>> = training::progress::counted(frames, "finding groups (frames)", |t| {
+        wanted
+            .into_par_iter()
+            .map(|(i, s)| scene_samples_observed(i, s, renderer, cfg, &|| t.tick()))
+            .collect()
+    });
     Ok(per.into_iter().collect::<Result<Vec<_>>>()?.concat())
 }
 

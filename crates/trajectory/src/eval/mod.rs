@@ -160,7 +160,11 @@ impl TestSet {
                 ),
             });
         }
-        let scenes = Dataset::load_named(dir, &test, &LoadOptions::default())?;
+        let scenes = training::progress::counted(test.len(), "loading scenes", |t| {
+            Dataset::load_named_observed(dir, &test, &LoadOptions::default(), &|s| {
+                t.tick_noting(s.dangling_summary())
+            })
+        })?;
         let samples = extract_subset(
             scenes.scenes(),
             lot,

@@ -92,8 +92,15 @@ impl TrainingData {
     /// (`dlp_data::Dataset::load_named`) and extracts their samples ([`TrainingData::from_scenes`]).
     pub fn load(cfg: &TrajectoryRunConfig, lot: &Lot) -> Result<TrainingData> {
         let options = LoadOptions::default();
-        let train = Dataset::load_named(&cfg.data, &cfg.split.train, &options)?;
-        let val = Dataset::load_named(&cfg.data, &cfg.split.val, &options)?;
+        let names: Vec<String> = cfg.split.train.iter().chain(&cfg.split.val).cloned().collect();
+        let mut all = training::progress::counted(names.len(), "loading scenes", |t| {
+            Dataset::load_named_observed(&cfg.data, &names, &options, &|s| t.tick_noting(s.dangling_summary()))
+        })?
+        .into_scenes();
+        let val_scenes = all.split_off(cfg.split.train.len());
+        let (mut train, mut val) = (Dataset::new(), Dataset::new());
+        all.into_iter().for_each(|s| train.insert(s));
+        val_scenes.into_iter().for_each(|s| val.insert(s));
         TrainingData::from_scenes(cfg, lot, train, val)
     }
 

@@ -177,7 +177,11 @@ pub(crate) fn train(args: &Args) -> anyhow::Result<TrainSummary> {
         );
     }
     let wanted: Vec<String> = run.split.train.iter().chain(&run.split.val).cloned().collect();
-    let scenes = Dataset::load_named(&args.data, &wanted, &LoadOptions::default())?;
+    let scenes = training::progress::counted(wanted.len(), "loading scenes", |t| {
+        Dataset::load_named_observed(&args.data, &wanted, &LoadOptions::default(), &|s| {
+            t.tick_noting(s.dangling_summary())
+        })
+    })?;
     let lot: &'static Lot = Box::leak(Box::new(crate::load_lot(run.lot.as_deref())?));
     let curves = run_dir.file("curves.png");
     let summary = intent::train::train(
