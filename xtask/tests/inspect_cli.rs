@@ -98,7 +98,13 @@ fn bad_prefix_fails_naming_the_file() {
 #[test]
 fn a_tolerated_dangling_link_is_named_on_stderr_and_listed_in_the_json() {
     let dir = tempfile::tempdir().expect("tempdir");
-    for suffix in ["_scene.json", "_frames.json", "_agents.json", "_instances.json", "_obstacles.json"] {
+    for suffix in [
+        "_scene.json",
+        "_frames.json",
+        "_agents.json",
+        "_instances.json",
+        "_obstacles.json",
+    ] {
         let from = root().join(format!("fixtures/scenes/FIX_0001{suffix}"));
         std::fs::copy(from, dir.path().join(format!("GAP_0001{suffix}"))).expect("copy");
     }
@@ -117,7 +123,12 @@ fn a_tolerated_dangling_link_is_named_on_stderr_and_listed_in_the_json() {
     let prefix = dir.path().join("GAP_0001");
     let (ok, out, err) = inspect(&[prefix.to_str().expect("utf-8"), "--json"]);
     assert!(ok, "a dangling link is tolerated: {err}");
-    for part in ["GAP_0001_instances.json", token.as_str(), "field `next`", missing.as_str()] {
+    for part in [
+        "GAP_0001_instances.json",
+        token.as_str(),
+        "field `next`",
+        missing.as_str(),
+    ] {
         assert!(err.contains(part), "stderr names {part}: {err}");
     }
     let v = last_json(&out);

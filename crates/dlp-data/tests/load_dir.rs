@@ -421,3 +421,19 @@ fn split_manifests_name_the_parts_and_refuse_what_they_cannot_split() {
         .to_string()
         .contains("tset"));
 }
+
+#[test]
+fn an_oversized_split_manifest_is_refused_before_it_is_read() {
+    use dlp_data::split_manifest::{SplitManifest, MAX_MANIFEST_BYTES};
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("split.json");
+    let padding = " ".repeat(MAX_MANIFEST_BYTES as usize);
+    std::fs::write(&path, format!("{{\"train\": [], \"val\": [], \"test\": []{padding}}}")).expect("write");
+    match SplitManifest::load(&path) {
+        Err(Error::Io { path: p, source }) => {
+            assert_eq!(p, path);
+            assert!(source.to_string().contains("MAX_MANIFEST_BYTES"), "{source}");
+        }
+        other => panic!("expected an Io error naming the limit, got {other:?}"),
+    }
+}

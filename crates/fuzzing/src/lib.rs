@@ -1,7 +1,8 @@
 //! Seeded mutation fuzzing on stable Rust of the readers that take a user's files: the five DLP scene files, the
-//! lot YAML, run configs, `--split` manifests, checkpoints and base-map PNGs ([`targets`]). Each execution mutates a valid input
-//! ([`mutate`]) and runs the reader; a reader's error is the right answer, a panic or a run over the time limit is
-//! a failure. Failures are grouped by their panic message and location, each with an input shrunk to a minimal
+//! lot YAML, run configs, `--split` manifests, checkpoints and base-map PNGs ([`targets`]), and any other reader
+//! through [`fuzz_with`] (xtask fuzzes its command line so, with [`argv`]). Each execution mutates a valid input
+//! ([`mutate`], [`png`] for PNGs) and runs the reader; a reader's error is the right answer, a panic or a run over
+//! the time limit is a failure. Failures are grouped by their panic message and location, each with an input shrunk to a minimal
 //! reproducer. `cargo xtask fuzz --target T --iters N --seed S` runs it; the same seed gives the same inputs.
 //!
 //! ```
