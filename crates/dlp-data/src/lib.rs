@@ -41,6 +41,7 @@ pub mod paths;
 mod query;
 pub mod resample;
 pub mod scene;
+pub mod sidecar;
 pub mod split;
 pub mod split_manifest;
 pub mod synthetic;

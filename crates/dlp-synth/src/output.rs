@@ -1,6 +1,7 @@
 //! Turning simulated tracks into DLP records (official tokens, 25 fps, rounded like DataFromSky) and statistics.
 
 use dlp_data::paths::ScenePaths;
+use dlp_data::sidecar::{Parking, SynthSidecar, SIDECAR_FORMAT};
 use dlp_data::token::{AgentToken, InstanceToken, TokenScheme};
 use dlp_data::types::{Acceleration, Agent, Frame, Instance, Obstacle, SceneRecord, Size};
 use dlp_data::{Scene, SceneParts};
@@ -70,6 +71,19 @@ pub struct SynthScene {
     pub stats: SceneStats,
     /// The vehicles parked in a spot at the end (by parking during the scene).
     pub parked_at_end: Vec<ParkedAtEnd>,
+    /// What the DLP files do not say: when each vehicle that parked committed to its spot and began the manoeuvre
+    /// (written beside the scene by [`SynthScene::save`]).
+    pub sidecar: SynthSidecar,
+}
+
+impl SynthScene {
+    /// Writes the scene's five DLP files at `prefix` and its sidecar `<prefix>_synth.json`
+    /// ([`dlp_data::sidecar`]); returns the DLP files' paths.
+    pub fn save(&self, prefix: impl AsRef<std::path::Path>) -> dlp_data::Result<ScenePaths> {
+        let paths = self.scene.save_json(prefix.as_ref())?;
+        self.sidecar.save(prefix.as_ref())?;
+        Ok(paths)
+    }
 }
 
 fn round_to(v: f64, step: f64) -> f64 {
@@ -107,6 +121,7 @@ pub(crate) fn build(out: SimOutput, name: &str, timestamp: &str, noise_m: f64, n
     let mut left = 0;
     let (mut nose_in, mut reverse_in, mut passed, mut mind) = (0, 0, 0, 0);
     let mut parked_at_end = Vec::new();
+    let mut parkings = Vec::new();
     let mut longest_wait = 0.0f64;
     let mut longest_wait_at = glam::DVec2::ZERO;
     let size_of = |b: &crate::vehicle::Body| Size {
@@ -198,6 +213,15 @@ pub(crate) fn build(out: SimOutput, name: &str, timestamp: &str, noise_m: f64, n
                 next: (i + 1 < n).then(|| toks[i + 1]),
             });
         }
+        if let (true, Some(spot_id), Some(timing)) = (o.parked, o.spot, o.park_timing) {
+            let frame_of = |t: f64| (t / DT_S).round().max(0.0) as usize;
+            parkings.push(Parking {
+                agent_token: token,
+                spot_id,
+                committed_frame: frame_of(timing.committed_s),
+                maneuver_frame: frame_of(timing.maneuver_s),
+            });
+        }
         if o.parked && o.in_spot {
             if let (Some(spot_id), Some(style)) = (o.spot, o.style) {
                 parked_at_end.push(ParkedAtEnd {
@@ -280,5 +304,9 @@ pub(crate) fn build(out: SimOutput, name: &str, timestamp: &str, noise_m: f64, n
         scene,
         stats,
         parked_at_end,
+        sidecar: SynthSidecar {
+            format: SIDECAR_FORMAT,
+            parkings,
+        },
     })
 }

@@ -148,7 +148,7 @@ mod tests {
         };
         // Named as no scene of the shipped run's split is.
         let out = dlp_synth::generate_scene(&cfg, &Lot::dlp(), 901)?;
-        out.scene.save_json(data.join(&out.stats.name))?;
+        out.save(data.join(&out.stats.name))?;
         let shipped = crate::workspace_root().join("fixtures/models/intent");
         // A second scene, left out by a split manifest whose test part names only the first.
         let other = dlp_synth::generate_scene(&cfg, &Lot::dlp(), 902)?;
@@ -206,6 +206,29 @@ mod tests {
         // The distance bins partition the spot-labelled groups.
         let binned: usize = v.spot_labelled_by_distance.iter().map(|b| b.samples).sum();
         assert_eq!(binned, v.spot_labelled.samples);
+        // The scene has its sidecar: the phases partition the groups, and their top-1 adds up to the whole.
+        let phases: Vec<&str> = v.by_phase.iter().map(|r| r.phase.as_str()).collect();
+        assert_eq!(phases, ["undecided", "committed", "manoeuvring"]);
+        assert_eq!(v.by_phase.iter().map(|r| r.groups).sum::<usize>(), v.samples);
+        let hits: f64 = v
+            .by_phase
+            .iter()
+            .map(|r| r.groups as f64 * r.cnn[0].unwrap_or(0.0))
+            .sum();
+        assert!((hits / v.samples as f64 - v.models.cnn[0]).abs() < 1e-9);
+        assert!(parsed["by_phase"][0]["cnn"].is_array(), "{line}");
+        // Without it (a real scene), no phase table and no `by_phase` key.
+        std::fs::remove_file(dlp_data::sidecar::SynthSidecar::path_of(&data.join(&out.stats.name)))?;
+        let real = evaluate(
+            &data,
+            Some(&source),
+            None,
+            &shipped,
+            &root.path().join("eval2"),
+            Some(20),
+        )?;
+        assert!(real.by_phase.is_empty());
+        assert!(!json_line(&real)?.contains("by_phase"));
         Ok(())
     }
 }

@@ -45,8 +45,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         let started = std::time::Instant::now();
         let out = generate_scene(&cfg, &lot, index).with_context(|| format!("simulating scene {index}"))?;
         let prefix = args.out.join(&out.stats.name);
-        out.scene
-            .save_json(&prefix)
+        out.save(&prefix)
             .with_context(|| format!("writing {}", prefix.display()))?;
         let s = &out.stats;
         eprintln!(

@@ -116,6 +116,15 @@ impl Mode {
     }
 }
 
+/// When a driver committed to a spot and began parking in it, s.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct ParkTiming {
+    /// The last time its target became this spot.
+    pub(crate) committed_s: f64,
+    /// The start of the parking manoeuvre into it.
+    pub(crate) maneuver_s: f64,
+}
+
 /// What happened to a vehicle, for statistics and tests.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Outcome {
@@ -127,6 +136,9 @@ pub(crate) struct Outcome {
     /// Standing in its spot (parked, not yet unparking).
     pub(crate) in_spot: bool,
     pub(crate) mind_changes: u32,
+    /// For a vehicle that parked: when it last chose the spot it parked in and when its parking manoeuvre began
+    /// (simulation time, s; frame `k` is at `k · DT_S`).
+    pub(crate) park_timing: Option<ParkTiming>,
     /// The longest time the vehicle stood still while driving or maneuvering (not counting planned pauses), s.
     pub(crate) longest_wait_s: f64,
     /// Where that wait happened (box centre).
@@ -154,6 +166,10 @@ pub(crate) struct Vehicle {
     visits: Vec<u32>,
     search_t0: f64,
     target: Option<u32>,
+    /// When `target` last became the spot it holds, s.
+    target_since_s: f64,
+    /// The timing of the parking manoeuvre under way (moved to the outcome when it completes).
+    park_timing: Option<ParkTiming>,
     rejected: Vec<u32>,
     /// The spot claimed in the dead-end aisle the route ends in (see [`SpotState::Claimed`]).
     claim: Option<u32>,
@@ -328,6 +344,8 @@ impl<'a> World<'a> {
             visits: vec![0; naisles],
             search_t0: self.t,
             target: None,
+            target_since_s: 0.0,
+            park_timing: None,
             rejected: Vec::new(),
             claim: None,
             spot_wait: false,

@@ -90,6 +90,7 @@ impl<'a> World<'a> {
                 v.outcome.style = Some(style);
                 v.outcome.parked = true;
                 v.outcome.in_spot = true;
+                v.outcome.park_timing = v.park_timing.take();
                 v.target = None;
                 v.mode = Mode::Parked {
                     leave_at: v.will_leave.then_some(t + v.dwell_s),

@@ -68,6 +68,9 @@ impl<'a> World<'a> {
             if mind_change {
                 v.outcome.mind_changes += 1;
             }
+            if target.is_some() && target != v.target {
+                v.target_since_s = self.t;
+            }
             v.target = target;
         }
         let Some(tg) = target else { return };
@@ -127,6 +130,10 @@ impl<'a> World<'a> {
         self.spots[info.id as usize - 1] = SpotState::Reserved;
         let v = &mut self.vehicles[vi];
         v.reservation = region;
+        v.park_timing = Some(super::ParkTiming {
+            committed_s: v.target_since_s,
+            maneuver_s: self.t,
+        });
         v.mode = Mode::maneuver(pieces, 0.0, Purpose::Park(info.id, style));
     }
 

@@ -1,5 +1,5 @@
 //! The intent section of `docs/RESULTS.md` from an [`IntentEval`]: our top-k beside the paper's, the always-bypass
-//! floor, the spot-labelled groups alone and by distance to the taken spot.
+//! floor, the spot-labelled groups alone and by distance to the taken spot, and every group by decision phase.
 
 use std::fmt::Write;
 
@@ -93,6 +93,19 @@ impl IntentEval {
             let cells = [b.cnn[0], b.cnn[1], b.ekf[0], b.ekf[1]].map(cell);
             writeln!(md, "| {range} | {} | {} |", b.samples, cells.join(" | "))?;
         }
+        if !self.by_phase.is_empty() {
+            writeln!(
+                md,
+                "\nEvery group by where the driver stands in its decision (from the simulator's sidecars): before \
+                 it chose the spot it parks in (or it never parks), from that choice to the start of its parking \
+                 manoeuvre, and during the manoeuvre:\n\n\
+                 | phase | groups | CNN top-1 | CNN top-3 | EKF top-1 | EKF top-3 |\n|---|---|---|---|---|---|"
+            )?;
+            for r in &self.by_phase {
+                let cells = [r.cnn[0], r.cnn[1], r.ekf[0], r.ekf[1]].map(cell);
+                writeln!(md, "| {} | {} | {} |", r.phase.as_str(), r.groups, cells.join(" | "))?;
+            }
+        }
         writeln!(md, "\n![top-k](img/intent_topk.png)\n")?;
         Ok(md)
     }
@@ -106,7 +119,7 @@ impl IntentEval {
 
 #[cfg(test)]
 mod tests {
-    use crate::eval::{DistanceBin, IntentEval, PerModel, SpotLabelled};
+    use crate::eval::{DistanceBin, IntentEval, PerModel, PhaseRow, SpotLabelled};
 
     /// An evaluation with known figures (12 groups, 3 spot-labelled, two distance bins, one empty).
     pub(crate) fn sample_eval() -> IntentEval {
@@ -143,6 +156,12 @@ mod tests {
                     ekf: [None; 2],
                 },
             ],
+            by_phase: vec![PhaseRow {
+                phase: dlp_data::sidecar::Phase::Manoeuvring,
+                groups: 4,
+                cnn: [Some(0.75), Some(1.0)],
+                ekf: [Some(0.5), None],
+            }],
             test_scenes: vec!["T".into()],
             bypass_labels: 9,
             mean_candidates: 4.0,
@@ -162,9 +181,17 @@ mod tests {
             "| EKF (ours, synthetic) | 0.000 | 0.330 | 0.660 | 1.000 | 1.000 |",
             "| 0–5 m | 2 | 0.500 | 1.000 | 0.000 | 1.000 |",
             "| ≥ 5 m | 0 | – | – | – | – |",
+            "| phase | groups | CNN top-1 | CNN top-3 | EKF top-1 | EKF top-3 |",
+            "| manoeuvring | 4 | 0.750 | 1.000 | 0.500 | – |",
         ] {
             assert!(md.contains(line), "{line} not in\n{md}");
         }
+        let mut real = sample_eval();
+        real.by_phase.clear();
+        let md = real.results_markdown().expect("markdown");
+        assert!(!md.contains("| phase |"), "no phase table without sidecars");
+        let json = serde_json::to_value(&real).expect("json");
+        assert!(json.get("by_phase").is_none(), "no by_phase key without sidecars");
     }
 
     #[test]

@@ -4,8 +4,10 @@
 //! (`reproduce`, `demo`, the regression test) reads back.
 
 mod markdown;
+pub mod phase;
 
 pub use markdown::paper;
+pub use phase::PhaseRow;
 
 use dlp_data::Scene;
 use metrics::topk::TopKAccumulator;
@@ -147,6 +149,10 @@ pub struct IntentEval {
     pub spot_labelled: SpotLabelled,
     /// The spot-labelled groups by the distance from the vehicle to the spot it takes.
     pub spot_labelled_by_distance: Vec<DistanceBin>,
+    /// Every group by decision phase ([`phase::by_phase`]), when every test scene has a simulator sidecar; empty
+    /// (and absent from the JSON) otherwise.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub by_phase: Vec<PhaseRow>,
     /// The scenes evaluated.
     pub test_scenes: Vec<String>,
     /// Bypass-labelled groups.
@@ -166,6 +172,21 @@ fn finite(x: f64) -> Option<f64> {
     x.is_finite().then_some(x)
 }
 
+/// `[top-1, top-3]` of the groups `inside` (indices into `ranks`, each group's 0-based rank of its label); nulls
+/// when there are none.
+pub(crate) fn top1_top3(inside: &[usize], ranks: &[usize]) -> [Option<f64>; 2] {
+    if inside.is_empty() {
+        return [None, None];
+    }
+    let mut acc = TopKAccumulator::new(3);
+    inside
+        .iter()
+        .filter_map(|&i| ranks.get(i))
+        .for_each(|&r| acc.push_rank(r));
+    let a = acc.accuracies();
+    [finite(a[0].value), finite(a[2].value)]
+}
+
 /// Top-1 and top-3 of both models over the spot-labelled groups, binned by the distance to the taken spot.
 pub fn by_distance(samples: &[Sample], cnn: &[usize], ekf: &[usize]) -> Vec<DistanceBin> {
     let mut lo = 0.0;
@@ -179,25 +200,12 @@ pub fn by_distance(samples: &[Sample], cnn: &[usize], ekf: &[usize]) -> Vec<Dist
                     .is_some_and(|c| c.distance_m >= lo && hi.is_none_or(|h| c.distance_m < h))
             })
             .collect();
-        let top = |ranks: &[usize]| {
-            let mut acc = TopKAccumulator::new(3);
-            inside
-                .iter()
-                .filter_map(|&i| ranks.get(i))
-                .for_each(|&r| acc.push_rank(r));
-            if inside.is_empty() {
-                [None, None]
-            } else {
-                let a = acc.accuracies();
-                [finite(a[0].value), finite(a[2].value)]
-            }
-        };
         bins.push(DistanceBin {
             from_m: lo,
             to_m: hi,
             samples: inside.len(),
-            cnn: top(cnn),
-            ekf: top(ekf),
+            cnn: top1_top3(&inside, cnn),
+            ekf: top1_top3(&inside, ekf),
         });
         lo = hi.unwrap_or(f64::INFINITY);
     }
@@ -236,6 +244,7 @@ pub fn summarise(
             ekf: opt(&ekf.spots.accuracies()),
         },
         spot_labelled_by_distance: by_distance(samples, &cnn.ranks, &ekf.ranks),
+        by_phase: Vec::new(),
         test_scenes,
         bypass_labels: bypass,
         mean_candidates: samples.iter().map(Sample::group_size).sum::<usize>() as f64 / n,
@@ -295,7 +304,13 @@ pub fn evaluate_dir(
     let ekf = rank_baseline_by_label(&run.baseline, &scenes, &samples, run.samples.stride_frames)?;
     let topk_csv = topk_csv(&[("cnn", &cnn), ("ekf", &ekf)]);
     let groups_csv = groups_csv(&scenes, &samples, &cnn.ranks, &ekf.ranks)?;
-    let figures = summarise(&samples, &cnn, &ekf, test, &run.baseline);
+    let phases = test
+        .iter()
+        .map(|name| Ok(dlp_data::sidecar::SynthSidecar::load(&data.join(name))?.map(|s| s.phases())))
+        .collect::<Result<Vec<_>>>()?;
+    let by_phase = phase::by_phase(&scenes, &phases, &samples, &cnn.ranks, &ekf.ranks)?;
+    let mut figures = summarise(&samples, &cnn, &ekf, test, &run.baseline);
+    figures.by_phase = by_phase;
     Ok(Evaluation {
         figures,
         samples,

@@ -134,6 +134,11 @@ impl Stages {
                             let file = out.join(format!("{name}{suffix}"));
                             std::fs::remove_file(&file).with_context(|| format!("removing {}", file.display()))?;
                         }
+                        let sidecar = dlp_data::sidecar::SynthSidecar::path_of(&out.join(&name));
+                        if sidecar.exists() {
+                            std::fs::remove_file(&sidecar)
+                                .with_context(|| format!("removing {}", sidecar.display()))?;
+                        }
                     }
                 }
             },
