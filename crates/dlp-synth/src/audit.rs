@@ -89,6 +89,9 @@ pub struct AuditReport {
     pub heading_jumps: ViolationSet,
     /// Vehicle instances (not pedestrians or bicycles) whose centre is neither paved nor inside a spot.
     pub off_pavement: ViolationSet,
+    /// Realism, not a violation: the median of |speed from finite differences of the coordinates − the speed
+    /// field| over consecutive instances of moving agents ([`fd_speed_error_median`]), m/s.
+    pub median_fd_speed_error_mps: Option<f64>,
 }
 
 impl AuditReport {
@@ -115,10 +118,40 @@ fn at(p: DVec2) -> [f64; 2] {
     [p.x, p.y]
 }
 
+/// The median, over each pair of consecutive instances of an agent where both move (speed field above
+/// `MOVING_THRESHOLD_MPS`), of |distance between their coordinates / time between their frames − the mean of
+/// their speed fields|, m/s: how well the coordinates agree with the speeds, as a user differentiating the
+/// positions sees it. `None` when no agent moves.
+pub fn fd_speed_error_median(scene: &Scene) -> Option<f64> {
+    let moving = crate::MOVING_THRESHOLD_MPS;
+    let mut errors = Vec::new();
+    for a in scene.agents() {
+        let Ok(chain) = scene.agent_instances(a.token) else {
+            continue;
+        };
+        for w in chain.windows(2) {
+            let (p, q) = (w[0], w[1]);
+            let dt = time_of(scene, q) - time_of(scene, p);
+            if p.speed_mps > moving && q.speed_mps > moving && dt > 0.0 {
+                let fd = p.coords_m.distance(q.coords_m) / dt;
+                errors.push((fd - 0.5 * (p.speed_mps + q.speed_mps)).abs());
+            }
+        }
+    }
+    if errors.is_empty() {
+        return None;
+    }
+    errors.sort_by(f64::total_cmp);
+    Some(errors[errors.len() / 2])
+}
+
 /// Audits `scene` on `lot` against `limits`. Pedestrians and bicycles are skipped: they are not boxes that must
 /// stay apart.
 pub fn audit_scene(scene: &Scene, lot: &Lot, limits: &AuditLimits) -> AuditReport {
-    let mut r = AuditReport::default();
+    let mut r = AuditReport {
+        median_fd_speed_error_mps: fd_speed_error_median(scene),
+        ..AuditReport::default()
+    };
     let vehicles: HashMap<_, _> = scene
         .agents()
         .iter()

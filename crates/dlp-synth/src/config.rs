@@ -68,6 +68,12 @@ pub struct SynthConfig {
     pub lane_offset_m: f64,
     /// Standard deviation of the annotation-like noise added to positions, m.
     pub position_noise_m: f64,
+    /// Correlation time of that noise, s. A tracker's position error drifts rather than jumps from frame to frame:
+    /// each axis's error is an Ornstein–Uhlenbeck process sampled at 25 Hz, `n(k) = a·n(k−1) + σ·√(1 − a²)·w(k)`
+    /// with `a = exp(−Δt / τ)` and `w` standard normal (stationary, standard deviation σ =
+    /// `position_noise_m`), so the speed from finite differences of the coordinates stays close to the speed field.
+    /// `0` gives white noise, a fresh draw every frame.
+    pub position_noise_tau_s: f64,
     /// Largest number of moving vehicles in the lot at once (arrivals wait at the gate beyond it).
     pub max_moving: u32,
 }
@@ -97,6 +103,7 @@ impl Default for SynthConfig {
             impatience_per_min: 1.5,
             lane_offset_m: 1.4,
             position_noise_m: 0.015,
+            position_noise_tau_s: 1.0,
             max_moving: 40,
         }
     }
@@ -224,6 +231,12 @@ impl SynthConfig {
             self.position_noise_m,
             (0.0..=0.5).contains(&self.position_noise_m),
             "must lie in [0, 0.5]",
+        )?;
+        check(
+            "position_noise_tau_s",
+            self.position_noise_tau_s,
+            (0.0..=60.0).contains(&self.position_noise_tau_s),
+            "must lie in [0, 60]",
         )?;
         if self.max_moving == 0 {
             return Err(Error::InvalidConfig {

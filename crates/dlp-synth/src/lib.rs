@@ -38,7 +38,7 @@ mod vehicle;
 
 use dlp_data::Lot;
 
-pub use audit::{audit_scene, AuditLimits, AuditReport};
+pub use audit::{audit_scene, fd_speed_error_median, AuditLimits, AuditReport};
 pub use config::{Range, SynthConfig};
 pub use error::{Error, Result};
 pub use geom::Obb;
@@ -82,7 +82,10 @@ pub fn generate_scene(cfg: &SynthConfig, lot: &Lot, index: u64) -> Result<SynthS
         out,
         &name,
         &timestamp,
-        cfg.position_noise_m,
-        rng::mix(cfg.seed, index, 0x0015e),
+        output::PositionNoise {
+            sigma_m: cfg.position_noise_m,
+            tau_s: cfg.position_noise_tau_s,
+            seed: rng::mix(cfg.seed, index, 0x0015e),
+        },
     )
 }

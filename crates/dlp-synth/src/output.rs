@@ -109,7 +109,46 @@ pub(crate) fn timestamp_for(seed: u64, index: u64) -> String {
     format!("2020-{month:02}-{:02} {hour:02}:{minute:02}:{second:02}", day + 1)
 }
 
-pub(crate) fn build(out: SimOutput, name: &str, timestamp: &str, noise_m: f64, noise_seed: u64) -> Result<SynthScene> {
+/// The annotation-like position noise ([`crate::SynthConfig::position_noise_tau_s`] describes the process).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct PositionNoise {
+    /// Stationary standard deviation per axis, m.
+    pub(crate) sigma_m: f64,
+    /// Correlation time, s (0: white).
+    pub(crate) tau_s: f64,
+    /// Seed of the per-vehicle draws.
+    pub(crate) seed: u64,
+}
+
+impl PositionNoise {
+    /// The noise of vehicle `id` at each of the frames `k0 .. k0 + n`, `[x, y]` in m: each axis an
+    /// Ornstein–Uhlenbeck process started from its stationary distribution at the track's first frame.
+    fn track(&self, id: u64, k0: usize, n: usize) -> Vec<[f64; 2]> {
+        let a = if self.tau_s > 0.0 {
+            (-DT_S / self.tau_s).exp()
+        } else {
+            0.0
+        };
+        let innovation = self.sigma_m * (1.0 - a * a).sqrt();
+        let mut state = [0.0f64; 2];
+        (0..n)
+            .map(|i| {
+                let k = (k0 + i) as u64;
+                for (axis, s) in state.iter_mut().enumerate() {
+                    let w = hash_normal(self.seed, id, 2 * k + axis as u64);
+                    *s = if i == 0 {
+                        self.sigma_m * w
+                    } else {
+                        a * *s + innovation * w
+                    };
+                }
+                state
+            })
+            .collect()
+    }
+}
+
+pub(crate) fn build(out: SimOutput, name: &str, timestamp: &str, noise: PositionNoise) -> Result<SynthScene> {
     let scheme = TokenScheme::new(name, timestamp);
     let scene_token = scheme.scene();
     let mut agents = Vec::new();
@@ -189,10 +228,10 @@ pub(crate) fn build(out: SimOutput, name: &str, timestamp: &str, noise_m: f64, n
         let n = v.track.len();
         let k0 = v.first_frame;
         let toks: Vec<InstanceToken> = (0..n).map(|i| scheme.instance((k0 + i) as u64, v.id)).collect();
+        let track_noise = noise.track(v.id, k0, n);
         for (i, s) in v.track.iter().enumerate() {
             let k = k0 + i;
-            let nx = noise_m * hash_normal(noise_seed, v.id, 2 * k as u64);
-            let ny = noise_m * hash_normal(noise_seed, v.id, 2 * k as u64 + 1);
+            let [nx, ny] = track_noise[i];
             if s.speed > MOVING_THRESHOLD_MPS {
                 speeds.push(s.speed);
             }

@@ -208,6 +208,13 @@ fn every_config_field_changes_the_output() {
             },
         ),
         (
+            "position_noise_tau_s",
+            SynthConfig {
+                position_noise_tau_s: 0.0,
+                ..base.clone()
+            },
+        ),
+        (
             "max_moving",
             SynthConfig {
                 max_moving: 1,
@@ -368,4 +375,56 @@ fn audit_reports_planted_violations() {
     assert_eq!(r.off_pavement.worst.as_ref().map(|v| v.at_m), Some([-5.0, -5.0]));
     // The flipped heading is a jump into it and one out of it.
     assert_eq!(r.heading_jumps.count, 2);
+}
+
+/// Tracker output is smooth: with the correlated annotation noise, speeds from finite differences of the
+/// coordinates agree with the speed field to a median of at most 0.2 m/s (white noise of the same size, τ = 0,
+/// misses by over 0.3 m/s, as the first simulator did). Both noises have the configured standard deviation.
+#[test]
+fn coordinates_agree_with_the_speed_field_like_a_tracker_s() {
+    let cfg = SynthConfig {
+        duration_s: 120.0,
+        arrivals_per_min: 12.0,
+        ..SynthConfig::with_seed(5)
+    };
+    let lot = Lot::dlp();
+    let smooth = generate_scene(&cfg, &lot, 1).expect("scene");
+    let white = generate_scene(
+        &SynthConfig {
+            position_noise_tau_s: 0.0,
+            ..cfg.clone()
+        },
+        &lot,
+        1,
+    )
+    .expect("scene");
+    let clean = generate_scene(
+        &SynthConfig {
+            position_noise_m: 0.0,
+            ..cfg.clone()
+        },
+        &lot,
+        1,
+    )
+    .expect("scene");
+    let e_smooth = dlp_synth::fd_speed_error_median(&smooth.scene).expect("agents move");
+    let e_white = dlp_synth::fd_speed_error_median(&white.scene).expect("agents move");
+    assert!(e_smooth <= 0.2, "correlated noise: median {e_smooth:.3} m/s");
+    assert!(e_white > 0.3, "white noise: median {e_white:.3} m/s");
+    eprintln!("median |fd speed - speed|: correlated {e_smooth:.3} m/s, white {e_white:.3} m/s");
+    // The noise's size per axis: the coordinates' deviation from the noise-free run's.
+    let deviation = |noisy: &SynthScene| {
+        let pairs: Vec<f64> = noisy
+            .scene
+            .instances()
+            .iter()
+            .zip(clean.scene.instances())
+            .map(|(a, b)| a.coords_m.x - b.coords_m.x)
+            .collect();
+        (pairs.iter().map(|d| d * d).sum::<f64>() / pairs.len() as f64).sqrt()
+    };
+    for (name, s) in [("correlated", &smooth), ("white", &white)] {
+        let sd = deviation(s);
+        assert!((sd - cfg.position_noise_m).abs() < 0.004, "{name}: sd {sd:.4} m");
+    }
 }

@@ -74,7 +74,8 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             let report = audit_scene(&out.scene, &lot, &limits);
             eprintln!(
                 "{}: audit {}: {} of {} frames with an overlap over {} m (vehicle pairs {}, vehicle-obstacle {}); \
-                 speeding {}, hard acceleration {}, heading jumps {}, off pavement {}",
+                 speeding {}, hard acceleration {}, heading jumps {}, off pavement {}; median |finite-difference \
+                 speed - speed field| {}",
                 s.name,
                 if report.is_clean() { "clean" } else { "FAILED" },
                 report.frames_with_overlap,
@@ -86,6 +87,9 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
                 report.hard_acceleration.count,
                 report.heading_jumps.count,
                 report.off_pavement.count,
+                report
+                    .median_fd_speed_error_mps
+                    .map_or("n/a".into(), |e| format!("{e:.3} m/s")),
             );
             stats["audit"] = serde_json::to_value(&report)?;
         }
