@@ -98,13 +98,7 @@ fn bad_prefix_fails_naming_the_file() {
 #[test]
 fn a_tolerated_dangling_link_is_named_on_stderr_and_listed_in_the_json() {
     let dir = tempfile::tempdir().expect("tempdir");
-    for suffix in [
-        "_scene.json",
-        "_frames.json",
-        "_agents.json",
-        "_instances.json",
-        "_obstacles.json",
-    ] {
+    for suffix in dlp_data::paths::SUFFIXES {
         let from = root().join(format!("fixtures/scenes/FIX_0001{suffix}"));
         std::fs::copy(from, dir.path().join(format!("GAP_0001{suffix}"))).expect("copy");
     }

@@ -316,25 +316,10 @@ fn a_track_gap_linked_across_is_an_error_naming_the_instance_field_next_and_the_
         });
         let err = c.load().expect_err("links across a gap");
         let msg = err.to_string();
-        match &err {
-            Error::InvalidField {
-                token,
-                field,
-                reason,
-                path,
-            } => {
-                assert_eq!(
-                    (token.as_str(), field.as_str()),
-                    (before.to_string().as_str(), "next"),
-                    "{msg}"
-                );
-                assert_eq!(path, &c.file("_instances.json"), "{msg}");
-                let plural = if skipped == 1 { "" } else { "s" };
-                assert!(reason.contains(&format!("skips {skipped} frame{plural} ")), "{msg}");
-                assert!(reason.contains(&after.to_string()), "{msg}");
-            }
-            other => panic!("{other:?}"),
-        }
+        let reason = invalid_field(&err, &before.to_string(), "next", &c.file("_instances.json"));
+        let plural = if skipped == 1 { "" } else { "s" };
+        assert!(reason.contains(&format!("skips {skipped} frame{plural} ")), "{msg}");
+        assert!(reason.contains(&after.to_string()), "{msg}");
         names_file_token_field(&msg, "_instances.json", &before.to_string(), "next");
     }
 }
@@ -383,23 +368,8 @@ fn an_instance_listed_twice_in_a_frame_names_the_frames_file_the_frame_and_field
     });
     let err = c.load().expect_err("an instance listed twice");
     let msg = err.to_string();
-    match &err {
-        Error::InvalidField {
-            token,
-            field,
-            reason,
-            path,
-        } => {
-            assert_eq!(
-                (token.as_str(), field.as_str()),
-                (frame_tok.as_str(), "instances"),
-                "{msg}"
-            );
-            assert_eq!(path, &c.file("_frames.json"), "{msg}");
-            assert!(reason.contains(&listed) && reason.contains("twice"), "{msg}");
-        }
-        other => panic!("{other:?}"),
-    }
+    let reason = invalid_field(&err, &frame_tok, "instances", &c.file("_frames.json"));
+    assert!(reason.contains(&listed) && reason.contains("twice"), "{msg}");
     names_file_token_field(&msg, "_frames.json", &frame_tok, "instances");
 }
 
@@ -460,5 +430,23 @@ fn the_shipped_fixtures_have_no_dangling_links_and_load_strictly() {
     let ds = Dataset::load_dir(&dir, &strict()).expect("the fixtures load with strict_links");
     for scene in ds.scenes() {
         assert!(scene.dangling().is_empty(), "{}", scene.name());
+    }
+}
+
+/// Asserts that `err` is an [`Error::InvalidField`] of record `want_token`, field `want_field`, in the file
+/// `want_path`, and returns its reason.
+fn invalid_field(err: &Error, want_token: &str, want_field: &str, want_path: &std::path::Path) -> String {
+    match err {
+        Error::InvalidField {
+            token,
+            field,
+            reason,
+            path,
+        } => {
+            assert_eq!((token.as_str(), field.as_str()), (want_token, want_field), "{err}");
+            assert_eq!(path, want_path, "{err}");
+            reason.clone()
+        }
+        other => panic!("expected InvalidField, got {other:?}"),
     }
 }
