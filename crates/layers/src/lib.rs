@@ -21,6 +21,7 @@ pub mod decoder_step;
 pub mod dropout;
 mod gemm;
 pub mod ops;
+pub mod readout;
 pub mod threads;
 pub mod transformer;
 
