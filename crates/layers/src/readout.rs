@@ -59,8 +59,8 @@ pub fn bilinear_read(map: &Tensor, points: &[ReadPoint], stride: f64) -> Result<
     }
     let rows = map.permute((0, 2, 3, 1))?.reshape((b * h * w, c))?;
     let n = points.len();
-    let mut idx = vec![Vec::with_capacity(n); 4];
-    let mut wts = vec![Vec::with_capacity(n); 4];
+    let mut idx: Vec<Vec<u32>> = (0..4).map(|_| Vec::with_capacity(n)).collect();
+    let mut wts: Vec<Vec<f64>> = (0..4).map(|_| Vec::with_capacity(n)).collect();
     for p in points {
         let (i, wt) = corners(p, stride, (h, w));
         for k in 0..4 {
