@@ -28,16 +28,13 @@ fn cell_centres_read_their_cell_and_points_between_blend() {
     let out = bilinear_read(&m, &[p(1, 14.0, 10.0), p(1, 16.0, 10.0), p(0, -50.0, 1e6)], stride).expect("read");
     assert_eq!(out.dims(), &[3, 3]);
     let v: Vec<Vec<f64>> = out.to_vec2().expect("vec");
-    for ch in 0..3 {
-        assert!((v[0][ch] - at(&m, 1, ch, 2, 3)).abs() < 1e-12);
+    for (ch, ((centre, halfway), outside)) in v[0].iter().zip(&v[1]).zip(&v[2]).enumerate() {
+        assert!((centre - at(&m, 1, ch, 2, 3)).abs() < 1e-12);
         let mid = 0.5 * (at(&m, 1, ch, 2, 3) + at(&m, 1, ch, 2, 4));
-        assert!((v[1][ch] - mid).abs() < 1e-12, "halfway between two centres");
-        assert!(
-            (v[2][ch] - at(&m, 0, ch, 3, 0)).abs() < 1e-12,
-            "far outside: the border cell"
-        );
+        assert!((halfway - mid).abs() < 1e-12, "halfway between two centres");
+        assert!((outside - at(&m, 0, ch, 3, 0)).abs() < 1e-12, "far outside: the border cell");
     }
-}
+}}
 
 #[test]
 fn gradients_match_finite_differences() {
