@@ -32,9 +32,12 @@ fn cell_centres_read_their_cell_and_points_between_blend() {
         assert!((centre - at(&m, 1, ch, 2, 3)).abs() < 1e-12);
         let mid = 0.5 * (at(&m, 1, ch, 2, 3) + at(&m, 1, ch, 2, 4));
         assert!((halfway - mid).abs() < 1e-12, "halfway between two centres");
-        assert!((outside - at(&m, 0, ch, 3, 0)).abs() < 1e-12, "far outside: the border cell");
+        assert!(
+            (outside - at(&m, 0, ch, 3, 0)).abs() < 1e-12,
+            "far outside: the border cell"
+        );
     }
-}}
+}
 
 #[test]
 fn gradients_match_finite_differences() {
