@@ -138,7 +138,7 @@ impl ConvStackConfig {
 
 /// Batch norm with running statistics, on this crate's ops (or candle's `BatchNorm` for [`Backend::Stock`]).
 /// Variable names follow candle-nn and PyTorch: `weight`, `bias`, `running_mean`, `running_var`.
-struct BatchNorm2d {
+pub(crate) struct BatchNorm2d {
     weight: Tensor,
     bias: Tensor,
     running_mean: Var,
@@ -148,14 +148,23 @@ struct BatchNorm2d {
 }
 
 impl BatchNorm2d {
+    /// A batch norm of `c` channels for the fast ops only (its statistics and affine parameters feed
+    /// [`ops::batch_norm`] or the fused post-conv op), with running-statistics momentum `momentum`.
+    pub(crate) fn fast(c: usize, momentum: f64, vb: VarBuilder<'_>) -> Result<Self> {
+        Ok(BatchNorm2d {
+            running_mean: Var::from_tensor(&vb.get_with_hints(c, "running_mean", Init::Const(0.0))?)?,
+            running_var: Var::from_tensor(&vb.get_with_hints(c, "running_var", Init::Const(1.0))?)?,
+            weight: vb.get_with_hints(c, "weight", Init::Const(1.0))?,
+            bias: vb.get_with_hints(c, "bias", Init::Const(0.0))?,
+            momentum,
+            stock: None,
+        })
+    }
+
     fn new(c: usize, cfg: &ConvStackConfig, vb: VarBuilder<'_>) -> Result<Self> {
-        let running_mean = Var::from_tensor(&vb.get_with_hints(c, "running_mean", Init::Const(0.0))?)?;
-        let running_var = Var::from_tensor(&vb.get_with_hints(c, "running_var", Init::Const(1.0))?)?;
-        let weight = vb.get_with_hints(c, "weight", Init::Const(1.0))?;
-        let bias = vb.get_with_hints(c, "bias", Init::Const(0.0))?;
-        let stock = match cfg.backend {
-            Backend::Fast => None,
-            Backend::Stock => Some(candle_nn::batch_norm(
+        let mut bn = BatchNorm2d::fast(c, cfg.bn_momentum, vb.clone())?;
+        if cfg.backend == Backend::Stock {
+            bn.stock = Some(candle_nn::batch_norm(
                 c,
                 candle_nn::BatchNormConfig {
                     eps: cfg.bn_eps,
@@ -164,21 +173,14 @@ impl BatchNorm2d {
                     momentum: cfg.bn_momentum,
                 },
                 vb,
-            )?),
-        };
-        Ok(BatchNorm2d {
-            weight,
-            bias,
-            running_mean,
-            running_var,
-            momentum: cfg.bn_momentum,
-            stock,
-        })
+            )?);
+        }
+        Ok(bn)
     }
 
     /// `([mean; var], [gamma; beta])` for the fast ops: batch statistics (updating the running ones) in training,
     /// running statistics otherwise.
-    fn stats_and_affine(&self, x: &Tensor, train: bool) -> Result<(Tensor, Tensor)> {
+    pub(crate) fn stats_and_affine(&self, x: &Tensor, train: bool) -> Result<(Tensor, Tensor)> {
         let affine = Tensor::stack(&[&self.weight, &self.bias], 0)?;
         if !train {
             return Ok((

@@ -16,6 +16,7 @@
 //! # }
 //! ```
 
+pub mod conv_block;
 pub mod conv_stack;
 pub mod decoder_step;
 pub mod dropout;
