@@ -33,6 +33,7 @@
 
 pub mod config;
 pub mod dataset;
+pub mod dense;
 pub mod error;
 pub mod eval;
 pub mod features;

@@ -1,0 +1,12 @@
+//! The second-generation intent model (issue 15), beside Table I: one picture per (vehicle, frame) at the paper's
+//! window and resolution, a fully convolutional encoder-decoder run once per group, each spot candidate scored
+//! from the features read at its pixel ([`layers::readout`]) with its scalar features and a pooled summary, the
+//! bypass from the summary and the vehicle's own scalars; trained with the listwise
+//! [`group_softmax_loss`](crate::group_softmax_loss) over each group ([`group_logits`]). All candidates of a group
+//! cost one encoder pass.
+
+mod config;
+mod model;
+
+pub use config::DenseConfig;
+pub use model::{group_logits, DenseLogits, DenseModel, SpotPixel};

@@ -1,0 +1,273 @@
+//! The dense intent model: one encoder-decoder pass per group picture, every spot candidate scored from the
+//! feature vector read (bilinearly) at its pixel, the bypass from a pooled summary.
+
+use candle_core::{Device, Module, Tensor};
+use candle_nn::{Linear, VarBuilder};
+use layers::conv_block::{BnLeaky, ConvBnLeaky};
+use layers::readout::{bilinear_read, ReadPoint};
+
+use super::config::DenseConfig;
+use crate::error::{Error, Result};
+use crate::model::GroupSpan;
+
+/// A spot candidate's place in the batch: its picture (batch item) and pixel (image column, row in the picture's
+/// row order).
+pub type SpotPixel = ReadPoint;
+
+/// The logits of a forward pass.
+#[derive(Debug, Clone)]
+pub struct DenseLogits {
+    /// One per spot candidate, in the order given: `[N]`.
+    pub spots: Tensor,
+    /// One per picture (its bypass candidate): `[B]`.
+    pub bypass: Tensor,
+}
+
+/// A two-layer head: `Linear → LeakyReLU → Linear(1)`.
+struct Head {
+    fc1: Linear,
+    fc2: Linear,
+    slope: f64,
+}
+
+impl Head {
+    fn new(inputs: usize, hidden: usize, slope: f64, vb: VarBuilder<'_>) -> Result<Head> {
+        Ok(Head {
+            fc1: candle_nn::linear(inputs, hidden, vb.pp("fc1"))?,
+            fc2: candle_nn::linear(hidden, 1, vb.pp("fc2"))?,
+            slope,
+        })
+    }
+
+    /// `[N, inputs]` → `[N]`.
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let h = candle_nn::ops::leaky_relu(&self.fc1.forward(x)?, self.slope)?;
+        Ok(self.fc2.forward(&h)?.squeeze(1)?)
+    }
+}
+
+/// The dense intent model. Variables: `enc.{k}.{j}.{conv,bn}.*` (stage `k`, convolution `j`), `dec.{l}.*` (the
+/// decoder step that arrives at encoder stage `l`), `read.*` (1×1 to the readout channels), `global.{weight,bias}`,
+/// `spot.{fc1,fc2}.*`, `bypass.{fc1,fc2}.*`.
+pub struct DenseModel {
+    cfg: DenseConfig,
+    encoder: Vec<Vec<ConvBnLeaky>>,
+    /// Decoder steps from the deepest stage up, each arriving at the stage of index `level`.
+    decoder: Vec<(usize, ConvBnLeaky)>,
+    read: ConvBnLeaky,
+    global: Linear,
+    spot_head: Head,
+    bypass_head: Head,
+}
+
+impl DenseModel {
+    /// Builds the model on `vb` (PyTorch's default initialisation).
+    pub fn new(cfg: &DenseConfig, vb: VarBuilder<'_>) -> Result<DenseModel> {
+        cfg.validate()?;
+        let act = BnLeaky {
+            eps: cfg.bn_eps,
+            momentum: cfg.bn_momentum,
+            slope: cfg.leaky_slope,
+        };
+        let mut encoder = Vec::with_capacity(cfg.channels.len());
+        let mut c_in = 5; // RGB + x, y coordinates
+        for (k, &c) in cfg.channels.iter().enumerate() {
+            let mut stage = Vec::with_capacity(cfg.convs_per_stage);
+            for j in 0..cfg.convs_per_stage {
+                stage.push(ConvBnLeaky::new(c_in, c, 3, act, vb.pp(format!("enc.{k}.{j}")))?);
+                c_in = c;
+            }
+            encoder.push(stage);
+        }
+        let mut decoder = Vec::new();
+        let mut level = cfg.channels.len() - 1;
+        let mut c_here = cfg.channels[level];
+        while (1usize << level) > cfg.readout_stride_px {
+            let target = level - 1;
+            let c_skip = cfg.channels[target];
+            let block = ConvBnLeaky::new(c_here + c_skip, c_skip, 3, act, vb.pp(format!("dec.{target}")))?;
+            decoder.push((target, block));
+            level = target;
+            c_here = c_skip;
+        }
+        let read = ConvBnLeaky::new(c_here, cfg.readout_channels, 1, act, vb.pp("read"))?;
+        let deepest = cfg.channels[cfg.channels.len() - 1];
+        let global = candle_nn::linear(deepest, cfg.global_channels, vb.pp("global"))?;
+        let spot_head = Head::new(
+            cfg.readout_channels + cfg.spot_features + cfg.global_channels,
+            cfg.hidden,
+            cfg.leaky_slope,
+            vb.pp("spot"),
+        )?;
+        let bypass_head = Head::new(
+            cfg.global_channels + cfg.vehicle_features,
+            cfg.hidden,
+            cfg.leaky_slope,
+            vb.pp("bypass"),
+        )?;
+        Ok(DenseModel {
+            cfg: cfg.clone(),
+            encoder,
+            decoder,
+            read,
+            global,
+            spot_head,
+            bypass_head,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &DenseConfig {
+        &self.cfg
+    }
+
+    /// The device of the model's variables.
+    pub fn device(&self) -> &Device {
+        self.global.weight().device()
+    }
+
+    /// The readout map and the pooled summary of `images` (`[B, 3, S, S]`): `([B, R, S/r, S/r], [B, G])`.
+    fn encode(&self, images: &Tensor, train: bool) -> Result<(Tensor, Tensor)> {
+        let (b, _, s, _) = images.dims4()?;
+        let ramp = Tensor::arange(0u32, s as u32, images.device())?
+            .to_dtype(images.dtype())?
+            .affine(2.0 / s as f64, 1.0 / s as f64 - 1.0)?;
+        let xs = ramp.reshape((1, 1, 1, s))?.broadcast_as((b, 1, s, s))?;
+        let ys = ramp.reshape((1, 1, s, 1))?.broadcast_as((b, 1, s, s))?;
+        let mut h = Tensor::cat(&[images, &xs, &ys], 1)?;
+        let mut skips = Vec::with_capacity(self.encoder.len());
+        for (k, stage) in self.encoder.iter().enumerate() {
+            if k > 0 {
+                h = layers::ops::max_pool2x2(&h)?;
+            }
+            for block in stage {
+                h = block.forward_t(&h, train)?;
+            }
+            skips.push(h.clone());
+        }
+        let pooled = h.flatten_from(2)?.mean(2)?;
+        let summary = candle_nn::ops::leaky_relu(&self.global.forward(&pooled)?, self.cfg.leaky_slope)?;
+        for (level, block) in &self.decoder {
+            let (_, _, hh, ww) = h.dims4()?;
+            let up = h.upsample_nearest2d(2 * hh, 2 * ww)?;
+            h = block.forward_t(&Tensor::cat(&[&up, &skips[*level]], 1)?, train)?;
+        }
+        Ok((self.read.forward_t(&h, train)?, summary))
+    }
+
+    /// Logits of every spot candidate and of each picture's bypass. `train` selects batch statistics.
+    ///
+    /// # Shapes
+    /// `images: [B, 3, S, S]` (S = `raster.size_px`), `spots`: N pixels (items `< B`), `spot_features:
+    /// [N, spot_features]`, `vehicle_features: [B, vehicle_features]` → `spots: [N]`, `bypass: [B]`.
+    pub fn forward_t(
+        &self,
+        images: &Tensor,
+        spots: &[SpotPixel],
+        spot_features: &Tensor,
+        vehicle_features: &Tensor,
+        train: bool,
+    ) -> Result<DenseLogits> {
+        let (b, c, h, w) = images.dims4()?;
+        let s = self.cfg.raster.size_px as usize;
+        let shape = |what: &'static str, expected: String, got: &Tensor| Error::Shape {
+            what,
+            expected,
+            got: format!("{:?}", got.dims()),
+        };
+        if (c, h, w) != (3, s, s) || b == 0 {
+            return Err(shape("images", format!("[B >= 1, 3, {s}, {s}]"), images));
+        }
+        if spot_features.dims() != [spots.len(), self.cfg.spot_features] {
+            return Err(shape(
+                "spot_features",
+                format!("[{}, {}]", spots.len(), self.cfg.spot_features),
+                spot_features,
+            ));
+        }
+        if vehicle_features.dims() != [b, self.cfg.vehicle_features] {
+            return Err(shape(
+                "vehicle_features",
+                format!("[{b}, {}]", self.cfg.vehicle_features),
+                vehicle_features,
+            ));
+        }
+        let (map, summary) = self.encode(images, train)?;
+        let dtype = map.dtype();
+        let bypass_in = Tensor::cat(&[&summary, &vehicle_features.to_dtype(dtype)?], 1)?;
+        let bypass = self.bypass_head.forward(&bypass_in)?;
+        let spots_logits = if spots.is_empty() {
+            Tensor::zeros(0, dtype, images.device())?
+        } else {
+            let read = bilinear_read(&map, spots, self.cfg.readout_stride_px as f64)?;
+            let items: Vec<u32> = spots.iter().map(|p| p.item as u32).collect();
+            let of_item = summary.index_select(&Tensor::from_vec(items, spots.len(), images.device())?, 0)?;
+            let x = Tensor::cat(&[&read, &spot_features.to_dtype(dtype)?, &of_item], 1)?;
+            self.spot_head.forward(&x)?
+        };
+        Ok(DenseLogits {
+            spots: spots_logits,
+            bypass,
+        })
+    }
+}
+
+/// The logits of each group in one vector, a group per picture: its spots (in the order given to
+/// [`DenseModel::forward_t`], which lists each picture's spots together, pictures in order) then its bypass, with
+/// the span of each and its label (`labels[b]` indexes group `b`'s candidates, spots first: the bypass is the
+/// number of its spots).
+///
+/// # Shapes
+/// `logits.spots: [N]` for the N `spots`, `logits.bypass: [B]`, `labels`: B → `([N + B], B spans)`.
+pub fn group_logits(logits: &DenseLogits, spots: &[SpotPixel], labels: &[usize]) -> Result<(Tensor, Vec<GroupSpan>)> {
+    let n = logits.spots.dims1()?;
+    let b = logits.bypass.dims1()?;
+    let mismatch = |expected: String, got: String| Error::Shape {
+        what: "groups",
+        expected,
+        got,
+    };
+    if spots.len() != n || labels.len() != b {
+        return Err(mismatch(
+            format!("{n} spots and {b} labels"),
+            format!("{} spots and {} labels", spots.len(), labels.len()),
+        ));
+    }
+    if let Some(w) = spots.windows(2).find(|w| w[1].item < w[0].item) {
+        return Err(mismatch(
+            "spots listed picture by picture".into(),
+            format!("picture {} after picture {}", w[1].item, w[0].item),
+        ));
+    }
+    let mut counts = vec![0usize; b];
+    for p in spots {
+        match counts.get_mut(p.item) {
+            Some(c) => *c += 1,
+            None => return Err(mismatch(format!("pictures below {b}"), format!("picture {}", p.item))),
+        }
+    }
+    let mut parts = Vec::with_capacity(2 * b);
+    let mut spans = Vec::with_capacity(b);
+    let (mut at_spot, mut at_out) = (0, 0);
+    for (g, (&k, &label)) in counts.iter().zip(labels).enumerate() {
+        if label > k {
+            return Err(Error::Shape {
+                what: "label",
+                expected: format!("at most {k} (the bypass) in group {g}"),
+                got: label.to_string(),
+            });
+        }
+        if k > 0 {
+            parts.push(logits.spots.narrow(0, at_spot, k)?);
+        }
+        parts.push(logits.bypass.narrow(0, g, 1)?);
+        spans.push(GroupSpan {
+            start: at_out,
+            len: k + 1,
+            label,
+        });
+        at_spot += k;
+        at_out += k + 1;
+    }
+    Ok((Tensor::cat(&parts, 0)?, spans))
+}

@@ -1,0 +1,202 @@
+//! The dense intent model (`intent::dense`): shapes, the group assembly, gradients to every parameter through the
+//! listwise loss, candidate order, refusals, and the presets.
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use intent::dense::{group_logits, DenseConfig, DenseModel, SpotPixel};
+use intent::group_softmax_loss;
+
+fn uniform(shape: &[usize], seed: u64) -> Tensor {
+    let mut rng = seeded::SplitMix64::new(seed);
+    let n: usize = shape.iter().product();
+    let v: Vec<f32> = (0..n).map(|_| rng.unit_f64() as f32).collect();
+    Tensor::from_vec(v, shape, &Device::Cpu).expect("tensor")
+}
+
+fn model(seed: u64) -> (VarMap, DenseModel) {
+    let cfg = DenseConfig::preset("dense-tiny").expect("preset");
+    let vm = VarMap::new();
+    let m = DenseModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu)).expect("model");
+    training::init::init_uniform_fan_in(&vm, seed).expect("init");
+    (vm, m)
+}
+
+fn px(item: usize, col_px: f64, row_px: f64) -> SpotPixel {
+    SpotPixel { item, col_px, row_px }
+}
+
+/// Two pictures: the first with three spots, the second with one.
+fn batch() -> (Tensor, Vec<SpotPixel>, Tensor, Tensor) {
+    let images = uniform(&[2, 3, 48, 48], 3);
+    let spots = vec![
+        px(0, 10.5, 30.0),
+        px(0, 40.0, 8.25),
+        px(0, 24.0, 24.0),
+        px(1, 5.0, 44.0),
+    ];
+    (images, spots, uniform(&[4, 8], 4), uniform(&[2, 3], 5))
+}
+
+#[test]
+fn logits_per_spot_and_per_picture_assemble_into_groups() {
+    let (_, m) = model(1);
+    let (images, spots, sf, vf) = batch();
+    let out = m.forward_t(&images, &spots, &sf, &vf, false).expect("forward");
+    assert_eq!((out.spots.dims(), out.bypass.dims()), (&[4][..], &[2][..]));
+    let (all, spans) = group_logits(&out, &spots, &[1, 1]).expect("groups");
+    assert_eq!(all.dims(), &[6]);
+    let spans: Vec<(usize, usize, usize)> = spans.iter().map(|s| (s.start, s.len, s.label)).collect();
+    assert_eq!(
+        spans,
+        [(0, 4, 1), (4, 2, 1)],
+        "three spots then the bypass; one spot then the bypass"
+    );
+    let v: Vec<f32> = all.to_vec1().expect("v");
+    let (s, b): (Vec<f32>, Vec<f32>) = (out.spots.to_vec1().expect("s"), out.bypass.to_vec1().expect("b"));
+    assert_eq!(v, [s[0], s[1], s[2], b[0], s[3], b[1]]);
+    // A picture without spots is a group of its bypass alone.
+    let out = m
+        .forward_t(&images, &spots[..3], &sf.narrow(0, 0, 3).expect("n"), &vf, false)
+        .expect("forward");
+    let (_, spans) = group_logits(&out, &spots[..3], &[0, 0]).expect("groups");
+    assert_eq!((spans[1].start, spans[1].len), (4, 1));
+    // Refusals: spots out of picture order, a label past the bypass, a picture beyond the batch.
+    let swapped = [spots[3], spots[0], spots[1], spots[2]];
+    assert!(group_logits(
+        &m.forward_t(&images, &swapped, &sf, &vf, false).expect("f"),
+        &swapped,
+        &[0, 0]
+    )
+    .is_err());
+    let out = m.forward_t(&images, &spots, &sf, &vf, false).expect("forward");
+    assert!(group_logits(&out, &spots, &[4, 0]).is_err());
+    assert!(m
+        .forward_t(&images, &[px(2, 1.0, 1.0)], &sf.narrow(0, 0, 1).expect("n"), &vf, false)
+        .is_err());
+}
+
+#[test]
+fn every_parameter_trains_through_the_listwise_loss() {
+    let (vm, m) = model(2);
+    let (images, spots, sf, vf) = batch();
+    let out = m.forward_t(&images, &spots, &sf, &vf, true).expect("forward");
+    let (all, spans) = group_logits(&out, &spots, &[2, 0]).expect("groups");
+    let loss = group_softmax_loss(&all, &spans).expect("loss");
+    let grads = loss.backward().expect("backward");
+    let data = vm.data().lock().expect("lock");
+    let mut names: Vec<&String> = data.keys().filter(|n| !n.contains("running_")).collect();
+    names.sort();
+    assert!(names.len() > 40, "{names:?}");
+    for name in names {
+        let g = grads
+            .get(data[name].as_tensor())
+            .unwrap_or_else(|| panic!("{name} has no gradient"));
+        let max = g
+            .abs()
+            .and_then(|t| t.max_all())
+            .and_then(|t| t.to_scalar::<f32>())
+            .expect("max");
+        assert!(max > 0.0, "{name} receives a zero gradient");
+    }
+}
+
+#[test]
+fn the_order_of_a_picture_s_spots_only_permutes_their_logits() {
+    let (_, m) = model(3);
+    let (images, spots, sf, vf) = batch();
+    let a: Vec<f32> = m
+        .forward_t(&images, &spots, &sf, &vf, false)
+        .expect("a")
+        .spots
+        .to_vec1()
+        .expect("a");
+    let order = [2usize, 0, 1, 3];
+    let spots_p: Vec<SpotPixel> = order.iter().map(|&i| spots[i]).collect();
+    let idx = Tensor::from_vec(order.iter().map(|&i| i as u32).collect::<Vec<_>>(), 4, &Device::Cpu).expect("i");
+    let sf_p = sf.index_select(&idx, 0).expect("sf");
+    let b: Vec<f32> = m
+        .forward_t(&images, &spots_p, &sf_p, &vf, false)
+        .expect("b")
+        .spots
+        .to_vec1()
+        .expect("b");
+    for (k, &i) in order.iter().enumerate() {
+        assert!((b[k] - a[i]).abs() < 1e-5, "spot {i}: {} vs {}", b[k], a[i]);
+    }
+    // Where a spot is read matters: the same scalars at another pixel score differently.
+    let moved = [px(0, 30.0, 12.0), spots[1], spots[2], spots[3]];
+    let c: Vec<f32> = m
+        .forward_t(&images, &moved, &sf, &vf, false)
+        .expect("c")
+        .spots
+        .to_vec1()
+        .expect("c");
+    assert!((c[0] - a[0]).abs() > 1e-6, "the readout position changes the logit");
+}
+
+#[test]
+fn wrong_shapes_and_bad_configs_are_refused_naming_the_field() {
+    let (_, m) = model(4);
+    let (images, spots, sf, vf) = batch();
+    let small = uniform(&[2, 3, 40, 40], 6);
+    let err = m.forward_t(&small, &spots, &sf, &vf, false).expect_err("40 px");
+    assert!(err.to_string().contains("images"), "{err}");
+    let err = m
+        .forward_t(&images, &spots, &uniform(&[4, 7], 7), &vf, false)
+        .expect_err("7 features");
+    assert!(err.to_string().contains("spot_features"), "{err}");
+    let err = m
+        .forward_t(&images, &spots, &sf, &uniform(&[1, 3], 8), false)
+        .expect_err("1 row");
+    assert!(err.to_string().contains("vehicle_features"), "{err}");
+    let dense = DenseConfig::preset("dense").expect("dense");
+    assert_eq!(
+        (dense.raster.size_px, dense.raster.resolution_m_per_px),
+        (400, 0.1),
+        "the paper's picture"
+    );
+    assert_eq!((dense.deepest_stride_px(), dense.readout_stride_px), (16, 4));
+    let back: DenseConfig = serde_json::from_str(&serde_json::to_string(&dense).expect("json")).expect("parse");
+    assert_eq!(back, dense);
+    for (edit, field) in [
+        (
+            DenseConfig {
+                readout_stride_px: 3,
+                ..dense.clone()
+            },
+            "readout_stride_px",
+        ),
+        (
+            DenseConfig {
+                readout_stride_px: 32,
+                ..dense.clone()
+            },
+            "readout_stride_px",
+        ),
+        (
+            DenseConfig {
+                channels: vec![8; 7],
+                ..dense.clone()
+            },
+            "raster.size_px",
+        ),
+        (
+            DenseConfig {
+                channels: vec![],
+                ..dense.clone()
+            },
+            "channels",
+        ),
+        (
+            DenseConfig {
+                hidden: 0,
+                ..dense.clone()
+            },
+            "hidden",
+        ),
+    ] {
+        let err = edit.validate().expect_err(field);
+        assert!(err.to_string().contains(field), "{field}: {err}");
+    }
+    assert!(DenseConfig::preset("huge").is_err());
+}
