@@ -1,10 +1,12 @@
 //! Scoring a group of M = 10 candidates at the `paper` preset (400 × 400): every image from scratch against
-//! shared computation (base feature maps once, only each painted spot's receptive field again).
+//! shared computation (base feature maps once, only each painted spot's receptive field again), and the dense
+//! model's one pass over the unpainted picture (`dense` preset, same 400 px picture).
 
 use candle_core::{DType, Device};
 use candle_nn::{VarBuilder, VarMap};
 use criterion::{criterion_group, Criterion, Throughput};
 use dlp_data::{Dataset, Lot};
+use intent::dense::{DenseConfig, DenseModel, SpotPixel};
 use intent::{IntentConfig, IntentModel};
 use raster::Renderer;
 
@@ -39,6 +41,29 @@ fn scoring(c: &mut Criterion) {
     });
     g.bench_function("shared", |b| {
         b.iter(|| model.score_group_shared(&base, &painted, &features).expect("shared"))
+    });
+    // The dense model scores the same group from one pass over the unpainted picture.
+    let dense_cfg = DenseConfig::preset("dense").expect("dense preset");
+    let dense_vm = VarMap::new();
+    let dense =
+        DenseModel::new(&dense_cfg, VarBuilder::from_varmap(&dense_vm, DType::F32, &Device::Cpu)).expect("dense");
+    let s = dense_cfg.raster.size_px as usize;
+    let image = candle_core::Tensor::from_vec(base.to_chw_f32(), (1, 3, s, s), &Device::Cpu).expect("image");
+    let pixels: Vec<SpotPixel> = (0..M)
+        .map(|k| SpotPixel {
+            item: 0,
+            col_px: 40.0 + 30.0 * k as f64,
+            row_px: 200.0 + 10.0 * k as f64,
+        })
+        .collect();
+    let spot_f = candle_core::Tensor::zeros((M, dense_cfg.spot_features), DType::F32, &Device::Cpu).expect("f");
+    let vehicle_f = candle_core::Tensor::zeros((1, dense_cfg.vehicle_features), DType::F32, &Device::Cpu).expect("f");
+    g.bench_function("dense", |b| {
+        b.iter(|| {
+            dense
+                .forward_t(&image, &pixels, &spot_f, &vehicle_f, false)
+                .expect("dense")
+        })
     });
     g.finish();
 }
