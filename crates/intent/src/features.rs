@@ -67,7 +67,7 @@ pub fn bypass_features_raw(set: FeatureSet, v: &VehicleContext) -> Vec<f64> {
 /// `goal_m` through the lane graph: route = vehicle → nearest waypoint → … → waypoint nearest the goal → goal, its
 /// length including both snaps; its first direction points at the first route point (waypoints, then the goal)
 /// at least 1 m from the vehicle. Without a route (empty or disconnected graph): the straight line.
-fn route_cos_and_length(v: &VehicleContext, lot: &Lot, goal_m: DVec2) -> (f64, f64) {
+pub(crate) fn route_cos_and_length(v: &VehicleContext, lot: &Lot, goal_m: DVec2) -> (f64, f64) {
     let p = v.pose.position_m;
     let heading = DVec2::new(v.pose.heading_rad.cos(), v.pose.heading_rad.sin());
     let (points, length) = match lot.lane_graph().route(p, goal_m) {

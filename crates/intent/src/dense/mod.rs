@@ -6,7 +6,9 @@
 //! cost one encoder pass.
 
 mod config;
+mod inputs;
 mod model;
 
 pub use config::DenseConfig;
+pub use inputs::{dense_group, DenseBatch, DenseGroup, SPOT_FEATURES, VEHICLE_FEATURES};
 pub use model::{group_logits, DenseLogits, DenseModel, SpotPixel};

@@ -1,0 +1,165 @@
+//! What the dense model sees of a group: the unpainted picture, each spot candidate's pixel in it, its scaled
+//! scalar features, the vehicle's scaled scalars; and a batch of groups as tensors.
+
+use candle_core::{Device, Tensor};
+use dlp_data::Scene;
+use raster::Renderer;
+
+use super::model::SpotPixel;
+use crate::dataset::{pose_history, Sample};
+use crate::error::{Error, Result};
+use crate::features::{route_cos_and_length, VehicleContext};
+use crate::train::{baseline_distances, BaselineSettings};
+
+/// Scalar features per spot candidate: distance `‖η‖ / L`, bearing `|Δψ| / π`, the lane-graph route's first-edge
+/// cosine with the heading and its length `/ 2L`, the EKF's distance from its propagated path to the spot `/ L`
+/// (the physics prior as an input), the spot's ego-frame position `x / L`, `y / L`, and `cos 2(θ_spot − ψ)` (the
+/// spot's long axis against the heading; axes are undirected). `L` is the sensing limit.
+pub const SPOT_FEATURES: usize = 8;
+
+/// Scalar features of the vehicle: speed `/ 5 m/s`, tangential acceleration `/ 2 m/s²`, yaw rate `/ 0.5 rad/s`
+/// (from the heading one sample stride earlier; 0 at a track's first sample).
+pub const VEHICLE_FEATURES: usize = 3;
+
+/// One group's inputs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DenseGroup {
+    /// The unpainted crop as `[3, S, S]` floats in `[0, 1]`, rows in the picture's (y-up) order.
+    pub image: Vec<f32>,
+    /// Each spot candidate's centre in the crop, `(col, row)` pixel coordinates.
+    pub pixels: Vec<[f64; 2]>,
+    /// `SPOT_FEATURES` scaled values per spot, spot by spot.
+    pub spot_features: Vec<f32>,
+    /// The vehicle's scaled scalars.
+    pub vehicle_features: [f32; VEHICLE_FEATURES],
+    /// The label: an index into the spots, or their number for bypass.
+    pub label: usize,
+}
+
+/// The inputs of `sample` (a group of `scene`), its picture from `renderer`, the EKF distances from `baseline`
+/// (with the samples' `stride_frames`).
+pub fn dense_group(
+    scene: &Scene,
+    renderer: &Renderer<'_>,
+    sample: &Sample,
+    baseline: &BaselineSettings,
+    stride_frames: usize,
+) -> Result<DenseGroup> {
+    let crop = renderer.crop(scene, sample.instance)?;
+    let limit = renderer.config().sensing_limit_m();
+    let v = VehicleContext::new(scene, sample.instance, renderer.lot())?;
+    let ekf = baseline_distances(baseline, scene, sample, stride_frames)?;
+    let to_px = crop.pixel_from_ego();
+    let mut pixels = Vec::with_capacity(sample.spots.len());
+    let mut spot_features = Vec::with_capacity(sample.spots.len() * SPOT_FEATURES);
+    for (spot, ekf_m) in sample.spots.iter().zip(&ekf) {
+        let p = to_px.transform_point2(spot.ego_position_m);
+        pixels.push([p.x, p.y]);
+        let (route_cos, route_m) = route_cos_and_length(&v, renderer.lot(), spot.position_m);
+        let axis = 2.0 * (spot.heading_rad - v.pose.heading_rad);
+        spot_features.extend(
+            [
+                spot.distance_m / limit,
+                spot.bearing_abs_rad / std::f64::consts::PI,
+                route_cos,
+                route_m / (2.0 * limit),
+                ekf_m / limit,
+                spot.ego_position_m.x / limit,
+                spot.ego_position_m.y / limit,
+                axis.cos(),
+            ]
+            .map(|x| x as f32),
+        );
+    }
+    let inst = scene.instance(sample.instance)?;
+    let history = pose_history(scene, sample.instance, 1, stride_frames)?;
+    let yaw_rate = match history.as_slice() {
+        [old, now] => dlp_data::wrap_angle(now[2] - old[2]) / (stride_frames as f64 * dlp_data::FRAME_PERIOD_S),
+        _ => 0.0,
+    };
+    let vehicle_features = [
+        inst.speed_mps / 5.0,
+        inst.acceleration.tangential_mps2 / 2.0,
+        yaw_rate / 0.5,
+    ]
+    .map(|x| x as f32);
+    if let Some(bad) = spot_features.iter().chain(&vehicle_features).find(|x| !x.is_finite()) {
+        return Err(Error::Shape {
+            what: "dense features",
+            expected: "finite values".into(),
+            got: format!("{bad} for instance {}", sample.instance),
+        });
+    }
+    Ok(DenseGroup {
+        image: crop.to_chw_f32(),
+        pixels,
+        spot_features,
+        vehicle_features,
+        label: sample.label,
+    })
+}
+
+/// A batch of groups as the model's inputs.
+#[derive(Debug, Clone)]
+pub struct DenseBatch {
+    /// `[B, 3, S, S]`.
+    pub images: Tensor,
+    /// Every spot, picture by picture.
+    pub spots: Vec<SpotPixel>,
+    /// `[N, SPOT_FEATURES]`.
+    pub spot_features: Tensor,
+    /// `[B, VEHICLE_FEATURES]`.
+    pub vehicle_features: Tensor,
+    /// Each group's label (spots first, bypass = its spot count).
+    pub labels: Vec<usize>,
+}
+
+impl DenseBatch {
+    /// Stacks `groups` (each picture `size_px` square) on `device`.
+    pub fn new(groups: &[DenseGroup], size_px: usize, device: &Device) -> Result<DenseBatch> {
+        let b = groups.len();
+        let plane = 3 * size_px * size_px;
+        if b == 0 {
+            return Err(Error::NoData {
+                what: "an empty batch of dense groups".into(),
+            });
+        }
+        if let Some(g) = groups
+            .iter()
+            .find(|g| g.image.len() != plane || g.spot_features.len() != g.pixels.len() * SPOT_FEATURES)
+        {
+            return Err(Error::Shape {
+                what: "dense group",
+                expected: format!("{plane} image values and {SPOT_FEATURES} features per spot"),
+                got: format!(
+                    "{} values, {} features for {} spots",
+                    g.image.len(),
+                    g.spot_features.len(),
+                    g.pixels.len()
+                ),
+            });
+        }
+        let mut images = Vec::with_capacity(b * plane);
+        let mut spots = Vec::new();
+        let mut spot_features = Vec::new();
+        let mut vehicle = Vec::with_capacity(b * VEHICLE_FEATURES);
+        for (item, g) in groups.iter().enumerate() {
+            images.extend_from_slice(&g.image);
+            spots.extend(g.pixels.iter().map(|p| SpotPixel {
+                item,
+                col_px: p[0],
+                row_px: p[1],
+            }));
+            spot_features.extend_from_slice(&g.spot_features);
+            vehicle.extend_from_slice(&g.vehicle_features);
+        }
+        let n = spots.len();
+        Ok(DenseBatch {
+            images: Tensor::from_vec(images, (b, 3, size_px, size_px), device)?,
+            spots,
+            spot_features: Tensor::from_vec(spot_features, (n, SPOT_FEATURES), device)?,
+            vehicle_features: Tensor::from_vec(vehicle, (b, VEHICLE_FEATURES), device)?,
+            labels: groups.iter().map(|g| g.label).collect(),
+        })
+    }
+}

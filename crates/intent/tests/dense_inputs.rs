@@ -1,0 +1,89 @@
+//! The dense model's inputs on the fixture scene: each spot's pixel is where the renderer paints that spot, the
+//! features are the candidates' own, and a batch runs through the model into groups.
+
+use candle_core::{DType, Device};
+use candle_nn::{VarBuilder, VarMap};
+use dlp_data::dataset::load_scene;
+use dlp_data::{LoadOptions, Lot};
+use intent::dataset::{scene_samples, SampleConfig};
+use intent::dense::{dense_group, group_logits, DenseBatch, DenseConfig, DenseModel, SPOT_FEATURES};
+use intent::train::BaselineSettings;
+use raster::Renderer;
+
+#[test]
+fn spot_pixels_sit_on_the_painted_spots_and_a_batch_scores_as_groups() -> anyhow::Result<()> {
+    let prefix = format!("{}/../../fixtures/scenes/FIX_0001", env!("CARGO_MANIFEST_DIR"));
+    let (scene, _) = load_scene(std::path::Path::new(&prefix), &LoadOptions::default())?;
+    let lot = Lot::dlp();
+    let cfg = DenseConfig::preset("dense-tiny")?;
+    let renderer = Renderer::new(&lot, cfg.raster.clone())?;
+    let sample_cfg = SampleConfig::default();
+    let samples = scene_samples(0, &scene, &renderer, &sample_cfg)?;
+    assert!(samples.len() >= 3, "{}", samples.len());
+    let baseline = BaselineSettings::default();
+    let limit = cfg.raster.sensing_limit_m();
+    let mut groups = Vec::new();
+    let mut checked = 0;
+    for s in &samples {
+        let g = dense_group(&scene, &renderer, s, &baseline, sample_cfg.stride_frames)?;
+        assert_eq!(
+            (g.pixels.len(), g.spot_features.len()),
+            (s.spots.len(), s.spots.len() * SPOT_FEATURES)
+        );
+        assert_eq!(g.label, s.label);
+        let base = renderer.crop(&scene, s.instance)?;
+        let ids: Vec<u32> = s.spots.iter().map(|c| c.spot_id).collect();
+        for ((painted, pixel), (spot, f)) in renderer
+            .candidate_images(&base, &ids)?
+            .iter()
+            .zip(&g.pixels)
+            .zip(s.spots.iter().zip(g.spot_features.chunks(SPOT_FEATURES)))
+        {
+            // The centroid of the pixels painting changed is the spot's pixel (within a pixel, 0.8 m).
+            let (mut n, mut sc, mut sr) = (0.0, 0.0, 0.0);
+            for row in 0..base.height() {
+                for col in 0..base.width() {
+                    if painted.get(col, row) != base.get(col, row) {
+                        n += 1.0;
+                        sc += f64::from(col) + 0.5;
+                        sr += f64::from(row) + 0.5;
+                    }
+                }
+            }
+            if n > 0.0 {
+                checked += 1;
+                let d = ((sc / n - pixel[0]).powi(2) + (sr / n - pixel[1]).powi(2)).sqrt();
+                assert!(
+                    d < 1.0,
+                    "spot {} painted around ({}, {}), read at {pixel:?}",
+                    spot.spot_id,
+                    sc / n,
+                    sr / n
+                );
+            }
+            assert!((f64::from(f[0]) - spot.distance_m / limit).abs() < 1e-5);
+            assert!((f64::from(f[1]) - spot.bearing_abs_rad / std::f64::consts::PI).abs() < 1e-5);
+            assert!(f.iter().all(|x| x.is_finite()));
+        }
+        groups.push(g);
+    }
+    assert!(checked >= samples.len(), "painted spots compared: {checked}");
+    let batch = DenseBatch::new(&groups, cfg.raster.size_px as usize, &Device::Cpu)?;
+    let vm = VarMap::new();
+    let model = DenseModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))?;
+    let out = model.forward_t(
+        &batch.images,
+        &batch.spots,
+        &batch.spot_features,
+        &batch.vehicle_features,
+        false,
+    )?;
+    let (logits, spans) = group_logits(&out, &batch.spots, &batch.labels)?;
+    let total: usize = samples.iter().map(|s| s.group_size()).sum();
+    assert_eq!((logits.dims1()?, spans.len()), (total, samples.len()));
+    for (span, s) in spans.iter().zip(&samples) {
+        assert_eq!((span.len, span.label), (s.group_size(), s.label));
+    }
+    assert!(DenseBatch::new(&[], 48, &Device::Cpu).is_err());
+    Ok(())
+}
