@@ -8,7 +8,9 @@
 mod config;
 mod inputs;
 mod model;
+mod train;
 
 pub use config::DenseConfig;
 pub use inputs::{dense_group, DenseBatch, DenseGroup, SPOT_FEATURES, VEHICLE_FEATURES};
 pub use model::{group_logits, DenseLogits, DenseModel, SpotPixel};
+pub use train::{dense_topk, load_dense, train_dense, DenseTrainer};

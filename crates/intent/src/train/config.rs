@@ -186,14 +186,33 @@ impl BaselineSettings {
     }
 }
 
-/// `config.json` of an intent run.
+/// A model configuration a run can hold: it checks itself.
+pub trait RunModel {
+    /// Checks every field (the error names it).
+    fn validate_model(&self) -> Result<()>;
+}
+
+impl RunModel for IntentConfig {
+    fn validate_model(&self) -> Result<()> {
+        self.validate()
+    }
+}
+
+impl RunModel for crate::dense::DenseConfig {
+    fn validate_model(&self) -> Result<()> {
+        self.validate()
+    }
+}
+
+/// `config.json` of an intent run, of the Table I model ([`IntentConfig`], the default) or the dense one
+/// ([`DenseRunConfig`]); both configs refuse each other's fields, so a run folder's file says which it is.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct IntentRunConfig {
+pub struct IntentRunConfig<M = IntentConfig> {
     /// The schema of this file (absent: 1; see [`RUN_SCHEMA_VERSION`]).
     #[serde(default = "schema_v1")]
     pub schema_version: u32,
     /// The model.
-    pub model: IntentConfig,
+    pub model: M,
     /// Which groups.
     pub samples: SampleConfig,
     /// How the scenes were split.
@@ -212,6 +231,34 @@ pub struct IntentRunConfig {
     pub baseline: BaselineSettings,
     /// The data folder trained on (informative).
     pub data: String,
+}
+
+/// The run configuration of a dense intent model (issue 15).
+pub type DenseRunConfig = IntentRunConfig<crate::dense::DenseConfig>;
+
+impl DenseRunConfig {
+    /// A new dense run (always the listwise group-softmax loss), the baseline unfitted.
+    pub fn new_dense(
+        model: crate::dense::DenseConfig,
+        split_config: SplitConfig,
+        split: SceneSplit,
+        mut train: TrainSettings,
+        data: String,
+    ) -> Self {
+        train.loss = IntentLoss::GroupSoftmax;
+        IntentRunConfig {
+            schema_version: RUN_SCHEMA_VERSION,
+            model,
+            samples: SampleConfig::default(),
+            split_config,
+            split,
+            split_source: None,
+            lot: None,
+            train,
+            baseline: BaselineSettings::default(),
+            data,
+        }
+    }
 }
 
 impl IntentRunConfig {
@@ -237,7 +284,9 @@ impl IntentRunConfig {
             data,
         }
     }
+}
 
+impl<M: RunModel> IntentRunConfig<M> {
     /// The scenes among `names` of `dir` that the run neither trained nor validated on (its test scenes there),
     /// and those it did, with why ([`SceneSplit::held_out`]: by content where the run records its scenes'
     /// identities, else by name).
@@ -256,7 +305,7 @@ impl IntentRunConfig {
                 ),
             });
         }
-        self.model.validate()?;
+        self.model.validate_model()?;
         self.samples.validate()?;
         self.train.validate()?;
         self.baseline.validate()

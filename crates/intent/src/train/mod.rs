@@ -23,7 +23,7 @@ use training::run_dir::RunDir;
 use training::trained::{FromRunDir, Trained};
 
 pub use batcher::{epoch_batches, render_batch, Batch};
-pub use config::{BaselineSettings, IntentLoss, IntentRunConfig, TrainSettings};
+pub use config::{BaselineSettings, DenseRunConfig, IntentLoss, IntentRunConfig, RunModel, TrainSettings};
 
 use crate::config::IntentConfig;
 use crate::dataset::{pose_history, scene_samples_observed, Sample, SampleConfig};
@@ -32,7 +32,7 @@ use crate::eval::rank_groups_by_label;
 use crate::model::{bce_with_logits, group_softmax_loss, IntentModel};
 
 /// Salts of the run seed, one per purpose.
-mod salt {
+pub(crate) mod salt {
     pub const TRAIN_SUBSET: u64 = 0x5A;
     pub const VAL_SUBSET: u64 = 0x5B;
     pub const INIT: u64 = 0x1417;
@@ -131,8 +131,8 @@ pub fn fit_baseline(
 }
 
 /// The training and validation groups of a run: the split's scenes, capped by seeded subsets.
-pub fn run_groups(
-    run: &IntentRunConfig,
+pub fn run_groups<M>(
+    run: &IntentRunConfig<M>,
     scenes: &[Scene],
     renderer: &Renderer<'_>,
 ) -> Result<(Vec<Sample>, Vec<Sample>)> {

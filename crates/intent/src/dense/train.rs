@@ -1,0 +1,265 @@
+//! Training the dense model in the intent crate: batches of whole groups (one picture each), the listwise
+//! group-softmax loss, Adam, validation top-k, early stopping and exact resume through [`training::fit`], on the
+//! same run folder, split, groups and fitted baseline as Table I's runs.
+
+use std::sync::Arc;
+
+use candle_core::{DType, Device};
+use candle_nn::{VarBuilder, VarMap};
+use dlp_data::Scene;
+use metrics::topk::TopKAccumulator;
+use raster::Renderer;
+use training::fit::{EpochTraining, FitPlan, Trainee, Validation};
+use training::loader::Prefetcher;
+use training::optim::{named_vars, Adam, Optimizer};
+use training::run_dir::RunDir;
+
+use super::inputs::{dense_group, DenseBatch, DenseGroup};
+use super::model::{group_logits, DenseModel};
+use crate::dataset::Sample;
+use crate::error::{Error, Result};
+use crate::model::group_softmax_loss;
+use crate::train::salt;
+use crate::train::{fit_baseline, run_groups, BaselineSettings, DenseRunConfig, TrainSummary, TrainingData};
+
+/// The groups `order[range]` of `samples` rendered as dense inputs.
+fn render_groups(
+    scenes: &[Scene],
+    renderer: &Renderer<'_>,
+    samples: &[Sample],
+    order: &[usize],
+    baseline: &BaselineSettings,
+    stride_frames: usize,
+) -> Result<Vec<DenseGroup>> {
+    order
+        .iter()
+        .map(|&i| {
+            let s = &samples[i];
+            dense_group(&scenes[s.scene], renderer, s, baseline, stride_frames)
+        })
+        .collect()
+}
+
+/// Top-1..5 of `model` over `samples`, scored `batch` groups at a time in eval mode.
+pub fn dense_topk(
+    model: &DenseModel,
+    scenes: &[Scene],
+    renderer: &Renderer<'_>,
+    samples: &[Sample],
+    baseline: &BaselineSettings,
+    stride_frames: usize,
+    batch: usize,
+) -> Result<TopKAccumulator> {
+    let mut acc = TopKAccumulator::new(5);
+    let size = model.config().raster.size_px as usize;
+    let order: Vec<usize> = (0..samples.len()).collect();
+    for chunk in order.chunks(batch.max(1)) {
+        let groups = render_groups(scenes, renderer, samples, chunk, baseline, stride_frames)?;
+        let b = DenseBatch::new(&groups, size, model.device())?;
+        let out = model.forward_t(&b.images, &b.spots, &b.spot_features, &b.vehicle_features, false)?;
+        let (logits, spans) = group_logits(&out, &b.spots, &b.labels)?;
+        let logits: Vec<f32> = logits.to_vec1()?;
+        for span in spans {
+            let x: Vec<f64> = logits[span.start..span.start + span.len]
+                .iter()
+                .map(|&v| f64::from(v))
+                .collect();
+            let p = crate::probs::probabilities(&x, crate::config::Normalisation::Softmax);
+            acc.push(&p, span.label)?;
+        }
+    }
+    Ok(acc)
+}
+
+/// The dense model's trainer ([`Trainee`] of [`training::fit::fit`]).
+pub struct DenseTrainer {
+    run: DenseRunConfig,
+    scenes: Arc<Vec<Scene>>,
+    renderer: Arc<Renderer<'static>>,
+    train: Arc<Vec<Sample>>,
+    val: Vec<Sample>,
+    vm: VarMap,
+    model: DenseModel,
+    opt: Adam,
+    device: Device,
+    workers: usize,
+}
+
+impl DenseTrainer {
+    /// A trainer of `run` on `scenes` (`Sample::scene` indexes them) with fresh seeded weights on `device`,
+    /// rendering on `workers` threads.
+    pub fn new(
+        run: &DenseRunConfig,
+        scenes: Arc<Vec<Scene>>,
+        renderer: Arc<Renderer<'static>>,
+        groups: (Vec<Sample>, Vec<Sample>),
+        device: &Device,
+        workers: usize,
+    ) -> Result<DenseTrainer> {
+        let vm = VarMap::new();
+        let model = DenseModel::new(&run.model, VarBuilder::from_varmap(&vm, DType::F32, device))?;
+        training::init::init_uniform_fan_in(&vm, seeded::mix(run.train.seed, salt::INIT))?;
+        let opt = Adam::new(named_vars(&vm), run.train.adam)?;
+        Ok(DenseTrainer {
+            run: run.clone(),
+            scenes,
+            renderer,
+            train: Arc::new(groups.0),
+            val: groups.1,
+            vm,
+            model,
+            opt,
+            device: device.clone(),
+            workers: workers.max(1),
+        })
+    }
+}
+
+impl Trainee for DenseTrainer {
+    type Error = Error;
+
+    fn validation_columns(&self) -> Vec<&'static str> {
+        vec!["val_top1", "val_top3", "val_top5", "val_groups"]
+    }
+
+    fn parts(&mut self) -> (&VarMap, &mut dyn Optimizer) {
+        (&self.vm, &mut self.opt)
+    }
+
+    fn train_epoch(&mut self, epoch: usize) -> Result<EpochTraining> {
+        let settings = &self.run.train;
+        let mut order: Vec<usize> = (0..self.train.len()).collect();
+        seeded::shuffle(
+            &mut order,
+            seeded::mix(settings.seed, salt::EPOCH_ORDER + epoch as u64 + 1),
+        );
+        let batches: Arc<Vec<Vec<usize>>> = Arc::new(
+            order
+                .chunks(settings.batch_size.max(1))
+                .map(<[usize]>::to_vec)
+                .collect(),
+        );
+        let n_batches = batches.len();
+        let (sc, rd, ts, bs) = (
+            self.scenes.clone(),
+            self.renderer.clone(),
+            self.train.clone(),
+            batches.clone(),
+        );
+        let (baseline, stride) = (self.run.baseline.clone(), self.run.samples.stride_frames);
+        let loader = Prefetcher::new(n_batches, self.workers, 4, move |b| {
+            render_groups(&sc, &rd, &ts, &bs[b], &baseline, stride)
+        });
+        let size = self.run.model.raster.size_px as usize;
+        let pb = training::progress::bar(n_batches as u64, &format!("epoch {}/{}", epoch + 1, settings.epochs));
+        let (mut loss_sum, mut seen, mut produced) = (0f64, 0usize, 0usize);
+        for groups in loader {
+            let groups = groups?;
+            produced += 1;
+            let b = DenseBatch::new(&groups, size, &self.device)?;
+            let out = self
+                .model
+                .forward_t(&b.images, &b.spots, &b.spot_features, &b.vehicle_features, true)?;
+            let (logits, spans) = group_logits(&out, &b.spots, &b.labels)?;
+            let loss = group_softmax_loss(&logits, &spans)?;
+            self.opt.step(&loss.backward()?)?;
+            loss_sum += f64::from(loss.to_scalar::<f32>()?) * groups.len() as f64;
+            seen += groups.len();
+            pb.inc(1);
+        }
+        pb.finish_and_clear();
+        if produced < n_batches || seen == 0 {
+            return Err(Error::NoData {
+                what: format!(
+                    "epoch {}: the loader produced {produced} of {n_batches} batches",
+                    epoch + 1
+                ),
+            });
+        }
+        Ok(EpochTraining {
+            loss: loss_sum / seen as f64,
+            items: seen,
+        })
+    }
+
+    fn validate(&mut self, epoch: usize) -> Result<Validation> {
+        let acc = dense_topk(
+            &self.model,
+            &self.scenes,
+            &self.renderer,
+            &self.val,
+            &self.run.baseline,
+            self.run.samples.stride_frames,
+            self.run.train.batch_size,
+        )?;
+        let a = acc.accuracies();
+        let top = |k: usize| a.get(k - 1).map_or(f64::NAN, |p| p.value);
+        eprintln!(
+            "epoch {}: val top-1 {:.4} top-3 {:.4} ({} groups)",
+            epoch + 1,
+            top(1),
+            top(3),
+            self.val.len()
+        );
+        Ok(Validation {
+            figures: vec![top(1), top(3), top(5), self.val.len() as f64],
+            score: -(top(1) + 1e-6 * top(3)),
+        })
+    }
+}
+
+/// Trains (or resumes) the dense run in `run_dir` whose config is `run` on `data`, as
+/// [`crate::train::train`] does for Table I: a new run fits the baseline on its training groups and writes
+/// `config.json` first, then [`training::fit::fit`] runs the epochs.
+pub fn train_dense(
+    run_dir: &RunDir,
+    run: &mut DenseRunConfig,
+    data: TrainingData,
+    device: &Device,
+    resume: bool,
+    after_epoch: impl FnMut(&training::csv_log::CsvLog) -> Result<(), training::fit::CallbackError>,
+) -> Result<TrainSummary> {
+    let TrainingData { scenes, lot, workers } = data;
+    run.validate()?;
+    if run.train.loss != crate::train::IntentLoss::GroupSoftmax {
+        return Err(Error::InvalidConfig {
+            field: "train.loss",
+            reason: "the dense model trains with the listwise group-softmax loss".into(),
+        });
+    }
+    let renderer = Arc::new(Renderer::new(lot, run.model.raster.clone())?);
+    let groups = run_groups(run, &scenes, &renderer)?;
+    if !resume {
+        run.baseline = fit_baseline(&run.baseline, &scenes, &groups.0, run.samples.stride_frames)?;
+        run_dir.write_config(run)?;
+    }
+    let (n_train, n_val) = (groups.0.len(), groups.1.len());
+    let mut trainer = DenseTrainer::new(run, Arc::new(scenes), renderer, groups, device, workers)?;
+    let plan = FitPlan {
+        max_epochs: run.train.epochs,
+        patience: run.train.patience,
+    };
+    let state = training::fit::fit(run_dir, &mut trainer, plan, &run.model, after_epoch)?;
+    Ok(TrainSummary {
+        best_epoch: state.best_epoch(),
+        best_val_top1: state.early.best.map_or(f64::NAN, |s| -s),
+        epochs_done: state.epochs_done,
+        stopped_early: state.stopped,
+        train_groups: n_train,
+        val_groups: n_val,
+    })
+}
+
+/// The dense model of a run folder (its `config.json` and best weights, checked against the config they record),
+/// on the CPU.
+pub fn load_dense(run_dir: &RunDir) -> Result<(DenseRunConfig, VarMap, DenseModel)> {
+    let run: DenseRunConfig = run_dir.read_config()?;
+    run.validate().map_err(|e| Error::InFile {
+        path: run_dir.config_path().display().to_string(),
+        source: Box::new(e),
+    })?;
+    let vm = VarMap::new();
+    let model = DenseModel::new(&run.model, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))?;
+    training::checkpoint::load_varmap_checked(&vm, &run_dir.best_weights_path(), &run.model)?;
+    Ok((run, vm, model))
+}
