@@ -54,11 +54,19 @@ pub(crate) fn batch_size(s: &str) -> Result<usize, String> {
     }
 }
 
-/// An intent preset name (`IntentConfig::preset`).
+/// An intent preset name: Table I's (`IntentConfig::preset`) or the dense model's (`DenseConfig::preset`).
 pub(crate) fn intent_preset(s: &str) -> Result<String, String> {
-    intent::IntentConfig::preset(s)
-        .map(|_| s.to_string())
-        .map_err(|e| e.to_string())
+    if intent::dense::DenseConfig::PRESETS.contains(&s) {
+        return intent::dense::DenseConfig::preset(s)
+            .map(|_| s.to_string())
+            .map_err(|e| e.to_string());
+    }
+    intent::IntentConfig::preset(s).map(|_| s.to_string()).map_err(|e| {
+        format!(
+            "{e} (or the dense model's: {})",
+            intent::dense::DenseConfig::PRESETS.join(", ")
+        )
+    })
 }
 
 #[cfg(test)]

@@ -18,6 +18,7 @@ use super::inputs::{dense_group, DenseBatch, DenseGroup};
 use super::model::{group_logits, DenseModel};
 use crate::dataset::Sample;
 use crate::error::{Error, Result};
+use crate::eval::TopKByLabel;
 use crate::model::group_softmax_loss;
 use crate::train::salt;
 use crate::train::{fit_baseline, run_groups, BaselineSettings, DenseRunConfig, TrainSummary, TrainingData};
@@ -50,7 +51,22 @@ pub fn dense_topk(
     stride_frames: usize,
     batch: usize,
 ) -> Result<TopKAccumulator> {
-    let mut acc = TopKAccumulator::new(5);
+    Ok(rank_dense_by_label(model, scenes, renderer, samples, baseline, stride_frames, batch)?.all)
+}
+
+/// The dense model's ranks of the labels of `samples` (softmax over each group), by label kind, scored `batch`
+/// groups at a time in eval mode: what [`crate::eval::evaluate_dir_with`] takes.
+pub fn rank_dense_by_label(
+    model: &DenseModel,
+    scenes: &[Scene],
+    renderer: &Renderer<'_>,
+    samples: &[Sample],
+    baseline: &BaselineSettings,
+    stride_frames: usize,
+    batch: usize,
+) -> Result<TopKByLabel> {
+    let mut acc = TopKByLabel::default();
+    let pb = training::progress::bar(samples.len() as u64, "scoring groups");
     let size = model.config().raster.size_px as usize;
     let order: Vec<usize> = (0..samples.len()).collect();
     for chunk in order.chunks(batch.max(1)) {
@@ -59,15 +75,17 @@ pub fn dense_topk(
         let out = model.forward_t(&b.images, &b.spots, &b.spot_features, &b.vehicle_features, false)?;
         let (logits, spans) = group_logits(&out, &b.spots, &b.labels)?;
         let logits: Vec<f32> = logits.to_vec1()?;
-        for span in spans {
+        for (span, &i) in spans.iter().zip(chunk) {
             let x: Vec<f64> = logits[span.start..span.start + span.len]
                 .iter()
                 .map(|&v| f64::from(v))
                 .collect();
             let p = crate::probs::probabilities(&x, crate::config::Normalisation::Softmax);
-            acc.push(&p, span.label)?;
+            acc.push(&p, &samples[i])?;
+            pb.inc(1);
         }
     }
+    pb.finish_and_clear();
     Ok(acc)
 }
 
@@ -262,4 +280,20 @@ pub fn load_dense(run_dir: &RunDir) -> Result<(DenseRunConfig, VarMap, DenseMode
     let model = DenseModel::new(&run.model, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))?;
     training::checkpoint::load_varmap_checked(&vm, &run_dir.best_weights_path(), &run.model)?;
     Ok((run, vm, model))
+}
+
+/// [`crate::eval::evaluate_dir`] for a dense run: `model` ranks the test groups of `test` (scenes of `data`), the
+/// run's fitted baseline is the EKF; the same figures, files and JSON keys as a Table I run's.
+pub fn evaluate_dense_dir(
+    run: &DenseRunConfig,
+    model: &DenseModel,
+    data: &std::path::Path,
+    test: Vec<String>,
+    lot: &dlp_data::Lot,
+    max_samples: Option<usize>,
+) -> Result<crate::eval::Evaluation> {
+    let (baseline, stride, batch) = (&run.baseline, run.samples.stride_frames, run.train.batch_size);
+    crate::eval::evaluate_dir_with(run, data, test, lot, max_samples, &|scenes, renderer, samples| {
+        rank_dense_by_label(model, scenes, renderer, samples, baseline, stride, batch)
+    })
 }

@@ -283,13 +283,31 @@ pub fn evaluate_dir(
     lot: &dlp_data::Lot,
     max_samples: Option<usize>,
 ) -> Result<Evaluation> {
+    evaluate_dir_with(run, data, test, lot, max_samples, &|scenes, renderer, samples| {
+        rank_groups_by_label(model, scenes, renderer, samples)
+    })
+}
+
+/// How a model ranks the labels of test groups (for [`evaluate_dir_with`]).
+pub type RankGroups<'a> = dyn Fn(&[Scene], &Renderer<'_>, &[Sample]) -> Result<TopKByLabel> + 'a;
+
+/// [`evaluate_dir`] of any intent model of a run: `cnn` ranks the groups (the JSON key stays `cnn`: it is the
+/// run's model, whatever its kind), the run's fitted baseline is the EKF.
+pub fn evaluate_dir_with<M: crate::train::RunModel>(
+    run: &IntentRunConfig<M>,
+    data: &std::path::Path,
+    test: Vec<String>,
+    lot: &dlp_data::Lot,
+    max_samples: Option<usize>,
+    cnn: &RankGroups<'_>,
+) -> Result<Evaluation> {
     let scenes = training::progress::counted(test.len(), "loading scenes", |t| {
         dlp_data::Dataset::load_named_observed(data, &test, &dlp_data::LoadOptions::default(), &|s| {
             t.tick_noting(s.dangling_summary())
         })
     })?
     .into_scenes();
-    let renderer = Renderer::new(lot, run.model.raster.clone())?;
+    let renderer = Renderer::new(lot, run.model.raster().clone())?;
     let samples = seeded::subset(
         crate::train::samples_of(&scenes, &test, &renderer, &run.samples)?,
         max_samples,
@@ -300,7 +318,7 @@ pub fn evaluate_dir(
             what: format!("the test scenes {test:?} hold no groups"),
         });
     }
-    let cnn = rank_groups_by_label(model, &scenes, &renderer, &samples)?;
+    let cnn = cnn(&scenes, &renderer, &samples)?;
     let ekf = rank_baseline_by_label(&run.baseline, &scenes, &samples, run.samples.stride_frames)?;
     let topk_csv = topk_csv(&[("cnn", &cnn), ("ekf", &ekf)]);
     let groups_csv = groups_csv(&scenes, &samples, &cnn.ranks, &ekf.ranks)?;

@@ -186,21 +186,31 @@ impl BaselineSettings {
     }
 }
 
-/// A model configuration a run can hold: it checks itself.
+/// A model configuration a run can hold: it checks itself and says what pictures it sees.
 pub trait RunModel {
     /// Checks every field (the error names it).
     fn validate_model(&self) -> Result<()>;
+    /// The model's pictures (the renderer of its groups).
+    fn raster(&self) -> &raster::RasterConfig;
 }
 
 impl RunModel for IntentConfig {
     fn validate_model(&self) -> Result<()> {
         self.validate()
     }
+
+    fn raster(&self) -> &raster::RasterConfig {
+        &self.raster
+    }
 }
 
 impl RunModel for crate::dense::DenseConfig {
     fn validate_model(&self) -> Result<()> {
         self.validate()
+    }
+
+    fn raster(&self) -> &raster::RasterConfig {
+        &self.raster
     }
 }
 

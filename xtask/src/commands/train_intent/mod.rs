@@ -1,5 +1,6 @@
 //! `cargo xtask train-intent --data DIR --out RUN_DIR [--preset P] [--loss L] [--epochs N] [--resume] ...`:
-//! trains the intent CNN on the scenes of a folder ([`intent::train`]).
+//! trains an intent model on the scenes of a folder: Table I ([`intent::train`]) or, with `--preset dense` (or a
+//! `DenseConfig` as `--config`), the dense model ([`intent::dense::train_dense`]) into the same run folder.
 //!
 //! Scenes are split by scene name (recorded in `config.json`); groups are every incoming vehicle on the 0.4 s
 //! grid; Adam (lr 1e-3); after each epoch the validation groups are ranked and early stopping watches top-1. The
@@ -28,7 +29,7 @@ pub(crate) struct Args {
     /// Run folder (created).
     #[arg(long)]
     pub(crate) out: PathBuf,
-    /// Model preset: paper, reference or cpu.
+    /// Model preset: Table I's paper, reference or cpu, or the dense model's dense (or dense-tiny).
     #[arg(long, default_value = "cpu", value_parser = crate::cli::intent_preset)]
     pub(crate) preset: String,
     /// An `IntentConfig` JSON file used instead of the preset.
@@ -99,14 +100,19 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The `--config` file's text, if one is given.
+fn config_text(args: &Args) -> anyhow::Result<Option<String>> {
+    args.config
+        .as_ref()
+        .map(|p| std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display())))
+        .transpose()
+}
+
 /// The run config of a new run from the flags (nothing is written).
-fn new_run(args: &Args, names: &[String]) -> anyhow::Result<IntentRunConfig> {
-    let model: IntentConfig = match &args.config {
-        Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))?
-        }
-        None => IntentConfig::preset(&args.preset)?,
+fn new_run<M: CliModel>(args: &Args, names: &[String]) -> anyhow::Result<IntentRunConfig<M>> {
+    let model: M = match (&args.config, config_text(args)?) {
+        (Some(p), Some(text)) => serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))?,
+        _ => M::preset(&args.preset)?,
     };
     let split_config = SplitConfig {
         val_fraction: args.val_fraction,
@@ -131,22 +137,32 @@ fn new_run(args: &Args, names: &[String]) -> anyhow::Result<IntentRunConfig> {
         Some(source) => source.split_of(&args.data)?,
         None => SceneSplit::new(names, &split_config).with_identities(&args.data)?,
     };
-    let mut run = IntentRunConfig::new(model, split_config, split, train, args.data.display().to_string());
+    let mut run = M::new_run(model, split_config, split, train, args.data.display().to_string());
     run.split_source = args.split.clone();
     run.lot = args.lot.clone();
     Ok(run)
 }
 
-/// Trains; returns the summary.
+/// Trains the model the preset or `--config` asks for; returns the summary.
 pub(crate) fn train(args: &Args) -> anyhow::Result<TrainSummary> {
+    // An unreadable --config is reported by the run itself, after the device check.
+    if kind::is_dense(&args.preset, config_text(args).ok().flatten().as_deref()) {
+        train_model::<intent::dense::DenseConfig>(args)
+    } else {
+        train_model::<IntentConfig>(args)
+    }
+}
+
+/// Trains a run of model kind `M`.
+fn train_model<M: CliModel>(args: &Args) -> anyhow::Result<TrainSummary> {
     // Every refusal before anything is written: the device, the folder's state, the config, the split.
     let device = args.device.open()?;
     let run_dir = RunDir::new(&args.out);
     let names = dlp_data::scene_names(&args.data)?;
-    let asked = new_run(args, &names)?;
+    let asked = new_run::<M>(args, &names)?;
     let mut run = if args.resume {
         run_dir.check_schema(true)?;
-        let mut stored: IntentRunConfig = run_dir.read_config()?;
+        let mut stored: IntentRunConfig<M> = run_dir.read_config()?;
         stored.train.epochs = args.epochs;
         // The baseline is fitted by the run, not asked for by the flags.
         let asked = IntentRunConfig {
@@ -184,7 +200,7 @@ pub(crate) fn train(args: &Args) -> anyhow::Result<TrainSummary> {
     })?;
     let lot: &'static Lot = Box::leak(Box::new(crate::load_lot(run.lot.as_deref())?));
     let curves = run_dir.file("curves.png");
-    let summary = intent::train::train(
+    let summary = M::train(
         &run_dir,
         &mut run,
         intent::train::TrainingData {
@@ -210,5 +226,8 @@ pub(crate) fn train(args: &Args) -> anyhow::Result<TrainSummary> {
     Ok(summary)
 }
 
+mod kind;
 #[cfg(test)]
 mod tests;
+
+use kind::CliModel;

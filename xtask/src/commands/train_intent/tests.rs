@@ -285,3 +285,56 @@ fn a_hand_edited_run_config_is_refused_naming_file_and_field() -> anyhow::Result
     }
     Ok(())
 }
+
+#[test]
+fn the_dense_preset_trains_through_the_same_command_and_resumes_exactly() -> anyhow::Result<()> {
+    let root = tmp("dense");
+    let d = root.join("data");
+    data(&d)?;
+    let args = |out: &Path, epochs: usize| Args {
+        preset: "dense-tiny".into(),
+        config: None,
+        batch_size: 4,
+        ..tiny_args(&d, out, &root, epochs)
+    };
+    let (a, b) = (root.join("a"), root.join("b"));
+    let summary = train(&args(&a, 2))?;
+    assert_eq!(summary.epochs_done, 2);
+    train(&args(&b, 1))?;
+    train(&Args {
+        resume: true,
+        ..args(&b, 2)
+    })?;
+    same_checkpoints(&a, &b)?;
+    let run: intent::train::DenseRunConfig = RunDir::new(&a).read_config()?;
+    assert_eq!(
+        (run.model.preset.as_str(), run.train.loss),
+        ("dense-tiny", IntentLoss::GroupSoftmax)
+    );
+    assert!(a.join("curves.png").is_file() && a.join("log.csv").is_file());
+    // A resume that asks for the Table I model is refused: the stored run is a dense one.
+    let err = train(&Args {
+        resume: true,
+        preset: "cpu".into(),
+        ..args(&b, 3)
+    })
+    .expect_err("another model kind");
+    assert!(format!("{err:#}").contains("config.json"), "{err:#}");
+    // eval-intent evaluates a dense run like a Table I one, on a scene it never saw.
+    let test = root.join("test");
+    std::fs::create_dir_all(&test)?;
+    let cfg = dlp_synth::SynthConfig {
+        duration_s: 60.0,
+        ..dlp_synth::SynthConfig::with_seed(44)
+    };
+    let out = dlp_synth::generate_scene(&cfg, &Lot::dlp(), 7)?;
+    out.scene.save_json(test.join(&out.stats.name))?;
+    let v = crate::commands::eval_intent::evaluate(&test, None, None, &a, &root.join("eval"), Some(10))?;
+    assert!(
+        v.samples > 0 && v.models.cnn.len() == 5 && v.models.ekf.len() == 5,
+        "{v:?}"
+    );
+    assert!(root.join("eval/groups.csv").is_file());
+    let _ = std::fs::remove_dir_all(&root);
+    Ok(())
+}
