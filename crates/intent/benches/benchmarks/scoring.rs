@@ -1,6 +1,7 @@
 //! Scoring a group of M = 10 candidates at the `paper` preset (400 × 400): every image from scratch against
 //! shared computation (base feature maps once, only each painted spot's receptive field again), and the dense
-//! model's one pass over the unpainted picture (`dense` preset, same 400 px picture).
+//! model's one pass over the unpainted picture (`dense` preset, same 400 px picture; `dense-200` on the same
+//! window at 200 px).
 
 use candle_core::{DType, Device};
 use candle_nn::{VarBuilder, VarMap};
@@ -62,6 +63,29 @@ fn scoring(c: &mut Criterion) {
         b.iter(|| {
             dense
                 .forward_t(&image, &pixels, &spot_f, &vehicle_f, false)
+                .expect("dense")
+        })
+    });
+    // The same window at 0.2 m/px (`dense-200`): a quarter of the pixels.
+    let cfg200 = DenseConfig::preset("dense-200").expect("dense-200 preset");
+    let vm200 = VarMap::new();
+    let dense200 = DenseModel::new(&cfg200, VarBuilder::from_varmap(&vm200, DType::F32, &Device::Cpu)).expect("dense");
+    let crop200 = Renderer::new(&lot, cfg200.raster.clone())
+        .and_then(|r| r.crop(scene, inst))
+        .expect("200 px crop");
+    let image200 = candle_core::Tensor::from_vec(crop200.to_chw_f32(), (1, 3, 200, 200), &Device::Cpu).expect("image");
+    let pixels200: Vec<SpotPixel> = pixels
+        .iter()
+        .map(|p| SpotPixel {
+            col_px: p.col_px / 2.0,
+            row_px: p.row_px / 2.0,
+            ..*p
+        })
+        .collect();
+    g.bench_function("dense_200px", |b| {
+        b.iter(|| {
+            dense200
+                .forward_t(&image200, &pixels200, &spot_f, &vehicle_f, false)
                 .expect("dense")
         })
     });

@@ -42,13 +42,15 @@ pub struct DenseConfig {
 
 impl DenseConfig {
     /// The names [`DenseConfig::preset`] knows.
-    pub const PRESETS: &'static [&'static str] = &["dense", "dense-tiny"];
+    pub const PRESETS: &'static [&'static str] = &["dense", "dense-200", "dense-tiny"];
 
     /// A named preset:
     /// - `dense`: the paper's window and resolution (the `intent` raster preset: 400 × 400 px, 0.1 m/px, ±20 m),
     ///   a U-Net-lite encoder of five stages of two 3×3 convolutions (16, 32, 64, 64, 64 channels, strides 1 to
     ///   16), decoded to stride 4 (a spot, 25 × 50 px, spans 6 × 12 cells of the readout map), 32 readout and 32
     ///   summary channels, a 64-wide hidden layer; 8 spot and 3 vehicle features.
+    /// - `dense-200`: the same ±20 m window at 0.2 m/px (200 × 200 px), four stages (16, 32, 64, 64; strides 1 to
+    ///   8), read at stride 4 (a spot spans 3 × 6 cells): a quarter of the pixels.
     /// - `dense-tiny`: the same design at 48 px, 0.8 m/px and 4-8-8 channels read at stride 2, for tests.
     pub fn preset(name: &str) -> Result<DenseConfig> {
         let dense = DenseConfig {
@@ -68,6 +70,16 @@ impl DenseConfig {
         };
         let cfg = match name {
             "dense" => dense,
+            "dense-200" => DenseConfig {
+                raster: RasterConfig {
+                    size_px: 200,
+                    resolution_m_per_px: 0.2,
+                    spot_window_half_px: 4,
+                    ..RasterConfig::intent()
+                },
+                channels: vec![16, 32, 64, 64],
+                ..dense
+            },
             "dense-tiny" => DenseConfig {
                 raster: RasterConfig {
                     size_px: 48,
