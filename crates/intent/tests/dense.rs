@@ -203,5 +203,9 @@ fn wrong_shapes_and_bad_configs_are_refused_naming_the_field() {
         let cfg = DenseConfig::preset(name).expect(name);
         assert_eq!(cfg.raster.size_px as usize % cfg.deepest_stride_px(), 0, "{name}");
     }
-    assert_eq!(DenseConfig::preset("dense-200").expect("200").raster.sensing_limit_m(), 20.0, "the same window");
+    assert_eq!(
+        DenseConfig::preset("dense-200").expect("200").raster.sensing_limit_m(),
+        20.0,
+        "the same window"
+    );
 }

@@ -252,6 +252,16 @@ pub fn train_dense(
         run_dir.write_config(run)?;
     }
     let (n_train, n_val) = (groups.0.len(), groups.1.len());
+    eprintln!(
+        "train-intent (dense): {} train / {} val / {} test scenes; {n_train} train groups, {n_val} val groups (one \
+         {} px picture each); baseline temperature {:.3} m, bypass distance {:.2} m",
+        run.split.train.len(),
+        run.split.val.len(),
+        run.split.test.len(),
+        run.model.raster.size_px,
+        run.baseline.temperature_m,
+        run.baseline.bypass_distance_m
+    );
     let mut trainer = DenseTrainer::new(run, Arc::new(scenes), renderer, groups, device, workers)?;
     let plan = FitPlan {
         max_epochs: run.train.epochs,
