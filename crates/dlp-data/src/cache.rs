@@ -142,3 +142,19 @@ pub(crate) fn write_cache(cache: &Path, paths: &ScenePaths, scene: &Scene) -> Re
         w.write_all(&payload)
     })
 }
+
+/// Rewrites the header of a cache file's `bytes` (magic, format version, the fingerprint of the source files
+/// `paths` as they are now, the payload's length and checksum) to match its payload, so that a reader gets past
+/// every check to the payload itself: how the fuzzer hands the cache reader corrupt payloads that are sealed as
+/// valid ones. Bytes shorter than the header get one, with what follows as the payload.
+pub fn reseal(bytes: &[u8], paths: &ScenePaths) -> Result<Vec<u8>> {
+    let payload = bytes.get(HEADER_LEN..).unwrap_or_default();
+    let mut out = Vec::with_capacity(HEADER_LEN + payload.len());
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&CACHE_FORMAT_VERSION.to_le_bytes());
+    out.extend_from_slice(&fingerprint(paths)?);
+    out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+    out.extend_from_slice(&checksum(payload).to_le_bytes());
+    out.extend_from_slice(payload);
+    Ok(out)
+}

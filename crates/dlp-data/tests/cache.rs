@@ -107,3 +107,27 @@ fn reloading_a_scene_replaces_it_in_place() {
     assert_eq!(a, a2);
     assert_eq!(ds.list_scenes(), vec![a, b]);
 }
+
+#[test]
+fn a_resealed_corrupt_payload_reaches_the_payload_check_and_is_rebuilt() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let prefix = common::copy_scene("FIX_0001", dir.path());
+    let policy = CachePolicy::Beside;
+    let cache = policy.cache_path(&prefix).expect("path");
+    let json = Scene::load_json(&prefix).expect("json");
+    load(&prefix, &policy);
+    let paths = dlp_data::ScenePaths::from_prefix(&prefix);
+    // Resealing a valid cache changes nothing a reader sees.
+    let valid = std::fs::read(&cache).expect("read");
+    std::fs::write(&cache, dlp_data::cache::reseal(&valid, &paths).expect("reseal")).expect("write");
+    assert_eq!(load(&prefix, &policy).1, CacheOutcome::Hit);
+    // A payload cut short, resealed: past the checksum, the payload itself is refused and the scene rebuilt.
+    let cut = &valid[..valid.len() - 300];
+    std::fs::write(&cache, dlp_data::cache::reseal(cut, &paths).expect("reseal")).expect("write");
+    let (scene, o) = load(&prefix, &policy);
+    assert!(
+        matches!(&o, CacheOutcome::Rebuilt(r) if r.contains("corrupt payload")),
+        "{o:?}"
+    );
+    assert_eq!(scene.parts(), json.parts());
+}

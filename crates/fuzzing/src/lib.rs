@@ -1,5 +1,6 @@
 //! Seeded mutation fuzzing on stable Rust of the readers that take a user's files: the five DLP scene files, the
-//! lot YAML, run configs, `--split` manifests, checkpoints and base-map PNGs ([`targets`]), and any other reader
+//! lot YAML, run configs, `--split` manifests, checkpoints, base-map PNGs, scene caches and simulator sidecars
+//! ([`targets`]), and any other reader
 //! through [`fuzz_with`] (xtask fuzzes its command line so, with [`argv`]). Each execution mutates a valid input
 //! ([`mutate`], [`png`] for PNGs) and runs the reader; a reader's error is the right answer, a panic or a run over
 //! the time limit is a failure. Failures are grouped by their panic message and location, each with an input shrunk to a minimal

@@ -21,16 +21,23 @@ pub enum Target {
     /// A base-map PNG (`raster::BaseMap::from_png`, then sampled over canvases of several sizes), mutated by
     /// chunk ([`crate::png`]).
     BaseMap,
+    /// The binary scene cache beside a scene: a mutated cache file resealed as valid
+    /// (`dlp_data::cache::reseal`), so the payload reader itself sees it, then a cached load.
+    Cache,
+    /// The simulator's sidecar `<PREFIX>_synth.json` (`SynthSidecar::load`, then phase lookups).
+    Sidecar,
 }
 
 /// Every target, by name.
-pub const TARGETS: [(&str, Target); 6] = [
+pub const TARGETS: [(&str, Target); 8] = [
     ("scene", Target::Scene),
     ("lot", Target::Lot),
     ("run-config", Target::RunConfig),
     ("manifest", Target::Manifest),
     ("checkpoint", Target::Checkpoint),
     ("base-map", Target::BaseMap),
+    ("cache", Target::Cache),
+    ("sidecar", Target::Sidecar),
 ];
 
 macro_rules! fixture {
@@ -72,6 +79,8 @@ impl Target {
             Target::Manifest => vec![br#"{"train": ["FIX_0001"], "val": ["FIX_0002"], "test": []}"#.to_vec()],
             Target::Checkpoint => vec![fixture!("models/trajectory-full/model.safetensors").to_vec()],
             Target::BaseMap => base_map_corpus(),
+            Target::Cache => cache_corpus().into_iter().collect(),
+            Target::Sidecar => vec![SIDECAR.as_bytes().to_vec()],
         }
     }
 
@@ -122,6 +131,39 @@ impl Target {
                     let _ = training::checkpoint::load_tensors(&path, &Device::Cpu);
                 }
             }
+            Target::Cache => {
+                let prefix = dir.join("CACHE");
+                if write_scene(&prefix).is_err() {
+                    return;
+                }
+                let policy = dlp_data::CachePolicy::Dir(dir.join("cache"));
+                let paths = dlp_data::ScenePaths::from_prefix(&prefix);
+                let (Some(path), Ok(sealed)) = (policy.cache_path(&prefix), dlp_data::cache::reseal(input, &paths))
+                else {
+                    return;
+                };
+                if std::fs::create_dir_all(dir.join("cache")).is_ok() && std::fs::write(&path, sealed).is_ok() {
+                    let options = dlp_data::LoadOptions {
+                        cache: policy,
+                        ..dlp_data::LoadOptions::default()
+                    };
+                    let _ = dlp_data::dataset::load_scene(&prefix, &options);
+                }
+            }
+            Target::Sidecar => {
+                let prefix = dir.join("SIDE");
+                let path = dlp_data::sidecar::SynthSidecar::path_of(&prefix);
+                if std::fs::write(path, input).is_ok() {
+                    if let Ok(Some(sidecar)) = dlp_data::sidecar::SynthSidecar::load(&prefix) {
+                        let phases = sidecar.phases();
+                        for p in &sidecar.parkings {
+                            for frame in [0, p.committed_frame, p.maneuver_frame, usize::MAX] {
+                                let _ = phases.phase(p.agent_token, frame);
+                            }
+                        }
+                    }
+                }
+            }
             Target::BaseMap => {
                 if let Ok(map) = raster::BaseMap::from_png(input) {
                     let (w, h) = map.dimensions();
@@ -166,4 +208,45 @@ fn base_map_corpus() -> Vec<Vec<u8>> {
         img.write_to(&mut out, ImageFormat::Png).ok().map(|()| out.into_inner())
     })
     .collect()
+}
+
+/// A valid sidecar: two parked vehicles.
+const SIDECAR: &str = r#"{
+  "format": 1,
+  "parkings": [
+    {"agent_token": "9b1778d96e3db86af41585a94daab1b297a5920b", "spot_id": 78, "committed_frame": 3, "maneuver_frame": 40},
+    {"agent_token": "0123456789abcdef0123456789abcdef01234567", "spot_id": 364, "committed_frame": 0, "maneuver_frame": 0}
+  ]
+}"#;
+
+/// Writes the fixture scene FIX_0002's five files at `prefix` (once: later calls find them there).
+fn write_scene(prefix: &Path) -> std::io::Result<()> {
+    let name = prefix
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    for (bytes, suffix) in SCENE.iter().zip(dlp_data::paths::SUFFIXES) {
+        let file = prefix.with_file_name(format!("{name}{suffix}"));
+        if !file.exists() {
+            std::fs::write(file, bytes)?;
+        }
+    }
+    Ok(())
+}
+
+/// The cache file of the fixture scene FIX_0002 (built in a temporary folder), or none if that fails.
+fn cache_corpus() -> Option<Vec<u8>> {
+    let dir = std::env::temp_dir().join(format!("fuzz-cache-corpus-{}", std::process::id()));
+    let prefix = dir.join("CACHE");
+    std::fs::create_dir_all(&dir).ok()?;
+    write_scene(&prefix).ok()?;
+    let policy = dlp_data::CachePolicy::Dir(dir.clone());
+    let options = dlp_data::LoadOptions {
+        cache: policy.clone(),
+        ..dlp_data::LoadOptions::default()
+    };
+    dlp_data::dataset::load_scene(&prefix, &options).ok()?;
+    let bytes = std::fs::read(policy.cache_path(&prefix)?).ok();
+    let _ = std::fs::remove_dir_all(&dir);
+    bytes
 }

@@ -13,7 +13,7 @@ use fuzzing::{Target, TARGETS};
 /// Arguments of `cargo xtask fuzz`.
 #[derive(clap::Args)]
 pub(crate) struct Args {
-    /// A target (scene, lot, run-config, manifest, checkpoint, base-map, cli) or `all`.
+    /// A target (scene, lot, run-config, manifest, checkpoint, base-map, cache, sidecar, cli) or `all`.
     #[arg(long, default_value = "all", value_parser = target)]
     target: Which,
     /// Executions per target.
