@@ -51,11 +51,13 @@ const ONLY_XTASK: &[(&str, &[&str])] = &[("anyhow", &[]), ("clap", &[]), ("plott
 const FS_ALLOWED: &[&str] = &[
     // fsio: the one atomic write.
     "crates/fsio/src/lib.rs",
-    // dlp-data reads the DLP format: the five files, folder listings, the scene cache, the lot file.
+    // dlp-data reads the DLP format: the five files, folder listings, the scene cache, the lot file, the split
+    // manifests and the simulator's sidecars.
     "crates/dlp-data/src/cache.rs",
     "crates/dlp-data/src/io.rs",
     "crates/dlp-data/src/lot/mod.rs",
     "crates/dlp-data/src/paths.rs",
+    "crates/dlp-data/src/sidecar.rs",
     "crates/dlp-data/src/split_manifest.rs",
     // fuzzing: the scratch files of the targets that read files.
     "crates/fuzzing/src/targets.rs",
@@ -64,6 +66,8 @@ const FS_ALLOWED: &[&str] = &[
     "crates/training/src/checkpoint.rs",
     "crates/training/src/csv_log.rs",
     "crates/training/src/run_dir.rs",
+    // training: the process's memory high-water mark (`/proc/self/status`).
+    "crates/training/src/memory.rs",
 ];
 
 /// The one function allowed to hold `unsafe` (and `#[allow(unsafe_code)]`).

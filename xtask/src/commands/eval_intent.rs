@@ -251,4 +251,77 @@ mod tests {
         assert!(!json_line(&real)?.contains("by_phase"));
         Ok(())
     }
+
+    #[test]
+    fn a_dense_run_evaluates_like_a_table_i_run_on_a_scene_it_never_saw() -> anyhow::Result<()> {
+        use dlp_data::split::{SceneSplit, SplitConfig};
+        use intent::train::{DenseRunConfig, TrainSettings};
+        let root = tempfile::tempdir()?;
+        let (data, test) = (root.path().join("data"), root.path().join("test"));
+        std::fs::create_dir_all(&data)?;
+        std::fs::create_dir_all(&test)?;
+        let cfg = dlp_synth::SynthConfig {
+            duration_s: 60.0,
+            ..dlp_synth::SynthConfig::with_seed(12)
+        };
+        for (dir, i) in [(&data, 1), (&data, 2), (&test, 3)] {
+            let out = dlp_synth::generate_scene(&cfg, &Lot::dlp(), i)?;
+            out.save(dir.join(&out.stats.name))?;
+        }
+        let names = vec!["SYN_0001".to_string(), "SYN_0002".to_string()];
+        let split = SceneSplit {
+            train: vec![names[0].clone()],
+            val: vec![names[1].clone()],
+            test: vec![],
+            identities: Default::default(),
+        }
+        .with_identities(&data)?;
+        let settings = TrainSettings {
+            epochs: 1,
+            max_samples: Some(8),
+            max_val_samples: 4,
+            spot_share: None,
+            batch_size: 4,
+            loss: intent::train::IntentLoss::GroupSoftmax,
+            adam: training::optim::AdamConfig::default(),
+            patience: 3,
+            seed: 2,
+        };
+        let split_config = SplitConfig {
+            val_fraction: 0.5,
+            test_fraction: 0.0,
+            seed: 2,
+        };
+        let model = intent::dense::DenseConfig::preset("dense-tiny")?;
+        let mut run = DenseRunConfig::new_dense(model, split_config, split, settings, data.display().to_string());
+        let run_dir = training::run_dir::RunDir::new(root.path().join("run"));
+        let scenes = dlp_data::Dataset::load_named(&data, &names, &dlp_data::LoadOptions::default())?;
+        let lot: &'static Lot = Box::leak(Box::new(Lot::dlp()));
+        let data_in = intent::train::TrainingData {
+            scenes: scenes.into_scenes(),
+            lot,
+            workers: 1,
+        };
+        intent::dense::train_dense(
+            &run_dir,
+            &mut run,
+            data_in,
+            &candle_core::Device::Cpu,
+            false,
+            |_| Ok(()),
+        )?;
+        let v = evaluate(&test, None, None, run_dir.root(), &root.path().join("eval"), Some(10))?;
+        assert_eq!(v.test_scenes, ["SYN_0003"]);
+        assert!(
+            v.samples > 0 && v.models.cnn.len() == 5 && v.models.ekf.len() == 5,
+            "{v:?}"
+        );
+        assert_eq!(
+            v.by_phase.iter().map(|r| r.groups).sum::<usize>(),
+            v.samples,
+            "the test scene's sidecar"
+        );
+        assert!(root.path().join("eval/groups.csv").is_file());
+        Ok(())
+    }
 }

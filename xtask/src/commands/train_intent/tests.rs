@@ -320,21 +320,6 @@ fn the_dense_preset_trains_through_the_same_command_and_resumes_exactly() -> any
     })
     .expect_err("another model kind");
     assert!(format!("{err:#}").contains("config.json"), "{err:#}");
-    // eval-intent evaluates a dense run like a Table I one, on a scene it never saw.
-    let test = root.join("test");
-    std::fs::create_dir_all(&test)?;
-    let cfg = dlp_synth::SynthConfig {
-        duration_s: 60.0,
-        ..dlp_synth::SynthConfig::with_seed(44)
-    };
-    let out = dlp_synth::generate_scene(&cfg, &Lot::dlp(), 7)?;
-    out.scene.save_json(test.join(&out.stats.name))?;
-    let v = crate::commands::eval_intent::evaluate(&test, None, None, &a, &root.join("eval"), Some(10))?;
-    assert!(
-        v.samples > 0 && v.models.cnn.len() == 5 && v.models.ekf.len() == 5,
-        "{v:?}"
-    );
-    assert!(root.join("eval/groups.csv").is_file());
     let _ = std::fs::remove_dir_all(&root);
     Ok(())
 }
