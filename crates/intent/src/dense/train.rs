@@ -268,14 +268,7 @@ pub fn train_dense(
         patience: run.train.patience,
     };
     let state = training::fit::fit(run_dir, &mut trainer, plan, &run.model, after_epoch)?;
-    Ok(TrainSummary {
-        best_epoch: state.best_epoch(),
-        best_val_top1: state.early.best.map_or(f64::NAN, |s| -s),
-        epochs_done: state.epochs_done,
-        stopped_early: state.stopped,
-        train_groups: n_train,
-        val_groups: n_val,
-    })
+    Ok(TrainSummary::of_run(&state, n_train, n_val))
 }
 
 /// The dense model of a run folder (its `config.json` and best weights, checked against the config they record),

@@ -256,18 +256,7 @@ impl DenseRunConfig {
         data: String,
     ) -> Self {
         train.loss = IntentLoss::GroupSoftmax;
-        IntentRunConfig {
-            schema_version: RUN_SCHEMA_VERSION,
-            model,
-            samples: SampleConfig::default(),
-            split_config,
-            split,
-            split_source: None,
-            lot: None,
-            train,
-            baseline: BaselineSettings::default(),
-            data,
-        }
+        IntentRunConfig::of_model(model, split_config, split, train, data)
     }
 }
 
@@ -281,6 +270,14 @@ impl IntentRunConfig {
         data: String,
     ) -> Self {
         model.normalisation = train.loss.normalisation();
+        IntentRunConfig::of_model(model, split_config, split, train, data)
+    }
+}
+
+impl<M: RunModel> IntentRunConfig<M> {
+    /// A new run of `model` as given: the default samples, no explicit split source or lot, the baseline
+    /// unfitted.
+    fn of_model(model: M, split_config: SplitConfig, split: SceneSplit, train: TrainSettings, data: String) -> Self {
         IntentRunConfig {
             schema_version: RUN_SCHEMA_VERSION,
             model,
@@ -294,9 +291,7 @@ impl IntentRunConfig {
             data,
         }
     }
-}
 
-impl<M: RunModel> IntentRunConfig<M> {
     /// The scenes among `names` of `dir` that the run neither trained nor validated on (its test scenes there),
     /// and those it did, with why ([`SceneSplit::held_out`]: by content where the run records its scenes'
     /// identities, else by name).

@@ -328,6 +328,20 @@ pub struct TrainSummary {
     pub val_groups: usize,
 }
 
+impl TrainSummary {
+    /// The summary of a run that ended in `state`, on `train_groups` and `val_groups` groups.
+    pub fn of_run(state: &training::fit::LoopState, train_groups: usize, val_groups: usize) -> TrainSummary {
+        TrainSummary {
+            best_epoch: state.best_epoch(),
+            best_val_top1: state.early.best.map_or(f64::NAN, |s| -s),
+            epochs_done: state.epochs_done,
+            stopped_early: state.stopped,
+            train_groups,
+            val_groups,
+        }
+    }
+}
+
 /// What an intent run trains on.
 pub struct TrainingData {
     /// The scenes its split names (found by [`Scene::name`]); `Sample::scene` indexes them.
@@ -381,14 +395,7 @@ pub fn train(
         patience: run.train.patience,
     };
     let state = training::fit::fit(run_dir, &mut trainer, plan, &run.model, after_epoch)?;
-    Ok(TrainSummary {
-        best_epoch: state.best_epoch(),
-        best_val_top1: state.early.best.map_or(f64::NAN, |s| -s),
-        epochs_done: state.epochs_done,
-        stopped_early: state.stopped,
-        train_groups: n_train,
-        val_groups: n_val,
-    })
+    Ok(TrainSummary::of_run(&state, n_train, n_val))
 }
 
 /// A trained intent model on the CPU with its run folder and run config: `TrainedIntent::load(dir)`.
