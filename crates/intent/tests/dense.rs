@@ -209,3 +209,58 @@ fn wrong_shapes_and_bad_configs_are_refused_naming_the_field() {
         "the same window"
     );
 }
+
+#[test]
+fn without_the_picture_only_the_heads_exist_and_the_scalars_decide() {
+    let cfg = DenseConfig::preset("dense-scalars").expect("preset");
+    assert!(!cfg.picture);
+    assert_eq!(
+        cfg.raster,
+        DenseConfig::preset("dense-200").expect("200").raster,
+        "same window, same candidates"
+    );
+    let vm = VarMap::new();
+    let m = DenseModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu)).expect("model");
+    training::init::init_uniform_fan_in(&vm, 5).expect("init");
+    let mut names: Vec<String> = vm.data().lock().expect("lock").keys().cloned().collect();
+    names.sort();
+    assert!(
+        names.iter().all(|n| n.starts_with("spot.") || n.starts_with("bypass.")),
+        "{names:?}"
+    );
+    let none = Tensor::zeros((2, 0), DType::F32, &Device::Cpu).expect("none");
+    let (_, spots, sf, vf) = batch();
+    let out = m.forward_t(&none, &spots, &sf, &vf, true).expect("forward");
+    let (all, spans) = group_logits(&out, &spots, &[2, 0]).expect("groups");
+    let grads = group_softmax_loss(&all, &spans)
+        .expect("loss")
+        .backward()
+        .expect("backward");
+    for name in &names {
+        assert!(
+            grads.get(vm.data().lock().expect("lock")[name].as_tensor()).is_some(),
+            "{name}"
+        );
+    }
+    // The spot's own scalars and its vehicle's change its logit.
+    let a: Vec<f32> = out.spots.to_vec1().expect("a");
+    let other = m
+        .forward_t(&none, &spots, &sf.affine(0.5, 0.1).expect("sf"), &vf, false)
+        .expect("f")
+        .spots
+        .to_vec1::<f32>()
+        .expect("b");
+    assert!(a.iter().zip(&other).all(|(x, y)| (x - y).abs() > 1e-7));
+    let vf2 = vf.affine(-1.0, 0.3).expect("vf");
+    let moved = m.forward_t(&none, &spots, &sf, &vf2, false).expect("f");
+    assert!((moved.bypass.to_vec1::<f32>().expect("b")[0] - out.bypass.to_vec1::<f32>().expect("b")[0]).abs() > 1e-7);
+    // A picture is refused by the model that sees none, and an absent one by a model that sees it.
+    let images = uniform(&[2, 3, 200, 200], 1);
+    assert!(m
+        .forward_t(&images, &spots, &sf, &vf, false)
+        .expect_err("picture")
+        .to_string()
+        .contains("images"));
+    let (_, sighted) = model(6);
+    assert!(sighted.forward_t(&none, &spots, &sf, &vf, false).is_err());
+}

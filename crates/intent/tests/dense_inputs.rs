@@ -25,7 +25,7 @@ fn spot_pixels_sit_on_the_painted_spots_and_a_batch_scores_as_groups() -> anyhow
     let mut groups = Vec::new();
     let mut checked = 0;
     for s in &samples {
-        let g = dense_group(&scene, &renderer, s, &baseline, sample_cfg.stride_frames)?;
+        let g = dense_group(&cfg, &scene, &renderer, s, &baseline, sample_cfg.stride_frames)?;
         assert_eq!(
             (g.pixels.len(), g.spot_features.len()),
             (s.spots.len(), s.spots.len() * SPOT_FEATURES)
@@ -68,7 +68,7 @@ fn spot_pixels_sit_on_the_painted_spots_and_a_batch_scores_as_groups() -> anyhow
         groups.push(g);
     }
     assert!(checked >= samples.len(), "painted spots compared: {checked}");
-    let batch = DenseBatch::new(&groups, cfg.raster.size_px as usize, &Device::Cpu)?;
+    let batch = DenseBatch::new(&groups, &cfg, &Device::Cpu)?;
     let vm = VarMap::new();
     let model = DenseModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))?;
     let out = model.forward_t(
@@ -84,6 +84,37 @@ fn spot_pixels_sit_on_the_painted_spots_and_a_batch_scores_as_groups() -> anyhow
     for (span, s) in spans.iter().zip(&samples) {
         assert_eq!((span.len, span.label), (s.group_size(), s.label));
     }
-    assert!(DenseBatch::new(&[], 48, &Device::Cpu).is_err());
+    assert!(DenseBatch::new(&[], &cfg, &Device::Cpu).is_err());
+
+    // Without the picture the same groups keep their pixels and features but no image, and score through the
+    // heads alone.
+    let blind = DenseConfig {
+        picture: false,
+        ..cfg.clone()
+    };
+    let mut blind_groups = Vec::new();
+    for (s, g) in samples.iter().zip(&groups) {
+        let b = dense_group(&blind, &scene, &renderer, s, &baseline, sample_cfg.stride_frames)?;
+        assert!(b.image.is_empty());
+        assert_eq!(
+            (&b.pixels, &b.spot_features, b.label),
+            (&g.pixels, &g.spot_features, g.label)
+        );
+        blind_groups.push(b);
+    }
+    let batch = DenseBatch::new(&blind_groups, &blind, &Device::Cpu)?;
+    assert_eq!(batch.images.dims(), [samples.len(), 0]);
+    // A batch with pictures is refused by the model that sees none.
+    assert!(DenseBatch::new(&groups, &blind, &Device::Cpu).is_err());
+    let vm = VarMap::new();
+    let model = DenseModel::new(&blind, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))?;
+    let out = model.forward_t(
+        &batch.images,
+        &batch.spots,
+        &batch.spot_features,
+        &batch.vehicle_features,
+        false,
+    )?;
+    assert_eq!(out.spots.dims1()?, batch.spots.len());
     Ok(())
 }

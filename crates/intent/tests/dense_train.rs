@@ -7,7 +7,7 @@ use std::path::Path;
 use candle_core::Device;
 use dlp_data::split::{SceneSplit, SplitConfig};
 use dlp_data::{Dataset, LoadOptions, Lot};
-use intent::dense::{dense_topk, load_dense, train_dense, DenseConfig};
+use intent::dense::{load_dense, rank_dense_by_label, train_dense, DenseConfig};
 use intent::train::{DenseRunConfig, IntentLoss, TrainSettings, TrainingData};
 use training::optim::AdamConfig;
 use training::run_dir::RunDir;
@@ -42,6 +42,7 @@ fn run_config(data: &Path, epochs: usize) -> DenseRunConfig {
         adam: AdamConfig::default(),
         patience: 5,
         seed: 9,
+        max_train_minutes: None,
     };
     let cfg = DenseConfig::preset("dense-tiny").expect("preset");
     let split_config = SplitConfig {
@@ -99,7 +100,7 @@ fn a_dense_run_trains_resumes_exactly_and_loads() -> anyhow::Result<()> {
     let (run, _vm, model) = load_dense(&RunDir::new(&a))?;
     let renderer = raster::Renderer::new(Box::leak(Box::new(Lot::dlp())), run.model.raster.clone())?;
     let (_, val) = intent::train::run_groups(&run, &scenes, &renderer)?;
-    let acc = dense_topk(
+    let acc = rank_dense_by_label(
         &model,
         &scenes,
         &renderer,
@@ -107,7 +108,8 @@ fn a_dense_run_trains_resumes_exactly_and_loads() -> anyhow::Result<()> {
         &run.baseline,
         run.samples.stride_frames,
         4,
-    )?;
+    )?
+    .all;
     assert_eq!(acc.accuracies()[0].trials, val.len() as u64);
     Ok(())
 }

@@ -91,6 +91,18 @@ pub struct FitPlan {
     pub max_epochs: usize,
     /// Early-stopping patience (used when the run starts).
     pub patience: usize,
+    /// A training-time budget, seconds (validation excluded, summed over every session of the run): no epoch
+    /// starts once [`LoopState::train_s`] has reached it, so the last epoch may overrun it. `None`: no budget.
+    pub max_train_s: Option<f64>,
+}
+
+impl FitPlan {
+    /// Whether a run in `state` may start another epoch under this plan.
+    pub fn allows_epoch(&self, state: &LoopState) -> bool {
+        !state.stopped
+            && state.epochs_done < self.max_epochs
+            && self.max_train_s.is_none_or(|budget| state.train_s < budget)
+    }
 }
 
 /// Columns of `log.csv` around the trainee's validation columns.
@@ -123,7 +135,7 @@ pub fn fit<T: Trainee, C: Serialize>(
     }
     .unwrap_or_else(|| LoopState::new(plan.patience));
     let mut log = run.log(&header, state.epochs_done)?;
-    while !state.stopped && state.epochs_done < plan.max_epochs {
+    while plan.allows_epoch(&state) {
         let epoch = state.epochs_done;
         let t0 = Instant::now();
         let trained = trainee.train_epoch(epoch)?;

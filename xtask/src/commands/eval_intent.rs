@@ -286,6 +286,7 @@ mod tests {
             adam: training::optim::AdamConfig::default(),
             patience: 3,
             seed: 2,
+            max_train_minutes: None,
         };
         let split_config = SplitConfig {
             val_fraction: 0.5,

@@ -12,8 +12,14 @@ use crate::error::{Error, Result};
 pub struct DenseConfig {
     /// The preset this configuration came from (informative).
     pub preset: String,
-    /// The picture: one crop per (vehicle, frame), candidates not painted.
+    /// The picture: one crop per (vehicle, frame), candidates not painted. Its window also bounds the candidates
+    /// (the sensing limit) when the model sees no picture.
     pub raster: RasterConfig,
+    /// Whether the model sees the picture. Without it (`false`) there is no encoder: a spot's logit comes from its
+    /// scalar features and the vehicle's alone, the bypass logit from the vehicle's, so a comparison shows what the
+    /// image adds. Configs written before the field existed read as `true`.
+    #[serde(default = "sees_picture")]
+    pub picture: bool,
     /// Output channels of each encoder stage; stage `k` runs at stride `2^k` (a 2×2 max pool before each stage
     /// but the first). The input has two coordinate channels (x, y in [−1, 1]) beside its three colours.
     pub channels: Vec<usize>,
@@ -40,9 +46,13 @@ pub struct DenseConfig {
     pub leaky_slope: f64,
 }
 
+fn sees_picture() -> bool {
+    true
+}
+
 impl DenseConfig {
     /// The names [`DenseConfig::preset`] knows.
-    pub const PRESETS: &'static [&'static str] = &["dense", "dense-200", "dense-tiny"];
+    pub const PRESETS: &'static [&'static str] = &["dense", "dense-200", "dense-scalars", "dense-tiny"];
 
     /// A named preset:
     /// - `dense`: the paper's window and resolution (the `intent` raster preset: 400 × 400 px, 0.1 m/px, ±20 m),
@@ -51,11 +61,13 @@ impl DenseConfig {
     ///   summary channels, a 64-wide hidden layer; 8 spot and 3 vehicle features.
     /// - `dense-200`: the same ±20 m window at 0.2 m/px (200 × 200 px), four stages (16, 32, 64, 64; strides 1 to
     ///   8), read at stride 4 (a spot spans 3 × 6 cells): a quarter of the pixels.
+    /// - `dense-scalars`: `dense-200` without the picture (the scalar features alone, same candidates and heads).
     /// - `dense-tiny`: the same design at 48 px, 0.8 m/px and 4-8-8 channels read at stride 2, for tests.
     pub fn preset(name: &str) -> Result<DenseConfig> {
         let dense = DenseConfig {
             preset: name.into(),
             raster: RasterConfig::intent(),
+            picture: true,
             channels: vec![16, 32, 64, 64, 64],
             convs_per_stage: 2,
             readout_stride_px: 4,
@@ -68,18 +80,23 @@ impl DenseConfig {
             bn_momentum: 0.1,
             leaky_slope: 0.01,
         };
+        let dense_200 = DenseConfig {
+            raster: RasterConfig {
+                size_px: 200,
+                resolution_m_per_px: 0.2,
+                spot_window_half_px: 4,
+                ..RasterConfig::intent()
+            },
+            channels: vec![16, 32, 64, 64],
+            ..dense.clone()
+        };
         let cfg = match name {
             "dense" => dense,
-            "dense-200" => DenseConfig {
-                raster: RasterConfig {
-                    size_px: 200,
-                    resolution_m_per_px: 0.2,
-                    spot_window_half_px: 4,
-                    ..RasterConfig::intent()
-                },
-                channels: vec![16, 32, 64, 64],
-                ..dense
+            "dense-scalars" => DenseConfig {
+                picture: false,
+                ..dense_200
             },
+            "dense-200" => dense_200,
             "dense-tiny" => DenseConfig {
                 raster: RasterConfig {
                     size_px: 48,

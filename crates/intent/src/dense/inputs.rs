@@ -5,6 +5,7 @@ use candle_core::{Device, Tensor};
 use dlp_data::Scene;
 use raster::Renderer;
 
+use super::config::DenseConfig;
 use super::model::SpotPixel;
 use crate::dataset::{pose_history, Sample};
 use crate::error::{Error, Result};
@@ -24,7 +25,8 @@ pub const VEHICLE_FEATURES: usize = 3;
 /// One group's inputs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DenseGroup {
-    /// The unpainted crop as `[3, S, S]` floats in `[0, 1]`, rows in the picture's (y-up) order.
+    /// The unpainted crop as `[3, S, S]` floats in `[0, 1]`, rows in the picture's (y-up) order; empty for a
+    /// model that sees no picture.
     pub image: Vec<f32>,
     /// Each spot candidate's centre in the crop, `(col, row)` pixel coordinates.
     pub pixels: Vec<[f64; 2]>,
@@ -36,9 +38,11 @@ pub struct DenseGroup {
     pub label: usize,
 }
 
-/// The inputs of `sample` (a group of `scene`), its picture from `renderer`, the EKF distances from `baseline`
-/// (with the samples' `stride_frames`).
+/// The inputs of `sample` (a group of `scene`) for a model of config `cfg`: its picture from `renderer` (kept
+/// only when `cfg` sees it; the pixels come from the crop either way), the EKF distances from `baseline` (with
+/// the samples' `stride_frames`).
 pub fn dense_group(
+    cfg: &DenseConfig,
     scene: &Scene,
     renderer: &Renderer<'_>,
     sample: &Sample,
@@ -91,7 +95,7 @@ pub fn dense_group(
         });
     }
     Ok(DenseGroup {
-        image: crop.to_chw_f32(),
+        image: if cfg.picture { crop.to_chw_f32() } else { Vec::new() },
         pixels,
         spot_features,
         vehicle_features,
@@ -102,7 +106,7 @@ pub fn dense_group(
 /// A batch of groups as the model's inputs.
 #[derive(Debug, Clone)]
 pub struct DenseBatch {
-    /// `[B, 3, S, S]`.
+    /// `[B, 3, S, S]`, or `[B, 0]` for a model that sees no picture.
     pub images: Tensor,
     /// Every spot, picture by picture.
     pub spots: Vec<SpotPixel>,
@@ -115,10 +119,11 @@ pub struct DenseBatch {
 }
 
 impl DenseBatch {
-    /// Stacks `groups` (each picture `size_px` square) on `device`.
-    pub fn new(groups: &[DenseGroup], size_px: usize, device: &Device) -> Result<DenseBatch> {
+    /// Stacks `groups` of a model of config `cfg` (each picture `raster.size_px` square, or none) on `device`.
+    pub fn new(groups: &[DenseGroup], cfg: &DenseConfig, device: &Device) -> Result<DenseBatch> {
         let b = groups.len();
-        let plane = 3 * size_px * size_px;
+        let size_px = cfg.raster.size_px as usize;
+        let plane = if cfg.picture { 3 * size_px * size_px } else { 0 };
         if b == 0 {
             return Err(Error::NoData {
                 what: "an empty batch of dense groups".into(),
@@ -154,8 +159,13 @@ impl DenseBatch {
             vehicle.extend_from_slice(&g.vehicle_features);
         }
         let n = spots.len();
+        let images = if cfg.picture {
+            Tensor::from_vec(images, (b, 3, size_px, size_px), device)?
+        } else {
+            Tensor::zeros((b, 0), candle_core::DType::F32, device)?
+        };
         Ok(DenseBatch {
-            images: Tensor::from_vec(images, (b, 3, size_px, size_px), device)?,
+            images,
             spots,
             spot_features: Tensor::from_vec(spot_features, (n, SPOT_FEATURES), device)?,
             vehicle_features: Tensor::from_vec(vehicle, (b, VEHICLE_FEATURES), device)?,

@@ -46,16 +46,24 @@ impl Head {
     }
 }
 
-/// The dense intent model. Variables: `enc.{k}.{j}.{conv,bn}.*` (stage `k`, convolution `j`), `dec.{l}.*` (the
-/// decoder step that arrives at encoder stage `l`), `read.*` (1×1 to the readout channels), `global.{weight,bias}`,
-/// `spot.{fc1,fc2}.*`, `bypass.{fc1,fc2}.*`.
-pub struct DenseModel {
-    cfg: DenseConfig,
+/// The encoder-decoder of the picture and its two outputs' last layers.
+struct Picture {
     encoder: Vec<Vec<ConvBnLeaky>>,
     /// Decoder steps from the deepest stage up, each arriving at the stage of index `level`.
     decoder: Vec<(usize, ConvBnLeaky)>,
     read: ConvBnLeaky,
     global: Linear,
+}
+
+/// The dense intent model. Variables: `enc.{k}.{j}.{conv,bn}.*` (stage `k`, convolution `j`), `dec.{l}.*` (the
+/// decoder step that arrives at encoder stage `l`), `read.*` (1×1 to the readout channels), `global.{weight,bias}`
+/// (these only when the config sees the picture), `spot.{fc1,fc2}.*`, `bypass.{fc1,fc2}.*`.
+///
+/// A spot's head sees `[readout, spot features, summary, vehicle features]`, the bypass head `[summary, vehicle
+/// features]`; without the picture the readout and the summary are absent.
+pub struct DenseModel {
+    cfg: DenseConfig,
+    picture: Option<Picture>,
     spot_head: Head,
     bypass_head: Head,
 }
@@ -69,6 +77,39 @@ impl DenseModel {
             momentum: cfg.bn_momentum,
             slope: cfg.leaky_slope,
         };
+        let picture = if cfg.picture {
+            Some(Picture::new(cfg, act, vb.clone())?)
+        } else {
+            None
+        };
+        let (read_c, global_c) = if cfg.picture {
+            (cfg.readout_channels, cfg.global_channels)
+        } else {
+            (0, 0)
+        };
+        let spot_head = Head::new(
+            read_c + cfg.spot_features + global_c + cfg.vehicle_features,
+            cfg.hidden,
+            cfg.leaky_slope,
+            vb.pp("spot"),
+        )?;
+        let bypass_head = Head::new(
+            global_c + cfg.vehicle_features,
+            cfg.hidden,
+            cfg.leaky_slope,
+            vb.pp("bypass"),
+        )?;
+        Ok(DenseModel {
+            cfg: cfg.clone(),
+            picture,
+            spot_head,
+            bypass_head,
+        })
+    }
+}
+
+impl Picture {
+    fn new(cfg: &DenseConfig, act: BnLeaky, vb: VarBuilder<'_>) -> Result<Picture> {
         let mut encoder = Vec::with_capacity(cfg.channels.len());
         let mut c_in = 5; // RGB + x, y coordinates
         for (k, &c) in cfg.channels.iter().enumerate() {
@@ -93,41 +134,16 @@ impl DenseModel {
         let read = ConvBnLeaky::new(c_here, cfg.readout_channels, 1, act, vb.pp("read"))?;
         let deepest = cfg.channels[cfg.channels.len() - 1];
         let global = candle_nn::linear(deepest, cfg.global_channels, vb.pp("global"))?;
-        let spot_head = Head::new(
-            cfg.readout_channels + cfg.spot_features + cfg.global_channels,
-            cfg.hidden,
-            cfg.leaky_slope,
-            vb.pp("spot"),
-        )?;
-        let bypass_head = Head::new(
-            cfg.global_channels + cfg.vehicle_features,
-            cfg.hidden,
-            cfg.leaky_slope,
-            vb.pp("bypass"),
-        )?;
-        Ok(DenseModel {
-            cfg: cfg.clone(),
+        Ok(Picture {
             encoder,
             decoder,
             read,
             global,
-            spot_head,
-            bypass_head,
         })
     }
 
-    /// The configuration.
-    pub fn config(&self) -> &DenseConfig {
-        &self.cfg
-    }
-
-    /// The device of the model's variables.
-    pub fn device(&self) -> &Device {
-        self.global.weight().device()
-    }
-
     /// The readout map and the pooled summary of `images` (`[B, 3, S, S]`): `([B, R, S/r, S/r], [B, G])`.
-    fn encode(&self, images: &Tensor, train: bool) -> Result<(Tensor, Tensor)> {
+    fn encode(&self, images: &Tensor, slope: f64, train: bool) -> Result<(Tensor, Tensor)> {
         let (b, _, s, _) = images.dims4()?;
         let ramp = Tensor::arange(0u32, s as u32, images.device())?
             .to_dtype(images.dtype())?
@@ -146,7 +162,7 @@ impl DenseModel {
             skips.push(h.clone());
         }
         let pooled = h.flatten_from(2)?.mean(2)?;
-        let summary = candle_nn::ops::leaky_relu(&self.global.forward(&pooled)?, self.cfg.leaky_slope)?;
+        let summary = candle_nn::ops::leaky_relu(&self.global.forward(&pooled)?, slope)?;
         for (level, block) in &self.decoder {
             let (_, _, hh, ww) = h.dims4()?;
             let up = h.upsample_nearest2d(2 * hh, 2 * ww)?;
@@ -154,11 +170,23 @@ impl DenseModel {
         }
         Ok((self.read.forward_t(&h, train)?, summary))
     }
+}
+
+impl DenseModel {
+    /// The configuration.
+    pub fn config(&self) -> &DenseConfig {
+        &self.cfg
+    }
+
+    /// The device of the model's variables.
+    pub fn device(&self) -> &Device {
+        self.spot_head.fc1.weight().device()
+    }
 
     /// Logits of every spot candidate and of each picture's bypass. `train` selects batch statistics.
     ///
     /// # Shapes
-    /// `images: [B, 3, S, S]` (S = `raster.size_px`), `spots`: N pixels (items `< B`), `spot_features:
+    /// `images: [B, 3, S, S]` (S = `raster.size_px`; `[B, 0]` when the config sees no picture), `spots`: N pixels (items `< B`), `spot_features:
     /// [N, spot_features]`, `vehicle_features: [B, vehicle_features]` → `spots: [N]`, `bypass: [B]`.
     pub fn forward_t(
         &self,
@@ -168,16 +196,24 @@ impl DenseModel {
         vehicle_features: &Tensor,
         train: bool,
     ) -> Result<DenseLogits> {
-        let (b, c, h, w) = images.dims4()?;
         let s = self.cfg.raster.size_px as usize;
         let shape = |what: &'static str, expected: String, got: &Tensor| Error::Shape {
             what,
             expected,
             got: format!("{:?}", got.dims()),
         };
-        if (c, h, w) != (3, s, s) || b == 0 {
-            return Err(shape("images", format!("[B >= 1, 3, {s}, {s}]"), images));
-        }
+        let b = match (self.cfg.picture, images.dims()) {
+            (true, &[b, 3, h, w]) if b > 0 && (h, w) == (s, s) => b,
+            (false, &[b, 0]) if b > 0 => b,
+            (true, _) => return Err(shape("images", format!("[B >= 1, 3, {s}, {s}]"), images)),
+            (false, _) => {
+                return Err(shape(
+                    "images",
+                    "[B >= 1, 0] (the model sees no picture)".into(),
+                    images,
+                ))
+            }
+        };
         if spot_features.dims() != [spots.len(), self.cfg.spot_features] {
             return Err(shape(
                 "spot_features",
@@ -192,17 +228,31 @@ impl DenseModel {
                 vehicle_features,
             ));
         }
-        let (map, summary) = self.encode(images, train)?;
-        let dtype = map.dtype();
-        let bypass_in = Tensor::cat(&[&summary, &vehicle_features.to_dtype(dtype)?], 1)?;
+        let dtype = images.dtype();
+        let vehicle = vehicle_features.to_dtype(dtype)?;
+        let encoded = match &self.picture {
+            Some(p) => Some(p.encode(images, self.cfg.leaky_slope, train)?),
+            None => None,
+        };
+        let bypass_in = match &encoded {
+            Some((_, summary)) => Tensor::cat(&[summary, &vehicle], 1)?,
+            None => vehicle.clone(),
+        };
         let bypass = self.bypass_head.forward(&bypass_in)?;
         let spots_logits = if spots.is_empty() {
             Tensor::zeros(0, dtype, images.device())?
         } else {
-            let read = bilinear_read(&map, spots, self.cfg.readout_stride_px as f64)?;
             let items: Vec<u32> = spots.iter().map(|p| p.item as u32).collect();
-            let of_item = summary.index_select(&Tensor::from_vec(items, spots.len(), images.device())?, 0)?;
-            let x = Tensor::cat(&[&read, &spot_features.to_dtype(dtype)?, &of_item], 1)?;
+            let items = Tensor::from_vec(items, spots.len(), images.device())?;
+            let of_item = vehicle.index_select(&items, 0)?;
+            let own = spot_features.to_dtype(dtype)?;
+            let x = match &encoded {
+                Some((map, summary)) => {
+                    let read = bilinear_read(map, spots, self.cfg.readout_stride_px as f64)?;
+                    Tensor::cat(&[&read, &own, &summary.index_select(&items, 0)?, &of_item], 1)?
+                }
+                None => Tensor::cat(&[&own, &of_item], 1)?,
+            };
             self.spot_head.forward(&x)?
         };
         Ok(DenseLogits {

@@ -7,13 +7,13 @@ use std::sync::Arc;
 use candle_core::{DType, Device};
 use candle_nn::{VarBuilder, VarMap};
 use dlp_data::Scene;
-use metrics::topk::TopKAccumulator;
 use raster::Renderer;
-use training::fit::{EpochTraining, FitPlan, Trainee, Validation};
+use training::fit::{EpochTraining, Trainee, Validation};
 use training::loader::Prefetcher;
 use training::optim::{named_vars, Adam, Optimizer};
 use training::run_dir::RunDir;
 
+use super::config::DenseConfig;
 use super::inputs::{dense_group, DenseBatch, DenseGroup};
 use super::model::{group_logits, DenseModel};
 use crate::dataset::Sample;
@@ -21,10 +21,11 @@ use crate::error::{Error, Result};
 use crate::eval::TopKByLabel;
 use crate::model::group_softmax_loss;
 use crate::train::salt;
-use crate::train::{fit_baseline, run_groups, BaselineSettings, DenseRunConfig, TrainSummary, TrainingData};
+use crate::train::{fit_baseline, run_epoch, run_groups, BaselineSettings, DenseRunConfig, TrainSummary, TrainingData};
 
-/// The groups `order[range]` of `samples` rendered as dense inputs.
+/// The groups `order[range]` of `samples` rendered as the inputs of a model of config `cfg`.
 fn render_groups(
+    cfg: &DenseConfig,
     scenes: &[Scene],
     renderer: &Renderer<'_>,
     samples: &[Sample],
@@ -36,22 +37,9 @@ fn render_groups(
         .iter()
         .map(|&i| {
             let s = &samples[i];
-            dense_group(&scenes[s.scene], renderer, s, baseline, stride_frames)
+            dense_group(cfg, &scenes[s.scene], renderer, s, baseline, stride_frames)
         })
         .collect()
-}
-
-/// Top-1..5 of `model` over `samples`, scored `batch` groups at a time in eval mode.
-pub fn dense_topk(
-    model: &DenseModel,
-    scenes: &[Scene],
-    renderer: &Renderer<'_>,
-    samples: &[Sample],
-    baseline: &BaselineSettings,
-    stride_frames: usize,
-    batch: usize,
-) -> Result<TopKAccumulator> {
-    Ok(rank_dense_by_label(model, scenes, renderer, samples, baseline, stride_frames, batch)?.all)
 }
 
 /// The dense model's ranks of the labels of `samples` (softmax over each group), by label kind, scored `batch`
@@ -67,11 +55,11 @@ pub fn rank_dense_by_label(
 ) -> Result<TopKByLabel> {
     let mut acc = TopKByLabel::default();
     let pb = training::progress::bar(samples.len() as u64, "scoring groups");
-    let size = model.config().raster.size_px as usize;
+    let cfg = model.config();
     let order: Vec<usize> = (0..samples.len()).collect();
     for chunk in order.chunks(batch.max(1)) {
-        let groups = render_groups(scenes, renderer, samples, chunk, baseline, stride_frames)?;
-        let b = DenseBatch::new(&groups, size, model.device())?;
+        let groups = render_groups(cfg, scenes, renderer, samples, chunk, baseline, stride_frames)?;
+        let b = DenseBatch::new(&groups, cfg, model.device())?;
         let out = model.forward_t(&b.images, &b.spots, &b.spot_features, &b.vehicle_features, false)?;
         let (logits, spans) = group_logits(&out, &b.spots, &b.labels)?;
         let logits: Vec<f32> = logits.to_vec1()?;
@@ -165,43 +153,25 @@ impl Trainee for DenseTrainer {
             batches.clone(),
         );
         let (baseline, stride) = (self.run.baseline.clone(), self.run.samples.stride_frames);
+        let cfg = self.run.model.clone();
         let loader = Prefetcher::new(n_batches, self.workers, 4, move |b| {
-            render_groups(&sc, &rd, &ts, &bs[b], &baseline, stride)
+            render_groups(&cfg, &sc, &rd, &ts, &bs[b], &baseline, stride)
         });
-        let size = self.run.model.raster.size_px as usize;
-        let pb = training::progress::bar(n_batches as u64, &format!("epoch {}/{}", epoch + 1, settings.epochs));
-        let (mut loss_sum, mut seen, mut produced) = (0f64, 0usize, 0usize);
-        for groups in loader {
-            let groups = groups?;
-            produced += 1;
-            let b = DenseBatch::new(&groups, size, &self.device)?;
-            let out = self
-                .model
-                .forward_t(&b.images, &b.spots, &b.spot_features, &b.vehicle_features, true)?;
+        let cfg = &self.run.model;
+        let label = format!("epoch {}/{}", epoch + 1, settings.epochs);
+        let (model, device, opt) = (&self.model, &self.device, &mut self.opt);
+        run_epoch(loader, n_batches, &label, |groups: Vec<DenseGroup>| {
+            let b = DenseBatch::new(&groups, cfg, device)?;
+            let out = model.forward_t(&b.images, &b.spots, &b.spot_features, &b.vehicle_features, true)?;
             let (logits, spans) = group_logits(&out, &b.spots, &b.labels)?;
             let loss = group_softmax_loss(&logits, &spans)?;
-            self.opt.step(&loss.backward()?)?;
-            loss_sum += f64::from(loss.to_scalar::<f32>()?) * groups.len() as f64;
-            seen += groups.len();
-            pb.inc(1);
-        }
-        pb.finish_and_clear();
-        if produced < n_batches || seen == 0 {
-            return Err(Error::NoData {
-                what: format!(
-                    "epoch {}: the loader produced {produced} of {n_batches} batches",
-                    epoch + 1
-                ),
-            });
-        }
-        Ok(EpochTraining {
-            loss: loss_sum / seen as f64,
-            items: seen,
+            opt.step(&loss.backward()?)?;
+            Ok((f64::from(loss.to_scalar::<f32>()?), groups.len()))
         })
     }
 
     fn validate(&mut self, epoch: usize) -> Result<Validation> {
-        let acc = dense_topk(
+        let acc = rank_dense_by_label(
             &self.model,
             &self.scenes,
             &self.renderer,
@@ -209,7 +179,8 @@ impl Trainee for DenseTrainer {
             &self.run.baseline,
             self.run.samples.stride_frames,
             self.run.train.batch_size,
-        )?;
+        )?
+        .all;
         let a = acc.accuracies();
         let top = |k: usize| a.get(k - 1).map_or(f64::NAN, |p| p.value);
         eprintln!(
@@ -263,11 +234,7 @@ pub fn train_dense(
         run.baseline.bypass_distance_m
     );
     let mut trainer = DenseTrainer::new(run, Arc::new(scenes), renderer, groups, device, workers)?;
-    let plan = FitPlan {
-        max_epochs: run.train.epochs,
-        patience: run.train.patience,
-    };
-    let state = training::fit::fit(run_dir, &mut trainer, plan, &run.model, after_epoch)?;
+    let state = training::fit::fit(run_dir, &mut trainer, run.train.fit_plan(), &run.model, after_epoch)?;
     Ok(TrainSummary::of_run(&state, n_train, n_val))
 }
 

@@ -85,6 +85,10 @@ pub struct TrainSettings {
     pub patience: usize,
     /// Seed of the subsets, the epoch orders, dropout and initialisation.
     pub seed: u64,
+    /// A training-time budget, minutes (validation excluded, over every session of the run): no epoch starts
+    /// once it is spent, so models can be compared at equal cost. `None`: only `epochs` and early stopping.
+    #[serde(default)]
+    pub max_train_minutes: Option<f64>,
 }
 
 impl TrainSettings {
@@ -109,7 +113,19 @@ impl TrainSettings {
         if !(self.adam.lr.is_finite() && self.adam.lr > 0.0) {
             return bad("train.adam.lr", format!("{} is not positive and finite", self.adam.lr));
         }
+        if let Some(m) = self.max_train_minutes.filter(|m| !(m.is_finite() && *m > 0.0)) {
+            return bad("train.max_train_minutes", format!("{m} is not positive and finite"));
+        }
         Ok(())
+    }
+
+    /// The epoch budget of [`training::fit::fit`] these settings ask for.
+    pub fn fit_plan(&self) -> training::fit::FitPlan {
+        training::fit::FitPlan {
+            max_epochs: self.epochs,
+            patience: self.patience,
+            max_train_s: self.max_train_minutes.map(|m| m * 60.0),
+        }
     }
 }
 

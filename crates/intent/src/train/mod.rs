@@ -16,7 +16,7 @@ use candle_nn::{VarBuilder, VarMap};
 use dlp_data::{Lot, Scene};
 use raster::Renderer;
 use serde::{Deserialize, Serialize};
-use training::fit::{EpochTraining, FitPlan, Trainee, Validation};
+use training::fit::{EpochTraining, Trainee, Validation};
 use training::loader::Prefetcher;
 use training::optim::{named_vars, Adam, Optimizer};
 use training::run_dir::RunDir;
@@ -164,6 +164,36 @@ pub fn run_groups<M>(
     Ok((train, val))
 }
 
+/// One training epoch over the `n_batches` batches `loader` renders, with a progress bar labelled `label`:
+/// `step` trains on a batch and returns its mean loss and its item count. The mean loss is weighted by items;
+/// an epoch whose loader stopped early (a worker panicked) is an error, not a shorter epoch.
+pub(crate) fn run_epoch<B: Send + 'static>(
+    loader: Prefetcher<Result<B>>,
+    n_batches: usize,
+    label: &str,
+    mut step: impl FnMut(B) -> Result<(f64, usize)>,
+) -> Result<EpochTraining> {
+    let pb = training::progress::bar(n_batches as u64, label);
+    let (mut loss_sum, mut seen, mut produced) = (0f64, 0usize, 0usize);
+    for batch in loader {
+        produced += 1;
+        let (loss, n) = step(batch?)?;
+        loss_sum += loss * n as f64;
+        seen += n;
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    if produced < n_batches || seen == 0 {
+        return Err(Error::NoData {
+            what: format!("{label}: the loader produced {produced} of {n_batches} batches"),
+        });
+    }
+    Ok(EpochTraining {
+        loss: loss_sum / seen as f64,
+        items: seen,
+    })
+}
+
 /// A model on `vm` (its variables on `device`) with the dropout seed of `epoch`.
 fn model_for_epoch(cfg: &IntentConfig, vm: &VarMap, seed: u64, epoch: usize, device: &Device) -> Result<IntentModel> {
     let mut c = cfg.clone();
@@ -252,41 +282,20 @@ impl Trainee for IntentTrainer {
             render_batch(&sc, &rd, &cf, &ts, &bs[b])
         });
         let (s_px, f_len) = (self.cfg.image_size_px(), self.cfg.features.len());
-        let pb = training::progress::bar(
-            n_batches as u64,
-            &format!("epoch {}/{}", epoch + 1, self.settings.epochs),
-        );
-        let (mut loss_sum, mut seen, mut produced) = (0f64, 0usize, 0usize);
-        for batch in loader {
-            let batch = batch?;
-            produced += 1;
+        let label = format!("epoch {}/{}", epoch + 1, self.settings.epochs);
+        let (device, loss_kind, opt) = (&self.device, self.settings.loss, &mut self.opt);
+        run_epoch(loader, n_batches, &label, |batch: Batch| {
             let n = batch.targets.len();
-            let x = Tensor::from_vec(batch.images, (n, 3, s_px, s_px), &self.device)?;
-            let f = Tensor::from_vec(batch.features, (n, f_len), &self.device)?;
-            let y = Tensor::from_vec(batch.targets, n, &self.device)?;
+            let x = Tensor::from_vec(batch.images, (n, 3, s_px, s_px), device)?;
+            let f = Tensor::from_vec(batch.features, (n, f_len), device)?;
+            let y = Tensor::from_vec(batch.targets, n, device)?;
             let logits = model.forward_t(&x, &f, true)?;
-            let loss = match self.settings.loss {
+            let loss = match loss_kind {
                 IntentLoss::Bce => bce_with_logits(&logits, &y)?,
                 IntentLoss::GroupSoftmax => group_softmax_loss(&logits, &batch.spans)?,
             };
-            self.opt.step(&loss.backward()?)?;
-            loss_sum += f64::from(loss.to_scalar::<f32>()?) * n as f64;
-            seen += n;
-            pb.inc(1);
-        }
-        pb.finish_and_clear();
-        if produced < n_batches || seen == 0 {
-            // The loader stops early only when a worker panicked: the epoch is not complete.
-            return Err(Error::NoData {
-                what: format!(
-                    "epoch {}: the loader produced {produced} of {n_batches} batches",
-                    epoch + 1
-                ),
-            });
-        }
-        Ok(EpochTraining {
-            loss: loss_sum / seen as f64,
-            items: seen,
+            opt.step(&loss.backward()?)?;
+            Ok((f64::from(loss.to_scalar::<f32>()?), n))
         })
     }
 
@@ -326,6 +335,10 @@ pub struct TrainSummary {
     pub train_groups: usize,
     /// Validation groups.
     pub val_groups: usize,
+    /// Training groups seen, over every epoch and session of the run.
+    pub groups_seen: usize,
+    /// Minutes spent training (validation excluded), over every session of the run.
+    pub train_minutes: f64,
 }
 
 impl TrainSummary {
@@ -338,6 +351,8 @@ impl TrainSummary {
             stopped_early: state.stopped,
             train_groups,
             val_groups,
+            groups_seen: state.items_seen,
+            train_minutes: state.train_s / 60.0,
         }
     }
 }
@@ -390,11 +405,7 @@ pub fn train(
         run.baseline.bypass_distance_m
     );
     let mut trainer = IntentTrainer::new(run, Arc::new(scenes), renderer, groups, device, workers)?;
-    let plan = FitPlan {
-        max_epochs: run.train.epochs,
-        patience: run.train.patience,
-    };
-    let state = training::fit::fit(run_dir, &mut trainer, plan, &run.model, after_epoch)?;
+    let state = training::fit::fit(run_dir, &mut trainer, run.train.fit_plan(), &run.model, after_epoch)?;
     Ok(TrainSummary::of_run(&state, n_train, n_val))
 }
 

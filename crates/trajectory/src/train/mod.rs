@@ -104,6 +104,7 @@ pub fn train(
     let plan = FitPlan {
         max_epochs: cfg.train.max_epochs,
         patience: cfg.train.patience,
+        max_train_s: None,
     };
     let state = fit(run, &mut trainer, plan, &cfg.model, after_epoch)?;
     Ok(TrainSummary {

@@ -38,6 +38,10 @@ pub(crate) struct Args {
     /// Maximum number of epochs.
     #[arg(long, default_value_t = 30, value_parser = crate::cli::positive_count)]
     pub(crate) epochs: usize,
+    /// A training-time budget in minutes (validation excluded): no epoch starts once it is spent (the last one
+    /// may overrun it). May change on `--resume`, like `--epochs`.
+    #[arg(long, value_parser = crate::cli::positive_finite)]
+    pub(crate) max_train_minutes: Option<f64>,
     /// At most this many training groups (a seeded random subset).
     #[arg(long, value_parser = crate::cli::positive_count)]
     pub(crate) max_samples: Option<usize>,
@@ -78,7 +82,8 @@ pub(crate) struct Args {
     #[arg(long, default_value = "cpu")]
     pub(crate) device: DeviceSpec,
     /// Continue the run in `--out` from its last checkpoint. The other flags must ask for the run that is there
-    /// (a difference is refused, naming each field), except `--epochs`, `--workers` and `--device`.
+    /// (a difference is refused, naming each field), except `--epochs`, `--max-train-minutes`, `--workers`
+    /// and `--device`.
     #[arg(long, conflicts_with = "restart")]
     pub(crate) resume: bool,
     /// Explicit split: `paper` (train DJI_0012-DJI_0016, validate DJI_0017, test DJI_0021) or a manifest file
@@ -132,6 +137,7 @@ fn new_run<M: CliModel>(args: &Args, names: &[String]) -> anyhow::Result<IntentR
         },
         patience: args.patience,
         seed: args.seed,
+        max_train_minutes: args.max_train_minutes,
     };
     let split = match &args.split {
         Some(source) => source.split_of(&args.data)?,
@@ -164,6 +170,7 @@ fn train_model<M: CliModel>(args: &Args) -> anyhow::Result<TrainSummary> {
         run_dir.check_schema(true)?;
         let mut stored: IntentRunConfig<M> = run_dir.read_config()?;
         stored.train.epochs = args.epochs;
+        stored.train.max_train_minutes = args.max_train_minutes;
         // The baseline is fitted by the run, not asked for by the flags.
         let asked = IntentRunConfig {
             baseline: stored.baseline.clone(),
