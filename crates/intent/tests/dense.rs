@@ -3,7 +3,7 @@
 
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
-use intent::dense::{group_logits, DenseConfig, DenseModel, SpotPixel};
+use intent::dense::{group_logits, DenseConfig, DenseModel, SpotPixel, SPOT_FEATURES, VEHICLE_FEATURES};
 use intent::group_softmax_loss;
 
 fn uniform(shape: &[usize], seed: u64) -> Tensor {
@@ -34,7 +34,12 @@ fn batch() -> (Tensor, Vec<SpotPixel>, Tensor, Tensor) {
         px(0, 24.0, 24.0),
         px(1, 5.0, 44.0),
     ];
-    (images, spots, uniform(&[4, 8], 4), uniform(&[2, 3], 5))
+    (
+        images,
+        spots,
+        uniform(&[4, SPOT_FEATURES], 4),
+        uniform(&[2, VEHICLE_FEATURES], 5),
+    )
 }
 
 #[test]
@@ -142,11 +147,11 @@ fn wrong_shapes_and_bad_configs_are_refused_naming_the_field() {
     let err = m.forward_t(&small, &spots, &sf, &vf, false).expect_err("40 px");
     assert!(err.to_string().contains("images"), "{err}");
     let err = m
-        .forward_t(&images, &spots, &uniform(&[4, 7], 7), &vf, false)
+        .forward_t(&images, &spots, &uniform(&[4, SPOT_FEATURES - 1], 7), &vf, false)
         .expect_err("7 features");
     assert!(err.to_string().contains("spot_features"), "{err}");
     let err = m
-        .forward_t(&images, &spots, &sf, &uniform(&[1, 3], 8), false)
+        .forward_t(&images, &spots, &sf, &uniform(&[1, VEHICLE_FEATURES], 8), false)
         .expect_err("1 row");
     assert!(err.to_string().contains("vehicle_features"), "{err}");
     let dense = DenseConfig::preset("dense").expect("dense");

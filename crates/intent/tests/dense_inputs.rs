@@ -63,6 +63,21 @@ fn spot_pixels_sit_on_the_painted_spots_and_a_batch_scores_as_groups() -> anyhow
             }
             assert!((f64::from(f[0]) - spot.distance_m / limit).abs() < 1e-5);
             assert!((f64::from(f[1]) - spot.bearing_abs_rad / std::f64::consts::PI).abs() < 1e-5);
+            // The nearest spot ranks first; a prediction t seconds ahead lies within |v| t of the vehicle, so its
+            // distance to the spot differs from the spot's by at most that.
+            let nearest = s.spots.iter().all(|o| o.distance_m >= spot.distance_m);
+            assert_eq!(f[9] == 1.0, nearest, "rank feature {} of spot {}", f[9], spot.spot_id);
+            let v = f64::from(g.vehicle_features[3]).abs() * 5.0;
+            for (k, t) in intent::dense::CTRV_HORIZONS_S.iter().enumerate() {
+                let d = f64::from(f[10 + k]) * limit;
+                assert!(
+                    (d - spot.distance_m).abs() <= v * t + 1e-3,
+                    "{d} vs {} at {v} m/s",
+                    spot.distance_m
+                );
+            }
+            // Over the approach window the vehicle moved at most 2 m/s-ish per second: bounded change.
+            assert!(f64::from(f[8]).abs() * limit < 30.0);
             assert!(f.iter().all(|x| x.is_finite()));
         }
         groups.push(g);

@@ -14,13 +14,35 @@ use crate::train::{baseline_distances, BaselineSettings};
 
 /// Scalar features per spot candidate: distance `‖η‖ / L`, bearing `|Δψ| / π`, the lane-graph route's first-edge
 /// cosine with the heading and its length `/ 2L`, the EKF's distance from its propagated path to the spot `/ L`
-/// (the physics prior as an input), the spot's ego-frame position `x / L`, `y / L`, and `cos 2(θ_spot − ψ)` (the
-/// spot's long axis against the heading; axes are undirected). `L` is the sensing limit.
-pub const SPOT_FEATURES: usize = 8;
+/// (the physics prior as an input), the spot's ego-frame position `x / L`, `y / L`, `cos 2(θ_spot − ψ)` (the
+/// spot's long axis against the heading; axes are undirected), how much closer the vehicle came to it over the
+/// last [`APPROACH_STRIDES`] sample strides `/ L` (negative when approaching), its distance rank among the
+/// group's spots as `1 / (1 + rank)` (the nearest 1), and its distance from the constant-speed, constant-turn-rate
+/// predictions of the vehicle's position [`CTRV_HORIZONS_S`] ahead `/ L` (signed speed, so a reversing vehicle is
+/// predicted backwards). `L` is the sensing limit.
+pub const SPOT_FEATURES: usize = 12;
 
 /// Scalar features of the vehicle: speed `/ 5 m/s`, tangential acceleration `/ 2 m/s²`, yaw rate `/ 0.5 rad/s`
-/// (from the heading one sample stride earlier; 0 at a track's first sample).
-pub const VEHICLE_FEATURES: usize = 3;
+/// (from the heading one sample stride earlier; 0 at a track's first sample), and the signed longitudinal speed
+/// `/ 5 m/s` from the displacement over that stride (negative when reversing; 0 at a track's first sample).
+pub const VEHICLE_FEATURES: usize = 4;
+
+/// The sample strides over which a spot's approach is measured (2 s at the default 0.4 s stride).
+pub const APPROACH_STRIDES: usize = 5;
+
+/// The horizons of the constant-turn-rate predictions the spot features measure distances from, s.
+pub const CTRV_HORIZONS_S: [f64; 2] = [1.0, 3.0];
+
+/// The ego-frame position (x forward, y left) after `t_s` seconds at signed speed `v_mps` and yaw rate
+/// `omega_rps`, both held constant.
+fn ctrv_ego_position(v_mps: f64, omega_rps: f64, t_s: f64) -> glam::DVec2 {
+    if omega_rps.abs() < 1e-6 {
+        return glam::DVec2::new(v_mps * t_s, 0.0);
+    }
+    let r = v_mps / omega_rps;
+    let a = omega_rps * t_s;
+    glam::DVec2::new(r * a.sin(), r * (1.0 - a.cos()))
+}
 
 /// One group's inputs.
 #[derive(Debug, Clone, PartialEq)]
@@ -54,9 +76,31 @@ pub fn dense_group(
     let v = VehicleContext::new(scene, sample.instance, renderer.lot())?;
     let ekf = baseline_distances(baseline, scene, sample, stride_frames)?;
     let to_px = crop.pixel_from_ego();
+    let inst = scene.instance(sample.instance)?;
+    let history = pose_history(scene, sample.instance, APPROACH_STRIDES, stride_frames)?;
+    let stride_s = stride_frames as f64 * dlp_data::FRAME_PERIOD_S;
+    let (yaw_rate, signed_speed) = match history.as_slice() {
+        [.., old, now] => {
+            let heading = glam::DVec2::new(now[2].cos(), now[2].sin());
+            let moved = glam::DVec2::new(now[0] - old[0], now[1] - old[1]);
+            (
+                dlp_data::wrap_angle(now[2] - old[2]) / stride_s,
+                moved.dot(heading) / stride_s,
+            )
+        }
+        _ => (0.0, 0.0),
+    };
+    let oldest = glam::DVec2::new(history[0][0], history[0][1]);
+    let predicted = CTRV_HORIZONS_S.map(|t| ctrv_ego_position(signed_speed, yaw_rate, t));
+    let mut by_distance: Vec<usize> = (0..sample.spots.len()).collect();
+    by_distance.sort_by(|&a, &b| sample.spots[a].distance_m.total_cmp(&sample.spots[b].distance_m));
+    let mut rank = vec![0usize; sample.spots.len()];
+    for (r, &i) in by_distance.iter().enumerate() {
+        rank[i] = r;
+    }
     let mut pixels = Vec::with_capacity(sample.spots.len());
     let mut spot_features = Vec::with_capacity(sample.spots.len() * SPOT_FEATURES);
-    for (spot, ekf_m) in sample.spots.iter().zip(&ekf) {
+    for ((spot, ekf_m), rank) in sample.spots.iter().zip(&ekf).zip(&rank) {
         let p = to_px.transform_point2(spot.ego_position_m);
         pixels.push([p.x, p.y]);
         let (route_cos, route_m) = route_cos_and_length(&v, renderer.lot(), spot.position_m);
@@ -71,20 +115,19 @@ pub fn dense_group(
                 spot.ego_position_m.x / limit,
                 spot.ego_position_m.y / limit,
                 axis.cos(),
+                (spot.distance_m - oldest.distance(spot.position_m)) / limit,
+                1.0 / (1.0 + *rank as f64),
+                predicted[0].distance(spot.ego_position_m) / limit,
+                predicted[1].distance(spot.ego_position_m) / limit,
             ]
             .map(|x| x as f32),
         );
     }
-    let inst = scene.instance(sample.instance)?;
-    let history = pose_history(scene, sample.instance, 1, stride_frames)?;
-    let yaw_rate = match history.as_slice() {
-        [old, now] => dlp_data::wrap_angle(now[2] - old[2]) / (stride_frames as f64 * dlp_data::FRAME_PERIOD_S),
-        _ => 0.0,
-    };
     let vehicle_features = [
         inst.speed_mps / 5.0,
         inst.acceleration.tangential_mps2 / 2.0,
         yaw_rate / 0.5,
+        signed_speed / 5.0,
     ]
     .map(|x| x as f32);
     if let Some(bad) = spot_features.iter().chain(&vehicle_features).find(|x| !x.is_finite()) {
@@ -171,5 +214,26 @@ impl DenseBatch {
             vehicle_features: Tensor::from_vec(vehicle, (b, VEHICLE_FEATURES), device)?,
             labels: groups.iter().map(|g| g.label).collect(),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ctrv_ego_position;
+
+    #[test]
+    fn constant_turn_rate_predictions_follow_the_arc_forwards_and_backwards() {
+        let straight = ctrv_ego_position(2.0, 0.0, 1.5);
+        assert!((straight.x - 3.0).abs() < 1e-12 && straight.y == 0.0);
+        // A quarter circle of radius 2/π to the left in 1 s.
+        let q = ctrv_ego_position(1.0, std::f64::consts::FRAC_PI_2, 1.0);
+        let r = 2.0 / std::f64::consts::PI;
+        assert!((q.x - r).abs() < 1e-12 && (q.y - r).abs() < 1e-12, "{q}");
+        // Reversing with a positive yaw rate (the nose swings left): the vehicle ends behind and to its right.
+        let back = ctrv_ego_position(-1.0, 0.3, 2.0);
+        assert!(back.x < 0.0 && back.y < 0.0, "{back}");
+        // Tiny yaw rates agree with the straight line.
+        let nearly = ctrv_ego_position(2.0, 1e-8, 1.5);
+        assert!((nearly - straight).length() < 1e-6);
     }
 }
