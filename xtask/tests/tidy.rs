@@ -66,7 +66,8 @@ const FS_ALLOWED: &[&str] = &[
     "crates/training/src/checkpoint.rs",
     "crates/training/src/csv_log.rs",
     "crates/training/src/run_dir.rs",
-    // training: the process's memory high-water mark (`/proc/self/status`).
+    // training: the process's memory high-water mark (`/proc/self/status`) and the CPU model (`/proc/cpuinfo`).
+    "crates/training/src/machine.rs",
     "crates/training/src/memory.rs",
 ];
 

@@ -27,6 +27,7 @@ pub mod early_stop;
 pub mod fit;
 pub mod init;
 pub mod loader;
+pub mod machine;
 pub mod memory;
 pub mod named;
 pub mod optim;

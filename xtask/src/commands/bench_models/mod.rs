@@ -10,8 +10,20 @@ use layers::decoder_step::{FastCache, FastDecoderLayer, FastMemory};
 use layers::Backend;
 use serde_json::json;
 
+mod ops;
 mod peer_models;
 use peer_models::{IntentCnn, TrajTf, DM};
+
+/// Prints one figure as `RESULT candle <line> cpu="<model>"`: the peer's line format, with the CPU named (the
+/// machines of one kind come with different CPUs).
+fn result_line(line: &str) {
+    println!("RESULT candle {line} cpu=\"{}\"", training::machine::cpu_model());
+}
+
+/// The peak resident memory since `training::memory::reset_peak_rss`, MB (NaN where it cannot be read).
+fn peak_rss_mb() -> f64 {
+    training::memory::peak_rss_bytes().map_or(f64::NAN, |b| b as f64 / 1e6)
+}
 
 /// Arguments of `bench-models`.
 #[derive(clap::Args)]
@@ -28,9 +40,12 @@ pub(crate) struct Args {
     /// Which implementations to run.
     #[arg(long, value_delimiter = ',', default_values_t = [String::from("fast"), String::from("stock")])]
     backends: Vec<String>,
-    /// Which figures to run.
+    /// Which figures to run: cnn-fwd, cnn-train, tf-fwd, tf-train, tf-infer, ops (per-op forward and backward).
     #[arg(long, value_delimiter = ',', default_values_t = [String::from("cnn-fwd"), String::from("cnn-train")])]
     modes: Vec<String>,
+    /// Per-op figures only (`--modes ops`): forward and backward of each op of both models at the peer's shapes.
+    #[arg(long, conflicts_with = "modes")]
+    ops: bool,
     /// Also print all figures as one JSON array on the last line.
     #[arg(long)]
     json: bool,
@@ -50,7 +65,15 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     let threads = rayon::current_num_threads();
     let dev = Device::Cpu;
     let mut all = Vec::new();
-    for mode in &args.modes {
+    let ops_only = [String::from("ops")];
+    let modes = if args.ops { &ops_only[..] } else { &args.modes[..] };
+    for mode in modes {
+        if mode == "ops" {
+            for &size in &args.sizes {
+                ops::run_ops(size, args.batch, args.iters, threads, &mut all)?;
+            }
+            continue;
+        }
         for &size in &args.sizes {
             for backend_name in &args.backends {
                 let backend = match backend_name.as_str() {
@@ -78,11 +101,11 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
                         let per = t.elapsed().as_secs_f64() / args.iters as f64;
                         let r = json!({"mode": mode, "backend": backend_name, "size": size, "batch": bs, "threads": threads,
                             "ms_per_batch": per * 1e3, "img_per_s": bs as f64 / per});
-                        println!(
-                            "RESULT candle cnn-fwd size={size} batch={bs} threads={threads} backend={backend_name} ms_per_batch={:.2} img_per_s={:.1}",
+                        result_line(&format!(
+                            "cnn-fwd size={size} batch={bs} threads={threads} backend={backend_name} ms_per_batch={:.2} img_per_s={:.1}",
                             per * 1e3,
                             bs as f64 / per
-                        );
+                        ));
                         r
                     }
                     "cnn-train" => {
@@ -95,6 +118,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
                             },
                         )?;
                         let y = Tensor::rand(0f32, 1.0, (bs, 1), &dev)?.ge(0.5)?.to_dtype(DType::F32)?;
+                        training::memory::reset_peak_rss();
                         let (mut tf, mut tb, mut to) = (0.0, 0.0, 0.0);
                         for it in 0..=args.iters {
                             let t0 = Instant::now();
@@ -113,19 +137,22 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
                         }
                         let n = args.iters as f64;
                         let per = (tf + tb + to) / n;
-                        println!(
-                            "RESULT candle cnn-train size={size} batch={bs} threads={threads} backend={backend_name} fwd_ms={:.1} bwd_ms={:.1} opt_ms={:.1} step_ms={:.1} samples_per_s={:.2}",
+                        result_line(&format!(
+                            "cnn-train size={size} batch={bs} threads={threads} backend={backend_name} fwd_ms={:.1} bwd_ms={:.1} opt_ms={:.1} step_ms={:.1} samples_per_s={:.2} peak_rss_mb={:.0}",
                             tf / n * 1e3,
                             tb / n * 1e3,
                             to / n * 1e3,
                             per * 1e3,
-                            bs as f64 / per
-                        );
+                            bs as f64 / per,
+                            peak_rss_mb()
+                        ));
                         json!({"mode": mode, "backend": backend_name, "size": size, "batch": bs, "threads": threads,
                             "fwd_ms": tf / n * 1e3, "bwd_ms": tb / n * 1e3, "opt_ms": to / n * 1e3, "step_ms": per * 1e3,
-                            "samples_per_s": bs as f64 / per})
+                            "samples_per_s": bs as f64 / per, "peak_rss_mb": peak_rss_mb()})
                     }
-                    other => anyhow::bail!("unknown mode {other:?} (cnn-fwd, cnn-train, tf-fwd, tf-train, tf-infer)"),
+                    other => {
+                        anyhow::bail!("unknown mode {other:?} (cnn-fwd, cnn-train, tf-fwd, tf-train, tf-infer, ops)")
+                    }
                 };
                 all.push(line);
             }
@@ -183,13 +210,13 @@ fn run_tf(
             sync(&m.encode(&imgs, &traj, &intent, false)?.0)?;
         }
         let de = t.elapsed().as_secs_f64() / iters as f64;
-        println!(
-            "RESULT candle tf-infer size={size} batch={bs} threads={threads} backend={backend_name} latency_ms={:.1} encode_ms={:.1} ar_decode_ms={:.1} samples_per_s={:.1}",
+        result_line(&format!(
+            "tf-infer size={size} batch={bs} threads={threads} backend={backend_name} latency_ms={:.1} encode_ms={:.1} ar_decode_ms={:.1} samples_per_s={:.1}",
             per * 1e3,
             de * 1e3,
             (per - de) * 1e3,
             bs as f64 / per
-        );
+        ));
         // The same prediction with the decoder's self-attention keys and values cached across steps (one new
         // position per layer and step instead of the whole sequence) and each layer's step fused into one pass on
         // f32 slices (`layers::decoder_step`); the peer has no such path. The layers' weights are copied out once
@@ -233,12 +260,12 @@ fn run_tf(
             sync(&predict_cached()?)?;
         }
         let per_cached = t.elapsed().as_secs_f64() / iters as f64;
-        println!(
-            "RESULT candle tf-infer-cached size={size} batch={bs} threads={threads} backend={backend_name} latency_ms={:.1} ar_decode_ms={:.1} samples_per_s={:.1} max_abs_diff_vs_rerun={diff:.2e}",
+        result_line(&format!(
+            "tf-infer-cached size={size} batch={bs} threads={threads} backend={backend_name} latency_ms={:.1} ar_decode_ms={:.1} samples_per_s={:.1} max_abs_diff_vs_rerun={diff:.2e}",
             per_cached * 1e3,
             (per_cached - de) * 1e3,
             bs as f64 / per_cached
-        );
+        ));
         return Ok(
             json!({"mode": mode, "backend": backend_name, "size": size, "batch": bs, "threads": threads,
             "latency_ms": per * 1e3, "encode_ms": de * 1e3, "samples_per_s": bs as f64 / per,
@@ -247,6 +274,7 @@ fn run_tf(
     }
     let train = mode == "tf-train";
     let mut opt = candle_nn::SGD::new(varmap.all_vars(), 0.0025)?;
+    training::memory::reset_peak_rss();
     let (mut te, mut td, mut tb, mut to) = (0.0, 0.0, 0.0, 0.0);
     for it in 0..=iters {
         let t0 = Instant::now();
@@ -273,18 +301,19 @@ fn run_tf(
     }
     let n = iters as f64;
     let per = (te + td + tb + to) / n;
-    println!(
-        "RESULT candle {mode} size={size} batch={bs} enc=16 dec=8 threads={threads} backend={backend_name} enc_ms={:.1} dec_ms={:.1} bwd_ms={:.1} opt_ms={:.1} step_ms={:.1} samples_per_s={:.2}",
+    result_line(&format!(
+        "{mode} size={size} batch={bs} enc=16 dec=8 threads={threads} backend={backend_name} enc_ms={:.1} dec_ms={:.1} bwd_ms={:.1} opt_ms={:.1} step_ms={:.1} samples_per_s={:.2} peak_rss_mb={:.0}",
         te / n * 1e3,
         td / n * 1e3,
         tb / n * 1e3,
         to / n * 1e3,
         per * 1e3,
-        bs as f64 / per
-    );
+        bs as f64 / per,
+        peak_rss_mb()
+    ));
     Ok(
         json!({"mode": mode, "backend": backend_name, "size": size, "batch": bs, "threads": threads,
         "enc_ms": te / n * 1e3, "dec_ms": td / n * 1e3, "bwd_ms": tb / n * 1e3, "step_ms": per * 1e3,
-        "samples_per_s": bs as f64 / per}),
+        "samples_per_s": bs as f64 / per, "peak_rss_mb": peak_rss_mb()}),
     )
 }

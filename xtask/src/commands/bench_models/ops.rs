@@ -1,0 +1,282 @@
+//! `bench-models --modes ops`: forward and backward time of each op of both models at the peer's shapes, so a
+//! whole-model gap can be traced to the ops that make it (the peer's `conv-prof` mode times the same convolution
+//! layers). Each backward is that of `sum(op(x) · g)` for a fixed random `g`, as the peer's `y.backward(g)`, with
+//! respect to every input the training step differentiates (a layer's input, except the first layer's image, and
+//! its parameters).
+
+use std::time::Instant;
+
+use candle_core::{DType, Device, Module, Tensor, Var};
+use candle_nn::{VarBuilder, VarMap};
+use layers::conv_block::{BnLeaky, ConvBnLeaky};
+use layers::ops::{self, PostConvParams};
+use layers::readout::{bilinear_read, ReadPoint};
+use layers::transformer::{EncoderLayer, LayerConfig, LayerNorm, MultiHeadAttention};
+use serde_json::json;
+
+use super::{result_line, sync};
+
+/// The median of `iters` timed runs of `f` after one warm-up, seconds.
+fn median_s(iters: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<f64> {
+    f()?;
+    let mut t = Vec::with_capacity(iters.max(1));
+    for _ in 0..iters.max(1) {
+        let t0 = Instant::now();
+        f()?;
+        t.push(t0.elapsed().as_secs_f64());
+    }
+    t.sort_by(f64::total_cmp);
+    Ok(t[t.len() / 2])
+}
+
+/// One op's figure: forward and backward medians of `op` on the leaves `inputs` (backward of `sum(op · g)`).
+struct OpTimer<'a> {
+    iters: usize,
+    size: usize,
+    batch: usize,
+    threads: usize,
+    out: &'a mut Vec<serde_json::Value>,
+}
+
+impl OpTimer<'_> {
+    fn time(
+        &mut self,
+        model: &str,
+        op: &str,
+        flops_fwd: Option<f64>,
+        leaves: &[&Var],
+        op_fn: &dyn Fn() -> candle_core::Result<Tensor>,
+    ) -> anyhow::Result<()> {
+        let y = op_fn()?;
+        let g = Tensor::rand(-1f32, 1.0, y.shape(), y.device())?;
+        let fwd = median_s(self.iters, || {
+            sync(&op_fn()?)?;
+            Ok(())
+        })?;
+        let mut bwd = 0.0;
+        // The forward of each backward run is not timed: only `backward()`.
+        for k in 0..=self.iters.max(1) {
+            let loss = (op_fn()? * &g)?.sum_all()?;
+            let t0 = Instant::now();
+            let grads = loss.backward()?;
+            let dt = t0.elapsed().as_secs_f64();
+            // A path that silently cuts the gradient would time as nearly free: refuse it.
+            if let Some(i) = leaves.iter().position(|v| grads.get(v.as_tensor()).is_none()) {
+                anyhow::bail!("{model} {op}: the backward reaches no gradient of input {i}");
+            }
+            if k > 0 {
+                bwd += dt;
+            }
+        }
+        let bwd = bwd / self.iters.max(1) as f64;
+        let gflops = |s: f64| flops_fwd.map(|f| f / s / 1e9);
+        let (size, batch, threads) = (self.size, self.batch, self.threads);
+        let mut line = format!(
+            "ops model={model} op={op} size={size} batch={batch} threads={threads} fwd_ms={:.2} bwd_ms={:.2}",
+            fwd * 1e3,
+            bwd * 1e3
+        );
+        if let (Some(f), Some(b)) = (gflops(fwd), flops_fwd.map(|f| 2.0 * f / bwd / 1e9)) {
+            line.push_str(&format!(" fwd_gflops={f:.1} bwd_gflops={b:.1}"));
+        }
+        result_line(&line);
+        self.out.push(
+            json!({"mode": "ops", "model": model, "op": op, "size": size, "batch": batch,
+            "threads": threads, "fwd_ms": fwd * 1e3, "bwd_ms": bwd * 1e3, "fwd_flops": flops_fwd}),
+        );
+        Ok(())
+    }
+}
+
+/// A leaf of `shape` with uniform values in `[0, 1)`.
+fn leaf(shape: &[usize], dev: &Device) -> anyhow::Result<Var> {
+    Ok(Var::from_tensor(&Tensor::rand(0f32, 1.0, shape, dev)?)?)
+}
+
+/// Every op figure at image size `size` and batch `batch`.
+pub(super) fn run_ops(
+    size: usize,
+    batch: usize,
+    iters: usize,
+    threads: usize,
+    out: &mut Vec<serde_json::Value>,
+) -> anyhow::Result<()> {
+    let dev = Device::Cpu;
+    let mut t = OpTimer {
+        iters,
+        size,
+        batch,
+        threads,
+        out,
+    };
+    // Table I's blocks at the peer's `conv-prof` shapes: conv (valid, stride 1), then the fused batch norm,
+    // dropout, LeakyReLU and 2×2 max pool; a block's output is the next one's input.
+    let mut s = size;
+    for (i, &(ci, co, k)) in [(3usize, 8usize, 7usize), (8, 8, 5), (8, 3, 3)].iter().enumerate() {
+        if s < k + 1 {
+            break;
+        }
+        let x = leaf(&[batch, ci, s, s], &dev)?;
+        let x_t = if i == 0 {
+            x.as_tensor().detach()
+        } else {
+            x.as_tensor().clone()
+        };
+        let w = leaf(&[co, ci, k, k], &dev)?;
+        let bias = leaf(&[co], &dev)?;
+        let so = s - k + 1;
+        let conv_leaves: Vec<&Var> = if i == 0 { vec![&w, &bias] } else { vec![&x, &w, &bias] };
+        let flops = 2.0 * (batch * co * so * so * ci * k * k) as f64;
+        let layer = i + 1;
+        t.time("intent", &format!("conv{layer}"), Some(flops), &conv_leaves, &|| {
+            ops::conv2d(&x_t, w.as_tensor(), bias.as_tensor())
+        })?;
+        t.time(
+            "intent",
+            &format!("conv{layer}-stock"),
+            Some(flops),
+            &conv_leaves,
+            &|| {
+                x_t.conv2d(w.as_tensor(), 0, 1, 1, 1)?
+                    .broadcast_add(&bias.as_tensor().reshape((1, co, 1, 1))?)
+            },
+        )?;
+        let z = leaf(&[batch, co, so, so], &dev)?;
+        let affine = leaf(&[2, co], &dev)?;
+        let params = PostConvParams {
+            eps: 1e-5,
+            dropout: 0.2,
+            slope: 0.01,
+            train: true,
+            seed: 7,
+        };
+        t.time(
+            "intent",
+            &format!("bn-dropout-leaky-pool{layer}"),
+            None,
+            &[&z, &affine],
+            &|| {
+                let stats = ops::channel_stats(z.as_tensor())?;
+                ops::bn_dropout_leaky_pool(z.as_tensor(), &stats, affine.as_tensor(), &params)
+            },
+        )?;
+        s = so / 2;
+    }
+    // The head: Linear(flat + 2 → 100) at this size.
+    let flat = 3 * s * s + 2;
+    let vm = VarMap::new();
+    let fc = candle_nn::linear(flat, 100, VarBuilder::from_varmap(&vm, DType::F32, &dev).pp("fc"))?;
+    let f = leaf(&[batch, flat], &dev)?;
+    t.time(
+        "intent",
+        "linear-head",
+        Some(2.0 * (batch * flat * 100) as f64),
+        &[&f],
+        &|| fc.forward(f.as_tensor()),
+    )?;
+
+    // The dense model's new ops at its `dense-200` shapes (a 3×3 same-padded conv block at full resolution, the
+    // 2×2 max pool, nearest ×2 upsampling, the bilinear readout of 10 spots per picture).
+    let vm = VarMap::new();
+    let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
+    let act = BnLeaky {
+        eps: 1e-5,
+        momentum: 0.1,
+        slope: 0.01,
+    };
+    let block = ConvBnLeaky::new(16, 16, 3, act, vb.pp("block"))?;
+    let h = leaf(&[batch, 16, size, size], &dev)?;
+    let flops = 2.0 * (batch * 16 * size * size * 16 * 9) as f64;
+    t.time("dense", "conv3x3-bn-leaky", Some(flops), &[&h], &|| {
+        block.forward_t(h.as_tensor(), true)
+    })?;
+    t.time("dense", "max-pool2x2", None, &[&h], &|| ops::max_pool2x2(h.as_tensor()))?;
+    let half = leaf(&[batch, 16, size / 2, size / 2], &dev)?;
+    t.time("dense", "upsample-nearest2x", None, &[&half], &|| {
+        half.as_tensor().upsample_nearest2d(2 * (size / 2), 2 * (size / 2))
+    })?;
+    let map = leaf(&[batch, 32, size / 4, size / 4], &dev)?;
+    let points: Vec<ReadPoint> = (0..batch * 10)
+        .map(|n| ReadPoint {
+            item: n / 10,
+            col_px: (n * 37 % size) as f64 + 0.3,
+            row_px: (n * 53 % size) as f64 + 0.6,
+        })
+        .collect();
+    t.time("dense", "bilinear-read", None, &[&map], &|| {
+        bilinear_read(map.as_tensor(), &points, 4.0)
+    })?;
+
+    // The trajectory model's ops at the peer's shapes: 10 history steps, d = 52, 4 heads, FF 2048.
+    let (steps, d, ff) = (10usize, 52usize, 2048usize);
+    let vm = VarMap::new();
+    let vb = VarBuilder::from_varmap(&vm, DType::F32, &dev);
+    let lc = LayerConfig {
+        d_model: d,
+        heads: 4,
+        d_ff: ff,
+        dropout: 0.14,
+    };
+    let clock = layers::dropout::DropoutClock::default();
+    let enc = EncoderLayer::new(&lc, &clock, vb.pp("enc"))?;
+    let attn = MultiHeadAttention::new(d, 4, 0.14, &clock, vb.pp("attn"))?;
+    let norm = LayerNorm::new(d, vb.pp("norm"))?;
+    let ff1 = candle_nn::linear(d, ff, vb.pp("ff1"))?;
+    let x = leaf(&[batch, steps, d], &dev)?;
+    let rows = (batch * steps) as f64;
+    let layer_flops = rows * (2.0 * 4.0 * (d * d) as f64 + 2.0 * 2.0 * (d * ff) as f64)
+        + 2.0 * 2.0 * (batch * steps * steps * d) as f64;
+    t.time("trajectory", "encoder-layer", Some(layer_flops), &[&x], &|| {
+        enc.forward_t(x.as_tensor(), true)
+    })?;
+    let attn_flops = rows * 2.0 * 4.0 * (d * d) as f64 + 2.0 * 2.0 * (batch * steps * steps * d) as f64;
+    t.time("trajectory", "self-attention", Some(attn_flops), &[&x], &|| {
+        attn.forward_t(x.as_tensor(), x.as_tensor(), None, true)
+    })?;
+    t.time(
+        "trajectory",
+        "linear-ff1",
+        Some(2.0 * rows * (d * ff) as f64),
+        &[&x],
+        &|| ff1.forward(x.as_tensor()),
+    )?;
+    t.time("trajectory", "layer-norm", None, &[&x], &|| {
+        norm.forward_t(x.as_tensor(), true)
+    })?;
+    let scores = leaf(&[batch, 4, steps, steps], &dev)?;
+    // The training path's softmax (candle's fused last-dim kernel has no backward).
+    t.time("trajectory", "softmax", None, &[&scores], &|| {
+        candle_nn::ops::softmax(scores.as_tensor(), candle_core::D::Minus1)
+    })?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn every_op_times_a_forward_and_a_backward_that_reaches_its_inputs() {
+        let mut out = Vec::new();
+        super::run_ops(32, 2, 1, 1, &mut out).expect("ops");
+        let ops: Vec<&str> = out.iter().map(|v| v["op"].as_str().expect("op")).collect();
+        for want in [
+            "conv1",
+            "conv2",
+            "bn-dropout-leaky-pool1",
+            "linear-head",
+            "conv3x3-bn-leaky",
+            "bilinear-read",
+            "encoder-layer",
+            "self-attention",
+            "layer-norm",
+            "softmax",
+        ] {
+            assert!(ops.contains(&want), "{want} missing from {ops:?}");
+        }
+        for v in &out {
+            for key in ["fwd_ms", "bwd_ms"] {
+                let ms = v[key].as_f64().expect("ms");
+                assert!(ms.is_finite() && ms >= 0.0, "{v}");
+            }
+        }
+    }
+}
