@@ -78,6 +78,12 @@ fn spot_pixels_sit_on_the_painted_spots_and_a_batch_scores_as_groups() -> anyhow
             }
             // Over the approach window the vehicle moved at most 2 m/s-ish per second: bounded change.
             assert!(f64::from(f[8]).abs() * limit < 30.0);
+            // The past path includes the present: it came at least as close as the spot is now, and the spot's
+            // position in the oldest body frame is as far from that pose as the spot is from the path's start.
+            let closest = f64::from(f[14]) * limit;
+            assert!(closest <= spot.distance_m + 1e-3, "{closest} > {}", spot.distance_m);
+            let then = (f64::from(f[12]).powi(2) + f64::from(f[13]).powi(2)).sqrt() * limit;
+            assert!(then + 1e-3 >= closest, "{then} < {closest}");
             assert!(f.iter().all(|x| x.is_finite()));
         }
         groups.push(g);

@@ -19,13 +19,20 @@ use crate::train::{baseline_distances, BaselineSettings};
 /// last [`APPROACH_STRIDES`] sample strides `/ L` (negative when approaching), its distance rank among the
 /// group's spots as `1 / (1 + rank)` (the nearest 1), and its distance from the constant-speed, constant-turn-rate
 /// predictions of the vehicle's position [`CTRV_HORIZONS_S`] ahead `/ L` (signed speed, so a reversing vehicle is
-/// predicted backwards). `L` is the sensing limit.
-pub const SPOT_FEATURES: usize = 12;
+/// predicted backwards), and from the vehicle's past over [`HISTORY_STRIDES`] sample strides: the spot's position
+/// in the body frame of the oldest pose `x / L`, `y / L` and the closest the past path came to it `/ L`. `L` is
+/// the sensing limit.
+pub const SPOT_FEATURES: usize = 15;
 
 /// Scalar features of the vehicle: speed `/ 5 m/s`, tangential acceleration `/ 2 m/s²`, yaw rate `/ 0.5 rad/s`
 /// (from the heading one sample stride earlier; 0 at a track's first sample), and the signed longitudinal speed
-/// `/ 5 m/s` from the displacement over that stride (negative when reversing; 0 at a track's first sample).
-pub const VEHICLE_FEATURES: usize = 4;
+/// `/ 5 m/s` from the displacement over that stride (negative when reversing; 0 at a track's first sample), the path
+/// length over the last [`HISTORY_STRIDES`] strides `/ 20 m` and the heading change over them `/ π`.
+pub const VEHICLE_FEATURES: usize = 6;
+
+/// The sample strides of the past the history features look at (4 s at the default 0.4 s stride; fewer at the
+/// start of a track).
+pub const HISTORY_STRIDES: usize = 10;
 
 /// The sample strides over which a spot's approach is measured (2 s at the default 0.4 s stride).
 pub const APPROACH_STRIDES: usize = 5;
@@ -77,7 +84,7 @@ pub fn dense_group(
     let ekf = baseline_distances(baseline, scene, sample, stride_frames)?;
     let to_px = crop.pixel_from_ego();
     let inst = scene.instance(sample.instance)?;
-    let history = pose_history(scene, sample.instance, APPROACH_STRIDES, stride_frames)?;
+    let history = pose_history(scene, sample.instance, HISTORY_STRIDES, stride_frames)?;
     let stride_s = stride_frames as f64 * dlp_data::FRAME_PERIOD_S;
     let (yaw_rate, signed_speed) = match history.as_slice() {
         [.., old, now] => {
@@ -90,7 +97,13 @@ pub fn dense_group(
         }
         _ => (0.0, 0.0),
     };
-    let oldest = glam::DVec2::new(history[0][0], history[0][1]);
+    let at = |k: usize| glam::DVec2::new(history[k][0], history[k][1]);
+    let approach_from = at(history.len().saturating_sub(APPROACH_STRIDES + 1));
+    let past: Vec<glam::DVec2> = (0..history.len()).map(at).collect();
+    let oldest_heading = history[0][2];
+    let from_oldest = glam::DAffine2::from_angle_translation(oldest_heading, at(0)).inverse();
+    let path_m: f64 = past.windows(2).map(|w| w[0].distance(w[1])).sum();
+    let turned = dlp_data::wrap_angle(history[history.len() - 1][2] - oldest_heading);
     let predicted = CTRV_HORIZONS_S.map(|t| ctrv_ego_position(signed_speed, yaw_rate, t));
     let mut by_distance: Vec<usize> = (0..sample.spots.len()).collect();
     by_distance.sort_by(|&a, &b| sample.spots[a].distance_m.total_cmp(&sample.spots[b].distance_m));
@@ -105,6 +118,11 @@ pub fn dense_group(
         pixels.push([p.x, p.y]);
         let (route_cos, route_m) = route_cos_and_length(&v, renderer.lot(), spot.position_m);
         let axis = 2.0 * (spot.heading_rad - v.pose.heading_rad);
+        let then = from_oldest.transform_point2(spot.position_m);
+        let closest_m = past
+            .iter()
+            .map(|p| p.distance(spot.position_m))
+            .fold(f64::INFINITY, f64::min);
         spot_features.extend(
             [
                 spot.distance_m / limit,
@@ -115,10 +133,13 @@ pub fn dense_group(
                 spot.ego_position_m.x / limit,
                 spot.ego_position_m.y / limit,
                 axis.cos(),
-                (spot.distance_m - oldest.distance(spot.position_m)) / limit,
+                (spot.distance_m - approach_from.distance(spot.position_m)) / limit,
                 1.0 / (1.0 + *rank as f64),
                 predicted[0].distance(spot.ego_position_m) / limit,
                 predicted[1].distance(spot.ego_position_m) / limit,
+                then.x / limit,
+                then.y / limit,
+                closest_m / limit,
             ]
             .map(|x| x as f32),
         );
@@ -128,6 +149,8 @@ pub fn dense_group(
         inst.acceleration.tangential_mps2 / 2.0,
         yaw_rate / 0.5,
         signed_speed / 5.0,
+        path_m / 20.0,
+        turned / std::f64::consts::PI,
     ]
     .map(|x| x as f32);
     if let Some(bad) = spot_features.iter().chain(&vehicle_features).find(|x| !x.is_finite()) {

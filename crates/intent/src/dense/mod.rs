@@ -12,7 +12,8 @@ mod train;
 
 pub use config::DenseConfig;
 pub use inputs::{
-    dense_group, DenseBatch, DenseGroup, APPROACH_STRIDES, CTRV_HORIZONS_S, SPOT_FEATURES, VEHICLE_FEATURES,
+    dense_group, DenseBatch, DenseGroup, APPROACH_STRIDES, CTRV_HORIZONS_S, HISTORY_STRIDES, SPOT_FEATURES,
+    VEHICLE_FEATURES,
 };
 pub use model::{group_logits, DenseLogits, DenseModel, SpotPixel};
 pub use train::{evaluate_dense_dir, load_dense, rank_dense_by_label, train_dense, DenseTrainer};
