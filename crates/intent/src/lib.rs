@@ -46,5 +46,5 @@ pub mod train;
 pub use config::{FeatureSet, IntentConfig, Normalisation};
 pub use error::{Error, Result};
 pub use model::{bce_with_logits, group_softmax_loss, sigmoid, GroupSpan, IntentModel};
-pub use predictor::{IntentKind, IntentPrediction, IntentPredictor, ScoredIntent};
+pub use predictor::{DenseScorer, IntentKind, IntentPrediction, IntentPredictor, IntentScorer, ScoredIntent};
 pub use probs::{lane_weights, IntentDistribution};

@@ -6,10 +6,14 @@ use glam::DVec2;
 use raster::Renderer;
 use serde::{Deserialize, Serialize};
 
+use crate::config::Normalisation;
+use crate::dataset::Sample;
+use crate::dense::{dense_group, group_logits, DenseBatch, DenseModel};
 use crate::error::{Error, Result};
 use crate::features::{group_features, VehicleContext};
 use crate::model::IntentModel;
 use crate::probs::IntentDistribution;
+use crate::train::BaselineSettings;
 
 /// What an intent is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -53,23 +57,98 @@ pub struct IntentPrediction {
     pub logits: Vec<f32>,
 }
 
-/// Predicts intents with a trained model: renders the vehicle's crop and candidates, scores them with shared
-/// computation ([`IntentModel::score_group_shared`]) and turns the scores into probabilities ([`crate::probs`]).
+/// The dense model with what its inputs need beyond the scene: the run's fitted EKF baseline (one of its
+/// features) and the sample stride of its history features.
+pub struct DenseScorer {
+    /// The model.
+    pub model: DenseModel,
+    /// The run's fitted baseline.
+    pub baseline: BaselineSettings,
+    /// Frames between the poses of its history features (the run's `samples.stride_frames`).
+    pub stride_frames: usize,
+}
+
+/// A trained intent model of either kind.
+pub enum IntentScorer {
+    /// Table I's CNN: one picture per candidate, scored with shared computation.
+    TableI(IntentModel),
+    /// The dense model: one picture per group.
+    Dense(DenseScorer),
+}
+
+impl From<IntentModel> for IntentScorer {
+    fn from(m: IntentModel) -> Self {
+        IntentScorer::TableI(m)
+    }
+}
+
+impl From<DenseScorer> for IntentScorer {
+    fn from(d: DenseScorer) -> Self {
+        IntentScorer::Dense(d)
+    }
+}
+
+impl IntentScorer {
+    /// The pictures the model sees.
+    pub fn raster(&self) -> &raster::RasterConfig {
+        match self {
+            IntentScorer::TableI(m) => &m.config().raster,
+            IntentScorer::Dense(d) => &d.model.config().raster,
+        }
+    }
+
+    /// How its logits become probabilities (the dense model trains listwise: softmax).
+    pub fn normalisation(&self) -> Normalisation {
+        match self {
+            IntentScorer::TableI(m) => m.config().normalisation,
+            IntentScorer::Dense(_) => Normalisation::Softmax,
+        }
+    }
+
+    /// The model of a run folder, whichever its kind (its `config.json` says), on the CPU.
+    pub fn load(run_dir: &training::run_dir::RunDir) -> Result<IntentScorer> {
+        use training::trained::FromRunDir;
+        if run_dir.read_config::<crate::train::DenseRunConfig>().is_ok() {
+            let (run, _, model) = crate::dense::load_dense(run_dir)?;
+            return Ok(IntentScorer::Dense(DenseScorer {
+                model,
+                baseline: run.baseline,
+                stride_frames: run.samples.stride_frames,
+            }));
+        }
+        let (_, _, model) = IntentModel::from_run_dir(run_dir)?;
+        Ok(IntentScorer::TableI(model))
+    }
+}
+
+/// Predicts intents with a trained model of either kind: renders the vehicle's crop and candidates, scores them
+/// (Table I with shared computation, [`IntentModel::score_group_shared`]; the dense model in one pass) and turns
+/// the scores into probabilities ([`crate::probs`]).
 pub struct IntentPredictor<'a> {
-    model: IntentModel,
+    scorer: IntentScorer,
     renderer: Renderer<'a>,
 }
 
 impl<'a> IntentPredictor<'a> {
-    /// A predictor of `model` on `lot` (pictures from the model's raster configuration).
-    pub fn new(model: IntentModel, lot: &'a Lot) -> Result<IntentPredictor<'a>> {
-        let renderer = Renderer::new(lot, model.config().raster.clone())?;
-        Ok(IntentPredictor { model, renderer })
+    /// A predictor of `model` (an [`IntentModel`], a [`DenseScorer`] or an [`IntentScorer`]) on `lot` (pictures
+    /// from the model's raster configuration).
+    pub fn new(model: impl Into<IntentScorer>, lot: &'a Lot) -> Result<IntentPredictor<'a>> {
+        let scorer = model.into();
+        let renderer = Renderer::new(lot, scorer.raster().clone())?;
+        Ok(IntentPredictor { scorer, renderer })
     }
 
     /// The model.
-    pub fn model(&self) -> &IntentModel {
-        &self.model
+    pub fn scorer(&self) -> &IntentScorer {
+        &self.scorer
+    }
+
+    /// Table I's model, when the predictor runs one.
+    pub fn table_i(&self) -> Option<&IntentModel> {
+        match &self.scorer {
+            IntentScorer::TableI(m) => Some(m),
+            IntentScorer::Dense(_) => None,
+        }
     }
 
     /// The renderer.
@@ -79,18 +158,45 @@ impl<'a> IntentPredictor<'a> {
 
     /// The intents of the vehicle of `inst` at its frame.
     pub fn predict(&self, scene: &Scene, inst: InstanceToken) -> Result<IntentPrediction> {
-        let cfg = self.model.config();
         let cands = self.renderer.intent_candidates(scene, inst)?;
-        let base = self.renderer.crop(scene, inst)?;
-        let ids: Vec<u32> = cands.spots.iter().map(|s| s.spot_id).collect();
-        let painted = self.renderer.candidate_images(&base, &ids)?;
         let v = VehicleContext::new(scene, inst, self.renderer.lot())?;
-        let features = group_features(cfg, &v, self.renderer.lot(), &cands.spots);
-        let logits = self.model.score_group_shared(&base, &painted, &features)?;
+        let logits = match &self.scorer {
+            IntentScorer::TableI(model) => {
+                let base = self.renderer.crop(scene, inst)?;
+                let ids: Vec<u32> = cands.spots.iter().map(|s| s.spot_id).collect();
+                let painted = self.renderer.candidate_images(&base, &ids)?;
+                let features = group_features(model.config(), &v, self.renderer.lot(), &cands.spots);
+                model.score_group_shared(&base, &painted, &features)?
+            }
+            IntentScorer::Dense(d) => {
+                let i = scene.instance(inst)?;
+                // What is taken is unknown at prediction time: the label slot holds the bypass, unread.
+                let sample = Sample {
+                    scene: 0,
+                    instance: inst,
+                    frame_index: scene.frame_index(i.frame)?,
+                    spots: cands.spots.clone(),
+                    lane_positions_m: cands.lanes.iter().map(|l| l.position_m).collect(),
+                    label: cands.spots.len(),
+                };
+                let cfg = d.model.config();
+                let g = dense_group(cfg, scene, &self.renderer, &sample, &d.baseline, d.stride_frames)?;
+                let b = DenseBatch::new(std::slice::from_ref(&g), cfg, d.model.device())?;
+                let out = d
+                    .model
+                    .forward_t(&b.images, &b.spots, &b.spot_features, &b.vehicle_features, false)?;
+                group_logits(&out, &b.spots, &b.labels)?.0.to_vec1::<f32>()?
+            }
+        };
         let (spot_logits, bypass) = logits.split_at(cands.spots.len());
         let spot_logits: Vec<f64> = spot_logits.iter().map(|&x| f64::from(x)).collect();
         let bypass_logit = bypass.first().map_or(0.0, |&x| f64::from(x));
-        let d = IntentDistribution::from_logits(&spot_logits, bypass_logit, cands.lanes.len(), cfg.normalisation);
+        let d = IntentDistribution::from_logits(
+            &spot_logits,
+            bypass_logit,
+            cands.lanes.len(),
+            self.scorer.normalisation(),
+        );
         let mut intents: Vec<ScoredIntent> = cands
             .spots
             .iter()

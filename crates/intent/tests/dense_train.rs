@@ -111,5 +111,10 @@ fn a_dense_run_trains_resumes_exactly_and_loads() -> anyhow::Result<()> {
     )?
     .all;
     assert_eq!(acc.accuracies()[0].trials, val.len() as u64);
+    // The run folder loads as the predictor's model of the dense kind.
+    assert!(matches!(
+        intent::IntentScorer::load(&RunDir::new(&a))?,
+        intent::IntentScorer::Dense(_)
+    ));
     Ok(())
 }

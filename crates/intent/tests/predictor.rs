@@ -5,7 +5,7 @@ use candle_nn::{VarBuilder, VarMap};
 use dlp_data::dataset::load_scene;
 use dlp_data::token::AgentToken;
 use dlp_data::{LoadOptions, Lot, Scene};
-use intent::{IntentConfig, IntentKind, IntentModel, IntentPredictor};
+use intent::{IntentConfig, IntentKind, IntentModel, IntentPredictor, IntentScorer};
 
 /// The fixture scene FIX_0001 and its car 1 (incoming, parks in spot 78).
 fn fix_0001_car1() -> anyhow::Result<(Scene, AgentToken)> {
@@ -65,8 +65,11 @@ fn predictions_are_sorted_distributions_over_the_candidates() -> anyhow::Result<
     let ids: Vec<u32> = cands.spots.iter().map(|s| s.spot_id).collect();
     let painted = predictor.renderer().candidate_images(&base, &ids)?;
     let v = intent::features::VehicleContext::new(scene, p.instance, &lot)?;
-    let f = intent::features::group_features(predictor.model().config(), &v, &lot, &cands.spots);
-    let full = predictor.model().score_group_full(&base, &painted, &f)?;
+    let f = intent::features::group_features(predictor.table_i().expect("Table I").config(), &v, &lot, &cands.spots);
+    let full = predictor
+        .table_i()
+        .expect("Table I")
+        .score_group_full(&base, &painted, &f)?;
     for (a, b) in full.iter().zip(&p.logits) {
         assert!((a - b).abs() <= 1e-5);
     }
@@ -126,10 +129,56 @@ fn shipped_weights_load_and_score_consistently() -> anyhow::Result<()> {
     let painted = predictor.renderer().candidate_images(&base, &ids)?;
     let v = intent::features::VehicleContext::new(scene, p.instance, &lot)?;
     let f = intent::features::group_features(&cfg, &v, &lot, &cands.spots);
-    let full = predictor.model().score_group_full(&base, &painted, &f)?;
+    let full = predictor
+        .table_i()
+        .expect("Table I")
+        .score_group_full(&base, &painted, &f)?;
     assert_eq!(full.len(), p.logits.len());
     for (a, b) in full.iter().zip(&p.logits) {
         assert!((a - b).abs() <= 1e-5, "{a} vs {b}");
     }
+    Ok(())
+}
+
+#[test]
+fn the_dense_model_predicts_what_its_evaluation_scores() -> anyhow::Result<()> {
+    use intent::dense::{dense_group, group_logits, DenseBatch, DenseConfig, DenseModel};
+    let cfg = DenseConfig::preset("dense-tiny")?;
+    let vm = VarMap::new();
+    let model = DenseModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))?;
+    training::init::init_uniform_fan_in(&vm, 3)?;
+    let baseline = intent::train::BaselineSettings::default();
+    let stride = intent::dataset::SampleConfig::default().stride_frames;
+    let lot = Lot::dlp();
+    let predictor = IntentPredictor::new(
+        intent::DenseScorer {
+            model,
+            baseline: baseline.clone(),
+            stride_frames: stride,
+        },
+        &lot,
+    )?;
+    assert!(predictor.table_i().is_none());
+    let (scene, car1) = fix_0001_car1()?;
+    let p = predictor.predict_at(&scene, 20, car1)?;
+    let total: f64 = p.intents.iter().map(|i| i.probability).sum();
+    assert!((total - 1.0).abs() < 1e-9, "{total}");
+    assert!(p.intents.windows(2).all(|w| w[0].probability >= w[1].probability));
+    // The same group as the evaluation builds it (its sample at that frame) scores the same logits.
+    let samples = intent::dataset::scene_samples(0, &scene, predictor.renderer(), &Default::default())?;
+    let s = samples
+        .iter()
+        .find(|s| s.instance == p.instance)
+        .expect("the vehicle's group at frame 20");
+    let IntentScorer::Dense(d) = predictor.scorer() else {
+        anyhow::bail!("a dense predictor");
+    };
+    let g = dense_group(&cfg, &scene, predictor.renderer(), s, &baseline, stride)?;
+    let b = DenseBatch::new(std::slice::from_ref(&g), &cfg, &Device::Cpu)?;
+    let out = d
+        .model
+        .forward_t(&b.images, &b.spots, &b.spot_features, &b.vehicle_features, false)?;
+    let logits: Vec<f32> = group_logits(&out, &b.spots, &b.labels)?.0.to_vec1()?;
+    assert_eq!(logits, p.logits);
     Ok(())
 }

@@ -50,12 +50,21 @@ pub(crate) struct Args {
     json: bool,
 }
 
-fn fresh_intent(preset: &str) -> anyhow::Result<IntentModel> {
-    let cfg = IntentConfig::preset(preset)?;
+fn fresh_intent(preset: &str) -> anyhow::Result<intent::IntentScorer> {
     let vm = VarMap::new();
-    let model = IntentModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))?;
+    let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
+    let scorer = if intent::dense::DenseConfig::PRESETS.contains(&preset) {
+        let model = intent::dense::DenseModel::new(&intent::dense::DenseConfig::preset(preset)?, vb)?;
+        intent::IntentScorer::Dense(intent::DenseScorer {
+            model,
+            baseline: intent::train::BaselineSettings::default(),
+            stride_frames: intent::dataset::SampleConfig::default().stride_frames,
+        })
+    } else {
+        intent::IntentScorer::TableI(IntentModel::new(&IntentConfig::preset(preset)?, vb)?)
+    };
     training::init::init_uniform_fan_in(&vm, 1)?;
-    Ok(model)
+    Ok(scorer)
 }
 
 /// Traffic before this time is warm-up (the lot fills) and is not timed, s.
@@ -100,7 +109,8 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
                 .trajectory
                 .clone()
                 .unwrap_or_else(|| root.join("fixtures/models/trajectory-full"));
-            let im = intent::train::TrainedIntent::load(&idir)?.model;
+            let im = intent::IntentScorer::load(&training::run_dir::RunDir::new(&idir))
+                .with_context(|| format!("loading the intent model of {}", idir.display()))?;
             let tm = trajectory::train::TrainedModel::load(&tdir)?.model;
             (im, tm, format!("{} + {}", idir.display(), tdir.display()))
         }

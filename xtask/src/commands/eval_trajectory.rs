@@ -109,8 +109,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     };
     let intent_predictor = match (&intent_dir, runs.full()) {
         (Some(d), Some(_)) => {
-            let m = intent::train::TrainedIntent::load(d)
-                .map(|t| t.model)
+            let m = intent::IntentScorer::load(&training::run_dir::RunDir::new(d))
                 .with_context(|| format!("loading the intent run {}", d.display()))?;
             Some(intent::IntentPredictor::new(m, &lot)?)
         }

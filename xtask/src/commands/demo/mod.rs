@@ -247,7 +247,10 @@ pub(crate) fn run() -> anyhow::Result<()> {
         let held_out = intent_run.held_out(&scene_dir, &dlp_data::scene_names(&scene_dir)?)?;
         crate::report_skipped(&held_out.skipped);
         let test = held_out.test;
-        let e = intent::eval::evaluate_dir(&intent_run, ip.model(), &scene_dir, test, &lot, None)?;
+        let model = ip
+            .table_i()
+            .context("the demo's summary evaluates Table I's shipped model")?;
+        let e = intent::eval::evaluate_dir(&intent_run, model, &scene_dir, test, &lot, None)?;
         crate::write_intent_eval(&out.join("eval-intent"), &e)?;
         e.figures
     };
