@@ -71,20 +71,20 @@ pub struct DenseScorer {
 /// A trained intent model of either kind.
 pub enum IntentScorer {
     /// Table I's CNN: one picture per candidate, scored with shared computation.
-    TableI(IntentModel),
+    TableI(Box<IntentModel>),
     /// The dense model: one picture per group.
-    Dense(DenseScorer),
+    Dense(Box<DenseScorer>),
 }
 
 impl From<IntentModel> for IntentScorer {
     fn from(m: IntentModel) -> Self {
-        IntentScorer::TableI(m)
+        IntentScorer::TableI(Box::new(m))
     }
 }
 
 impl From<DenseScorer> for IntentScorer {
     fn from(d: DenseScorer) -> Self {
-        IntentScorer::Dense(d)
+        IntentScorer::Dense(Box::new(d))
     }
 }
 
@@ -110,14 +110,15 @@ impl IntentScorer {
         use training::trained::FromRunDir;
         if run_dir.read_config::<crate::train::DenseRunConfig>().is_ok() {
             let (run, _, model) = crate::dense::load_dense(run_dir)?;
-            return Ok(IntentScorer::Dense(DenseScorer {
+            return Ok(DenseScorer {
                 model,
                 baseline: run.baseline,
                 stride_frames: run.samples.stride_frames,
-            }));
+            }
+            .into());
         }
         let (_, _, model) = IntentModel::from_run_dir(run_dir)?;
-        Ok(IntentScorer::TableI(model))
+        Ok(model.into())
     }
 }
 
@@ -146,7 +147,7 @@ impl<'a> IntentPredictor<'a> {
     /// Table I's model, when the predictor runs one.
     pub fn table_i(&self) -> Option<&IntentModel> {
         match &self.scorer {
-            IntentScorer::TableI(m) => Some(m),
+            IntentScorer::TableI(m) => Some(m.as_ref()),
             IntentScorer::Dense(_) => None,
         }
     }

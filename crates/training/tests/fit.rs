@@ -8,21 +8,25 @@ use training::fit::{fit, EpochTraining, FitPlan, Trainee, Validation};
 use training::optim::{named_vars, Adam, AdamConfig, Optimizer};
 use training::run_dir::{RunDir, RunDirError};
 
+/// The toy trainer's error: the message of a run-folder or candle error.
 #[derive(Debug)]
-enum ToyError {
-    Run(RunDirError),
-    Candle(candle_core::Error),
+struct ToyError(String);
+
+impl std::fmt::Display for ToyError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
 }
 
 impl From<RunDirError> for ToyError {
     fn from(e: RunDirError) -> Self {
-        ToyError::Run(e)
+        ToyError(e.to_string())
     }
 }
 
 impl From<candle_core::Error> for ToyError {
     fn from(e: candle_core::Error) -> Self {
-        ToyError::Candle(e)
+        ToyError(e.to_string())
     }
 }
 

@@ -55,13 +55,14 @@ fn fresh_intent(preset: &str) -> anyhow::Result<intent::IntentScorer> {
     let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
     let scorer = if intent::dense::DenseConfig::PRESETS.contains(&preset) {
         let model = intent::dense::DenseModel::new(&intent::dense::DenseConfig::preset(preset)?, vb)?;
-        intent::IntentScorer::Dense(intent::DenseScorer {
+        intent::DenseScorer {
             model,
             baseline: intent::train::BaselineSettings::default(),
             stride_frames: intent::dataset::SampleConfig::default().stride_frames,
-        })
+        }
+        .into()
     } else {
-        intent::IntentScorer::TableI(IntentModel::new(&IntentConfig::preset(preset)?, vb)?)
+        IntentModel::new(&IntentConfig::preset(preset)?, vb)?.into()
     };
     training::init::init_uniform_fan_in(&vm, 1)?;
     Ok(scorer)
