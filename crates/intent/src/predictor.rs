@@ -183,9 +183,7 @@ impl<'a> IntentPredictor<'a> {
                 let cfg = d.model.config();
                 let g = dense_group(cfg, scene, &self.renderer, &sample, &d.baseline, d.stride_frames)?;
                 let b = DenseBatch::new(std::slice::from_ref(&g), cfg, d.model.device())?;
-                let out = d
-                    .model
-                    .forward_t(&b.images, &b.spots, &b.spot_features, &b.vehicle_features, false)?;
+                let out = d.model.forward_batch(&b, false)?;
                 group_logits(&out, &b.spots, &b.labels)?.0.to_vec1::<f32>()?
             }
         };

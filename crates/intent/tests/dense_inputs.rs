@@ -92,13 +92,7 @@ fn spot_pixels_sit_on_the_painted_spots_and_a_batch_scores_as_groups() -> anyhow
     let batch = DenseBatch::new(&groups, &cfg, &Device::Cpu)?;
     let vm = VarMap::new();
     let model = DenseModel::new(&cfg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))?;
-    let out = model.forward_t(
-        &batch.images,
-        &batch.spots,
-        &batch.spot_features,
-        &batch.vehicle_features,
-        false,
-    )?;
+    let out = model.forward_batch(&batch, false)?;
     let (logits, spans) = group_logits(&out, &batch.spots, &batch.labels)?;
     let total: usize = samples.iter().map(|s| s.group_size()).sum();
     assert_eq!((logits.dims1()?, spans.len()), (total, samples.len()));
@@ -129,13 +123,7 @@ fn spot_pixels_sit_on_the_painted_spots_and_a_batch_scores_as_groups() -> anyhow
     assert!(DenseBatch::new(&groups, &blind, &Device::Cpu).is_err());
     let vm = VarMap::new();
     let model = DenseModel::new(&blind, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))?;
-    let out = model.forward_t(
-        &batch.images,
-        &batch.spots,
-        &batch.spot_features,
-        &batch.vehicle_features,
-        false,
-    )?;
+    let out = model.forward_batch(&batch, false)?;
     assert_eq!(out.spots.dims1()?, batch.spots.len());
     Ok(())
 }

@@ -175,9 +175,7 @@ fn the_dense_model_predicts_what_its_evaluation_scores() -> anyhow::Result<()> {
     };
     let g = dense_group(&cfg, &scene, predictor.renderer(), s, &baseline, stride)?;
     let b = DenseBatch::new(std::slice::from_ref(&g), &cfg, &Device::Cpu)?;
-    let out = d
-        .model
-        .forward_t(&b.images, &b.spots, &b.spot_features, &b.vehicle_features, false)?;
+    let out = d.model.forward_batch(&b, false)?;
     let logits: Vec<f32> = group_logits(&out, &b.spots, &b.labels)?.0.to_vec1()?;
     assert_eq!(logits, p.logits);
     Ok(())

@@ -262,6 +262,19 @@ impl DenseModel {
     }
 }
 
+impl DenseModel {
+    /// [`DenseModel::forward_t`] on a batch's tensors.
+    pub fn forward_batch(&self, batch: &super::DenseBatch, train: bool) -> Result<DenseLogits> {
+        self.forward_t(
+            &batch.images,
+            &batch.spots,
+            &batch.spot_features,
+            &batch.vehicle_features,
+            train,
+        )
+    }
+}
+
 /// The logits of each group in one vector, a group per picture: its spots (in the order given to
 /// [`DenseModel::forward_t`], which lists each picture's spots together, pictures in order) then its bypass, with
 /// the span of each and its label (`labels[b]` indexes group `b`'s candidates, spots first: the bypass is the

@@ -60,7 +60,7 @@ pub fn rank_dense_by_label(
     for chunk in order.chunks(batch.max(1)) {
         let groups = render_groups(cfg, scenes, renderer, samples, chunk, baseline, stride_frames)?;
         let b = DenseBatch::new(&groups, cfg, model.device())?;
-        let out = model.forward_t(&b.images, &b.spots, &b.spot_features, &b.vehicle_features, false)?;
+        let out = model.forward_batch(&b, false)?;
         let (logits, spans) = group_logits(&out, &b.spots, &b.labels)?;
         let logits: Vec<f32> = logits.to_vec1()?;
         for (span, &i) in spans.iter().zip(chunk) {
@@ -162,7 +162,7 @@ impl Trainee for DenseTrainer {
         let (model, device, opt) = (&self.model, &self.device, &mut self.opt);
         run_epoch(loader, n_batches, &label, |groups: Vec<DenseGroup>| {
             let b = DenseBatch::new(&groups, cfg, device)?;
-            let out = model.forward_t(&b.images, &b.spots, &b.spot_features, &b.vehicle_features, true)?;
+            let out = model.forward_batch(&b, true)?;
             let (logits, spans) = group_logits(&out, &b.spots, &b.labels)?;
             let loss = group_softmax_loss(&logits, &spans)?;
             opt.step(&loss.backward()?)?;
