@@ -21,6 +21,13 @@ fn model(seed: u64) -> (VarMap, DenseModel) {
     (vm, m)
 }
 
+/// Opens the picture gate, as training does (at 0 the picture does not change a logit).
+fn open_gate(vm: &VarMap) {
+    let gate = vm.data().lock().expect("lock")["picture.gate"].clone();
+    gate.set(&Tensor::new(&[0.5f32, -0.3], &Device::Cpu).expect("t"))
+        .expect("set");
+}
+
 fn px(item: usize, col_px: f64, row_px: f64) -> SpotPixel {
     SpotPixel { item, col_px, row_px }
 }
@@ -84,6 +91,23 @@ fn logits_per_spot_and_per_picture_assemble_into_groups() {
 fn every_parameter_trains_through_the_listwise_loss() {
     let (vm, m) = model(2);
     let (images, spots, sf, vf) = batch();
+    // At initialisation the gate is closed: only the gate itself learns what the picture adds.
+    let gate = vm.data().lock().expect("lock")["picture.gate"].clone();
+    assert_eq!(gate.as_tensor().to_vec1::<f32>().expect("gate"), [0.0, 0.0]);
+    let out = m.forward_t(&images, &spots, &sf, &vf, true).expect("forward");
+    let (all, spans) = group_logits(&out, &spots, &[2, 0]).expect("groups");
+    let grads = group_softmax_loss(&all, &spans)
+        .expect("loss")
+        .backward()
+        .expect("backward");
+    let g: Vec<f32> = grads
+        .get(gate.as_tensor())
+        .expect("gate gradient")
+        .to_vec1()
+        .expect("g");
+    assert!(g.iter().all(|x| x.abs() > 0.0), "{g:?}");
+    // Once it has opened, every parameter receives a gradient.
+    open_gate(&vm);
     let out = m.forward_t(&images, &spots, &sf, &vf, true).expect("forward");
     let (all, spans) = group_logits(&out, &spots, &[2, 0]).expect("groups");
     let loss = group_softmax_loss(&all, &spans).expect("loss");
@@ -107,7 +131,8 @@ fn every_parameter_trains_through_the_listwise_loss() {
 
 #[test]
 fn the_order_of_a_picture_s_spots_only_permutes_their_logits() {
-    let (_, m) = model(3);
+    let (vm, m) = model(3);
+    open_gate(&vm);
     let (images, spots, sf, vf) = batch();
     let a: Vec<f32> = m
         .forward_t(&images, &spots, &sf, &vf, false)
@@ -268,4 +293,52 @@ fn without_the_picture_only_the_heads_exist_and_the_scalars_decide() {
         .contains("images"));
     let (_, sighted) = model(6);
     assert!(sighted.forward_t(&none, &spots, &sf, &vf, false).is_err());
+}
+
+#[test]
+fn a_picture_model_warm_started_from_a_scalar_run_scores_as_that_run_until_its_gate_opens() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let blind_cfg = DenseConfig {
+        picture: false,
+        ..DenseConfig::preset("dense-tiny").expect("preset")
+    };
+    let blind_vm = VarMap::new();
+    let blind = DenseModel::new(&blind_cfg, VarBuilder::from_varmap(&blind_vm, DType::F32, &Device::Cpu)).expect("m");
+    training::init::init_uniform_fan_in(&blind_vm, 11).expect("init");
+    let weights = dir.path().join("scalars.safetensors");
+    training::checkpoint::save_varmap(&blind_vm, &weights).expect("save");
+    let (vm, m) = model(12);
+    let taken = training::checkpoint::warm_start(&vm, &weights).expect("warm start");
+    assert_eq!(taken.len(), 8, "the two scalar heads' weights and biases: {taken:?}");
+    assert!(taken.iter().all(|n| n.starts_with("spot.") || n.starts_with("bypass.")));
+    let (images, spots, sf, vf) = batch();
+    let none = Tensor::zeros((2, 0), DType::F32, &Device::Cpu).expect("none");
+    let a = m.forward_t(&images, &spots, &sf, &vf, false).expect("picture");
+    let b = blind.forward_t(&none, &spots, &sf, &vf, false).expect("scalars");
+    assert_eq!(
+        a.spots.to_vec1::<f32>().expect("a"),
+        b.spots.to_vec1::<f32>().expect("b")
+    );
+    assert_eq!(
+        a.bypass.to_vec1::<f32>().expect("a"),
+        b.bypass.to_vec1::<f32>().expect("b")
+    );
+    // A file of another shape under a shared name is refused, naming it; one sharing no name too.
+    let other = DenseConfig {
+        hidden: 7,
+        ..blind_cfg.clone()
+    };
+    let other_vm = VarMap::new();
+    DenseModel::new(&other, VarBuilder::from_varmap(&other_vm, DType::F32, &Device::Cpu)).expect("m");
+    let wrong = dir.path().join("other.safetensors");
+    training::checkpoint::save_varmap(&other_vm, &wrong).expect("save");
+    let err = training::checkpoint::warm_start(&vm, &wrong).expect_err("shapes differ");
+    assert!(err.to_string().contains("fc"), "{err}");
+    let unrelated = VarMap::new();
+    VarBuilder::from_varmap(&unrelated, DType::F32, &Device::Cpu)
+        .get((2, 2), "elsewhere.weight")
+        .expect("var");
+    let far = dir.path().join("far.safetensors");
+    training::checkpoint::save_varmap(&unrelated, &far).expect("save");
+    assert!(training::checkpoint::warm_start(&vm, &far).is_err());
 }

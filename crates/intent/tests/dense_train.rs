@@ -43,6 +43,7 @@ fn run_config(data: &Path, epochs: usize) -> DenseRunConfig {
         patience: 5,
         seed: 9,
         max_train_minutes: None,
+        init_from: None,
     };
     let cfg = DenseConfig::preset("dense-tiny").expect("preset");
     let split_config = SplitConfig {
@@ -111,6 +112,25 @@ fn a_dense_run_trains_resumes_exactly_and_loads() -> anyhow::Result<()> {
     )?
     .all;
     assert_eq!(acc.accuracies()[0].trials, val.len() as u64);
+    // A run warm-started from `a` trains (the warm start itself is tested in tests/dense.rs); a missing source is
+    // refused naming it.
+    let lot: &'static Lot = Box::leak(Box::new(Lot::dlp()));
+    let warm = root.path().join("warm");
+    let mut w = run_config(&warm, 1);
+    w.train.init_from = Some(a.display().to_string());
+    let warm_dir = RunDir::new(&warm);
+    let data = || TrainingData {
+        scenes: scenes.clone(),
+        lot,
+        workers: 1,
+    };
+    train_dense(&warm_dir, &mut w, data(), &Device::Cpu, false, |_| Ok(()))?;
+    let missing = root.path().join("missing");
+    let mut m = run_config(&missing, 1);
+    m.train.init_from = Some(root.path().join("nowhere").display().to_string());
+    let err = train_dense(&RunDir::new(&missing), &mut m, data(), &Device::Cpu, false, |_| Ok(()))
+        .expect_err("no weights to start from");
+    assert!(err.to_string().contains("nowhere"), "{err}");
     // The run folder loads as the predictor's model of the dense kind.
     assert!(matches!(
         intent::IntentScorer::load(&RunDir::new(&a))?,

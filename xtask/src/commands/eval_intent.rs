@@ -287,6 +287,7 @@ mod tests {
             patience: 3,
             seed: 2,
             max_train_minutes: None,
+            init_from: None,
         };
         let split_config = SplitConfig {
             val_fraction: 0.5,

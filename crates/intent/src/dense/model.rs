@@ -55,15 +55,29 @@ struct Picture {
     global: Linear,
 }
 
-/// The dense intent model. Variables: `enc.{k}.{j}.{conv,bn}.*` (stage `k`, convolution `j`), `dec.{l}.*` (the
-/// decoder step that arrives at encoder stage `l`), `read.*` (1×1 to the readout channels), `global.{weight,bias}`
-/// (these only when the config sees the picture), `spot.{fc1,fc2}.*`, `bypass.{fc1,fc2}.*`.
+/// What the picture adds: its own heads, whose outputs are scaled by a learned gate (initially 0) and added to
+/// the scalar heads' logits.
+struct PictureBranch {
+    net: Picture,
+    spot_head: Head,
+    bypass_head: Head,
+    /// `[spot gate, bypass gate]`.
+    gate: Tensor,
+}
+
+/// The dense intent model. Variables: `spot.{fc1,fc2}.*` and `bypass.{fc1,fc2}.*` (the scalar heads: a spot's sees
+/// `[spot features, vehicle features]`, the bypass's `[vehicle features]`), and when the config sees the picture
+/// `enc.{k}.{j}.{conv,bn}.*` (stage `k`, convolution `j`), `dec.{l}.*` (the decoder step that arrives at encoder
+/// stage `l`), `read.*` (1×1 to the readout channels), `global.{weight,bias}`, the picture heads `spot_pic.*`
+/// (`[readout, spot features, summary, vehicle features]`) and `bypass_pic.*` (`[summary, vehicle features]`), and
+/// `picture.gate` (`[2]`, initially 0).
 ///
-/// A spot's head sees `[readout, spot features, summary, vehicle features]`, the bypass head `[summary, vehicle
-/// features]`; without the picture the readout and the summary are absent.
+/// A logit is the scalar head's plus its gate times the picture head's (ReZero-style): at initialisation the
+/// model is the scalar model, so the picture can only add what it learns, and a scalar run's heads warm-start it
+/// (`train.init_from`).
 pub struct DenseModel {
     cfg: DenseConfig,
-    picture: Option<Picture>,
+    picture: Option<PictureBranch>,
     spot_head: Head,
     bypass_head: Head,
 }
@@ -77,28 +91,27 @@ impl DenseModel {
             momentum: cfg.bn_momentum,
             slope: cfg.leaky_slope,
         };
+        let (hidden, slope) = (cfg.hidden, cfg.leaky_slope);
         let picture = if cfg.picture {
-            Some(Picture::new(cfg, act, vb.clone())?)
+            let (r, g) = (cfg.readout_channels, cfg.global_channels);
+            Some(PictureBranch {
+                net: Picture::new(cfg, act, vb.clone())?,
+                spot_head: Head::new(
+                    r + cfg.spot_features + g + cfg.vehicle_features,
+                    hidden,
+                    slope,
+                    vb.pp("spot_pic"),
+                )?,
+                bypass_head: Head::new(g + cfg.vehicle_features, hidden, slope, vb.pp("bypass_pic"))?,
+                gate: vb
+                    .pp("picture")
+                    .get_with_hints(2, "gate", candle_nn::Init::Const(0.0))?,
+            })
         } else {
             None
         };
-        let (read_c, global_c) = if cfg.picture {
-            (cfg.readout_channels, cfg.global_channels)
-        } else {
-            (0, 0)
-        };
-        let spot_head = Head::new(
-            read_c + cfg.spot_features + global_c + cfg.vehicle_features,
-            cfg.hidden,
-            cfg.leaky_slope,
-            vb.pp("spot"),
-        )?;
-        let bypass_head = Head::new(
-            global_c + cfg.vehicle_features,
-            cfg.hidden,
-            cfg.leaky_slope,
-            vb.pp("bypass"),
-        )?;
+        let spot_head = Head::new(cfg.spot_features + cfg.vehicle_features, hidden, slope, vb.pp("spot"))?;
+        let bypass_head = Head::new(cfg.vehicle_features, hidden, slope, vb.pp("bypass"))?;
         Ok(DenseModel {
             cfg: cfg.clone(),
             picture,
@@ -231,14 +244,14 @@ impl DenseModel {
         let dtype = images.dtype();
         let vehicle = vehicle_features.to_dtype(dtype)?;
         let encoded = match &self.picture {
-            Some(p) => Some(p.encode(images, self.cfg.leaky_slope, train)?),
+            Some(p) => Some((p, p.net.encode(images, self.cfg.leaky_slope, train)?)),
             None => None,
         };
-        let bypass_in = match &encoded {
-            Some((_, summary)) => Tensor::cat(&[summary, &vehicle], 1)?,
-            None => vehicle.clone(),
-        };
-        let bypass = self.bypass_head.forward(&bypass_in)?;
+        let mut bypass = self.bypass_head.forward(&vehicle)?;
+        if let Some((p, (_, summary))) = &encoded {
+            let extra = p.bypass_head.forward(&Tensor::cat(&[summary, &vehicle], 1)?)?;
+            bypass = (bypass + extra.broadcast_mul(&p.gate.narrow(0, 1, 1)?)?)?;
+        }
         let spots_logits = if spots.is_empty() {
             Tensor::zeros(0, dtype, images.device())?
         } else {
@@ -246,14 +259,14 @@ impl DenseModel {
             let items = Tensor::from_vec(items, spots.len(), images.device())?;
             let of_item = vehicle.index_select(&items, 0)?;
             let own = spot_features.to_dtype(dtype)?;
-            let x = match &encoded {
-                Some((map, summary)) => {
-                    let read = bilinear_read(map, spots, self.cfg.readout_stride_px as f64)?;
-                    Tensor::cat(&[&read, &own, &summary.index_select(&items, 0)?, &of_item], 1)?
-                }
-                None => Tensor::cat(&[&own, &of_item], 1)?,
-            };
-            self.spot_head.forward(&x)?
+            let mut logits = self.spot_head.forward(&Tensor::cat(&[&own, &of_item], 1)?)?;
+            if let Some((p, (map, summary))) = &encoded {
+                let read = bilinear_read(map, spots, self.cfg.readout_stride_px as f64)?;
+                let x = Tensor::cat(&[&read, &own, &summary.index_select(&items, 0)?, &of_item], 1)?;
+                let extra = p.spot_head.forward(&x)?;
+                logits = (logits + extra.broadcast_mul(&p.gate.narrow(0, 0, 1)?)?)?;
+            }
+            logits
         };
         Ok(DenseLogits {
             spots: spots_logits,

@@ -105,6 +105,9 @@ impl DenseTrainer {
         let vm = VarMap::new();
         let model = DenseModel::new(&run.model, VarBuilder::from_varmap(&vm, DType::F32, device))?;
         training::init::init_uniform_fan_in(&vm, seeded::mix(run.train.seed, salt::INIT))?;
+        if let Some(dir) = &run.train.init_from {
+            crate::train::config::warm_start(&vm, dir)?;
+        }
         let opt = Adam::new(named_vars(&vm), run.train.adam)?;
         Ok(DenseTrainer {
             run: run.clone(),

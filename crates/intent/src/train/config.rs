@@ -89,6 +89,24 @@ pub struct TrainSettings {
     /// once it is spent, so models can be compared at equal cost. `None`: only `epochs` and early stopping.
     #[serde(default)]
     pub max_train_minutes: Option<f64>,
+    /// Warm start: the run folder whose best weights initialise every variable of the same name (a dense model
+    /// from a `dense-scalars` run's heads, say); `None`: seeded initialisation only.
+    #[serde(default)]
+    pub init_from: Option<String>,
+}
+
+/// Warm-starts `vm` from the best weights of the run folder `dir` (see [`TrainSettings::init_from`]), saying on
+/// stderr what it took.
+pub(crate) fn warm_start(vm: &candle_nn::VarMap, dir: &str) -> Result<()> {
+    let path = training::run_dir::RunDir::new(dir).best_weights_path();
+    let taken = training::checkpoint::warm_start(vm, &path)?;
+    eprintln!(
+        "warm start from {}: {} variables ({})",
+        path.display(),
+        taken.len(),
+        taken.join(", ")
+    );
+    Ok(())
 }
 
 impl TrainSettings {

@@ -229,6 +229,9 @@ impl IntentTrainer {
         let vm = VarMap::new();
         model_for_epoch(&run.model, &vm, run.train.seed, 0, device)?;
         training::init::init_uniform_fan_in(&vm, seeded::mix(run.train.seed, salt::INIT))?;
+        if let Some(dir) = &run.train.init_from {
+            config::warm_start(&vm, dir)?;
+        }
         let opt = Adam::new(named_vars(&vm), run.train.adam)?;
         Ok(IntentTrainer {
             cfg: run.model.clone(),

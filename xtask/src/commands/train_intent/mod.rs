@@ -42,6 +42,10 @@ pub(crate) struct Args {
     /// may overrun it). May change on `--resume`, like `--epochs`.
     #[arg(long, value_parser = crate::cli::positive_finite)]
     pub(crate) max_train_minutes: Option<f64>,
+    /// Warm start: a run folder whose best weights initialise every variable of the same name (for the dense
+    /// model, a `dense-scalars` run's heads); recorded in the run.
+    #[arg(long, value_name = "RUN")]
+    pub(crate) init_from: Option<PathBuf>,
     /// At most this many training groups (a seeded random subset).
     #[arg(long, value_parser = crate::cli::positive_count)]
     pub(crate) max_samples: Option<usize>,
@@ -138,6 +142,7 @@ fn new_run<M: CliModel>(args: &Args, names: &[String]) -> anyhow::Result<IntentR
         patience: args.patience,
         seed: args.seed,
         max_train_minutes: args.max_train_minutes,
+        init_from: args.init_from.as_ref().map(|p| p.display().to_string()),
     };
     let split = match &args.split {
         Some(source) => source.split_of(&args.data)?,

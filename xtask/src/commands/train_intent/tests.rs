@@ -39,6 +39,7 @@ fn tiny_args(data: &Path, out: &Path, cfg: &Path, epochs: usize) -> Args {
         config: Some(cfg.to_path_buf()),
         epochs,
         max_train_minutes: None,
+        init_from: None,
         max_samples: Some(12),
         max_val_samples: 8,
         spot_share: Some(0.5),
