@@ -399,6 +399,46 @@ pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointEr
     fsio::write_atomic(path, bytes).map_err(|(path, source)| CheckpointError::Io { path, source })
 }
 
+/// Warm start: sets every variable of `model` that the weights file at `path` holds under the same name to the
+/// file's tensor, and returns the names taken, sorted. The file's other tensors are ignored (another model's
+/// parts); a shared name with another shape is a [`CheckpointError::ShapeMismatch`], and a file sharing no name
+/// with the model a [`CheckpointError::Format`] (it cannot be what was meant).
+pub fn warm_start(model: &VarMap, path: &Path) -> Result<Vec<String>, CheckpointError> {
+    let data = model.data().lock().unwrap_or_else(|p| p.into_inner());
+    let device = match data.values().next() {
+        Some(v) => v.device().clone(),
+        None => return Ok(Vec::new()),
+    };
+    let file = load_tensors(path, &device)?;
+    let mut taken = Vec::new();
+    for (name, var) in data.iter() {
+        let Some(t) = file.get(name) else { continue };
+        if t.dims() != var.dims() {
+            return Err(CheckpointError::ShapeMismatch {
+                path: path.to_path_buf(),
+                name: name.clone(),
+                found: t.dims().to_vec(),
+                expected: var.dims().to_vec(),
+            });
+        }
+        t.to_dtype(var.dtype())
+            .and_then(|t| var.set(&t))
+            .map_err(|e| CheckpointError::Format {
+                path: path.to_path_buf(),
+                message: format!("setting `{name}`: {e}"),
+            })?;
+        taken.push(name.clone());
+    }
+    if taken.is_empty() {
+        return Err(CheckpointError::Format {
+            path: path.to_path_buf(),
+            message: "shares no variable name with the model to warm-start".into(),
+        });
+    }
+    taken.sort();
+    Ok(taken)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -560,44 +600,4 @@ mod tests {
         std::fs::remove_dir_all(&dir)?;
         Ok(())
     }
-}
-
-/// Warm start: sets every variable of `model` that the weights file at `path` holds under the same name to the
-/// file's tensor, and returns the names taken, sorted. The file's other tensors are ignored (another model's
-/// parts); a shared name with another shape is a [`CheckpointError::ShapeMismatch`], and a file sharing no name
-/// with the model a [`CheckpointError::Format`] (it cannot be what was meant).
-pub fn warm_start(model: &VarMap, path: &Path) -> Result<Vec<String>, CheckpointError> {
-    let data = model.data().lock().unwrap_or_else(|p| p.into_inner());
-    let device = match data.values().next() {
-        Some(v) => v.device().clone(),
-        None => return Ok(Vec::new()),
-    };
-    let file = load_tensors(path, &device)?;
-    let mut taken = Vec::new();
-    for (name, var) in data.iter() {
-        let Some(t) = file.get(name) else { continue };
-        if t.dims() != var.dims() {
-            return Err(CheckpointError::ShapeMismatch {
-                path: path.to_path_buf(),
-                name: name.clone(),
-                found: t.dims().to_vec(),
-                expected: var.dims().to_vec(),
-            });
-        }
-        t.to_dtype(var.dtype())
-            .and_then(|t| var.set(&t))
-            .map_err(|e| CheckpointError::Format {
-                path: path.to_path_buf(),
-                message: format!("setting `{name}`: {e}"),
-            })?;
-        taken.push(name.clone());
-    }
-    if taken.is_empty() {
-        return Err(CheckpointError::Format {
-            path: path.to_path_buf(),
-            message: "shares no variable name with the model to warm-start".into(),
-        });
-    }
-    taken.sort();
-    Ok(taken)
 }
