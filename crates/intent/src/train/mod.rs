@@ -338,8 +338,9 @@ pub struct TrainSummary {
     pub train_groups: usize,
     /// Validation groups.
     pub val_groups: usize,
-    /// Training groups seen, over every epoch and session of the run.
-    pub groups_seen: usize,
+    /// Training items seen, over every epoch and session of the run: candidate images for Table I (its
+    /// `log.csv` rates count them), groups for the dense model (one picture each).
+    pub items_seen: usize,
     /// Minutes spent training (validation excluded), over every session of the run.
     pub train_minutes: f64,
 }
@@ -354,7 +355,7 @@ impl TrainSummary {
             stopped_early: state.stopped,
             train_groups,
             val_groups,
-            groups_seen: state.items_seen,
+            items_seen: state.items_seen,
             train_minutes: state.train_s / 60.0,
         }
     }

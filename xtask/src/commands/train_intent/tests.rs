@@ -325,3 +325,34 @@ fn the_dense_preset_trains_through_the_same_command_and_resumes_exactly() -> any
     let _ = std::fs::remove_dir_all(&root);
     Ok(())
 }
+
+#[test]
+fn a_time_budget_ends_the_run_after_the_epoch_that_spends_it_and_a_resume_may_extend_it() -> anyhow::Result<()> {
+    let root = tmp("budget");
+    let d = root.join("data");
+    data(&d)?;
+    let (_, cfg_path) = tiny_config(&root)?;
+    let out = root.join("run");
+    layers::threads::single_threaded(|| -> anyhow::Result<()> {
+        // A budget any epoch spends: one of the three epochs runs.
+        let s = train(&Args {
+            max_train_minutes: Some(1e-9),
+            ..tiny_args(&d, &out, &cfg_path, 3)
+        })?;
+        let images = s.items_seen; // one epoch's candidate images
+        assert_eq!(s.epochs_done, 1, "{s:?}");
+        assert!(images > s.train_groups, "{s:?}");
+        assert!(s.train_minutes > 0.0);
+        let run: IntentRunConfig = RunDir::new(&out).read_config()?;
+        assert_eq!(run.train.max_train_minutes, Some(1e-9), "the budget is recorded");
+        // Resumed without a budget, the run goes on to its epoch cap.
+        let s = train(&Args {
+            resume: true,
+            ..tiny_args(&d, &out, &cfg_path, 3)
+        })?;
+        assert_eq!((s.epochs_done, s.items_seen), (3, 3 * images), "{s:?}");
+        Ok(())
+    })?;
+    let _ = std::fs::remove_dir_all(&root);
+    Ok(())
+}
