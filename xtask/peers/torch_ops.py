@@ -40,7 +40,7 @@ def median(xs):
     return xs[len(xs) // 2]
 
 
-def time_op(model, op, size, bs, iters, fn, flops=None):
+def time_op(model, op, size, bs, iters, fn, flops=None, bwd_factor=2.0):
     with torch.no_grad():
         fn()
     fwd = []
@@ -64,7 +64,7 @@ def time_op(model, op, size, bs, iters, fn, flops=None):
     line = (f"RESULT torch ops model={model} op={op} size={size} batch={bs} threads={TH} "
             f"fwd_ms={f*1e3:.2f} bwd_ms={bwd*1e3:.2f}")
     if flops is not None:
-        line += f" fwd_gflops={flops/f/1e9:.1f} bwd_gflops={2*flops/bwd/1e9:.1f}"
+        line += f" fwd_gflops={flops/f/1e9:.1f} bwd_gflops={bwd_factor*flops/bwd/1e9:.1f}"
     print(line + f' cpu="{CPU}"', flush=True)
 
 
@@ -80,7 +80,8 @@ def main():
         conv = nn.Conv2d(ci, co, k)
         so = s - k + 1
         flops = 2.0 * bs * co * so * so * ci * k * k
-        time_op("intent", f"conv{i+1}", size, bs, iters, lambda: conv(x), flops)
+        # The first layer's backward is its weight gradient alone (the image needs none).
+        time_op("intent", f"conv{i+1}", size, bs, iters, lambda: conv(x), flops, 1.0 if i == 0 else 2.0)
         z = torch.rand(bs, co, so, so, requires_grad=True)
         bn = nn.BatchNorm2d(co)
         bn.train()

@@ -29,7 +29,8 @@ fn median_s(iters: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::
     Ok(t[t.len() / 2])
 }
 
-/// One op's figure: forward and backward medians of `op` on the leaves `inputs` (backward of `sum(op · g)`).
+/// One op's figure: forward and backward medians of `op` on the leaves `inputs` (backward of `sum(op · g)`), and
+/// with `flops = (forward, backward)` their rates.
 struct OpTimer<'a> {
     iters: usize,
     size: usize,
@@ -43,7 +44,7 @@ impl OpTimer<'_> {
         &mut self,
         model: &str,
         op: &str,
-        flops_fwd: Option<f64>,
+        flops: Option<(f64, f64)>,
         leaves: &[&Var],
         op_fn: &dyn Fn() -> candle_core::Result<Tensor>,
     ) -> anyhow::Result<()> {
@@ -69,15 +70,19 @@ impl OpTimer<'_> {
             }
         }
         let bwd = bwd / self.iters.max(1) as f64;
-        let gflops = |s: f64| flops_fwd.map(|f| f / s / 1e9);
+        let flops_fwd = flops.map(|f| f.0);
         let (size, batch, threads) = (self.size, self.batch, self.threads);
         let mut line = format!(
             "ops model={model} op={op} size={size} batch={batch} threads={threads} fwd_ms={:.2} bwd_ms={:.2}",
             fwd * 1e3,
             bwd * 1e3
         );
-        if let (Some(f), Some(b)) = (gflops(fwd), flops_fwd.map(|f| 2.0 * f / bwd / 1e9)) {
-            line.push_str(&format!(" fwd_gflops={f:.1} bwd_gflops={b:.1}"));
+        if let Some((f, b)) = flops {
+            line.push_str(&format!(
+                " fwd_gflops={:.1} bwd_gflops={:.1}",
+                f / fwd / 1e9,
+                b / bwd / 1e9
+            ));
         }
         result_line(&line);
         self.out.push(
@@ -86,6 +91,11 @@ impl OpTimer<'_> {
         );
         Ok(())
     }
+}
+
+/// Forward FLOPs `f` of an op whose backward computes two gradients of the forward's cost (input and weights).
+fn both(f: f64) -> Option<(f64, f64)> {
+    Some((f, 2.0 * f))
 }
 
 /// A leaf of `shape` with uniform values in `[0, 1)`.
@@ -128,13 +138,20 @@ pub(super) fn run_ops(
         let conv_leaves: Vec<&Var> = if i == 0 { vec![&w, &bias] } else { vec![&x, &w, &bias] };
         let flops = 2.0 * (batch * co * so * so * ci * k * k) as f64;
         let layer = i + 1;
-        t.time("intent", &format!("conv{layer}"), Some(flops), &conv_leaves, &|| {
-            ops::conv2d(&x_t, w.as_tensor(), bias.as_tensor())
-        })?;
+        // The first layer's backward is its weight gradient alone (the image needs none): as many FLOPs as its
+        // forward; the others add the input gradient.
+        let bwd_flops = if i == 0 { flops } else { 2.0 * flops };
+        t.time(
+            "intent",
+            &format!("conv{layer}"),
+            Some((flops, bwd_flops)),
+            &conv_leaves,
+            &|| ops::conv2d(&x_t, w.as_tensor(), bias.as_tensor()),
+        )?;
         t.time(
             "intent",
             &format!("conv{layer}-stock"),
-            Some(flops),
+            Some((flops, bwd_flops)),
             &conv_leaves,
             &|| {
                 x_t.conv2d(w.as_tensor(), 0, 1, 1, 1)?
@@ -170,7 +187,7 @@ pub(super) fn run_ops(
     t.time(
         "intent",
         "linear-head",
-        Some(2.0 * (batch * flat * 100) as f64),
+        both(2.0 * (batch * flat * 100) as f64),
         &[&f],
         &|| fc.forward(f.as_tensor()),
     )?;
@@ -187,7 +204,7 @@ pub(super) fn run_ops(
     let block = ConvBnLeaky::new(16, 16, 3, act, vb.pp("block"))?;
     let h = leaf(&[batch, 16, size, size], &dev)?;
     let flops = 2.0 * (batch * 16 * size * size * 16 * 9) as f64;
-    t.time("dense", "conv3x3-bn-leaky", Some(flops), &[&h], &|| {
+    t.time("dense", "conv3x3-bn-leaky", both(flops), &[&h], &|| {
         block.forward_t(h.as_tensor(), true)
     })?;
     t.time("dense", "max-pool2x2", None, &[&h], &|| ops::max_pool2x2(h.as_tensor()))?;
@@ -226,17 +243,17 @@ pub(super) fn run_ops(
     let rows = (batch * steps) as f64;
     let layer_flops = rows * (2.0 * 4.0 * (d * d) as f64 + 2.0 * 2.0 * (d * ff) as f64)
         + 2.0 * 2.0 * (batch * steps * steps * d) as f64;
-    t.time("trajectory", "encoder-layer", Some(layer_flops), &[&x], &|| {
+    t.time("trajectory", "encoder-layer", both(layer_flops), &[&x], &|| {
         enc.forward_t(x.as_tensor(), true)
     })?;
     let attn_flops = rows * 2.0 * 4.0 * (d * d) as f64 + 2.0 * 2.0 * (batch * steps * steps * d) as f64;
-    t.time("trajectory", "self-attention", Some(attn_flops), &[&x], &|| {
+    t.time("trajectory", "self-attention", both(attn_flops), &[&x], &|| {
         attn.forward_t(x.as_tensor(), x.as_tensor(), None, true)
     })?;
     t.time(
         "trajectory",
         "linear-ff1",
-        Some(2.0 * rows * (d * ff) as f64),
+        both(2.0 * rows * (d * ff) as f64),
         &[&x],
         &|| ff1.forward(x.as_tensor()),
     )?;
