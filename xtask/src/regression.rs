@@ -50,11 +50,10 @@ fn scene(r: &Regression, dir: &Path) -> anyhow::Result<Scene> {
 pub(crate) fn measure(r: &Regression, dir: &Path) -> anyhow::Result<(f64, f64, intent::eval::IntentEval)> {
     let root = crate::workspace_root();
     let scene = scene(r, &dir.join("scene"))?;
-    let intent::train::TrainedIntent { run, model, .. } =
-        intent::train::TrainedIntent::load(&root.join("fixtures/models/intent"))?;
+    let run = intent::TrainedRun::load(&root.join("fixtures/models/intent"))?;
     let scene_dir = dir.join("scene");
     let test = run.held_out(&scene_dir, &dlp_data::scene_names(&scene_dir)?)?.test;
-    let v = intent::eval::evaluate_dir(&run, &model, &dir.join("scene"), test, &Lot::dlp(), None)?.figures;
+    let v = run.evaluate_dir(&scene_dir, test, &Lot::dlp(), None)?.figures;
     let top3 = *v.models.cnn.get(2).context("eval-intent top-3")?;
 
     let trained = trajectory::train::TrainedModel::load(&root.join("fixtures/models/trajectory-full"))?;
@@ -107,12 +106,9 @@ mod tests {
     #[test]
     fn shipped_weights_record_the_configs_they_ship_with() -> anyhow::Result<()> {
         let models = crate::workspace_root().join("fixtures/models");
-        let run = intent::train::TrainedIntent::load(&models.join("intent"))?.run;
+        let run = intent::TrainedRun::load(&models.join("intent"))?;
         let weights = models.join("intent/model.safetensors");
-        assert!(
-            training::checkpoint::check_config(&weights, &run.model)?,
-            "intent records no config"
-        );
+        assert!(run.weights_record_config(&weights)?, "intent records no config");
         for v in ["trajectory-full", "trajectory-no-intent", "trajectory-no-image"] {
             let cfg = trajectory::train::TrainedModel::load(&models.join(v))?.config().clone();
             let weights = models.join(v).join("model.safetensors");
@@ -176,9 +172,9 @@ mod held_out {
         }
         let names = dlp_data::scene_names(dir.path())?;
         assert_eq!(names, ["SYN_0001", "SYN_0002"]);
-        let intent = intent::train::TrainedIntent::load(&models.join("intent"))?.run;
+        let intent = intent::TrainedRun::load(&models.join("intent"))?;
         assert!(
-            intent.split.train.contains(&names[1]),
+            intent.split().train.contains(&names[1]),
             "SYN_0002 is a training scene's name"
         );
         let held = intent.held_out(dir.path(), &names)?;

@@ -6,7 +6,8 @@ use std::process::Command;
 #[test]
 fn demo_runs_and_writes_figures_gif_and_summary() {
     // A figure left by an earlier run must not survive this one.
-    let demo_dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/demo");
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let demo_dir = root.join("target/demo");
     std::fs::create_dir_all(&demo_dir).expect("demo dir");
     let stale = demo_dir.join("lot_t999.9.png");
     std::fs::write(&stale, b"stale").expect("stale file");
@@ -32,7 +33,14 @@ fn demo_runs_and_writes_figures_gif_and_summary() {
             gif += 1;
         } else if path.ends_with("summary.md") {
             let text = String::from_utf8_lossy(&bytes);
-            assert!(text.contains("| CNN (shipped) |") && text.contains("| EKF |"), "{text}");
+            // The intent table names the shipped model's preset, whatever its kind.
+            let cfg: serde_json::Value = serde_json::from_str(
+                &std::fs::read_to_string(root.join("fixtures/models/intent/config.json")).expect("shipped config"),
+            )
+            .expect("config json");
+            let preset = cfg["model"]["preset"].as_str().expect("preset");
+            let row = format!("| shipped (`{preset}`) |");
+            assert!(text.contains(&row) && text.contains("| EKF |"), "{row} in {text}");
             md += 1;
         }
     }

@@ -40,6 +40,7 @@ pub mod features;
 pub mod model;
 pub mod predictor;
 pub mod probs;
+pub mod run;
 pub mod shared;
 pub mod train;
 
@@ -48,3 +49,4 @@ pub use error::{Error, Result};
 pub use model::{bce_with_logits, group_softmax_loss, sigmoid, GroupSpan, IntentModel};
 pub use predictor::{DenseScorer, IntentKind, IntentPrediction, IntentPredictor, IntentScorer, ScoredIntent};
 pub use probs::{lane_weights, IntentDistribution};
+pub use run::{is_dense_run, TrainedRun};

@@ -107,18 +107,7 @@ impl IntentScorer {
 
     /// The model of a run folder, whichever its kind (its `config.json` says), on the CPU.
     pub fn load(run_dir: &training::run_dir::RunDir) -> Result<IntentScorer> {
-        use training::trained::FromRunDir;
-        if run_dir.read_config::<crate::train::DenseRunConfig>().is_ok() {
-            let (run, _, model) = crate::dense::load_dense(run_dir)?;
-            return Ok(DenseScorer {
-                model,
-                baseline: run.baseline,
-                stride_frames: run.samples.stride_frames,
-            }
-            .into());
-        }
-        let (_, _, model) = IntentModel::from_run_dir(run_dir)?;
-        Ok(model.into())
+        Ok(crate::run::TrainedRun::load(run_dir.root())?.into_scorer())
     }
 }
 

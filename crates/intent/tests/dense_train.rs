@@ -131,10 +131,21 @@ fn a_dense_run_trains_resumes_exactly_and_loads() -> anyhow::Result<()> {
     let err = train_dense(&RunDir::new(&missing), &mut m, data(), &Device::Cpu, false, |_| Ok(()))
         .expect_err("no weights to start from");
     assert!(err.to_string().contains("nowhere"), "{err}");
-    // The run folder loads as the predictor's model of the dense kind.
+    // The run folder loads as the predictor's model of the dense kind, and as a run of either kind whose
+    // evaluation is the dense evaluation.
     assert!(matches!(
         intent::IntentScorer::load(&RunDir::new(&a))?,
         intent::IntentScorer::Dense(_)
     ));
+    let any = intent::TrainedRun::load(&a)?;
+    assert!(matches!(any, intent::TrainedRun::Dense { .. }));
+    assert!(intent::is_dense_run(&RunDir::new(&a)));
+    assert_eq!(any.preset(), "dense-tiny");
+    assert!(any.weights_record_config(&a.join("model.safetensors"))?);
+    let names = vec!["SYN_0002".to_string()];
+    let folder = root.path().join("data");
+    let via_any = any.evaluate_dir(&folder, names.clone(), lot, Some(8))?.figures;
+    let direct = intent::dense::evaluate_dense_dir(&run, &model, &folder, names, lot, Some(8))?.figures;
+    assert_eq!(serde_json::to_string(&via_any)?, serde_json::to_string(&direct)?);
     Ok(())
 }

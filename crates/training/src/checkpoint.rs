@@ -439,6 +439,20 @@ pub fn warm_start(model: &VarMap, path: &Path) -> Result<Vec<String>, Checkpoint
     Ok(taken)
 }
 
+/// [`warm_start`] from the best weights (`model.safetensors`) of the run folder `run_dir`, saying on stderr how
+/// many variables it took and which: the trainers' `init_from` setting.
+pub fn warm_start_from_run(model: &VarMap, run_dir: &Path) -> Result<Vec<String>, CheckpointError> {
+    let path = crate::run_dir::RunDir::new(run_dir).best_weights_path();
+    let taken = warm_start(model, &path)?;
+    eprintln!(
+        "warm start from {}: {} variables ({})",
+        path.display(),
+        taken.len(),
+        taken.join(", ")
+    );
+    Ok(taken)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -111,29 +111,21 @@ pub(crate) fn evaluate(
     out: &Path,
     max_samples: Option<usize>,
 ) -> anyhow::Result<IntentEval> {
-    let dir = training::run_dir::RunDir::new(run_dir);
-    if dir.read_config::<intent::train::DenseRunConfig>().is_ok() {
-        let (run, _, model) = intent::dense::load_dense(&dir)?;
-        let (test, lot) = test_scenes(data, split, lot, run_dir, &run)?;
-        let e = intent::dense::evaluate_dense_dir(&run, &model, data, test, &lot, max_samples)?;
-        crate::write_intent_eval(out, &e)?;
-        return Ok(e.figures);
-    }
-    let intent::train::TrainedIntent { run, model, .. } = intent::train::TrainedIntent::load(run_dir)?;
+    let run = intent::TrainedRun::load(run_dir)?;
     let (test, lot) = test_scenes(data, split, lot, run_dir, &run)?;
-    let e = intent::eval::evaluate_dir(&run, &model, data, test, &lot, max_samples)?;
+    let e = run.evaluate_dir(data, test, &lot, max_samples)?;
     crate::write_intent_eval(out, &e)?;
     Ok(e.figures)
 }
 
 /// The scenes of `data` a run may be tested on (those it neither trained nor validated on, among the split's
 /// test part when one is given; the others said on stderr), and the lot (`--lot`, else the run's).
-fn test_scenes<M: intent::train::RunModel>(
+fn test_scenes(
     data: &Path,
     split: Option<&dlp_data::split_manifest::SplitSource>,
     lot: Option<&Path>,
     run_dir: &Path,
-    run: &intent::train::IntentRunConfig<M>,
+    run: &intent::TrainedRun,
 ) -> anyhow::Result<(Vec<String>, dlp_data::Lot)> {
     let names = match split {
         Some(source) => source.test_scenes(data)?,
@@ -149,7 +141,7 @@ fn test_scenes<M: intent::train::RunModel>(
             run_dir.display()
         );
     }
-    Ok((test, crate::load_lot(lot.or(run.lot.as_deref()))?))
+    Ok((test, crate::load_lot(lot.or(run.lot()))?))
 }
 
 #[cfg(test)]

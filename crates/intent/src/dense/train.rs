@@ -106,7 +106,7 @@ impl DenseTrainer {
         let model = DenseModel::new(&run.model, VarBuilder::from_varmap(&vm, DType::F32, device))?;
         training::init::init_uniform_fan_in(&vm, seeded::mix(run.train.seed, salt::INIT))?;
         if let Some(dir) = &run.train.init_from {
-            crate::train::config::warm_start(&vm, dir)?;
+            training::checkpoint::warm_start_from_run(&vm, std::path::Path::new(dir))?;
         }
         let opt = Adam::new(named_vars(&vm), run.train.adam)?;
         Ok(DenseTrainer {

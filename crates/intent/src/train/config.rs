@@ -95,20 +95,6 @@ pub struct TrainSettings {
     pub init_from: Option<String>,
 }
 
-/// Warm-starts `vm` from the best weights of the run folder `dir` (see [`TrainSettings::init_from`]), saying on
-/// stderr what it took.
-pub(crate) fn warm_start(vm: &candle_nn::VarMap, dir: &str) -> Result<()> {
-    let path = training::run_dir::RunDir::new(dir).best_weights_path();
-    let taken = training::checkpoint::warm_start(vm, &path)?;
-    eprintln!(
-        "warm start from {}: {} variables ({})",
-        path.display(),
-        taken.len(),
-        taken.join(", ")
-    );
-    Ok(())
-}
-
 impl TrainSettings {
     /// Checks every field (a hand-edited `config.json` must not reach a division by zero or a NaN step).
     pub fn validate(&self) -> Result<()> {

@@ -230,7 +230,7 @@ impl IntentTrainer {
         model_for_epoch(&run.model, &vm, run.train.seed, 0, device)?;
         training::init::init_uniform_fan_in(&vm, seeded::mix(run.train.seed, salt::INIT))?;
         if let Some(dir) = &run.train.init_from {
-            config::warm_start(&vm, dir)?;
+            training::checkpoint::warm_start_from_run(&vm, std::path::Path::new(dir))?;
         }
         let opt = Adam::new(named_vars(&vm), run.train.adam)?;
         Ok(IntentTrainer {

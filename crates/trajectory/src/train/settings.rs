@@ -80,6 +80,10 @@ pub struct TrainSettings {
     /// Step decay of the learning rate (absent in configs written before it existed: none).
     #[serde(default)]
     pub lr_decay: LrDecay,
+    /// Warm start: the run folder whose best weights initialise every variable of the same name (a fine-tune of
+    /// that run on this run's data; `None`: fresh seeded weights). Absent in configs written before it existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init_from: Option<String>,
 }
 
 /// Step decay of the learning rate, a function of the epoch alone (so a resumed run follows it exactly): epochs
@@ -128,6 +132,7 @@ impl Default for TrainSettings {
             patience: 5,
             seed: 0,
             lr_decay: LrDecay::default(),
+            init_from: None,
         }
     }
 }

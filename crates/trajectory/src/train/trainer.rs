@@ -34,6 +34,9 @@ impl TrajectoryTrainer {
         device: &Device,
     ) -> Result<TrajectoryTrainer> {
         let (varmap, net) = TrajectoryModel::fresh_on(model, device)?;
+        if let Some(dir) = &settings.init_from {
+            training::checkpoint::warm_start_from_run(&varmap, std::path::Path::new(dir))?;
+        }
         let vars = named_vars(&varmap);
         let opt: Box<dyn Optimizer> = match settings.optimizer {
             OptimizerKind::Sgd => Box::new(SgdMomentum::new(vars, settings.learning_rate, settings.momentum)),

@@ -7,7 +7,7 @@
 //!    trajectory modes of every moving vehicle.
 //! 4. Writes Fig. 7-style PNGs (full lot and per-vehicle crops: ground-truth future in white, modes in colour with
 //!    intent stars and probabilities), a GIF of one vehicle's predictions as it approaches its spot, and
-//!    `summary.md` (intent top-k of the CNN and the EKF baseline on this scene, per-step position errors of the
+//!    `summary.md` (intent top-k of the shipped intent model, whatever its kind, and the EKF baseline on this scene, per-step position errors of the
 //!    model's modes against the EKF), and prints where everything is.
 
 use std::path::PathBuf;
@@ -81,16 +81,21 @@ pub(crate) fn run() -> anyhow::Result<()> {
     // 2. The shipped models.
     let intent_dir = root.join("fixtures/models/intent");
     let traj_dir = root.join("fixtures/models/trajectory-full");
-    let intent::train::TrainedIntent {
-        run: intent_run,
-        model: intent_model,
-        ..
-    } = intent::train::TrainedIntent::load(&intent_dir)
+    let intent_run = intent::TrainedRun::load(&intent_dir)
         .with_context(|| format!("loading the shipped intent model from {}", intent_dir.display()))?;
+    // The shipped intent model's top-k on this scene (for summary.md), whatever its kind.
+    let intent_eval = {
+        let held_out = intent_run.held_out(&scene_dir, &dlp_data::scene_names(&scene_dir)?)?;
+        crate::report_skipped(&held_out.skipped);
+        let e = intent_run.evaluate_dir(&scene_dir, held_out.test, &lot, None)?;
+        crate::write_intent_eval(&out.join("eval-intent"), &e)?;
+        e.figures
+    };
     let traj_model = trajectory::train::TrainedModel::load(&traj_dir)
         .map(|t| t.model)
         .with_context(|| format!("loading the shipped trajectory model from {}", traj_dir.display()))?;
-    let ip = intent::IntentPredictor::new(intent_model, &lot)?;
+    let intent_preset = intent_run.preset().to_string();
+    let ip = intent::IntentPredictor::new(intent_run.into_scorer(), &lot)?;
     let mp = MultimodalPredictor::new(&traj_model, &lot)?;
     let tcfg = traj_model.config().clone();
 
@@ -243,19 +248,14 @@ pub(crate) fn run() -> anyhow::Result<()> {
     }
 
     // 5. summary.md.
-    let intent_eval = {
-        let held_out = intent_run.held_out(&scene_dir, &dlp_data::scene_names(&scene_dir)?)?;
-        crate::report_skipped(&held_out.skipped);
-        let test = held_out.test;
-        let model = ip
-            .table_i()
-            .context("the demo's summary evaluates Table I's shipped model")?;
-        let e = intent::eval::evaluate_dir(&intent_run, model, &scene_dir, test, &lot, None)?;
-        crate::write_intent_eval(&out.join("eval-intent"), &e)?;
-        e.figures
-    };
     let score = realtime::ReplayScore::of(scene, &forecasts, &tcfg, 3)?;
-    let summary = summary::summary_markdown(&score, tcfg.dt_s(), &intent_eval, t0.elapsed().as_secs_f64())?;
+    let summary = summary::summary_markdown(
+        &score,
+        tcfg.dt_s(),
+        &intent_eval,
+        &intent_preset,
+        t0.elapsed().as_secs_f64(),
+    )?;
     let summary_path = out.join("summary.md");
     write_file(&summary_path, summary.as_bytes())?;
 

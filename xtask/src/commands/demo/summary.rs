@@ -1,16 +1,18 @@
-//! `summary.md` of the demo: the intent top-k of the CNN and the EKF baseline on the scene, and the replay's
+//! `summary.md` of the demo: the intent top-k of the shipped intent model and the EKF baseline on the scene, and the replay's
 //! per-step and k-mode errors against the EKF ([`realtime::ReplayScore`]).
 
 use std::fmt::Write as _;
 
 use super::{DEMO_SECONDS, DEMO_SEED};
 
-/// The scene's figures: intent top-k (CNN vs EKF, from eval-intent on this scene) and per-step position errors of
+/// The scene's figures: intent top-k (the shipped intent model of preset `intent_preset` vs the EKF, from
+/// eval-intent on this scene) and per-step position errors of
 /// the model's most likely mode, of its best of k, and of the EKF, on the vehicle-frames with a full future.
 pub(super) fn summary_markdown(
     score: &realtime::ReplayScore,
     dt_s: f64,
     intent_eval: &intent::eval::IntentEval,
+    intent_preset: &str,
     seconds: f64,
 ) -> anyhow::Result<String> {
     let mut md = String::new();
@@ -29,8 +31,9 @@ pub(super) fn summary_markdown(
         md,
         "| model | top-1 | top-2 | top-3 | top-4 | top-5 |\n|---|---|---|---|---|---|"
     )?;
+    let shipped = format!("shipped (`{intent_preset}`)");
     for (name, figures) in [
-        ("CNN (shipped)", &intent_eval.models.cnn),
+        (shipped.as_str(), &intent_eval.models.cnn),
         ("EKF baseline", &intent_eval.models.ekf),
     ] {
         let v: Vec<String> = (0..5)

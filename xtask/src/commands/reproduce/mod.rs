@@ -75,7 +75,11 @@ pub(crate) struct Plan {
     scale: Scale,
     scenes: usize,
     minutes: f64,
+    /// `train-intent --preset`: the dense model (issue 15). On 2 CPU cores its scalar form (`dense-scalars`) beat
+    /// every picture model at equal training time (docs/RESULTS.md, "Equal-cost comparison"), so the CPU plans
+    /// train it; the paper-scale plan, meant for a GPU, trains `dense` (its 400 px picture over the same scalars).
     intent_preset: &'static str,
+    /// `train-intent --epochs` (with early stopping).
     intent_epochs: usize,
     intent_max_samples: Option<usize>,
     /// `train-intent --loss`: the listwise group softmax in every plan. On the same data and budget (2,000 groups,
@@ -102,9 +106,9 @@ impl Plan {
                 scale,
                 scenes: 8,
                 minutes: 6.0,
-                intent_preset: "cpu",
-                intent_epochs: 5,
-                intent_max_samples: Some(3500),
+                intent_preset: "dense-scalars",
+                intent_epochs: 30,
+                intent_max_samples: None,
                 intent_loss: "group-softmax",
                 trajectory_preset: "small",
                 trajectory_optimizer: "adam",
@@ -116,7 +120,7 @@ impl Plan {
                 scale,
                 scenes: 5,
                 minutes: 1.5,
-                intent_preset: "cpu",
+                intent_preset: "dense-scalars",
                 intent_epochs: 1,
                 intent_max_samples: Some(60),
                 intent_loss: "group-softmax",
@@ -130,7 +134,7 @@ impl Plan {
                 scale,
                 scenes: 40,
                 minutes: 20.0,
-                intent_preset: "paper",
+                intent_preset: "dense",
                 intent_epochs: 60,
                 intent_max_samples: None,
                 intent_loss: "group-softmax",

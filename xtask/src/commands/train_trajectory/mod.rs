@@ -101,6 +101,10 @@ pub(crate) struct Args {
     /// Start the run in RUN_DIR over: its config, checkpoint, best weights and log are removed first.
     #[arg(long)]
     restart: bool,
+    /// Warm start (a fine-tune): a run folder of the same preset and variant whose best weights initialise every
+    /// variable of the same name; recorded in the run.
+    #[arg(long, value_name = "RUN")]
+    init_from: Option<PathBuf>,
 }
 
 /// A model preset name of [`TrajectoryConfig::PRESETS`] (refused by clap otherwise, with the flag named).
@@ -146,6 +150,7 @@ fn new_run(args: &Args) -> anyhow::Result<TrajectoryRunConfig> {
             from_epoch: args.lr_decay_from.saturating_sub(1),
             every_epochs: args.lr_decay_every,
         },
+        init_from: args.init_from.as_ref().map(|p| p.display().to_string()),
         ..TrainSettings::default()
     };
     let split = SplitConfig {

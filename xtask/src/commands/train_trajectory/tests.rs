@@ -253,3 +253,42 @@ fn the_lot_file_is_used_and_recorded_and_a_bad_one_refused_before_anything_is_wr
     assert!(err.contains("bad.yml"), "{err}");
     assert!(!other.join("config.json").exists());
 }
+
+#[test]
+fn a_warm_started_run_begins_from_the_source_runs_weights_and_records_it() {
+    let data = data_dir();
+    let out = tempfile::tempdir().expect("out");
+    let source = out.path().join("source");
+    run(&args(data.path(), &source, 1, false)).expect("source run");
+    // A fine-tune at a vanishing learning rate ends where it started: at the source's weights (batch-norm running
+    // statistics move with the data whatever the rate).
+    let tune = out.path().join("tune");
+    let mut a = args(data.path(), &tune, 1, false);
+    (a.init_from, a.lr, a.seed) = (Some(source.clone()), Some(1e-12), 4);
+    run(&a).expect("fine-tune");
+    let load = |d: &Path| training::checkpoint::load_tensors(&d.join("model.safetensors"), &candle_core::Device::Cpu);
+    let (ws, wt) = (load(&source).expect("source"), load(&tune).expect("tune"));
+    assert!(!wt.is_empty());
+    for (name, t) in wt.iter().filter(|(n, _)| !n.contains("running_")) {
+        let v = |x: &candle_core::Tensor| x.flatten_all().and_then(|x| x.to_vec1::<f32>()).expect("values");
+        let (a, b) = (v(t), v(&ws[name]));
+        let worst = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        assert!(worst <= 1e-6, "{name}: {worst}");
+    }
+    let cfg = TrajectoryRunConfig::resume(&training::run_dir::RunDir::new(&tune), 1).expect("config");
+    assert_eq!(cfg.train.init_from, Some(source.display().to_string()));
+    // A fresh run of another seed does not start there; a missing source is refused naming it.
+    let fresh = out.path().join("fresh");
+    let mut f = args(data.path(), &fresh, 1, false);
+    (f.lr, f.seed) = (Some(1e-12), 4);
+    run(&f).expect("fresh");
+    let wf = load(&fresh).expect("fresh weights");
+    assert!(wf.iter().any(|(name, t)| {
+        let d = (t - &ws[name]).and_then(|d| d.abs()?.max_all()?.to_scalar::<f32>());
+        d.expect("difference") > 1e-3
+    }));
+    let mut m = args(data.path(), &out.path().join("missing"), 1, false);
+    m.init_from = Some(out.path().join("nowhere"));
+    let err = format!("{:#}", run(&m).expect_err("no source weights"));
+    assert!(err.contains("nowhere"), "{err}");
+}
