@@ -1,14 +1,16 @@
 //! Reading a feature map at points: the bilinear value of a `[B, C, H, W]` map at any number of image positions, as
 //! one `[N, C]` tensor, with gradients flowing back to the map (so a model can score many candidates from one
-//! encoder pass). candle has no `grid_sample`; the read is four `index_select`s of the map's rows weighted by the
-//! bilinear weights, and `index_select` has a backward.
+//! encoder pass). candle has no `grid_sample`. On the CPU in f32 the read is a custom op that gathers the four
+//! neighbour cells of each point straight from the NCHW map and, backwards, scatters the weighted gradient into
+//! them; elsewhere it is four `index_select`s of the map's rows (`[B·H·W, C]`, a permuted copy of the whole map)
+//! weighted by the bilinear weights, and `index_select` has a backward.
 //!
 //! Convention (the `align_corners = false` one, written once here): image pixel `i` spans `[i, i + 1)`, and a map
 //! of stride `s` covering the image exactly has its cell `j` centred at image coordinate `(j + 0.5) · s`. So image
 //! coordinate `u` is feature coordinate `u / s − 0.5`, clamped to the map (a point beyond the outer cell centres
 //! reads the border cells).
 
-use candle_core::{Result, Tensor};
+use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor};
 
 /// A point to read: which image of the batch, and where in it (image pixels, `col` rightwards, `row` downwards in
 /// the map's row order).
@@ -57,6 +59,13 @@ pub fn bilinear_read(map: &Tensor, points: &[ReadPoint], stride: f64) -> Result<
     if points.is_empty() {
         return Tensor::zeros((0, c), map.dtype(), map.device());
     }
+    if map.device().is_cpu() && map.dtype() == candle_core::DType::F32 {
+        let op = BilinearRead {
+            corners: points.iter().map(|p| corners(p, stride, (h, w))).collect(),
+            dims: (b, c, h, w),
+        };
+        return map.contiguous()?.apply_op1(op);
+    }
     let rows = map.permute((0, 2, 3, 1))?.reshape((b * h * w, c))?;
     let n = points.len();
     let mut idx: Vec<Vec<u32>> = (0..4).map(|_| Vec::with_capacity(n)).collect();
@@ -79,4 +88,91 @@ pub fn bilinear_read(map: &Tensor, points: &[ReadPoint], stride: f64) -> Result<
         });
     }
     sum.ok_or_else(|| candle_core::Error::Msg("bilinear_read: no corners".into()))
+}
+
+/// The f32 CPU read: each point's four neighbour cells (flat indices into the `B·H·W` cells, as [`corners`]
+/// gives them) and weights, gathered from the NCHW map; backwards, the weighted gradient is scattered into them.
+struct BilinearRead {
+    corners: Vec<([u32; 4], [f64; 4])>,
+    dims: (usize, usize, usize, usize),
+}
+
+impl BilinearRead {
+    /// The NCHW offset of channel 0 of cell `cell` (a flat `B·H·W` index).
+    fn base(&self, cell: u32) -> usize {
+        let (_, c, h, w) = self.dims;
+        let (item, within) = (cell as usize / (h * w), cell as usize % (h * w));
+        item * c * h * w + within
+    }
+
+    fn check(&self, l: &Layout) -> Result<()> {
+        let (b, c, h, w) = self.dims;
+        if l.shape().dims() != [b, c, h, w] {
+            candle_core::bail!(
+                "bilinear_read: map {:?} is not the {:?} the points were placed on",
+                l.shape(),
+                self.dims
+            );
+        }
+        Ok(())
+    }
+}
+
+impl CustomOp1 for BilinearRead {
+    fn name(&self) -> &'static str {
+        "pp-bilinear-read"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        self.check(l)?;
+        let (_, c, h, w) = self.dims;
+        let plane = h * w;
+        let map = crate::ops::f32_slice(s, l, "bilinear_read", "map")?;
+        let mut out = vec![0f32; self.corners.len() * c];
+        for ((cells, weights), row) in self.corners.iter().zip(out.chunks_exact_mut(c)) {
+            for (&cell, &wt) in cells.iter().zip(weights) {
+                let (base, wt) = (self.base(cell), wt as f32);
+                for (ch, o) in row.iter_mut().enumerate() {
+                    *o += wt * map[base + ch * plane];
+                }
+            }
+        }
+        Ok((CpuStorage::F32(out), Shape::from((self.corners.len(), c))))
+    }
+
+    fn bwd(&self, _arg: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
+        let scatter = BilinearScatter { read: self };
+        Ok(Some(grad.contiguous()?.apply_op1_no_bwd(&scatter)?))
+    }
+}
+
+/// `grad_out [N, C] → grad_map [B, C, H, W]`.
+struct BilinearScatter<'a> {
+    read: &'a BilinearRead,
+}
+
+impl CustomOp1 for BilinearScatter<'_> {
+    fn name(&self) -> &'static str {
+        "pp-bilinear-read-bwd"
+    }
+
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (b, c, h, w) = self.read.dims;
+        let n = self.read.corners.len();
+        if l.shape().dims() != [n, c] {
+            candle_core::bail!("bilinear_read backward: gradient {:?} is not [{n}, {c}]", l.shape());
+        }
+        let g = crate::ops::f32_slice(s, l, "bilinear_read", "gradient")?;
+        let plane = h * w;
+        let mut gm = vec![0f32; b * c * plane];
+        for ((cells, weights), row) in self.read.corners.iter().zip(g.chunks_exact(c)) {
+            for (&cell, &wt) in cells.iter().zip(weights) {
+                let (base, wt) = (self.read.base(cell), wt as f32);
+                for (ch, &gv) in row.iter().enumerate() {
+                    gm[base + ch * plane] += wt * gv;
+                }
+            }
+        }
+        Ok((CpuStorage::F32(gm), Shape::from((b, c, h, w))))
+    }
 }

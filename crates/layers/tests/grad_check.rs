@@ -3,7 +3,8 @@
 //! inputs. Error measure: max |ours − reference| / max |reference| over the tensor (normwise relative error).
 
 use candle_core::{DType, Device, Tensor, Var};
-use layers::ops::{batch_norm, channel_stats, conv2d, max_pool2x2};
+use layers::ops::{batch_norm, channel_stats, conv2d, max_pool2x2, upsample_nearest2x};
+use layers::readout::{bilinear_read, ReadPoint};
 
 const TOL: f64 = 1e-4;
 
@@ -174,6 +175,70 @@ fn max_pool_matches_candle_and_finite_differences() {
             );
         }
     }
+}
+
+#[test]
+fn upsampling_matches_candle_and_finite_differences() {
+    for (seed, dims) in [[1, 1, 3, 5], [3, 2, 4, 4], [5, 3, 1, 2]].into_iter().enumerate() {
+        let x = randn(&dims, 40 + seed as u64);
+        let ours = |t: &[Tensor]| upsample_nearest2x(&t[0]).expect("ours");
+        let stock = |t: &[Tensor]| {
+            let (_, _, h, w) = t[0].dims4().expect("4-D");
+            t[0].upsample_nearest2d(2 * h, 2 * w).expect("stock")
+        };
+        let y = ours(std::slice::from_ref(&x));
+        assert_eq!(y.dims(), &[dims[0], dims[1], 2 * dims[2], 2 * dims[3]]);
+        check("upsample forward", &y, &stock(std::slice::from_ref(&x)));
+        let r = randn(y.dims(), 50 + seed as u64);
+        check(
+            &format!("upsample grad vs finite differences {dims:?}"),
+            &grads(std::slice::from_ref(&x), &r, &ours)[0],
+            &fd(std::slice::from_ref(&x), &r, 0, &ours),
+        );
+        check(
+            "upsample grad vs candle's",
+            &grads(std::slice::from_ref(&x), &r, &ours)[0],
+            &grads(&[x], &r, &stock)[0],
+        );
+    }
+}
+
+#[test]
+fn the_f32_bilinear_read_matches_the_f64_path_and_finite_differences() {
+    let x = randn(&[3, 4, 5, 6], 60);
+    let points: Vec<ReadPoint> = [
+        (0, 3.3, 5.1),
+        (2, 7.9, 0.2),
+        (2, 7.9, 0.2),
+        (1, 23.0, 19.0),
+        (0, -4.0, 30.0),
+    ]
+    .iter()
+    .map(|&(item, col_px, row_px)| ReadPoint { item, col_px, row_px })
+    .collect();
+    let read = |t: &[Tensor]| bilinear_read(&t[0], &points, 4.0).expect("read");
+    let y = read(std::slice::from_ref(&x));
+    assert_eq!(y.dims(), &[5, 4]);
+    check(
+        "bilinear read f32 vs f64",
+        &y,
+        &read(&[x.to_dtype(DType::F64).expect("f64")]),
+    );
+    let r = randn(y.dims(), 61);
+    check(
+        "bilinear read grad vs finite differences",
+        &grads(std::slice::from_ref(&x), &r, &read)[0],
+        &fd(std::slice::from_ref(&x), &r, 0, &read),
+    );
+    // A non-contiguous map reads the same.
+    let t = x
+        .transpose(2, 3)
+        .expect("t")
+        .contiguous()
+        .expect("c")
+        .transpose(2, 3)
+        .expect("back");
+    check("bilinear read of a strided map", &read(&[t]), &y);
 }
 
 #[test]

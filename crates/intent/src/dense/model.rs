@@ -177,8 +177,7 @@ impl Picture {
         let pooled = h.flatten_from(2)?.mean(2)?;
         let summary = candle_nn::ops::leaky_relu(&self.global.forward(&pooled)?, slope)?;
         for (level, block) in &self.decoder {
-            let (_, _, hh, ww) = h.dims4()?;
-            let up = h.upsample_nearest2d(2 * hh, 2 * ww)?;
+            let up = layers::ops::upsample_nearest2x(&h)?;
             h = block.forward_t(&Tensor::cat(&[&up, &skips[*level]], 1)?, train)?;
         }
         Ok((self.read.forward_t(&h, train)?, summary))

@@ -7,11 +7,13 @@ mod batch_norm;
 mod conv2d;
 mod max_pool;
 mod post_conv;
+mod upsample;
 
 pub use batch_norm::{batch_norm, channel_stats};
 pub use conv2d::conv2d;
 pub use max_pool::max_pool2x2;
 pub use post_conv::{bn_dropout_leaky_pool, dropout_multipliers, PostConvParams};
+pub use upsample::upsample_nearest2x;
 
 /// The f32 data of a contiguous CPU tensor (every op here makes its inputs contiguous first).
 pub(crate) fn f32_slice<'a>(s: &'a CpuStorage, l: &Layout, op: &str, what: &str) -> Result<&'a [f32]> {

@@ -210,7 +210,7 @@ pub(super) fn run_ops(
     t.time("dense", "max-pool2x2", None, &[&h], &|| ops::max_pool2x2(h.as_tensor()))?;
     let half = leaf(&[batch, 16, size / 2, size / 2], &dev)?;
     t.time("dense", "upsample-nearest2x", None, &[&half], &|| {
-        half.as_tensor().upsample_nearest2d(2 * (size / 2), 2 * (size / 2))
+        ops::upsample_nearest2x(half.as_tensor())
     })?;
     let map = leaf(&[batch, 32, size / 4, size / 4], &dev)?;
     let points: Vec<ReadPoint> = (0..batch * 10)
