@@ -154,6 +154,11 @@ pub struct PhaseLookup {
 }
 
 impl PhaseLookup {
+    /// The parking of `agent`, if it parks.
+    pub fn parking(&self, agent: AgentToken) -> Option<&Parking> {
+        self.by_agent.get(&agent)
+    }
+
     /// The phase of `agent` at frame `frame_index`: [`Phase::Undecided`] for an agent that never parks.
     pub fn phase(&self, agent: AgentToken, frame_index: usize) -> Phase {
         match self.by_agent.get(&agent) {

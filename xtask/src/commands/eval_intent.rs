@@ -229,6 +229,13 @@ mod tests {
             .sum();
         assert!((hits / v.samples as f64 - v.models.cnn[0]).abs() < 1e-9);
         assert!(parsed["by_phase"][0]["cnn"].is_array(), "{line}");
+        // The manoeuvre's two parts partition its groups.
+        let parts: Vec<&str> = v.manoeuvring_by_reversal.iter().map(|r| r.part.as_str()).collect();
+        assert_eq!(parts, ["before_reversing", "after_reversing"]);
+        assert_eq!(
+            v.manoeuvring_by_reversal.iter().map(|r| r.groups).sum::<usize>(),
+            v.by_phase[2].groups
+        );
         // Without it (a real scene), no phase table and no `by_phase` key.
         std::fs::remove_file(dlp_data::sidecar::SynthSidecar::path_of(&data.join(&out.stats.name)))?;
         let real = evaluate(
@@ -239,7 +246,7 @@ mod tests {
             &root.path().join("eval2"),
             Some(20),
         )?;
-        assert!(real.by_phase.is_empty());
+        assert!(real.by_phase.is_empty() && real.manoeuvring_by_reversal.is_empty());
         assert!(!json_line(&real)?.contains("by_phase"));
         Ok(())
     }

@@ -105,6 +105,18 @@ impl IntentEval {
                 let cells = [r.cnn[0], r.cnn[1], r.ekf[0], r.ekf[1]].map(cell);
                 writeln!(md, "| {} | {} | {} |", r.phase.as_str(), r.groups, cells.join(" | "))?;
             }
+            for r in &self.manoeuvring_by_reversal {
+                let cells = [r.cnn[0], r.cnn[1], r.ekf[0], r.ekf[1]].map(cell);
+                let part = r.part.replace('_', " ");
+                writeln!(md, "| manoeuvring, {part} | {} | {} |", r.groups, cells.join(" | "))?;
+            }
+            if !self.manoeuvring_by_reversal.is_empty() {
+                writeln!(
+                    md,
+                    "
+The last two rows split the manoeuvre at the vehicle's first backward motion in it (a                      reverse-in manoeuvre drives past its spot first; nose-in ones never reverse)."
+                )?;
+            }
         }
         writeln!(md, "\n![top-k](img/intent_topk.png)\n")?;
         Ok(md)
@@ -162,6 +174,12 @@ mod tests {
                 cnn: [Some(0.75), Some(1.0)],
                 ekf: [Some(0.5), None],
             }],
+            manoeuvring_by_reversal: vec![crate::eval::phase::ReversalRow {
+                part: "after_reversing".into(),
+                groups: 1,
+                cnn: [Some(1.0), Some(1.0)],
+                ekf: [Some(0.0), Some(1.0)],
+            }],
             test_scenes: vec!["T".into()],
             bypass_labels: 9,
             mean_candidates: 4.0,
@@ -183,15 +201,18 @@ mod tests {
             "| ≥ 5 m | 0 | – | – | – | – |",
             "| phase | groups | CNN top-1 | CNN top-3 | EKF top-1 | EKF top-3 |",
             "| manoeuvring | 4 | 0.750 | 1.000 | 0.500 | – |",
+            "| manoeuvring, after reversing | 1 | 1.000 | 1.000 | 0.000 | 1.000 |",
         ] {
             assert!(md.contains(line), "{line} not in\n{md}");
         }
         let mut real = sample_eval();
         real.by_phase.clear();
+        real.manoeuvring_by_reversal.clear();
         let md = real.results_markdown().expect("markdown");
         assert!(!md.contains("| phase |"), "no phase table without sidecars");
         let json = serde_json::to_value(&real).expect("json");
         assert!(json.get("by_phase").is_none(), "no by_phase key without sidecars");
+        assert!(json.get("manoeuvring_by_reversal").is_none());
     }
 
     #[test]

@@ -153,6 +153,10 @@ pub struct IntentEval {
     /// (and absent from the JSON) otherwise.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub by_phase: Vec<PhaseRow>,
+    /// The manoeuvring groups before and after the vehicle first moved backwards in its manoeuvre
+    /// ([`phase::manoeuvring_by_reversal`]); empty (and absent from the JSON) without sidecars.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub manoeuvring_by_reversal: Vec<phase::ReversalRow>,
     /// The scenes evaluated.
     pub test_scenes: Vec<String>,
     /// Bypass-labelled groups.
@@ -245,6 +249,7 @@ pub fn summarise(
         },
         spot_labelled_by_distance: by_distance(samples, &cnn.ranks, &ekf.ranks),
         by_phase: Vec::new(),
+        manoeuvring_by_reversal: Vec::new(),
         test_scenes,
         bypass_labels: bypass,
         mean_candidates: samples.iter().map(Sample::group_size).sum::<usize>() as f64 / n,
@@ -329,6 +334,8 @@ pub fn evaluate_dir_with<M: crate::train::RunModel>(
     let by_phase = phase::by_phase(&scenes, &phases, &samples, &cnn.ranks, &ekf.ranks)?;
     let mut figures = summarise(&samples, &cnn, &ekf, test, &run.baseline);
     figures.by_phase = by_phase;
+    figures.manoeuvring_by_reversal =
+        phase::manoeuvring_by_reversal(&scenes, &phases, &samples, &cnn.ranks, &ekf.ranks)?;
     Ok(Evaluation {
         figures,
         samples,
