@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::Normalisation;
 use crate::dataset::Sample;
-use crate::dense::{dense_group, group_logits, DenseBatch, DenseModel};
+use crate::dense::{dense_group, DenseModel};
 use crate::error::{Error, Result};
 use crate::features::{group_features, VehicleContext};
 use crate::model::IntentModel;
@@ -171,9 +171,14 @@ impl<'a> IntentPredictor<'a> {
                 };
                 let cfg = d.model.config();
                 let g = dense_group(cfg, scene, &self.renderer, &sample, &d.baseline, d.stride_frames)?;
-                let b = DenseBatch::new(std::slice::from_ref(&g), cfg, d.model.device())?;
-                let out = d.model.forward_batch(&b, false)?;
-                group_logits(&out, &b.spots, &b.labels)?.0.to_vec1::<f32>()?
+                d.model
+                    .score_groups(std::slice::from_ref(&g))?
+                    .pop()
+                    .ok_or_else(|| Error::Shape {
+                        what: "dense scores",
+                        expected: "one group".into(),
+                        got: "none".into(),
+                    })?
             }
         };
         let (spot_logits, bypass) = logits.split_at(cands.spots.len());

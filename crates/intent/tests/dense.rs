@@ -224,6 +224,21 @@ fn wrong_shapes_and_bad_configs_are_refused_naming_the_field() {
             },
             "hidden",
         ),
+        // A run of another feature set (an older build's) is refused before any forward.
+        (
+            DenseConfig {
+                spot_features: SPOT_FEATURES - 2,
+                ..dense.clone()
+            },
+            "spot_features",
+        ),
+        (
+            DenseConfig {
+                vehicle_features: VEHICLE_FEATURES + 1,
+                ..dense.clone()
+            },
+            "vehicle_features",
+        ),
     ] {
         let err = edit.validate().expect_err(field);
         assert!(err.to_string().contains(field), "{field}: {err}");

@@ -176,6 +176,18 @@ impl DenseConfig {
         if !(0.0..1.0).contains(&self.leaky_slope) {
             return bad("leaky_slope", format!("{} is not in [0, 1)", self.leaky_slope));
         }
+        // A run of another feature set cannot be fed by this build's inputs (a shape error deep in a forward).
+        for (field, v, built) in [
+            ("spot_features", self.spot_features, super::SPOT_FEATURES),
+            ("vehicle_features", self.vehicle_features, super::VEHICLE_FEATURES),
+        ] {
+            if v != built {
+                return bad(
+                    field,
+                    format!("{v}, but this build computes {built}: the run was made by another version of the features; retrain it"),
+                );
+            }
+        }
         Ok(())
     }
 }

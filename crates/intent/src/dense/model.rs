@@ -285,6 +285,19 @@ impl DenseModel {
             train,
         )
     }
+
+    /// Each group's logits in eval mode (its spots in order, then its bypass), scored in one batch: what the
+    /// evaluation ranks and the predictor normalises.
+    pub fn score_groups(&self, groups: &[super::DenseGroup]) -> Result<Vec<Vec<f32>>> {
+        let b = super::DenseBatch::new(groups, &self.cfg, self.device())?;
+        let out = self.forward_batch(&b, false)?;
+        let (logits, spans) = group_logits(&out, &b.spots, &b.labels)?;
+        let logits: Vec<f32> = logits.to_vec1()?;
+        Ok(spans
+            .iter()
+            .map(|s| logits[s.start..s.start + s.len].to_vec())
+            .collect())
+    }
 }
 
 /// The logits of each group in one vector, a group per picture: its spots (in the order given to

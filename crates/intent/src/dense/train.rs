@@ -59,15 +59,8 @@ pub fn rank_dense_by_label(
     let order: Vec<usize> = (0..samples.len()).collect();
     for chunk in order.chunks(batch.max(1)) {
         let groups = render_groups(cfg, scenes, renderer, samples, chunk, baseline, stride_frames)?;
-        let b = DenseBatch::new(&groups, cfg, model.device())?;
-        let out = model.forward_batch(&b, false)?;
-        let (logits, spans) = group_logits(&out, &b.spots, &b.labels)?;
-        let logits: Vec<f32> = logits.to_vec1()?;
-        for (span, &i) in spans.iter().zip(chunk) {
-            let x: Vec<f64> = logits[span.start..span.start + span.len]
-                .iter()
-                .map(|&v| f64::from(v))
-                .collect();
+        for (logits, &i) in model.score_groups(&groups)?.iter().zip(chunk) {
+            let x: Vec<f64> = logits.iter().map(|&v| f64::from(v)).collect();
             let p = crate::probs::probabilities(&x, crate::config::Normalisation::Softmax);
             acc.push(&p, &samples[i])?;
             pb.inc(1);

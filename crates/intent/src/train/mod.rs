@@ -92,6 +92,10 @@ pub fn baseline_distances(
     sample: &Sample,
     stride_frames: usize,
 ) -> Result<Vec<f64>> {
+    if sample.spots.is_empty() {
+        // Only the bypass (a predicted vehicle with no free spot in view; training groups always have one).
+        return Ok(vec![b.bypass_distance_m]);
+    }
     let history = pose_history(scene, sample.instance, b.history_steps, stride_frames)?;
     let spots: Vec<[f64; 2]> = sample.spots.iter().map(|s| [s.position_m.x, s.position_m.y]).collect();
     let mut d = b.baseline()?.distances(&history, &spots).map_err(|e| Error::Baseline {
