@@ -73,8 +73,9 @@ impl Target {
             Target::Scene => SCENE.iter().enumerate().map(|(i, f)| tagged(i as u8, f)).collect(),
             Target::Lot => vec![fixture!("maps/dlp.yml").to_vec()],
             Target::RunConfig => vec![
-                tagged(0, fixture!("models/intent/config.json")),
+                tagged(0, fixture!("models/intent-table-i/config.json")),
                 tagged(1, fixture!("models/trajectory-full/config.json")),
+                tagged(2, fixture!("models/intent/config.json")),
             ],
             Target::Manifest => vec![br#"{"train": ["FIX_0001"], "val": ["FIX_0002"], "test": []}"#.to_vec()],
             Target::Checkpoint => vec![fixture!("models/trajectory-full/model.safetensors").to_vec()],
@@ -110,15 +111,23 @@ impl Target {
             Target::Lot => {
                 let _ = dlp_data::Lot::from_yaml_str(&String::from_utf8_lossy(input), Path::new("fuzz.yml"));
             }
-            Target::RunConfig => {
-                if tag % 2 == 0 {
+            Target::RunConfig => match tag % 3 {
+                0 => {
                     if let Ok(c) = serde_json::from_slice::<intent::train::IntentRunConfig>(body) {
                         let _ = c.validate();
                     }
-                } else if let Ok(c) = serde_json::from_slice::<trajectory::train::TrajectoryRunConfig>(body) {
-                    let _ = c.validate();
                 }
-            }
+                1 => {
+                    if let Ok(c) = serde_json::from_slice::<trajectory::train::TrajectoryRunConfig>(body) {
+                        let _ = c.validate();
+                    }
+                }
+                _ => {
+                    if let Ok(c) = serde_json::from_slice::<intent::train::DenseRunConfig>(body) {
+                        let _ = c.validate();
+                    }
+                }
+            },
             Target::Manifest => {
                 if let Ok(m) = serde_json::from_slice::<dlp_data::split_manifest::SplitManifest>(input) {
                     let names = ["FIX_0001".to_string(), "FIX_0002".to_string()];

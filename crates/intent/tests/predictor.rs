@@ -110,8 +110,27 @@ fn reference_features_are_computed() -> anyhow::Result<()> {
 }
 
 #[test]
-fn shipped_weights_load_and_score_consistently() -> anyhow::Result<()> {
+fn the_shipped_model_loads_whatever_its_kind_and_predicts_a_distribution() -> anyhow::Result<()> {
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/models/intent");
+    let scorer = intent::IntentScorer::load(&training::run_dir::RunDir::new(dir))?;
+    let lot = Lot::dlp();
+    let predictor = IntentPredictor::new(scorer, &lot)?;
+    let (scene, car1) = fix_0001_car1()?;
+    for frame in [5, 20, 40] {
+        let p = predictor.predict_at(&scene, frame, car1)?;
+        let total: f64 = p.intents.iter().map(|i| i.probability).sum();
+        assert!((total - 1.0).abs() < 1e-9, "frame {frame}: {total}");
+        assert!(p.logits.iter().all(|x| x.is_finite()));
+        assert!(p.intents.windows(2).all(|w| w[0].probability >= w[1].probability));
+    }
+    Ok(())
+}
+
+/// Table I's CNN trained by this pipeline (kept beside the shipped model as the paper's model; trained on scenes
+/// of an earlier simulator): with trained batch-norm statistics, shared scoring equals scoring from scratch.
+#[test]
+fn table_i_trained_weights_load_and_score_consistently() -> anyhow::Result<()> {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures/models/intent-table-i");
     let intent::train::TrainedIntent { run, model, .. } =
         intent::train::TrainedIntent::load(std::path::Path::new(dir))?;
     let cfg = run.model;
@@ -178,5 +197,14 @@ fn the_dense_model_predicts_what_its_evaluation_scores() -> anyhow::Result<()> {
     let out = d.model.forward_batch(&b, false)?;
     let logits: Vec<f32> = group_logits(&out, &b.spots, &b.labels)?.0.to_vec1()?;
     assert_eq!(logits, p.logits);
+    // A vehicle with no free spot in view (which no training group has) is scored on the bypass alone.
+    let alone = intent::dataset::Sample {
+        spots: Vec::new(),
+        label: 0,
+        ..s.clone()
+    };
+    let g = dense_group(&cfg, &scene, predictor.renderer(), &alone, &baseline, stride)?;
+    assert!(g.pixels.is_empty() && g.spot_features.is_empty());
+    assert_eq!(d.model.score_groups(std::slice::from_ref(&g))?[0].len(), 1);
     Ok(())
 }

@@ -1,7 +1,7 @@
 //! Scoring a group of M = 10 candidates at the `paper` preset (400 × 400): every image from scratch against
 //! shared computation (base feature maps once, only each painted spot's receptive field again), and the dense
 //! model's one pass over the unpainted picture (`dense` preset, same 400 px picture; `dense-200` on the same
-//! window at 200 px).
+//! window at 200 px); and a whole prediction of one vehicle by the shipped model against Table I's.
 
 use candle_core::{DType, Device};
 use candle_nn::{VarBuilder, VarMap};
@@ -92,4 +92,57 @@ fn scoring(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, scoring);
+/// A whole prediction of one vehicle (render its crop and candidates, compute every feature, score, normalise:
+/// what the real-time predictor pays per vehicle), for the shipped model (`fixtures/models/intent`, whatever its
+/// kind) against Table I's trained CNN (`fixtures/models/intent-table-i`) and an untrained Table I CNN at the
+/// paper's 400 px, on the fixture scene's vehicle with the most candidates.
+fn prediction(c: &mut Criterion) {
+    let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../../fixtures");
+    let mut ds = Dataset::new();
+    let token = ds.load(format!("{root}/scenes/FIX_0001")).expect("fixture scene");
+    let scene = ds.scene(token).expect("scene");
+    let lot = Lot::dlp();
+    let load = |name: &str| {
+        intent::IntentScorer::load(&training::run_dir::RunDir::new(format!("{root}/models/{name}"))).expect(name)
+    };
+    let paper_cfg = IntentConfig::preset("paper").expect("paper preset");
+    let vm = VarMap::new();
+    let paper = IntentModel::new(&paper_cfg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu)).expect("model");
+    let shipped = intent::IntentPredictor::new(load("intent"), &lot).expect("shipped");
+    // The (frame, vehicle) with the most spot candidates in the shipped model's window.
+    let (frame, inst, m) = (0..scene.frame_count())
+        .step_by(10)
+        .flat_map(|k| {
+            let frame = scene.frame_by_index(k).expect("frame");
+            frame.instances.iter().map(move |&i| (k, i)).collect::<Vec<_>>()
+        })
+        .filter_map(|(k, i)| {
+            let n = shipped.renderer().intent_candidates(scene, i).ok()?.spots.len();
+            Some((k, i, n))
+        })
+        .max_by_key(|&(_, _, n)| n)
+        .expect("a vehicle");
+    let mut g = c.benchmark_group("intent_prediction");
+    g.sample_size(10);
+    eprintln!("intent_prediction: frame {frame}, {m} spot candidates in the shipped model's window");
+    let kind = |s: &intent::IntentScorer| match s {
+        intent::IntentScorer::TableI(m) => m.config().preset.clone(),
+        intent::IntentScorer::Dense(d) => d.model.config().preset.clone(),
+    };
+    for (name, predictor) in [
+        (format!("shipped_{}", kind(shipped.scorer())), shipped),
+        (
+            "table_i_cpu".to_string(),
+            intent::IntentPredictor::new(load("intent-table-i"), &lot).expect("table i"),
+        ),
+        (
+            "table_i_paper_400px".to_string(),
+            intent::IntentPredictor::new(paper, &lot).expect("paper"),
+        ),
+    ] {
+        g.bench_function(name, |b| b.iter(|| predictor.predict(scene, inst).expect("predict")));
+    }
+    g.finish();
+}
+
+criterion_group!(benches, scoring, prediction);

@@ -182,6 +182,10 @@ impl Stages {
     pub(super) fn train_intent(&self, plan: &Plan, data_fingerprint: &str) -> anyhow::Result<PathBuf> {
         let out = self.runs.join("intent");
         let (data, run, epochs) = (path(&self.data), path(&out), plan.intent_epochs.to_string());
+        let (patience, val) = (
+            plan.intent_patience.to_string(),
+            plan.intent_max_val_samples.to_string(),
+        );
         let mut cmd = words(&[
             "train-intent",
             "--data",
@@ -198,6 +202,10 @@ impl Stages {
             &self.seed,
             "--loss",
             plan.intent_loss,
+            "--patience",
+            &patience,
+            "--max-val-samples",
+            &val,
         ]));
         if let Some(k) = plan.intent_max_samples {
             cmd.extend(words(&["--max-samples", &k.to_string()]));

@@ -265,7 +265,7 @@ fn a_run_without_validation_scenes_is_refused_before_anything_is_written() -> an
 
 #[test]
 fn a_hand_edited_run_config_is_refused_naming_file_and_field() -> anyhow::Result<()> {
-    let shipped = crate::workspace_root().join("fixtures/models/intent");
+    let shipped = crate::workspace_root().join("fixtures/models/intent-table-i");
     let text = std::fs::read_to_string(shipped.join("config.json"))?;
     for (field, pointer, value) in [
         ("dt_s", "/baseline/dt_s", serde_json::json!(0.0)),
