@@ -1,6 +1,6 @@
 //! The Table I intent CNN: the shared conv stack, then `Linear(flat + F → hidden) → Linear(hidden → 1)`, a logit.
 
-use candle_core::{Device, Module, Tensor};
+use candle_core::{Device, Tensor};
 use candle_nn::{Linear, VarBuilder};
 use layers::ConvStack;
 
@@ -101,7 +101,7 @@ impl IntentModel {
     /// The linear head on flattened conv outputs `[B, flat]` and features `[B, F]` → logits `[B]`.
     pub(crate) fn head(&self, flat: &Tensor, features: &Tensor) -> Result<Tensor> {
         let x = Tensor::cat(&[flat, &features.to_dtype(flat.dtype())?], 1)?;
-        let y = self.fc2.forward(&self.fc1.forward(&x)?)?;
+        let y = layers::ops::linear(&self.fc2, &layers::ops::linear(&self.fc1, &x)?)?;
         Ok(y.squeeze(1)?)
     }
 }

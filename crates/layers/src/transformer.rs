@@ -5,7 +5,7 @@
 //! The decoder layer carries the ParkPredict+ "intent attention" block: after self-attention and cross-attention to
 //! the encoder output, a third attention whose keys and values are the intent embedding.
 
-use candle_core::{Module, Result, Tensor, D};
+use candle_core::{Result, Tensor, D};
 use candle_nn::{linear, Init, Linear, VarBuilder};
 
 use crate::dropout::{DropoutClock, SeededDropout};
@@ -86,8 +86,8 @@ impl MultiHeadAttention {
     /// Projects `memory` to split-head keys and values `[B, H, Tk, D/H]`, for reuse over several queries.
     pub fn project_memory(&self, memory: &Tensor) -> Result<(Tensor, Tensor)> {
         Ok((
-            self.split(&self.k.forward(memory)?)?,
-            self.split(&self.v.forward(memory)?)?,
+            self.split(&crate::ops::linear(&self.k, memory)?)?,
+            self.split(&crate::ops::linear(&self.v, memory)?)?,
         ))
     }
 
@@ -112,9 +112,9 @@ impl MultiHeadAttention {
                 .reshape((b, 1, d))?
                 .broadcast_as((b, tq, d))?
                 .contiguous()?;
-            return self.out.forward(&ctx);
+            return crate::ops::linear(&self.out, &ctx);
         }
-        let q = self.split(&self.q.forward(query)?)?;
+        let q = self.split(&crate::ops::linear(&self.q, query)?)?;
         let scale = 1.0 / ((d / self.heads) as f64).sqrt();
         let mut scores = (q.matmul(&k.t()?)? * scale)?;
         if let Some(m) = mask {
@@ -128,7 +128,7 @@ impl MultiHeadAttention {
         };
         let weights = self.dropout.forward_t(&probs, train)?;
         let ctx = weights.matmul(v)?.transpose(1, 2)?.reshape((b, tq, d))?;
-        self.out.forward(&ctx)
+        crate::ops::linear(&self.out, &ctx)
     }
 
     /// Attention of `query` over `memory`, with an optional additive mask.
@@ -207,8 +207,10 @@ impl EncoderLayer {
             .dropout
             .forward_t(&self.attn.forward_t(x, x, None, train)?, train)?;
         let x = self.norm1.forward_t(&(x + a)?, train)?;
-        let h = self.dropout.forward_t(&self.ff1.forward(&x)?.relu()?, train)?;
-        let f = self.dropout.forward_t(&self.ff2.forward(&h)?, train)?;
+        let h = self
+            .dropout
+            .forward_t(&crate::ops::linear(&self.ff1, &x)?.relu()?, train)?;
+        let f = self.dropout.forward_t(&crate::ops::linear(&self.ff2, &h)?, train)?;
         self.norm2.forward_t(&(x + f)?, train)
     }
 }
@@ -292,8 +294,8 @@ impl DecoderLayer {
             .intent_attn
             .forward_kv(&x, &mem.intent_k, &mem.intent_v, None, train)?;
         let x = self.norms[2].forward_t(&(&x + d(intent)?)?, train)?;
-        let h = d(self.ff1.forward(&x)?.gelu_erf()?)?;
-        self.norms[3].forward_t(&(&x + d(self.ff2.forward(&h)?)?)?, train)
+        let h = d(crate::ops::linear(&self.ff1, &x)?.gelu_erf()?)?;
+        self.norms[3].forward_t(&(&x + d(crate::ops::linear(&self.ff2, &h)?)?)?, train)
     }
 
     /// # Shapes
@@ -340,8 +342,8 @@ impl DecoderLayer {
             .intent_attn
             .forward_kv(&x, &mem.intent_k, &mem.intent_v, None, false)?;
         let x = self.norms[2].forward_t(&(&x + intent)?, false)?;
-        let h = self.ff1.forward(&x)?.gelu_erf()?;
-        self.norms[3].forward_t(&(&x + self.ff2.forward(&h)?)?, false)
+        let h = crate::ops::linear(&self.ff1, &x)?.gelu_erf()?;
+        self.norms[3].forward_t(&(&x + crate::ops::linear(&self.ff2, &h)?)?, false)
     }
 }
 

@@ -3,7 +3,7 @@
 //! inputs. Error measure: max |ours − reference| / max |reference| over the tensor (normwise relative error).
 
 use candle_core::{DType, Device, Tensor, Var};
-use layers::ops::{batch_norm, channel_stats, conv2d, max_pool2x2, upsample_nearest2x};
+use layers::ops::{batch_norm, channel_stats, conv2d, linear, max_pool2x2, upsample_nearest2x};
 use layers::readout::{bilinear_read, ReadPoint};
 
 const TOL: f64 = 1e-4;
@@ -173,6 +173,50 @@ fn max_pool_matches_candle_and_finite_differences() {
                 &grads(&[x], &r, &ours)[0],
                 &candle_scaled,
             );
+        }
+    }
+}
+
+#[test]
+fn linear_matches_candle_and_finite_differences() {
+    // 2-D and 3-D inputs; a size large enough for a multithreaded gemm too.
+    for (seed, (x_dims, n_out)) in [(vec![5, 7], 3), (vec![2, 4, 6], 5), (vec![3, 40, 64], 96)]
+        .into_iter()
+        .enumerate()
+    {
+        let k = *x_dims.last().expect("dims");
+        let (x, w, b) = (
+            randn(&x_dims, 70 + seed as u64),
+            (randn(&[n_out, k], 80 + seed as u64) * 0.3).expect("w"),
+            randn(&[n_out], 90 + seed as u64),
+        );
+        let ours =
+            |t: &[Tensor]| linear(&candle_nn::Linear::new(t[1].clone(), Some(t[2].clone())), &t[0]).expect("ours");
+        let stock = |t: &[Tensor]| {
+            use candle_core::Module;
+            candle_nn::Linear::new(t[1].clone(), Some(t[2].clone()))
+                .forward(&t[0])
+                .expect("stock")
+        };
+        let inputs = [x, w, b];
+        let y = ours(&inputs);
+        check("linear forward", &y, &stock(&inputs));
+        let r = randn(y.dims(), 100 + seed as u64);
+        let got = grads(&inputs, &r, &ours);
+        let want = grads(&inputs, &r, &stock);
+        for (which, name) in ["x", "weight", "bias"].iter().enumerate() {
+            check(
+                &format!("linear grad {name} vs candle {x_dims:?}"),
+                &got[which],
+                &want[which],
+            );
+            if x_dims.iter().product::<usize>() < 100 {
+                check(
+                    &format!("linear grad {name} vs finite differences {x_dims:?}"),
+                    &got[which],
+                    &fd(&inputs, &r, which, &ours),
+                );
+            }
         }
     }
 }

@@ -16,7 +16,7 @@
 
 use std::f64::consts::TAU;
 
-use candle_core::{DType, Device, Module, Tensor};
+use candle_core::{DType, Device, Tensor};
 use candle_nn::{linear, Init, Linear, VarBuilder, VarMap};
 use layers::dropout::DropoutClock;
 use layers::transformer::{causal_mask, sinusoidal_encoding, DecoderLayer, EncoderLayer, LayerConfig, LayerNorm};
@@ -224,7 +224,7 @@ impl TrajectoryModel {
             }
             _ => hist,
         };
-        let mut x = self.enc_in.forward(&x)?.broadcast_add(&self.pe.narrow(0, 0, t)?)?;
+        let mut x = layers::ops::linear(&self.enc_in, &x)?.broadcast_add(&self.pe.narrow(0, 0, t)?)?;
         for layer in &self.encoder {
             x = layer.forward_t(&x, train)?;
         }
@@ -243,7 +243,7 @@ impl TrajectoryModel {
         } else {
             intent.zeros_like()?
         };
-        let e = self.intent_embed.forward(&intent)?.unsqueeze(1)?;
+        let e = layers::ops::linear(&self.intent_embed, &intent)?.unsqueeze(1)?;
         let d = self.cfg.d_model;
         let null = self.intent_null.unsqueeze(0)?.broadcast_as((b, 1, d))?.contiguous()?;
         Ok(Tensor::cat(&[&e, &null], 1)?)
@@ -259,18 +259,13 @@ impl TrajectoryModel {
                 poses.dims(),
             ));
         }
-        Ok(self
-            .dec_in
-            .forward(&self.scale_in(poses)?)?
-            .broadcast_add(&self.pe.narrow(0, offset, s)?)?)
+        Ok(layers::ops::linear(&self.dec_in, &self.scale_in(poses)?)?.broadcast_add(&self.pe.narrow(0, offset, s)?)?)
     }
 
     /// The output head on decoder states `[B, S, D]` fed with poses `[B, S, 3]`: the next poses `[B, S, 3]`.
     pub(crate) fn head_out(&self, y: &Tensor, fed: &Tensor, train: bool) -> Result<Tensor> {
-        let out = self
-            .head
-            .forward(&self.decoder_norm.forward_t(y, train)?)?
-            .broadcast_mul(&self.out_scale)?;
+        let out =
+            layers::ops::linear(&self.head, &self.decoder_norm.forward_t(y, train)?)?.broadcast_mul(&self.out_scale)?;
         Ok(match self.cfg.output {
             OutputMode::Absolute => out,
             OutputMode::Delta => (out + fed)?,

@@ -1,7 +1,7 @@
 //! The dense intent model: one encoder-decoder pass per group picture, every spot candidate scored from the
 //! feature vector read (bilinearly) at its pixel, the bypass from a pooled summary.
 
-use candle_core::{Device, Module, Tensor};
+use candle_core::{Device, Tensor};
 use candle_nn::{Linear, VarBuilder};
 use layers::conv_block::{BnLeaky, ConvBnLeaky};
 use layers::readout::{bilinear_read, ReadPoint};
@@ -41,8 +41,8 @@ impl Head {
 
     /// `[N, inputs]` → `[N]`.
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let h = candle_nn::ops::leaky_relu(&self.fc1.forward(x)?, self.slope)?;
-        Ok(self.fc2.forward(&h)?.squeeze(1)?)
+        let h = candle_nn::ops::leaky_relu(&layers::ops::linear(&self.fc1, x)?, self.slope)?;
+        Ok(layers::ops::linear(&self.fc2, &h)?.squeeze(1)?)
     }
 }
 
@@ -175,7 +175,7 @@ impl Picture {
             skips.push(h.clone());
         }
         let pooled = h.flatten_from(2)?.mean(2)?;
-        let summary = candle_nn::ops::leaky_relu(&self.global.forward(&pooled)?, slope)?;
+        let summary = candle_nn::ops::leaky_relu(&layers::ops::linear(&self.global, &pooled)?, slope)?;
         for (level, block) in &self.decoder {
             let up = layers::ops::upsample_nearest2x(&h)?;
             h = block.forward_t(&Tensor::cat(&[&up, &skips[*level]], 1)?, train)?;

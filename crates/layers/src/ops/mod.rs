@@ -5,12 +5,14 @@ use candle_core::{CpuStorage, Layout, Result, Tensor};
 
 mod batch_norm;
 mod conv2d;
+mod linear;
 mod max_pool;
 mod post_conv;
 mod upsample;
 
 pub use batch_norm::{batch_norm, channel_stats};
 pub use conv2d::conv2d;
+pub use linear::linear;
 pub use max_pool::max_pool2x2;
 pub use post_conv::{bn_dropout_leaky_pool, dropout_multipliers, PostConvParams};
 pub use upsample::upsample_nearest2x;

@@ -6,7 +6,7 @@
 
 use std::time::Instant;
 
-use candle_core::{DType, Device, Module, Tensor, Var};
+use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
 use layers::conv_block::{BnLeaky, ConvBnLeaky};
 use layers::ops::{self, PostConvParams};
@@ -189,7 +189,7 @@ pub(super) fn run_ops(
         "linear-head",
         both(2.0 * (batch * flat * 100) as f64),
         &[&f],
-        &|| fc.forward(f.as_tensor()),
+        &|| ops::linear(&fc, f.as_tensor()),
     )?;
 
     // The dense model's new ops at its `dense-200` shapes (a 3×3 same-padded conv block at full resolution, the
@@ -255,7 +255,7 @@ pub(super) fn run_ops(
         "linear-ff1",
         both(2.0 * rows * (d * ff) as f64),
         &[&x],
-        &|| ff1.forward(x.as_tensor()),
+        &|| ops::linear(&ff1, x.as_tensor()),
     )?;
     t.time("trajectory", "layer-norm", None, &[&x], &|| {
         norm.forward_t(x.as_tensor(), true)
