@@ -114,7 +114,7 @@ impl IntentEval {
                 writeln!(
                     md,
                     "
-The last two rows split the manoeuvre at the vehicle's first backward motion in it (a                      reverse-in manoeuvre drives past its spot first; nose-in ones never reverse)."
+The last two rows split the manoeuvre at the vehicle's first backward motion in it (a reverse-in manoeuvre drives past its spot first; nose-in ones never reverse)."
                 )?;
             }
         }
