@@ -72,6 +72,12 @@ fn track_since(scene: &Scene, sample: &Sample, from_frame: usize) -> Result<Vec<
     Ok(poses)
 }
 
+/// The phases of every scene, or `None` when a scene has none (a real scene: no phase tables).
+fn every_lookup<'a>(scenes: &[Scene], phases: &'a [Option<PhaseLookup>]) -> Option<Vec<&'a PhaseLookup>> {
+    let lookups = phases.iter().map(Option::as_ref).collect::<Option<Vec<_>>>()?;
+    (lookups.len() == scenes.len()).then_some(lookups)
+}
+
 /// Top-1 and top-3 of both models over the manoeuvring groups, before and after the vehicle's first backward
 /// motion since its manoeuvre began; empty when [`by_phase`] is.
 pub fn manoeuvring_by_reversal(
@@ -81,12 +87,9 @@ pub fn manoeuvring_by_reversal(
     cnn: &[usize],
     ekf: &[usize],
 ) -> Result<Vec<ReversalRow>> {
-    let Some(lookups) = phases.iter().map(Option::as_ref).collect::<Option<Vec<_>>>() else {
+    let Some(lookups) = every_lookup(scenes, phases) else {
         return Ok(Vec::new());
     };
-    if lookups.len() != scenes.len() {
-        return Ok(Vec::new());
-    }
     let (mut before, mut after) = (Vec::new(), Vec::new());
     for (i, s) in samples.iter().enumerate() {
         let scene = &scenes[s.scene];
@@ -123,12 +126,9 @@ pub fn by_phase(
     cnn: &[usize],
     ekf: &[usize],
 ) -> Result<Vec<PhaseRow>> {
-    let Some(lookups) = phases.iter().map(Option::as_ref).collect::<Option<Vec<_>>>() else {
+    let Some(lookups) = every_lookup(scenes, phases) else {
         return Ok(Vec::new());
     };
-    if lookups.len() != scenes.len() {
-        return Ok(Vec::new());
-    }
     let mut of_sample = Vec::with_capacity(samples.len());
     for s in samples {
         let agent = scenes[s.scene].instance(s.instance)?.agent;
