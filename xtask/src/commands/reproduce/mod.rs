@@ -204,7 +204,16 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     let (data, intent_run) = (path(stages.data()), path(&intent_run));
     let eval_intent = ["eval-intent", "--data", &data, "--run", &intent_run, "--json"];
     let intent: IntentEval = json_stage(&work.join("eval-intent.json"), &words(&eval_intent))?;
-    let mut eval_traj = words(&["eval-trajectory", "--data", &data, "--json", "--runs"]);
+    // The k-mode figures decode this reproduction's intent model, not the shipped one.
+    let mut eval_traj = words(&[
+        "eval-trajectory",
+        "--data",
+        &data,
+        "--intent-run",
+        &intent_run,
+        "--json",
+        "--runs",
+    ]);
     eval_traj.extend(traj_runs.iter().map(|p| path(p)));
     let traj: TrajectoryEval = json_stage(&work.join("eval-trajectory.json"), &eval_traj)?;
 
