@@ -53,7 +53,7 @@ fn shipped_models_load_and_predict_three_modes_on_the_fixture_scene() {
             "{name} records no config"
         );
         let run = trained.run.as_ref().expect("shipped models carry their run config");
-        assert_eq!(run.schema_version, 1);
+        assert_eq!(run.schema_version, trajectory::train::RUN_SCHEMA_VERSION);
         assert!(!run.split.test.is_empty(), "{name} holds test scenes out");
         let predictor = MultimodalPredictor::new(&trained.model, &lot).expect("predictor");
         let modes = predictor.predict(scene, inst, &intents).expect("predict");
@@ -70,15 +70,21 @@ fn shipped_models_load_and_predict_three_modes_on_the_fixture_scene() {
     }
 }
 
-/// The shipped configs predate `TrajectoryConfig::raster` (four `image_*` fields, the rest from the `trajectory`
-/// raster preset): they must read as exactly the raster config the weights were trained with, spelled out here so
-/// that an edit of the raster preset that would change what the shipped models see fails.
+/// The raster config the shipped weights were trained with, spelled out here so that an edit of the raster preset
+/// that would change what they see fails: the shipped configs (schema 2, which spell it out) and the schema-1
+/// config the shipped weights were first trained with (`tests/data/schema1_run_config.json`: four `image_*`
+/// fields, the rest from the `trajectory` raster preset; the weights were fine-tuned from it) both read as it.
 #[test]
 fn the_shipped_configs_read_as_their_spelled_out_raster() {
-    for v in ["trajectory-full", "trajectory-no-intent", "trajectory-no-image"] {
-        let text = std::fs::read_to_string(models().join(v).join("config.json")).expect("shipped config");
+    let schema1 = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/schema1_run_config.json");
+    let configs = ["trajectory-full", "trajectory-no-intent", "trajectory-no-image"]
+        .map(|v| (v.to_string(), models().join(v).join("config.json")));
+    for (v, path) in configs.into_iter().chain([("schema 1".to_string(), schema1.into())]) {
+        let text = std::fs::read_to_string(&path).expect("config");
         let run: serde_json::Value = serde_json::from_str(&text).expect("json");
-        assert!(run["model"].get("raster").is_none() && run["model"].get("image_size_px").is_some());
+        let spelled = run["model"].get("raster").is_some();
+        assert_eq!(spelled, v != "schema 1", "{v}");
+        assert_eq!(run["model"].get("image_size_px").is_some(), !spelled, "{v}");
         let cfg: TrajectoryConfig = serde_json::from_value(run["model"].clone()).expect("model config");
         let expected = RasterConfig {
             size_px: 64,
