@@ -97,6 +97,14 @@ impl IntentScorer {
         }
     }
 
+    /// The model's preset name (`cpu`, `paper`, `dense-scalars`, ...).
+    pub fn preset(&self) -> &str {
+        match self {
+            IntentScorer::TableI(m) => &m.config().preset,
+            IntentScorer::Dense(d) => &d.model.config().preset,
+        }
+    }
+
     /// How its logits become probabilities (the dense model trains listwise: softmax).
     pub fn normalisation(&self) -> Normalisation {
         match self {

@@ -56,14 +56,6 @@ impl TrainedRun {
         })
     }
 
-    /// The model's preset name (`cpu`, `paper`, `dense-scalars`, ...).
-    pub fn preset(&self) -> &str {
-        match self {
-            TrainedRun::TableI { run, .. } => &run.model.preset,
-            TrainedRun::Dense { run, .. } => &run.model.preset,
-        }
-    }
-
     /// The scene split the run trained on.
     pub fn split(&self) -> &dlp_data::split::SceneSplit {
         match self {

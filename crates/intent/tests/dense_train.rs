@@ -140,12 +140,12 @@ fn a_dense_run_trains_resumes_exactly_and_loads() -> anyhow::Result<()> {
     let any = intent::TrainedRun::load(&a)?;
     assert!(matches!(any, intent::TrainedRun::Dense { .. }));
     assert!(intent::is_dense_run(&RunDir::new(&a)));
-    assert_eq!(any.preset(), "dense-tiny");
     assert!(any.weights_record_config(&a.join("model.safetensors"))?);
     let names = vec!["SYN_0002".to_string()];
     let folder = root.path().join("data");
     let via_any = any.evaluate_dir(&folder, names.clone(), lot, Some(8))?.figures;
     let direct = intent::dense::evaluate_dense_dir(&run, &model, &folder, names, lot, Some(8))?.figures;
     assert_eq!(serde_json::to_string(&via_any)?, serde_json::to_string(&direct)?);
+    assert_eq!(any.into_scorer().preset(), "dense-tiny");
     Ok(())
 }

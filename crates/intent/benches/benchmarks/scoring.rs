@@ -125,12 +125,8 @@ fn prediction(c: &mut Criterion) {
     let mut g = c.benchmark_group("intent_prediction");
     g.sample_size(10);
     eprintln!("intent_prediction: frame {frame}, {m} spot candidates in the shipped model's window");
-    let kind = |s: &intent::IntentScorer| match s {
-        intent::IntentScorer::TableI(m) => m.config().preset.clone(),
-        intent::IntentScorer::Dense(d) => d.model.config().preset.clone(),
-    };
     for (name, predictor) in [
-        (format!("shipped_{}", kind(shipped.scorer())), shipped),
+        (format!("shipped_{}", shipped.scorer().preset()), shipped),
         (
             "table_i_cpu".to_string(),
             intent::IntentPredictor::new(load("intent-table-i"), &lot).expect("table i"),

@@ -94,7 +94,6 @@ pub(crate) fn run() -> anyhow::Result<()> {
     let traj_model = trajectory::train::TrainedModel::load(&traj_dir)
         .map(|t| t.model)
         .with_context(|| format!("loading the shipped trajectory model from {}", traj_dir.display()))?;
-    let intent_preset = intent_run.preset().to_string();
     let ip = intent::IntentPredictor::new(intent_run.into_scorer(), &lot)?;
     let mp = MultimodalPredictor::new(&traj_model, &lot)?;
     let tcfg = traj_model.config().clone();
@@ -253,7 +252,7 @@ pub(crate) fn run() -> anyhow::Result<()> {
         &score,
         tcfg.dt_s(),
         &intent_eval,
-        &intent_preset,
+        ip.scorer().preset(),
         t0.elapsed().as_secs_f64(),
     )?;
     let summary_path = out.join("summary.md");
