@@ -295,7 +295,7 @@ impl FastDecoderLayer {
             // GELU (erf) feed-forward.
             self.ff1.apply(row, &mut s.h);
             for v in s.h.iter_mut() {
-                *v = (candle_core::cpu::erf::erf_f32(*v * std::f32::consts::FRAC_1_SQRT_2) + 1.0) * 0.5 * *v;
+                *v = crate::ops::gelu_erf(*v);
             }
             self.ff2.apply(&s.h, &mut s.a);
             let f = std::mem::take(&mut s.a);

@@ -2,14 +2,15 @@
 //! trainer sets ([`DropoutClock::reseed`]), the order of the dropout calls since, and the layer's name, so the same
 //! seed gives the same masks on any machine, and a run resumed at an epoch draws what the uninterrupted run drew.
 //! (candle's own `Dropout` draws from an unseeded generator.) The masks are those of the conv stack's fused
-//! dropout ([`crate::ops::dropout_multipliers`]).
+//! dropout ([`crate::ops::dropout_multipliers`]), applied with the activation before them in one op
+//! ([`crate::ops::activation_dropout`]).
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
 use candle_core::{Result, Tensor};
 
-use crate::ops::{dropout_multipliers, PostConvParams};
+use crate::ops::{activation_dropout, Activation};
 
 /// The seed and call counter that every [`SeededDropout`] of one model shares.
 #[derive(Debug, Clone, Default)]
@@ -65,20 +66,24 @@ impl SeededDropout {
     /// `x` with each element zeroed with probability `p` and the rest scaled by `1 / (1 − p)` in training;
     /// `x` itself otherwise.
     pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
+        self.forward_act(x, Activation::Identity, train)
+    }
+
+    /// `act(x)` then this dropout, as one op ([`activation_dropout`]); in evaluation, `act(x)` alone. A call in
+    /// training takes the clock's next mask, as [`SeededDropout::forward_t`] does.
+    pub fn forward_act(&self, x: &Tensor, act: Activation, train: bool) -> Result<Tensor> {
+        let (p, seed, train) = self.draw(train);
+        activation_dropout(x, act, p, seed, train)
+    }
+
+    /// The `(p, seed, train)` of this call's mask, for an op that applies the dropout itself: in training with
+    /// `p > 0` the clock's next seed (the clock ticks as in [`SeededDropout::forward_t`]), else no dropout.
+    pub(crate) fn draw(&self, train: bool) -> (f32, u64, bool) {
         if !train || self.p <= 0.0 {
-            return Ok(x.clone());
+            (0.0, 0, false)
+        } else {
+            (self.p, self.clock.next(self.salt), true)
         }
-        let params = PostConvParams {
-            eps: 0.0,
-            dropout: self.p,
-            slope: 0.0,
-            train: true,
-            seed: self.clock.next(self.salt),
-        };
-        let mask = dropout_multipliers(x.shape(), &params)?
-            .to_device(x.device())?
-            .to_dtype(x.dtype())?;
-        x * mask
     }
 }
 

@@ -9,6 +9,7 @@ use candle_core::{Result, Tensor, D};
 use candle_nn::{linear, Init, Linear, VarBuilder};
 
 use crate::dropout::{DropoutClock, SeededDropout};
+use crate::ops::{activation_dropout, Activation};
 
 /// Layer norm over the last dimension, built from differentiable ops. Variables `weight`, `bias`.
 pub struct LayerNorm {
@@ -114,7 +115,12 @@ impl MultiHeadAttention {
                 .contiguous()?;
             return crate::ops::linear(&self.out, &ctx);
         }
-        let q = self.split(&crate::ops::linear(&self.q, query)?)?;
+        let q = crate::ops::linear(&self.q, query)?;
+        if q.device().is_cpu() && q.dtype() == candle_core::DType::F32 {
+            let ctx = crate::ops::attention(&q, k, v, self.heads, mask, self.dropout.draw(train))?;
+            return crate::ops::linear(&self.out, &ctx);
+        }
+        let q = self.split(&q)?;
         let scale = 1.0 / ((d / self.heads) as f64).sqrt();
         let mut scores = (q.matmul(&k.t()?)? * scale)?;
         if let Some(m) = mask {
@@ -209,7 +215,7 @@ impl EncoderLayer {
         let x = self.norm1.forward_t(&(x + a)?, train)?;
         let h = self
             .dropout
-            .forward_t(&crate::ops::linear(&self.ff1, &x)?.relu()?, train)?;
+            .forward_act(&crate::ops::linear(&self.ff1, &x)?, Activation::Relu, train)?;
         let f = self.dropout.forward_t(&crate::ops::linear(&self.ff2, &h)?, train)?;
         self.norm2.forward_t(&(x + f)?, train)
     }
@@ -294,7 +300,9 @@ impl DecoderLayer {
             .intent_attn
             .forward_kv(&x, &mem.intent_k, &mem.intent_v, None, train)?;
         let x = self.norms[2].forward_t(&(&x + d(intent)?)?, train)?;
-        let h = d(crate::ops::linear(&self.ff1, &x)?.gelu_erf()?)?;
+        let h = self
+            .dropout
+            .forward_act(&crate::ops::linear(&self.ff1, &x)?, Activation::GeluErf, train)?;
         self.norms[3].forward_t(&(&x + d(crate::ops::linear(&self.ff2, &h)?)?)?, train)
     }
 
@@ -342,7 +350,7 @@ impl DecoderLayer {
             .intent_attn
             .forward_kv(&x, &mem.intent_k, &mem.intent_v, None, false)?;
         let x = self.norms[2].forward_t(&(&x + intent)?, false)?;
-        let h = crate::ops::linear(&self.ff1, &x)?.gelu_erf()?;
+        let h = activation_dropout(&crate::ops::linear(&self.ff1, &x)?, Activation::GeluErf, 0.0, 0, false)?;
         self.norms[3].forward_t(&(&x + crate::ops::linear(&self.ff2, &h)?)?, false)
     }
 }

@@ -419,3 +419,131 @@ fn dropout_mask_is_seeded_and_has_the_right_rate() {
     assert!((dropped - 0.2).abs() < 0.01, "dropped {dropped}");
     assert!(a.iter().all(|&v| v == 0.0 || (v - 1.25).abs() < 1e-6));
 }
+
+#[test]
+fn activation_dropout_matches_candle_and_finite_differences() {
+    use layers::ops::{activation_dropout, dropout_multipliers, Activation, PostConvParams};
+    // A tiny tensor, one with a tail off the groups of four, one above the parallel threshold.
+    let cases = [(vec![3usize, 5], 0.0f32), (vec![2, 4, 37], 0.3), (vec![64, 1100], 0.14)];
+    for act in [Activation::Identity, Activation::Relu, Activation::GeluErf] {
+        for (seed, (dims, p)) in cases.iter().enumerate() {
+            let params = PostConvParams {
+                eps: 0.0,
+                dropout: *p,
+                slope: 0.0,
+                train: true,
+                seed: 40 + seed as u64,
+            };
+            let ours = |t: &[Tensor]| activation_dropout(&t[0], act, params.dropout, params.seed, true).expect("ours");
+            let stock = |t: &[Tensor]| {
+                let h = match act {
+                    Activation::Identity => t[0].clone(),
+                    Activation::Relu => t[0].relu().expect("relu"),
+                    Activation::GeluErf => t[0].gelu_erf().expect("gelu"),
+                };
+                let m = dropout_multipliers(t[0].shape(), &params)
+                    .and_then(|m| m.to_dtype(t[0].dtype()))
+                    .expect("mask");
+                (h * m).expect("mul")
+            };
+            let inputs = [randn(dims, 110 + seed as u64)];
+            let y = ours(&inputs);
+            check(&format!("{act:?} forward {dims:?}"), &y, &stock(&inputs));
+            let r = randn(y.dims(), 120 + seed as u64);
+            let got = grads(&inputs, &r, &ours);
+            check(
+                &format!("{act:?} grad vs candle {dims:?}"),
+                &got[0],
+                &grads(&inputs, &r, &stock)[0],
+            );
+            if dims.iter().product::<usize>() < 400 {
+                check(
+                    &format!("{act:?} grad vs finite differences {dims:?}"),
+                    &got[0],
+                    &fd(&inputs, &r, 0, &stock),
+                );
+            }
+        }
+    }
+}
+
+/// Attention composed of candle ops (any dtype): queries `[B, Tq, H·dh]`, split-head keys and values.
+fn composed_attention(
+    t: &[Tensor],
+    heads: usize,
+    mask: Option<&Tensor>,
+    params: &layers::ops::PostConvParams,
+) -> Tensor {
+    let (q, k, v) = (&t[0], &t[1], &t[2]);
+    let (b, tq, d) = q.dims3().expect("q");
+    let dh = d / heads;
+    let run = || -> candle_core::Result<Tensor> {
+        let qs = q.reshape((b, tq, heads, dh))?.transpose(1, 2)?.contiguous()?;
+        let mut s = (qs.matmul(&k.t()?)? * (1.0 / (dh as f64).sqrt()))?;
+        if let Some(m) = mask {
+            s = s.broadcast_add(&m.to_dtype(q.dtype())?)?;
+        }
+        let p = candle_nn::ops::softmax(&s, candle_core::D::Minus1)?;
+        let p = if params.dropout > 0.0 {
+            (&p * layers::ops::dropout_multipliers(p.shape(), params)?.to_dtype(q.dtype())?)?
+        } else {
+            p
+        };
+        p.matmul(v)?.transpose(1, 2)?.reshape((b, tq, d))
+    };
+    run().expect("composed attention")
+}
+
+#[test]
+fn attention_matches_the_composed_ops_and_finite_differences() {
+    use layers::ops::{attention, PostConvParams};
+    use layers::transformer::causal_mask;
+    // (batch, heads, queries, keys, head width, causal mask, dropout): one key, a causal square, the trajectory
+    // model's shape with dropout, and a batch large enough for the parallel path.
+    let cases = [
+        (1usize, 1usize, 1usize, 1usize, 3usize, false, 0.0f32),
+        (2, 2, 4, 4, 3, true, 0.0),
+        (2, 3, 5, 1, 2, false, 0.3),
+        (3, 4, 10, 10, 13, true, 0.25),
+        (12, 4, 16, 16, 16, false, 0.1),
+    ];
+    for (seed, &(b, h, tq, tk, dh, causal, p)) in cases.iter().enumerate() {
+        let s = seed as u64;
+        let inputs = [
+            randn(&[b, tq, h * dh], 130 + s),
+            randn(&[b, h, tk, dh], 140 + s),
+            randn(&[b, h, tk, dh], 150 + s),
+        ];
+        let mask = causal.then(|| causal_mask(tq, &Device::Cpu).expect("mask"));
+        let params = PostConvParams {
+            eps: 0.0,
+            dropout: p,
+            slope: 0.0,
+            train: true,
+            seed: 160 + s,
+        };
+        let ours =
+            |t: &[Tensor]| attention(&t[0], &t[1], &t[2], h, mask.as_ref(), (p, params.seed, true)).expect("ours");
+        let stock = |t: &[Tensor]| composed_attention(t, h, mask.as_ref(), &params);
+        let y = ours(&inputs);
+        let case = format!("b {b} h {h} tq {tq} tk {tk} dh {dh} causal {causal} p {p}");
+        check(&format!("attention forward, {case}"), &y, &stock(&inputs));
+        let r = randn(y.dims(), 170 + s);
+        let got = grads(&inputs, &r, &ours);
+        let want = grads(&inputs, &r, &stock);
+        for (which, name) in ["q", "k", "v"].iter().enumerate() {
+            check(
+                &format!("attention grad {name} vs candle, {case}"),
+                &got[which],
+                &want[which],
+            );
+            if b * tq * h * dh < 400 {
+                check(
+                    &format!("attention grad {name} vs finite differences, {case}"),
+                    &got[which],
+                    &fd(&inputs, &r, which, &stock),
+                );
+            }
+        }
+    }
+}

@@ -3,6 +3,8 @@
 
 use candle_core::{CpuStorage, Layout, Result, Tensor};
 
+mod activation;
+mod attention;
 mod batch_norm;
 mod conv2d;
 mod linear;
@@ -10,6 +12,8 @@ mod max_pool;
 mod post_conv;
 mod upsample;
 
+pub use activation::{activation_dropout, erf_f32, exp_f32, gelu_erf, Activation};
+pub use attention::attention;
 pub use batch_norm::{batch_norm, channel_stats};
 pub use conv2d::conv2d;
 pub use linear::linear;

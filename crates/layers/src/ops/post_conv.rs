@@ -57,21 +57,75 @@ fn kept_scale(p: &PostConvParams) -> f32 {
     }
 }
 
-/// The dropout multiplier of element `index`: `0` or `1 / (1 − p)`.
-#[inline]
-fn keep_scale(p: &PostConvParams, index: u64) -> f32 {
-    let t = drop_threshold(p);
-    if t > 0 && draw16(p.seed, index) < t {
-        0.0
-    } else {
-        kept_scale(p)
+/// The dropout mask of one call, its threshold and scale worked out once: element `i` is multiplied by `0` if
+/// its 16-bit draw falls below the threshold, else by `1 / (1 − p)`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct DropMask {
+    seed: u64,
+    threshold: u32,
+    kept: f32,
+}
+
+impl DropMask {
+    /// The mask of a call with `params` (no element dropped unless training with `dropout > 0`).
+    pub(crate) fn new(params: &PostConvParams) -> DropMask {
+        DropMask {
+            seed: params.seed,
+            threshold: drop_threshold(params),
+            kept: kept_scale(params),
+        }
+    }
+
+    /// Whether every multiplier is 1.
+    pub(crate) fn is_identity(&self) -> bool {
+        self.threshold == 0
+    }
+
+    /// The multipliers of elements `start .. start + out.len()` into `out`, one hash per group of four.
+    pub(crate) fn fill(&self, start: u64, out: &mut [f32]) {
+        if self.is_identity() {
+            out.fill(1.0);
+            return;
+        }
+        if start % 4 == 0 {
+            // Whole groups: one hash, four branch-free selects.
+            let len = out.len();
+            let mut groups = out.chunks_exact_mut(4);
+            for (g, m) in (start >> 2..).zip(&mut groups) {
+                let hash = hash64(self.seed, g);
+                for (l, m) in m.iter_mut().enumerate() {
+                    let draw = ((hash >> (16 * l)) & 0xFFFF) as u32;
+                    *m = if draw < self.threshold { 0.0 } else { self.kept };
+                }
+            }
+            let done = len - groups.into_remainder().len();
+            self.fill_unaligned(start + done as u64, &mut out[done..]);
+        } else {
+            self.fill_unaligned(start, out);
+        }
+    }
+
+    /// [`DropMask::fill`] from any start, group by group.
+    fn fill_unaligned(&self, start: u64, out: &mut [f32]) {
+        let mut i = 0;
+        while i < out.len() {
+            let index = start + i as u64;
+            let hash = hash64(self.seed, index >> 2);
+            let lane = (index & 3) as usize;
+            let take = (4 - lane).min(out.len() - i);
+            for (l, m) in out[i..i + take].iter_mut().enumerate() {
+                let draw = ((hash >> (16 * (lane + l))) & 0xFFFF) as u32;
+                *m = if draw < self.threshold { 0.0 } else { self.kept };
+            }
+            i += take;
+        }
     }
 }
 
 /// The `[B, C, H, W]` dropout multipliers of a call (for the fallback path and for tests).
 pub fn dropout_multipliers(shape: &Shape, params: &PostConvParams) -> Result<Tensor> {
-    let n = shape.elem_count();
-    let v: Vec<f32> = (0..n as u64).map(|i| keep_scale(params, i)).collect();
+    let mut v = vec![0f32; shape.elem_count()];
+    DropMask::new(params).fill(0, &mut v);
     Tensor::from_vec(v, shape, &candle_core::Device::Cpu)
 }
 
