@@ -1,6 +1,6 @@
 //! Transformer building blocks that train correctly on candle: multi-head attention, a differentiable layer norm
-//! (candle-nn's fast `LayerNorm` path has no backward), post-norm encoder and decoder layers, and the sinusoidal
-//! positional encoding indexed by time step.
+//! (candle-nn's fast `LayerNorm` path has no backward; [`crate::ops::layer_norm`] has one), post-norm encoder
+//! and decoder layers, and the sinusoidal positional encoding indexed by time step.
 //!
 //! The decoder layer carries the ParkPredict+ "intent attention" block: after self-attention and cross-attention to
 //! the encoder output, a third attention whose keys and values are the intent embedding.
@@ -35,11 +35,12 @@ impl LayerNorm {
         (&self.weight, &self.bias, self.eps)
     }
 
-    /// Normalises over the last dimension. Training uses differentiable ops; inference uses candle's fused
-    /// kernel, which has no backward but is much faster on the small tensors of autoregressive decoding.
+    /// Normalises over the last dimension: on the CPU in f32 [`crate::ops::layer_norm`]'s custom op (with its
+    /// backward); elsewhere differentiable ops in training and candle's fused kernel (no backward) in inference.
     pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        if train {
-            candle_nn::ops::layer_norm_slow(x, &self.weight, &self.bias, self.eps)
+        let cpu_f32 = x.device().is_cpu() && x.dtype() == candle_core::DType::F32;
+        if train || cpu_f32 {
+            crate::ops::layer_norm(x, &self.weight, &self.bias, self.eps)
         } else {
             candle_nn::ops::layer_norm(&x.contiguous()?, &self.weight, &self.bias, self.eps)
         }

@@ -547,3 +547,38 @@ fn attention_matches_the_composed_ops_and_finite_differences() {
         }
     }
 }
+
+#[test]
+fn layer_norm_matches_candle_and_finite_differences() {
+    use layers::ops::layer_norm;
+    // Rows of the trajectory model's width, a width of 1, and more rows than one parallel block.
+    for (seed, dims) in [vec![3usize, 7], vec![2, 5, 1], vec![4, 10, 52], vec![600, 52]]
+        .into_iter()
+        .enumerate()
+    {
+        let d = *dims.last().expect("dims");
+        let s = seed as u64;
+        let inputs = [randn(&dims, 180 + s), randn(&[d], 190 + s), randn(&[d], 200 + s)];
+        let ours = |t: &[Tensor]| layer_norm(&t[0], &t[1], &t[2], 1e-5).expect("ours");
+        let stock = |t: &[Tensor]| candle_nn::ops::layer_norm_slow(&t[0], &t[1], &t[2], 1e-5).expect("stock");
+        let y = ours(&inputs);
+        check(&format!("layer norm forward {dims:?}"), &y, &stock(&inputs));
+        let r = randn(y.dims(), 210 + s);
+        let got = grads(&inputs, &r, &ours);
+        let want = grads(&inputs, &r, &stock);
+        for (which, name) in ["x", "weight", "bias"].iter().enumerate() {
+            check(
+                &format!("layer norm grad {name} vs candle {dims:?}"),
+                &got[which],
+                &want[which],
+            );
+            if dims.iter().product::<usize>() < 100 && d > 1 {
+                check(
+                    &format!("layer norm grad {name} vs finite differences {dims:?}"),
+                    &got[which],
+                    &fd(&inputs, &r, which, &stock),
+                );
+            }
+        }
+    }
+}
