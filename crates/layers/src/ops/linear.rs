@@ -5,7 +5,7 @@
 
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Module, Result, Shape, Tensor};
 
-use crate::gemm::{matmul, View};
+use crate::gemm::{matmul_split, View};
 
 /// Rows and widths of one product: `x [m, k]`, `w [n, k]`, `y [m, n]`.
 #[derive(Clone, Copy, Debug)]
@@ -27,16 +27,6 @@ impl Dims {
             k,
             n,
         })
-    }
-}
-
-/// Threads for a product of `d`'s size: one below about a million multiply-adds, where splitting costs more than
-/// it saves (an autoregressive decoder step), else the pool's.
-fn threads_for(d: Dims) -> usize {
-    if d.m * d.n * d.k < 1 << 20 {
-        1
-    } else {
-        rayon::current_num_threads()
     }
 }
 
@@ -70,12 +60,12 @@ impl CustomOp3 for LinearFwd {
         for _ in 0..d.m {
             y.extend_from_slice(b);
         }
-        matmul(
+        matmul_split(
             (&mut y, View::row_major(0, d.m, d.n)),
             true,
             (x, View::row_major(0, d.m, d.k)),
             (w, View::row_major(0, d.n, d.k).t()),
-            threads_for(d),
+            rayon::current_num_threads(),
         );
         let mut dims = lx.shape().dims().to_vec();
         if let Some(last) = dims.last_mut() {
@@ -126,12 +116,12 @@ impl CustomOp2 for LinearGradInput {
             super::f32_slice(sw, lw, "linear", "weight")?,
         );
         let mut gx = vec![0f32; d.m * d.k];
-        matmul(
+        matmul_split(
             (&mut gx, View::row_major(0, d.m, d.k)),
             false,
             (g, View::row_major(0, d.m, d.n)),
             (w, View::row_major(0, d.n, d.k)),
-            threads_for(d),
+            rayon::current_num_threads(),
         );
         Ok((CpuStorage::F32(gx), Shape::from((d.m, d.k))))
     }
@@ -154,12 +144,12 @@ impl CustomOp2 for LinearGradParams {
             super::f32_slice(sg, lg, "linear", "gradient")?,
         );
         let mut out = vec![0f32; d.n * d.k + d.n];
-        matmul(
+        matmul_split(
             (&mut out[..d.n * d.k], View::row_major(0, d.n, d.k)),
             false,
             (g, View::row_major(0, d.m, d.n).t()),
             (x, View::row_major(0, d.m, d.k)),
-            threads_for(d),
+            rayon::current_num_threads(),
         );
         // Column sums in row order (the same bits on any thread count).
         let gb = &mut out[d.n * d.k..];
