@@ -7,6 +7,7 @@ same inputs, as `y.backward(g)`. Prints one `RESULT torch ops ...` line per op, 
 Usage: TORCH_THREADS=2 python3 xtask/peers/torch_ops.py [SIZE] [BATCH] [ITERS]
 """
 
+import math
 import os
 import resource
 import sys
@@ -128,6 +129,19 @@ def main():
     time_op("trajectory", "layer-norm", size, bs, iters, lambda: norm(x))
     scores = torch.rand(bs, 4, steps, steps, requires_grad=True)
     time_op("trajectory", "softmax", size, bs, iters, lambda: torch.softmax(scores, -1))
+    # The attention core as nn.MultiheadAttention computes it in training: softmax(q k^T / sqrt(dh)), dropout on
+    # the weights, times v (heads split from [B, T, D] queries, context merged back).
+    q = torch.rand(bs, steps, d, requires_grad=True)
+    kv = torch.rand(bs, 4, steps, d // 4, requires_grad=True)
+
+    def attention_core():
+        qs = q.reshape(bs, steps, 4, d // 4).transpose(1, 2)
+        w = F.dropout(torch.softmax(qs @ kv.transpose(-1, -2) / math.sqrt(d // 4), -1), 0.14, True)
+        return (w @ kv).transpose(1, 2).reshape(bs, steps, d)
+
+    time_op("trajectory", "attention-core", size, bs, iters, attention_core)
+    h = torch.rand(bs * steps, ff, requires_grad=True)
+    time_op("trajectory", "gelu-dropout", size, bs, iters, lambda: F.dropout(F.gelu(h), 0.14, True))
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3
     print(f'RESULT torch ops-peak-rss size={size} batch={bs} peak_rss_mb={peak_mb:.0f} cpu="{CPU}"')
 

@@ -103,13 +103,16 @@ pub fn exp_f32(x: f32) -> f32 {
     // 1.5 · 2^23: adding and subtracting it rounds to the nearest integer (ties to even) for |v| < 2^22.
     const ROUND: f32 = 12_582_912.0;
     let x = x.clamp(-87.3, 88.3);
-    let k = (x * LOG2_E + ROUND) - ROUND;
+    let t = x * LOG2_E + ROUND;
+    let k = t - ROUND;
     let r = x - k * LN2_HI - k * LN2_LO;
     let mut p = 1.0 / 5040.0;
     for c in [1.0 / 720.0, 1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
         p = p * r + c;
     }
-    let scale = f32::from_bits(((k as i32 + 127) as u32) << 23);
+    // `t`'s low mantissa bits hold k (two's complement): 2^k's exponent field is `k + 127` shifted into place,
+    // with no float-to-int conversion (a saturating `as` cast kept the loop from vectorising).
+    let scale = f32::from_bits(t.to_bits().wrapping_add(127) << 23);
     p * scale
 }
 

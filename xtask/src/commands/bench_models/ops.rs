@@ -1,6 +1,7 @@
 //! `bench-models --modes ops`: forward and backward time of each op of both models at the peer's shapes, so a
 //! whole-model gap can be traced to the ops that make it (the peer's `conv-prof` mode times the same convolution
-//! layers). Each backward is that of `sum(op(x) · g)` for a fixed random `g`, as the peer's `y.backward(g)`, with
+//! layers). Each backward is that of `sum(op(x) · g)` for a fixed random `g`, seeded straight into the op's output
+//! as the peer's `y.backward(g)` ([`SeedGradient`]), with
 //! respect to every input the training step differentiates (a layer's input, except the first layer's image, and
 //! its parameters).
 
@@ -27,6 +28,34 @@ fn median_s(iters: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::
     }
     t.sort_by(f64::total_cmp);
     Ok(t[t.len() / 2])
+}
+
+/// `y ↦ Σ y · g` whose backward hands `g` (times the incoming scalar) straight to `y`: the backward of
+/// `sum(op · g)` without candle's product and sum nodes in front of the op's own, as the peer's `y.backward(g)`.
+struct SeedGradient(Tensor);
+
+impl candle_core::CustomOp1 for SeedGradient {
+    fn name(&self) -> &'static str {
+        "bench-seed-gradient"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s: &candle_core::CpuStorage,
+        l: &candle_core::Layout,
+    ) -> candle_core::Result<(candle_core::CpuStorage, candle_core::Shape)> {
+        let (a, b) = l
+            .contiguous_offsets()
+            .ok_or_else(|| candle_core::Error::Msg("seed gradient: output not contiguous".into()))?;
+        let y = &s.as_slice::<f32>()?[a..b];
+        let g = self.0.flatten_all()?.to_vec1::<f32>()?;
+        let dot: f32 = y.iter().zip(&g).map(|(y, g)| y * g).sum();
+        Ok((candle_core::CpuStorage::F32(vec![dot]), candle_core::Shape::from(())))
+    }
+
+    fn bwd(&self, _arg: &Tensor, _res: &Tensor, grad: &Tensor) -> candle_core::Result<Option<Tensor>> {
+        Ok(Some(self.0.broadcast_mul(grad)?))
+    }
 }
 
 /// One op's figure: forward and backward medians of `op` on the leaves `inputs` (backward of `sum(op · g)`), and
@@ -57,7 +86,7 @@ impl OpTimer<'_> {
         let mut bwd = 0.0;
         // The forward of each backward run is not timed: only `backward()`.
         for k in 0..=self.iters.max(1) {
-            let loss = (op_fn()? * &g)?.sum_all()?;
+            let loss = op_fn()?.apply_op1(SeedGradient(g.clone()))?;
             let t0 = Instant::now();
             let grads = loss.backward()?;
             let dt = t0.elapsed().as_secs_f64();
@@ -261,9 +290,21 @@ pub(super) fn run_ops(
         norm.forward_t(x.as_tensor(), true)
     })?;
     let scores = leaf(&[batch, 4, steps, steps], &dev)?;
-    // The training path's softmax (candle's fused last-dim kernel has no backward).
+    // candle's differentiable softmax (its fused last-dim kernel has no backward), for reference: the layers'
+    // attention no longer calls it (see attention-core).
     t.time("trajectory", "softmax", None, &[&scores], &|| {
         candle_nn::ops::softmax(scores.as_tensor(), candle_core::D::Minus1)
+    })?;
+    // The attention core op (scores, softmax, dropout on the weights, context) and the decoder's feed-forward
+    // activation with its dropout, as the layers run them in training.
+    let q = leaf(&[batch, steps, d], &dev)?;
+    let kv = leaf(&[batch, 4, steps, d / 4], &dev)?;
+    t.time("trajectory", "attention-core", None, &[&q, &kv], &|| {
+        ops::attention(q.as_tensor(), kv.as_tensor(), kv.as_tensor(), 4, None, (0.14, 5, true))
+    })?;
+    let hidden = leaf(&[batch * steps, ff], &dev)?;
+    t.time("trajectory", "gelu-dropout", None, &[&hidden], &|| {
+        ops::activation_dropout(hidden.as_tensor(), ops::Activation::GeluErf, 0.14, 6, true)
     })?;
     Ok(())
 }
@@ -286,6 +327,8 @@ mod tests {
             "self-attention",
             "layer-norm",
             "softmax",
+            "attention-core",
+            "gelu-dropout",
         ] {
             assert!(ops.contains(&want), "{want} missing from {ops:?}");
         }
