@@ -274,6 +274,7 @@ impl CustomOp3 for PostConvFwd {
             &PostConvBwd {
                 params: self.params,
                 winners,
+                kept: kept_scale(&self.params),
             },
         )?;
         let (gx, g_affine) = super::split_input_and_affine_grads(&out, x, affine.dim(1)?)?;
@@ -285,6 +286,8 @@ impl CustomOp3 for PostConvFwd {
 struct PostConvBwd {
     params: PostConvParams,
     winners: Vec<u8>,
+    /// The kept elements' dropout scale, worked out once (it was once per window, each with a libm `round`).
+    kept: f32,
 }
 
 impl PostConvBwd {
@@ -295,7 +298,7 @@ impl PostConvBwd {
         let w = usize::from(c & 3);
         let k = (2 * i + (w >> 1)) * d.w + 2 * j + (w & 1);
         let slope = if c & 4 == 0 { 1.0 } else { self.params.slope };
-        let m = if c & 8 != 0 { 0.0 } else { kept_scale(&self.params) };
+        let m = if c & 8 != 0 { 0.0 } else { self.kept };
         (k, gy * slope * m)
     }
 }
