@@ -35,6 +35,24 @@ impl View {
         }
     }
 
+    /// The first `h` rows and the rest, as two views.
+    pub fn split_rows(self, h: usize) -> (Self, Self) {
+        (
+            View { rows: h, ..self },
+            View {
+                offset: self.offset + h * self.rs,
+                rows: self.rows - h,
+                ..self
+            },
+        )
+    }
+
+    /// The first `h` columns and the rest, as two views.
+    pub fn split_cols(self, h: usize) -> (Self, Self) {
+        let (a, b) = self.t().split_rows(h);
+        (a.t(), b.t())
+    }
+
     /// One past the largest index the view touches.
     fn end(&self) -> usize {
         if self.rows == 0 || self.cols == 0 {
@@ -135,22 +153,7 @@ pub(crate) fn matmul_split(
         matmul((dst, d), accumulate, (a, av), (b, bv), 1);
     } else if m * n <= SMALL_OUTPUT && k >= SPLIT_K_MIN {
         let h = k / 2;
-        let (a1, a2) = (
-            View { cols: h, ..av },
-            View {
-                offset: av.offset + h * av.cs,
-                cols: k - h,
-                ..av
-            },
-        );
-        let (b1, b2) = (
-            View { rows: h, ..bv },
-            View {
-                offset: bv.offset + h * bv.rs,
-                rows: k - h,
-                ..bv
-            },
-        );
+        let ((a1, a2), (b1, b2)) = (av.split_cols(h), bv.split_rows(h));
         let mut part = vec![0f32; m * n];
         let out = &mut dst[d.offset..d.offset + m * n];
         both(
@@ -162,14 +165,7 @@ pub(crate) fn matmul_split(
     } else if m >= 2 {
         let h = m / 2;
         let (top, bottom) = dst[d.offset..d.offset + m * n].split_at_mut(h * n);
-        let (a1, a2) = (
-            View { rows: h, ..av },
-            View {
-                offset: av.offset + h * av.rs,
-                rows: m - h,
-                ..av
-            },
-        );
+        let (a1, a2) = av.split_rows(h);
         both(
             threads,
             || matmul((&mut *top, View::row_major(0, h, n)), accumulate, (a, a1), (b, bv), 1),
