@@ -5,13 +5,13 @@
 //! The decoder layer carries the ParkPredict+ "intent attention" block: after self-attention and cross-attention to
 //! the encoder output, a third attention whose keys and values are the intent embedding.
 
-use candle_core::{Result, Tensor, D};
+use candle_core::{Result, Tensor};
 use candle_nn::{linear, Init, Linear, VarBuilder};
 
 use crate::dropout::{DropoutClock, SeededDropout};
 use crate::ops::{activation_dropout, Activation};
 
-/// Layer norm over the last dimension, built from differentiable ops. Variables `weight`, `bias`.
+/// Layer norm over the last dimension, with a backward ([`crate::ops::layer_norm`]). Variables `weight`, `bias`.
 pub struct LayerNorm {
     weight: Tensor,
     bias: Tensor,
@@ -117,24 +117,7 @@ impl MultiHeadAttention {
             return crate::ops::linear(&self.out, &ctx);
         }
         let q = crate::ops::linear(&self.q, query)?;
-        if q.device().is_cpu() && q.dtype() == candle_core::DType::F32 {
-            let ctx = crate::ops::attention(&q, k, v, self.heads, mask, self.dropout.draw(train))?;
-            return crate::ops::linear(&self.out, &ctx);
-        }
-        let q = self.split(&q)?;
-        let scale = 1.0 / ((d / self.heads) as f64).sqrt();
-        let mut scores = (q.matmul(&k.t()?)? * scale)?;
-        if let Some(m) = mask {
-            scores = scores.broadcast_add(m)?;
-        }
-        // candle's fused last-dim softmax has no backward: only for inference.
-        let probs = if train {
-            candle_nn::ops::softmax(&scores, D::Minus1)?
-        } else {
-            candle_nn::ops::softmax_last_dim(&scores)?
-        };
-        let weights = self.dropout.forward_t(&probs, train)?;
-        let ctx = weights.matmul(v)?.transpose(1, 2)?.reshape((b, tq, d))?;
+        let ctx = crate::ops::attention(&q, k, v, self.heads, mask, self.dropout.draw(train))?;
         crate::ops::linear(&self.out, &ctx)
     }
 

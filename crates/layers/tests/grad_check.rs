@@ -528,13 +528,22 @@ fn attention_matches_the_composed_ops_and_finite_differences() {
         let y = ours(&inputs);
         let case = format!("b {b} h {h} tq {tq} tk {tk} dh {dh} causal {causal} p {p}");
         check(&format!("attention forward, {case}"), &y, &stock(&inputs));
+        // f64 inputs take the op's composed fallback (the path of other devices and dtypes).
+        let inputs_f64: Vec<Tensor> = inputs.iter().map(|t| t.to_dtype(DType::F64).expect("f64")).collect();
+        check(&format!("attention fallback forward, {case}"), &ours(&inputs_f64), &y);
         let r = randn(y.dims(), 170 + s);
         let got = grads(&inputs, &r, &ours);
         let want = grads(&inputs, &r, &stock);
+        let fallback = grads(&inputs_f64, &r, &ours);
         for (which, name) in ["q", "k", "v"].iter().enumerate() {
             check(
                 &format!("attention grad {name} vs candle, {case}"),
                 &got[which],
+                &want[which],
+            );
+            check(
+                &format!("attention fallback grad {name}, {case}"),
+                &fallback[which],
                 &want[which],
             );
             if b * tq * h * dh < 400 {

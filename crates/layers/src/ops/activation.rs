@@ -11,7 +11,6 @@ use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Result, Shape, Tenso
 use rayon::prelude::*;
 
 use super::post_conv::DropMask;
-use super::PostConvParams;
 
 /// The activation before the dropout.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -138,9 +137,8 @@ const BLOCK: usize = 256;
 
 /// `f(start, chunk_in, chunk_out)` over `CHUNK`-sized pieces, in parallel when there are several. Each output
 /// element depends on its own inputs only, so the bits do not depend on the split.
-fn for_chunks(n: usize, f: impl Fn(usize, &mut [f32]) + Sync, out: &mut [f32]) {
-    debug_assert_eq!(out.len(), n);
-    if n < 2 * CHUNK || rayon::current_num_threads() < 2 {
+fn for_chunks(f: impl Fn(usize, &mut [f32]) + Sync, out: &mut [f32]) {
+    if out.len() < 2 * CHUNK || rayon::current_num_threads() < 2 {
         f(0, out);
     } else {
         out.par_chunks_mut(CHUNK).enumerate().for_each(|(c, o)| f(c * CHUNK, o));
@@ -163,7 +161,6 @@ impl CustomOp1 for ActDropout {
         let mut y = vec![0f32; x.len()];
         let (act, mask) = (self.act, self.mask);
         for_chunks(
-            x.len(),
             |start, out| {
                 let x = &x[start..start + out.len()];
                 match act {
@@ -213,7 +210,6 @@ impl CustomOp2 for ActDropoutGrad {
         let mut dx = vec![0f32; x.len()];
         let (act, mask) = (self.act, self.mask);
         for_chunks(
-            x.len(),
             |start, out| {
                 let (x, g) = (&x[start..start + out.len()], &g[start..start + out.len()]);
                 match act {
@@ -233,14 +229,7 @@ impl CustomOp2 for ActDropoutGrad {
 ///
 /// On the CPU in f32, the custom op above; on any other device or dtype, candle's activation times the mask.
 pub fn activation_dropout(x: &Tensor, act: Activation, dropout: f32, seed: u64, train: bool) -> Result<Tensor> {
-    let params = PostConvParams {
-        eps: 0.0,
-        dropout,
-        slope: 0.0,
-        train,
-        seed,
-    };
-    let mask = DropMask::new(&params);
+    let mask = DropMask::of(dropout, seed, train);
     if act == Activation::Identity && mask.is_identity() {
         return Ok(x.clone());
     }
@@ -255,14 +244,13 @@ pub fn activation_dropout(x: &Tensor, act: Activation, dropout: f32, seed: u64, 
     if mask.is_identity() {
         return Ok(h);
     }
-    let m = super::dropout_multipliers(x.shape(), &params)?
-        .to_device(x.device())?
-        .to_dtype(x.dtype())?;
+    let m = mask.tensor(x.shape())?.to_device(x.device())?.to_dtype(x.dtype())?;
     h * m
 }
 
 #[cfg(test)]
 mod tests {
+    use super::super::PostConvParams;
     use super::*;
 
     /// erf in f64 by its Maclaurin series (|x| ≤ 3) or continued fraction of erfc (beyond): a reference to 1e-12.

@@ -283,7 +283,8 @@ impl CustomOp3 for AttnBwd {
 /// weights with mask seed `seed` (none unless `train`); the context `[B, Tq, H·dh]`, heads side by side.
 ///
 /// The dropout mask is that of a [`crate::dropout::SeededDropout`] call on the `[B, H, Tq, Tk]` weights with the
-/// same seed. CPU f32 only: callers keep candle's composed attention for other devices.
+/// same seed. On the CPU in f32, the custom op above; on any other device or dtype, the same attention composed
+/// of candle's ops ([`composed`]).
 pub fn attention(
     q: &Tensor,
     k: &Tensor,
@@ -293,24 +294,54 @@ pub fn attention(
     (dropout, seed, train): (f32, u64, bool),
 ) -> Result<Tensor> {
     let d = Dims::new(q.shape(), k.shape(), v.shape(), heads)?;
+    let drop = DropMask::of(dropout, seed, train);
+    let scale = 1.0 / (d.dh as f32).sqrt();
+    if !(q.device().is_cpu() && q.dtype() == candle_core::DType::F32) {
+        return composed((q, k, v), d, mask, scale, drop, train);
+    }
     let mask = match mask {
         Some(m) => Some(m.to_dtype(candle_core::DType::F32)?.flatten_all()?.to_vec1::<f32>()?),
         None => None,
     };
-    let drop = DropMask::new(&super::PostConvParams {
-        eps: 0.0,
-        dropout,
-        slope: 0.0,
-        train,
-        seed,
-    });
     let spec = Spec {
         heads,
-        scale: 1.0 / (d.dh as f32).sqrt(),
+        scale,
         mask,
         drop,
     };
-    spec.check_mask(d)?;
     q.contiguous()?
         .apply_op3(&k.contiguous()?, &v.contiguous()?, AttnFwd(spec))
+}
+
+/// The attention of [`attention`] from candle's ops, for devices and dtypes the custom op does not take: split
+/// heads, scaled scores plus the mask, softmax (candle's fused last-dim kernel in inference, which has no
+/// backward), the dropout multipliers, the product with the values, merged heads.
+fn composed(
+    (q, k, v): (&Tensor, &Tensor, &Tensor),
+    d: Dims,
+    mask: Option<&Tensor>,
+    scale: f32,
+    drop: DropMask,
+    train: bool,
+) -> Result<Tensor> {
+    let q = q.reshape((d.b, d.tq, d.h, d.dh))?.transpose(1, 2)?.contiguous()?;
+    let mut scores = (q.matmul(&k.t()?)? * f64::from(scale))?;
+    if let Some(m) = mask {
+        scores = scores.broadcast_add(&m.to_dtype(scores.dtype())?)?;
+    }
+    let probs = if train {
+        candle_nn::ops::softmax(&scores, candle_core::D::Minus1)?
+    } else {
+        candle_nn::ops::softmax_last_dim(&scores)?
+    };
+    let weights = if drop.is_identity() {
+        probs
+    } else {
+        (&probs
+            * drop
+                .tensor(probs.shape())?
+                .to_device(probs.device())?
+                .to_dtype(probs.dtype())?)?
+    };
+    weights.matmul(v)?.transpose(1, 2)?.reshape((d.b, d.tq, d.d()))
 }

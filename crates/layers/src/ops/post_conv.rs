@@ -76,6 +76,24 @@ impl DropMask {
         }
     }
 
+    /// The mask of a dropout call with probability `dropout` and seed `seed` (none unless `train`).
+    pub(crate) fn of(dropout: f32, seed: u64, train: bool) -> DropMask {
+        DropMask::new(&PostConvParams {
+            eps: 0.0,
+            dropout,
+            slope: 0.0,
+            train,
+            seed,
+        })
+    }
+
+    /// The multipliers of a whole tensor of `shape` (element `i` of the row-major order), on the CPU.
+    pub(crate) fn tensor(&self, shape: &Shape) -> Result<Tensor> {
+        let mut v = vec![0f32; shape.elem_count()];
+        self.fill(0, &mut v);
+        Tensor::from_vec(v, shape, &candle_core::Device::Cpu)
+    }
+
     /// Whether every multiplier is 1.
     pub(crate) fn is_identity(&self) -> bool {
         self.threshold == 0
@@ -124,9 +142,7 @@ impl DropMask {
 
 /// The `[B, C, H, W]` dropout multipliers of a call (for the fallback path and for tests).
 pub fn dropout_multipliers(shape: &Shape, params: &PostConvParams) -> Result<Tensor> {
-    let mut v = vec![0f32; shape.elem_count()];
-    DropMask::new(params).fill(0, &mut v);
-    Tensor::from_vec(v, shape, &candle_core::Device::Cpu)
+    DropMask::new(params).tensor(shape)
 }
 
 struct Dims {
