@@ -46,6 +46,9 @@ const LOG: &str = "log.csv";
 /// Every file of a run, in the order `--restart` removes them (the config last: until it goes, the folder still
 /// holds a run).
 const OWN_FILES: [&str; 4] = [CHECKPOINT, BEST_WEIGHTS, LOG, CONFIG];
+/// The training curves both trainers draw into the folder after each epoch (atomically, so a kill mid-write leaves
+/// its temporary file too); `--restart` leaves the picture, the next epoch redraws it.
+pub const CURVES: &str = "curves.png";
 
 /// Why a run folder could not be read or written.
 #[derive(Debug, thiserror::Error)]
@@ -250,7 +253,8 @@ impl RunDir {
     }
 
     /// Removes the temporary files that a killed write of the run's own files left behind (`<file>.tmp<pid>`
-    /// beside `config.json`, the checkpoint, the best weights, the log; a kill cannot clean up after itself).
+    /// beside `config.json`, the checkpoint, the best weights, the log and [`CURVES`]; a kill cannot clean up
+    /// after itself).
     /// Called by the epoch loop when it starts, so a resumed run leaves a clean folder.
     pub fn remove_stale_temporaries(&self) -> Result<()> {
         let entries = match std::fs::read_dir(&self.root) {
@@ -266,7 +270,7 @@ impl RunDir {
                 source,
             })?;
             let name = entry.file_name().to_string_lossy().into_owned();
-            let stale = OWN_FILES.iter().any(|f| {
+            let stale = OWN_FILES.iter().chain(&[CURVES]).any(|f| {
                 name.strip_prefix(f)
                     .and_then(|rest| rest.strip_prefix(".tmp"))
                     .is_some_and(|pid| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))

@@ -185,6 +185,7 @@ fn stale_temporaries_of_the_run_files_are_removed_and_nothing_else() {
     for name in [
         "checkpoint.safetensors.tmp123",
         "log.csv.tmp9",
+        "curves.png.tmp26970",
         "config.json",
         "notes.tmp1",
         "model.safetensors.tmpx",

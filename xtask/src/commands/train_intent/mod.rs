@@ -211,7 +211,7 @@ fn train_model<M: CliModel>(args: &Args) -> anyhow::Result<TrainSummary> {
         })
     })?;
     let lot: &'static Lot = Box::leak(Box::new(crate::load_lot(run.lot.as_deref())?));
-    let curves = run_dir.file("curves.png");
+    let curves = run_dir.file(training::run_dir::CURVES);
     let summary = M::train(
         &run_dir,
         &mut run,

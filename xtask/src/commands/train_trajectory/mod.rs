@@ -212,7 +212,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
         cfg.split.test.len(),
         t_load.elapsed().as_secs_f64()
     );
-    let curves = run.file("curves.png");
+    let curves = run.file(training::run_dir::CURVES);
     let title = format!("trajectory {label}: L1 loss");
     let draw = |log: &CsvLog| -> anyhow::Result<()> {
         let series = [
