@@ -284,7 +284,7 @@ impl CustomOp3 for AttnBwd {
 ///
 /// The dropout mask is that of a [`crate::dropout::SeededDropout`] call on the `[B, H, Tq, Tk]` weights with the
 /// same seed. On the CPU in f32, the custom op above; on any other device or dtype, the same attention composed
-/// of candle's ops ([`composed`]).
+/// of candle's ops (`composed` below).
 pub fn attention(
     q: &Tensor,
     k: &Tensor,
