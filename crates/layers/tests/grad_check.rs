@@ -84,6 +84,9 @@ fn conv2d_matches_candle_and_finite_differences() {
         (2, 1, 7, 7, 1, 7),
         (4, 3, 12, 10, 8, 7),
         (1, 8, 6, 5, 3, 1),
+        // Output rows of 23 and 19 columns: full SIMD vectors plus a scalar tail in the weight gradient.
+        (2, 3, 10, 29, 8, 7),
+        (3, 2, 7, 21, 7, 3),
     ]
     .into_iter()
     .enumerate()

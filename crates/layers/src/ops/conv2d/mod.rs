@@ -1,11 +1,14 @@
-//! 2-D convolution, stride 1, no padding, f32 NCHW on the CPU: im2col of output-row tiles + gemm, for the forward
-//! pass and both gradients (the weight gradient accumulates per thread; the input gradient is W^T × grad then
-//! col2im, and is skipped when the input does not need a gradient, e.g. the first layer's image).
+//! 2-D convolution, stride 1, no padding, f32 NCHW on the CPU. The forward pass is im2col of output-row tiles +
+//! gemm; the input gradient is W^T × grad then col2im, skipped when the input does not need a gradient (e.g. the
+//! first layer's image); the weight gradient is a direct SIMD kernel ([`weight_grad`]) that reads the input in
+//! place.
 
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
 use crate::gemm::{matmul, View};
+
+mod weight_grad;
 
 /// Shapes of one convolution.
 #[derive(Clone, Copy, Debug)]
@@ -209,7 +212,8 @@ impl CustomOp3 for Conv2dFwd {
     }
 }
 
-/// Items whose weight gradients are accumulated into one buffer before the buffers are summed (in order).
+/// Items whose weight gradients are accumulated together before the groups' sums are added (in group order, so
+/// the bits do not depend on the thread count).
 const GRAD_ITEMS_PER_GROUP: usize = 4;
 
 /// `(x, grad_out) → [grad_w (O·C·K·K, flattened) ++ grad_bias (O)]`.
@@ -230,64 +234,7 @@ impl CustomOp2 for Conv2dGradWeight {
             super::f32_slice(sg, lg, "conv2d", "gradient")?,
         );
         let plane = g.ho * g.wo;
-        let item = |i: usize, acc: &mut Vec<f32>, cols: &mut Vec<f32>, inner: usize| {
-            let xb = &x[i * g.in_item()..(i + 1) * g.in_item()];
-            let gb = &gout[i * g.out_item()..(i + 1) * g.out_item()];
-            for (r0, r1) in tiles(&g) {
-                im2col(&g, xb, r0, r1, cols);
-                let n = (r1 - r0) * g.wo;
-                let grad_tile = View {
-                    offset: r0 * g.wo,
-                    rows: g.o,
-                    cols: n,
-                    rs: plane,
-                    cs: 1,
-                };
-                // The transpose, dW^T [CKK × O] += cols [CKK × n] · G^T [n × O]: gemm streams the im2col rows
-                // along its long k axis (measured 15-25% faster for the first layer than dW = G · cols^T).
-                matmul(
-                    (acc, View::row_major(0, g.ckk(), g.o)),
-                    true,
-                    (cols, View::row_major(0, g.ckk(), n)),
-                    (gb, grad_tile.t()),
-                    inner,
-                );
-            }
-        };
-        // Fixed-order reduction: items are summed in groups of GRAD_ITEMS_PER_GROUP, in item order within a group,
-        // and the groups' sums are added in group order, whatever the thread count or rayon's work stealing, so
-        // the same inputs give the same bits on 1 or 16 threads (gemm's own result does not depend on its
-        // thread count: it splits the output, not the k sum). Only the schedule depends on the threads: groups
-        // in parallel when there are enough of them, else one group at a time with a parallel gemm.
-        let groups = g.b.div_ceil(GRAD_ITEMS_PER_GROUP);
-        let (group_parallel, inner) = if groups >= threads() {
-            (true, 1)
-        } else {
-            (false, threads())
-        };
-        let group_sum = |k: usize| {
-            let (mut acc, mut cols) = (vec![0f32; g.o * g.ckk()], Vec::new());
-            let items = k * GRAD_ITEMS_PER_GROUP..((k + 1) * GRAD_ITEMS_PER_GROUP).min(g.b);
-            items.for_each(|i| item(i, &mut acc, &mut cols, inner));
-            acc
-        };
-        let sums: Vec<Vec<f32>> = if group_parallel {
-            (0..groups).into_par_iter().map(group_sum).collect()
-        } else {
-            (0..groups).map(group_sum).collect()
-        };
-        let mut sums = sums.into_iter();
-        let mut total_t = sums.next().unwrap_or_else(|| vec![0f32; g.o * g.ckk()]);
-        for s in sums {
-            total_t.iter_mut().zip(&s).for_each(|(x, y)| *x += y);
-        }
-        // Back to the weight's [O, C·K·K] layout.
-        let mut total = vec![0f32; g.o * g.ckk()];
-        for (r, row) in total_t.chunks_exact(g.o).enumerate() {
-            for (o, &v) in row.iter().enumerate() {
-                total[o * g.ckk() + r] = v;
-            }
-        }
+        let mut total = weight_grad::weight_grad(&g, x, gout, GRAD_ITEMS_PER_GROUP);
         // The bias gradient: per output channel, the sum of the output gradient.
         let gb: Vec<f32> = (0..g.o)
             .into_par_iter()

@@ -1,0 +1,198 @@
+//! The weight gradient of a stride-1 convolution without im2col:
+//! `dW[o][c][ky][kx] = Σ_b Σ_y Σ_x G[b][o][y][x] · X[b][c][y + ky][x + kx]`.
+//!
+//! A register tile of output channels × kernel columns holds the partial sums, one SIMD lane per output column,
+//! over a block of output rows; the input row is read at each column shift straight from the input (no copy).
+//! `pulp` picks the vector width at run time (AVX2 + FMA where the CPU has it, else scalar); the columns past the
+//! last full vector are read with masked loads.
+//!
+//! Work is split into tasks of (a fixed group of batch items, one input channel). A task's sums do not depend on
+//! the thread count, and the groups' sums are added in group order, so neither do the result's bits.
+
+use pulp::{Simd, WithSimd};
+use rayon::prelude::*;
+
+use super::Geom;
+
+/// Output channels per register tile, at most.
+const TILE_O: usize = 3;
+/// Kernel columns per register tile, at most: `TILE_O × TILE_KX` accumulators plus `TILE_O` gradient vectors and
+/// one input vector fill AVX2's 16 registers.
+const TILE_KX: usize = 4;
+
+/// `dW` in the weight's `[O, C, K, K]` layout, summed over the batch in groups of `items_per_group` items.
+pub(super) fn weight_grad(g: &Geom, x: &[f32], gout: &[f32], items_per_group: usize) -> Vec<f32> {
+    let ipg = items_per_group.max(1);
+    let groups = g.b.div_ceil(ipg);
+    let sums: Vec<Vec<f32>> = (0..groups * g.c)
+        .into_par_iter()
+        .map(|t| {
+            let (group, c) = (t / g.c, t % g.c);
+            pulp::Arch::new().dispatch(ChannelTask {
+                g: *g,
+                x,
+                gout,
+                items: group * ipg..((group + 1) * ipg).min(g.b),
+                c,
+            })
+        })
+        .collect();
+    let k = g.k;
+    let mut dw = vec![0f32; g.o * g.ckk()];
+    for group in 0..groups {
+        for c in 0..g.c {
+            let s = &sums[group * g.c + c];
+            for ky in 0..k {
+                for o in 0..g.o {
+                    for kx in 0..k {
+                        dw[((o * g.c + c) * k + ky) * k + kx] += s[(ky * g.o + o) * k + kx];
+                    }
+                }
+            }
+        }
+    }
+    dw
+}
+
+/// One task: the sums of input channel `c` over `items`, laid out `[ky][o][kx]`.
+struct ChannelTask<'a> {
+    g: Geom,
+    x: &'a [f32],
+    gout: &'a [f32],
+    items: std::ops::Range<usize>,
+    c: usize,
+}
+
+impl WithSimd for ChannelTask<'_> {
+    type Output = Vec<f32>;
+
+    #[inline(always)]
+    fn with_simd<S: Simd>(self, simd: S) -> Vec<f32> {
+        let ChannelTask { g, x, gout, items, c } = self;
+        let k = g.k;
+        let mut acc = vec![simd.splat_f32s(0.0); k * g.o * k];
+        for b in items {
+            let gb = &gout[b * g.out_item()..(b + 1) * g.out_item()];
+            let xc = &x[b * g.in_item() + c * g.h * g.w..][..g.h * g.w];
+            for y0 in (0..g.ho).step_by(ROWS_PER_BLOCK) {
+                let rows = y0..(y0 + ROWS_PER_BLOCK).min(g.ho);
+                for (o0, p) in even_tiles(g.o, TILE_O) {
+                    for ky in 0..k {
+                        for (kx0, q) in even_tiles(k, TILE_KX) {
+                            let t = Tile {
+                                g: &g,
+                                gb,
+                                xc,
+                                rows: rows.clone(),
+                                o0,
+                                ky,
+                                kx0,
+                            };
+                            let acc_tile = &mut acc[(ky * g.o + o0) * k + kx0..];
+                            match (p, q) {
+                                (3, 4) => t.run::<S, 3, 4>(simd, acc_tile),
+                                (3, 3) => t.run::<S, 3, 3>(simd, acc_tile),
+                                (3, 2) => t.run::<S, 3, 2>(simd, acc_tile),
+                                (3, _) => t.run::<S, 3, 1>(simd, acc_tile),
+                                (2, 4) => t.run::<S, 2, 4>(simd, acc_tile),
+                                (2, 3) => t.run::<S, 2, 3>(simd, acc_tile),
+                                (2, 2) => t.run::<S, 2, 2>(simd, acc_tile),
+                                (2, _) => t.run::<S, 2, 1>(simd, acc_tile),
+                                (_, 4) => t.run::<S, 1, 4>(simd, acc_tile),
+                                (_, 3) => t.run::<S, 1, 3>(simd, acc_tile),
+                                (_, 2) => t.run::<S, 1, 2>(simd, acc_tile),
+                                (_, _) => t.run::<S, 1, 1>(simd, acc_tile),
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        acc.iter().map(|v| simd.reduce_sum_f32s(*v)).collect()
+    }
+}
+
+/// Output rows summed per register tile before its sums go back to memory: the tile's gradient rows (a few KiB
+/// per channel) stay in L1 while every kernel row and column shift reads them.
+const ROWS_PER_BLOCK: usize = 8;
+
+/// One register tile's work: output channels `o0..o0 + P` × kernel columns `kx0..kx0 + Q` at kernel row `ky`,
+/// over output `rows` of one item (`gb`: the item's output gradient, `xc`: its input channel).
+struct Tile<'a> {
+    g: &'a Geom,
+    gb: &'a [f32],
+    xc: &'a [f32],
+    rows: std::ops::Range<usize>,
+    o0: usize,
+    ky: usize,
+    kx0: usize,
+}
+
+impl Tile<'_> {
+    /// `acc[p·K + q] += Σ_rows Σ_x G[o0 + p][y][x] · X[y + ky][x + kx0 + q]`, the sums in registers for the
+    /// whole block; the columns past the last full vector are read with masked loads (zeros beyond the row).
+    #[inline(always)]
+    fn run<S: Simd, const P: usize, const Q: usize>(&self, simd: S, acc: &mut [S::f32s]) {
+        let (g, k) = (self.g, self.g.k);
+        let plane = g.ho * g.wo;
+        let full = g.wo / S::F32_LANES;
+        let tail = full * S::F32_LANES;
+        let mut a: [[S::f32s; Q]; P] = std::array::from_fn(|p| std::array::from_fn(|q| acc[p * k + q]));
+        for y in self.rows.clone() {
+            let grow: [&[f32]; P] = std::array::from_fn(|p| &self.gb[(self.o0 + p) * plane + y * g.wo..][..g.wo]);
+            let xrow = &self.xc[(y + self.ky) * g.w + self.kx0..][..g.w - self.kx0];
+            let gs: [&[S::f32s]; P] = std::array::from_fn(|p| &S::as_simd_f32s(grow[p]).0[..full]);
+            let xs: [&[S::f32s]; Q] = std::array::from_fn(|q| &S::as_simd_f32s(&xrow[q..]).0[..full]);
+            for j in 0..full {
+                let gv: [S::f32s; P] = std::array::from_fn(|p| gs[p][j]);
+                for (q, xq) in xs.iter().enumerate() {
+                    let xv = xq[j];
+                    for (ap, &gp) in a.iter_mut().zip(&gv) {
+                        ap[q] = simd.mul_add_e_f32s(gp, xv, ap[q]);
+                    }
+                }
+            }
+            if tail < g.wo {
+                let n = g.wo - tail;
+                let gv: [S::f32s; P] = std::array::from_fn(|p| simd.partial_load_f32s(&grow[p][tail..]));
+                for q in 0..Q {
+                    let xv = simd.partial_load_f32s(&xrow[tail + q..][..n]);
+                    for (ap, &gp) in a.iter_mut().zip(&gv) {
+                        ap[q] = simd.mul_add_e_f32s(gp, xv, ap[q]);
+                    }
+                }
+            }
+        }
+        for (p, ap) in a.iter().enumerate() {
+            acc[p * k..p * k + Q].copy_from_slice(ap);
+        }
+    }
+}
+
+/// `n` split into tiles of at most `max`, as even as possible: `(start, len)` of each (7 by 4 gives 4 + 3, 5 by
+/// 4 gives 3 + 2: a tile of one would waste its loads).
+fn even_tiles(n: usize, max: usize) -> impl Iterator<Item = (usize, usize)> {
+    let count = n.div_ceil(max.max(1));
+    (0..count).map(move |i| {
+        let (start, end) = (i * n / count, (i + 1) * n / count);
+        (start, end - start)
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::even_tiles;
+
+    #[test]
+    fn even_tiles_cover_the_range_in_near_equal_parts() {
+        for (n, max, want) in [
+            (7, 4, vec![(0, 4), (4, 3)]),
+            (5, 4, vec![(0, 2), (2, 3)]),
+            (8, 3, vec![(0, 2), (2, 3), (5, 3)]),
+            (3, 3, vec![(0, 3)]),
+            (1, 4, vec![(0, 1)]),
+        ] {
+            assert_eq!(even_tiles(n, max).collect::<Vec<_>>(), want, "{n} by {max}");
+        }
+    }
+}
