@@ -8,6 +8,7 @@ use rayon::prelude::*;
 
 use crate::gemm::{matmul, View};
 
+mod direct;
 mod weight_grad;
 
 /// Shapes of one convolution.
@@ -76,29 +77,6 @@ fn im2col(g: &Geom, x: &[f32], r0: usize, r1: usize, cols: &mut Vec<f32>) {
                 for r in r0..r1 {
                     let src = (ci * g.h + r + ky) * g.w + kx;
                     dst[(r - r0) * g.wo..(r - r0 + 1) * g.wo].copy_from_slice(&x[src..src + g.wo]);
-                }
-                row += 1;
-            }
-        }
-    }
-}
-
-/// col2im: adds a tile's column gradients back into the item's input gradient.
-fn col2im(g: &Geom, gcols: &[f32], r0: usize, r1: usize, gx: &mut [f32]) {
-    let n = (r1 - r0) * g.wo;
-    let mut row = 0;
-    for ci in 0..g.c {
-        for ky in 0..g.k {
-            for kx in 0..g.k {
-                let src = &gcols[row * n..(row + 1) * n];
-                for r in r0..r1 {
-                    let dst = (ci * g.h + r + ky) * g.w + kx;
-                    for (d, s) in gx[dst..dst + g.wo]
-                        .iter_mut()
-                        .zip(&src[(r - r0) * g.wo..(r - r0 + 1) * g.wo])
-                    {
-                        *d += *s;
-                    }
                 }
                 row += 1;
             }
@@ -272,30 +250,45 @@ impl CustomOp2 for Conv2dGradInput {
             super::f32_slice(sw, lw, "conv2d", "weight")?,
             super::f32_slice(sg, lg, "conv2d", "gradient")?,
         );
-        let plane = g.ho * g.wo;
+        let k = g.k;
+        // The kernel flipped and transposed: wt[c][o][ky][kx] = w[o][c][K−1−ky][K−1−kx].
+        let mut wt = vec![0f32; g.c * g.o * k * k];
+        for o in 0..g.o {
+            for c in 0..g.c {
+                for ky in 0..k {
+                    for kx in 0..k {
+                        wt[((c * g.o + o) * k + ky) * k + kx] =
+                            w[((o * g.c + c) * k + (k - 1 - ky)) * k + (k - 1 - kx)];
+                    }
+                }
+            }
+        }
+        // The output gradient zero-padded by K − 1 on every side: (H + K − 1) × (W + K − 1) planes.
+        let (ph, pw) = (g.h + k - 1, g.w + k - 1);
         let mut gx = vec![0f32; g.b * g.in_item()];
+        let plane = g.ho * g.wo;
         for_items(&mut gx, g.in_item(), g.b, |i, gx_b, inner| {
             let gb = &gout[i * g.out_item()..(i + 1) * g.out_item()];
-            let mut gcols = Vec::new();
-            for (r0, r1) in tiles(&g) {
-                let n = (r1 - r0) * g.wo;
-                gcols.resize(g.ckk() * n, 0.0);
-                let a = View::row_major(0, g.o, g.ckk()).t();
-                let bv = View {
-                    offset: r0 * g.wo,
-                    rows: g.o,
-                    cols: n,
-                    rs: plane,
-                    cs: 1,
-                };
-                matmul(
-                    (&mut gcols, View::row_major(0, g.ckk(), n)),
-                    false,
-                    (w, a),
-                    (gb, bv),
-                    inner,
-                );
-                col2im(&g, &gcols, r0, r1, gx_b);
+            let mut padded = vec![0f32; g.o * ph * pw];
+            for o in 0..g.o {
+                for y in 0..g.ho {
+                    padded[(o * ph + y + k - 1) * pw + k - 1..][..g.wo]
+                        .copy_from_slice(&gb[o * plane + y * g.wo..][..g.wo]);
+                }
+            }
+            let corr = direct::Correlation {
+                inp: &padded,
+                planes_in: g.o,
+                ih: ph,
+                iw: pw,
+                k,
+                wt: &wt,
+                init: None,
+            };
+            if inner > 1 {
+                corr.run_parallel(gx_b);
+            } else {
+                corr.run(0, gx_b);
             }
         });
         Ok((CpuStorage::F32(gx), Shape::from((g.b, g.c, g.h, g.w))))

@@ -171,7 +171,7 @@ impl Tile<'_> {
 
 /// `n` split into tiles of at most `max`, as even as possible: `(start, len)` of each (7 by 4 gives 4 + 3, 5 by
 /// 4 gives 3 + 2: a tile of one would waste its loads).
-fn even_tiles(n: usize, max: usize) -> impl Iterator<Item = (usize, usize)> {
+pub(super) fn even_tiles(n: usize, max: usize) -> impl Iterator<Item = (usize, usize)> {
     let count = n.div_ceil(max.max(1));
     (0..count).map(move |i| {
         let (start, end) = (i * n / count, (i + 1) * n / count);

@@ -1,0 +1,214 @@
+//! Direct valid cross-correlation of a few planes with a small square kernel, in SIMD registers: the conv's input
+//! gradient (the output gradient, zero-padded, correlated with the flipped, transposed kernel).
+//!
+//! `out[p][y][x] = init[p] + Σ_r Σ_ky Σ_kx wt[p][r][ky][kx] · inp[r][y + ky][x + kx]`.
+//!
+//! A register tile holds up to 4 output planes × 2 vectors of one output row; every input row the tile needs is
+//! read straight from the input at each column shift (no im2col copy) and each weight is broadcast from memory.
+//! `pulp` picks the vector width at run time (AVX2 + FMA where the CPU has it, else scalar). A row's last,
+//! partial vector is recomputed over the row's last full vector width (same operations in the same order, so
+//! the overlap is written with the same bits); rows narrower than one vector run in scalar code. Every output
+//! is computed by one task from start to end, so the bits do not depend on the thread count.
+
+use pulp::{Simd, WithSimd};
+use rayon::prelude::*;
+
+use super::weight_grad::even_tiles;
+
+/// Output planes per register tile, at most.
+const TILE_P: usize = 4;
+/// Vectors per register tile along an output row: 4 × 2 accumulators, 2 input vectors and a broadcast weight
+/// leave AVX2's 16 registers room (4 × 3 filled all 16 and the compiler spilled an accumulator to the stack).
+const TILE_Q: usize = 2;
+
+/// One correlation's operands and shapes.
+#[derive(Clone, Copy)]
+pub(super) struct Correlation<'a> {
+    /// `R` input planes of `ih × iw`, contiguous.
+    pub inp: &'a [f32],
+    /// `R`.
+    pub planes_in: usize,
+    /// Input plane height.
+    pub ih: usize,
+    /// Input plane width.
+    pub iw: usize,
+    /// Kernel side.
+    pub k: usize,
+    /// `[P][R][K][K]`.
+    pub wt: &'a [f32],
+    /// Each output plane's starting value (a bias), or zero.
+    pub init: Option<&'a [f32]>,
+}
+
+impl Correlation<'_> {
+    /// Output plane height.
+    pub fn oh(&self) -> usize {
+        self.ih - self.k + 1
+    }
+
+    /// Output plane width.
+    pub fn ow(&self) -> usize {
+        self.iw - self.k + 1
+    }
+
+    /// Output planes `p0 .. p0 + out.len() / plane` into `out`.
+    pub fn run(&self, p0: usize, out: &mut [f32]) {
+        pulp::Arch::new().dispatch(Planes { c: *self, p0, out });
+    }
+
+    /// Every output plane into `out`, the register tiles' planes in parallel.
+    pub fn run_parallel(&self, out: &mut [f32]) {
+        let plane = self.oh() * self.ow();
+        let mut parts = Vec::new();
+        let mut rest = out;
+        for (p0, n) in even_tiles(rest.len() / plane.max(1), TILE_P) {
+            let (part, tail) = rest.split_at_mut(n * plane);
+            parts.push((p0, part));
+            rest = tail;
+        }
+        parts.into_par_iter().for_each(|(p0, part)| self.run(p0, part));
+    }
+}
+
+/// [`Correlation::run`] with the SIMD type chosen.
+struct Planes<'a, 'b> {
+    c: Correlation<'a>,
+    p0: usize,
+    out: &'b mut [f32],
+}
+
+impl WithSimd for Planes<'_, '_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: Simd>(self, simd: S) {
+        let Planes { c, p0, out } = self;
+        let (oh, ow) = (c.oh(), c.ow());
+        let plane = oh * ow;
+        let n_planes = out.len() / plane.max(1);
+        let lanes = S::F32_LANES;
+        if ow < lanes {
+            scalar(&c, p0, out);
+            return;
+        }
+        let kk = c.k * c.k;
+        let mut packed = Vec::new();
+        for (pl, p) in even_tiles(n_planes, TILE_P) {
+            packed.clear();
+            for i in 0..c.planes_in * kk {
+                packed.extend((0..p).map(|j| c.wt[(p0 + pl + j) * c.planes_in * kk + i]));
+            }
+            let o = &mut out[pl * plane..];
+            for y in 0..oh {
+                let tile = |x0| RowTile {
+                    c: &c,
+                    packed: &packed,
+                    p0: p0 + pl,
+                    y,
+                    x0,
+                };
+                let mut x0 = 0;
+                while x0 + TILE_Q * lanes <= ow {
+                    tile(x0).dispatch(simd, p, TILE_Q, o, plane);
+                    x0 += TILE_Q * lanes;
+                }
+                while x0 + lanes <= ow {
+                    tile(x0).dispatch(simd, p, 1, o, plane);
+                    x0 += lanes;
+                }
+                if x0 < ow {
+                    tile(ow - lanes).dispatch(simd, p, 1, o, plane);
+                }
+            }
+        }
+    }
+}
+
+/// Output planes `p0 .. p0 + P` at output row `y`, columns `x0 .. x0 + Q · lanes`.
+struct RowTile<'a, 'b> {
+    c: &'b Correlation<'a>,
+    /// The tile's weights `[r][ky][kx][p]`: the `P` weights of one input position side by side.
+    packed: &'b [f32],
+    p0: usize,
+    y: usize,
+    x0: usize,
+}
+
+impl RowTile<'_, '_> {
+    /// [`RowTile::run`] for `p` planes and `q` vectors (a match, not a closure: a closure would not inherit the
+    /// SIMD target features and would make every intrinsic a call).
+    #[inline(always)]
+    fn dispatch<S: Simd>(&self, simd: S, p: usize, q: usize, o: &mut [f32], plane: usize) {
+        match (p, q) {
+            (4, 2) => self.run::<S, 4, 2>(simd, o, plane),
+            (3, 2) => self.run::<S, 3, 2>(simd, o, plane),
+            (2, 2) => self.run::<S, 2, 2>(simd, o, plane),
+            (_, 2) => self.run::<S, 1, 2>(simd, o, plane),
+            (4, _) => self.run::<S, 4, 1>(simd, o, plane),
+            (3, _) => self.run::<S, 3, 1>(simd, o, plane),
+            (2, _) => self.run::<S, 2, 1>(simd, o, plane),
+            (_, _) => self.run::<S, 1, 1>(simd, o, plane),
+        }
+    }
+
+    /// Sums the tile in registers and stores it into `out` (planes from `p0`, `plane` values apart).
+    #[inline(always)]
+    fn run<S: Simd, const P: usize, const Q: usize>(&self, simd: S, out: &mut [f32], plane: usize) {
+        let c = self.c;
+        let (k, lanes) = (c.k, S::F32_LANES);
+        let kk = k * k;
+        let init: [f32; P] = std::array::from_fn(|p| c.init.map_or(0.0, |v| v[self.p0 + p]));
+        let mut a = [[simd.splat_f32s(0.0); Q]; P];
+        for (ap, &v) in a.iter_mut().zip(&init) {
+            *ap = [simd.splat_f32s(v); Q];
+        }
+        for r in 0..c.planes_in {
+            for ky in 0..k {
+                let row = &c.inp[(r * c.ih + self.y + ky) * c.iw + self.x0..][..Q * lanes + k - 1];
+                let w_row = &self.packed[(r * kk + ky * k) * P..][..k * P];
+                // One window of the row per kernel column: slices of a constant length, so the vector loads
+                // need no bounds checks.
+                for (window, w_kx) in row.windows(Q * lanes).zip(w_row.chunks_exact(P)) {
+                    let xs = S::as_simd_f32s(window).0;
+                    let xv: [S::f32s; Q] = std::array::from_fn(|q| xs[q]);
+                    for (ap, &w) in a.iter_mut().zip(w_kx) {
+                        let wv = simd.splat_f32s(w);
+                        for (aq, &xq) in ap.iter_mut().zip(&xv) {
+                            *aq = simd.mul_add_e_f32s(wv, xq, *aq);
+                        }
+                    }
+                }
+            }
+        }
+        let ow = c.ow();
+        for (p, ap) in a.iter().enumerate() {
+            let dst = &mut out[p * plane + self.y * ow + self.x0..][..Q * lanes];
+            let (dst, _) = S::as_mut_simd_f32s(dst);
+            dst.copy_from_slice(ap);
+        }
+    }
+}
+
+/// Rows narrower than one vector: the same sums in scalar code.
+fn scalar(c: &Correlation<'_>, p0: usize, out: &mut [f32]) {
+    let (oh, ow, k) = (c.oh(), c.ow(), c.k);
+    let kk = k * k;
+    for (p, o) in out.chunks_mut(oh * ow).enumerate() {
+        let w = &c.wt[(p0 + p) * c.planes_in * kk..][..c.planes_in * kk];
+        let init = c.init.map_or(0.0, |v| v[p0 + p]);
+        for y in 0..oh {
+            for x in 0..ow {
+                let mut s = init;
+                for r in 0..c.planes_in {
+                    for ky in 0..k {
+                        let row = &c.inp[(r * c.ih + y + ky) * c.iw + x..][..k];
+                        for (wv, xv) in w[r * kk + ky * k..][..k].iter().zip(row) {
+                            s = wv.mul_add(*xv, s);
+                        }
+                    }
+                }
+                o[y * ow + x] = s;
+            }
+        }
+    }
+}
