@@ -1,5 +1,6 @@
-//! Direct valid cross-correlation of a few planes with a small square kernel, in SIMD registers: the conv's input
-//! gradient (the output gradient, zero-padded, correlated with the flipped, transposed kernel).
+//! Direct valid cross-correlation of a few planes with a small square kernel, in SIMD registers: the conv's
+//! forward pass, and its input gradient (the output gradient, zero-padded, correlated with the flipped, transposed
+//! kernel).
 //!
 //! `out[p][y][x] = init[p] + Σ_r Σ_ky Σ_kx wt[p][r][ky][kx] · inp[r][y + ky][x + kx]`.
 //!

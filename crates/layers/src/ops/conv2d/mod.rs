@@ -1,12 +1,16 @@
-//! 2-D convolution, stride 1, no padding, f32 NCHW on the CPU. The forward pass is im2col of output-row tiles +
-//! gemm; the input gradient is W^T × grad then col2im, skipped when the input does not need a gradient (e.g. the
-//! first layer's image); the weight gradient is a direct SIMD kernel ([`weight_grad`]) that reads the input in
-//! place.
+//! 2-D convolution, stride 1, no padding, f32 NCHW on the CPU, without im2col: SIMD kernels that read the input
+//! in place (`pulp` picks AVX2 + FMA or scalar code at run time).
+//! - Forward: a direct correlation of the input with the kernel plus the bias ([`direct`]).
+//! - Input gradient: the same correlation of the zero-padded output gradient with the flipped, transposed kernel;
+//!   skipped when the input does not need a gradient (e.g. the first layer's image).
+//! - Weight gradient: its own kernel ([`weight_grad`]), summed over fixed groups of items in a fixed order.
+//!
+//! im2col + gemm, the design before these kernels, measured 1.3-3.3x slower forwards and slower gradients at
+//! the models' shapes (few channels, kernels of 3-7): its copy and gemm's packing moved more bytes than the
+//! products needed.
 
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
-
-use crate::gemm::{matmul, View};
 
 mod direct;
 mod weight_grad;
@@ -50,12 +54,6 @@ impl Geom {
         self.c * self.k * self.k
     }
 
-    /// Output rows per tile: keeps a tile's im2col buffer around 1 MiB.
-    fn tile_rows(&self) -> usize {
-        let per_row = self.ckk() * self.wo * 4;
-        ((1 << 20) / per_row.max(1)).clamp(1, self.ho)
-    }
-
     fn in_item(&self) -> usize {
         self.c * self.h * self.w
     }
@@ -63,30 +61,6 @@ impl Geom {
     fn out_item(&self) -> usize {
         self.o * self.ho * self.wo
     }
-}
-
-/// im2col of output rows `r0..r1` of one item: `cols[(ci·K + ky)·K + kx][(r − r0)·Wo + xo] = x[ci][r + ky][xo + kx]`.
-fn im2col(g: &Geom, x: &[f32], r0: usize, r1: usize, cols: &mut Vec<f32>) {
-    let n = (r1 - r0) * g.wo;
-    cols.resize(g.ckk() * n, 0.0);
-    let mut row = 0;
-    for ci in 0..g.c {
-        for ky in 0..g.k {
-            for kx in 0..g.k {
-                let dst = &mut cols[row * n..(row + 1) * n];
-                for r in r0..r1 {
-                    let src = (ci * g.h + r + ky) * g.w + kx;
-                    dst[(r - r0) * g.wo..(r - r0 + 1) * g.wo].copy_from_slice(&x[src..src + g.wo]);
-                }
-                row += 1;
-            }
-        }
-    }
-}
-
-fn tiles(g: &Geom) -> impl Iterator<Item = (usize, usize)> + '_ {
-    let t = g.tile_rows();
-    (0..g.ho).step_by(t).map(move |r0| (r0, (r0 + t).min(g.ho)))
 }
 
 fn threads() -> usize {
@@ -132,30 +106,20 @@ impl CustomOp3 for Conv2dFwd {
             candle_core::bail!("conv2d: bias has {} values for {} output channels", bias.len(), g.o);
         }
         let mut out = vec![0f32; g.b * g.out_item()];
-        let plane = g.ho * g.wo;
         for_items(&mut out, g.out_item(), g.b, |i, out_b, inner| {
-            let xb = &x[i * g.in_item()..(i + 1) * g.in_item()];
-            let mut cols = Vec::new();
-            for (o, chunk) in out_b.chunks_mut(plane).enumerate() {
-                chunk.fill(bias[o]);
-            }
-            for (r0, r1) in tiles(&g) {
-                im2col(&g, xb, r0, r1, &mut cols);
-                let n = (r1 - r0) * g.wo;
-                let d = View {
-                    offset: r0 * g.wo,
-                    rows: g.o,
-                    cols: n,
-                    rs: plane,
-                    cs: 1,
-                };
-                matmul(
-                    (out_b, d),
-                    true,
-                    (w, View::row_major(0, g.o, g.ckk())),
-                    (&cols, View::row_major(0, g.ckk(), n)),
-                    inner,
-                );
+            let corr = direct::Correlation {
+                inp: &x[i * g.in_item()..(i + 1) * g.in_item()],
+                planes_in: g.c,
+                ih: g.h,
+                iw: g.w,
+                k: g.k,
+                wt: w,
+                init: Some(bias),
+            };
+            if inner > 1 {
+                corr.run_parallel(out_b);
+            } else {
+                corr.run(0, out_b);
             }
         });
         Ok((CpuStorage::F32(out), Shape::from((g.b, g.o, g.ho, g.wo))))

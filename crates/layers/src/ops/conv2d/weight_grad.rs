@@ -169,7 +169,7 @@ impl Tile<'_> {
     }
 }
 
-/// `n` split into tiles of at most `max`, as even as possible: `(start, len)` of each (7 by 4 gives 4 + 3, 5 by
+/// `n` split into tiles of at most `max`, as even as possible: `(start, len)` of each (7 by 4 gives 3 + 4, 5 by
 /// 4 gives 3 + 2: a tile of one would waste its loads).
 pub(super) fn even_tiles(n: usize, max: usize) -> impl Iterator<Item = (usize, usize)> {
     let count = n.div_ceil(max.max(1));
@@ -186,7 +186,7 @@ mod tests {
     #[test]
     fn even_tiles_cover_the_range_in_near_equal_parts() {
         for (n, max, want) in [
-            (7, 4, vec![(0, 4), (4, 3)]),
+            (7, 4, vec![(0, 3), (3, 4)]),
             (5, 4, vec![(0, 2), (2, 3)]),
             (8, 3, vec![(0, 2), (2, 3), (5, 3)]),
             (3, 3, vec![(0, 3)]),
