@@ -154,7 +154,10 @@ impl Tile<'_> {
             }
             if tail < g.wo {
                 let n = g.wo - tail;
-                let gv: [S::f32s; P] = std::array::from_fn(|p| simd.partial_load_f32s(&grow[p][tail..]));
+                let mut gv = [simd.splat_f32s(0.0); P];
+                for (v, row) in gv.iter_mut().zip(&grow) {
+                    *v = simd.partial_load_f32s(&row[tail..]);
+                }
                 for q in 0..Q {
                     let xv = simd.partial_load_f32s(&xrow[tail + q..][..n]);
                     for (ap, &gp) in a.iter_mut().zip(&gv) {
