@@ -55,15 +55,17 @@ impl ConvBnLeaky {
     /// # Shapes
     /// `[B, c_in, H, W]` → `[B, c_out, H, W]`.
     pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        let x = if self.pad > 0 {
-            x.pad_with_zeros(2, self.pad, self.pad)?
-                .pad_with_zeros(3, self.pad, self.pad)?
-        } else {
-            x.clone()
-        };
-        let z = ops::conv2d(&x, &self.weight, &self.bias)?;
+        let z = ops::conv2d_padded(x, &self.weight, &self.bias, self.pad)?;
         let (stats, affine) = self.bn.stats_and_affine(&z, train)?;
         let y = ops::batch_norm(&z, &stats, &affine, self.eps, train)?;
-        candle_nn::ops::leaky_relu(&y, self.slope)
+        ops::activation_dropout(
+            &y,
+            ops::Activation::LeakyRelu {
+                slope: self.slope as f32,
+            },
+            0.0,
+            0,
+            false,
+        )
     }
 }

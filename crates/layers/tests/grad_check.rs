@@ -3,7 +3,7 @@
 //! inputs. Error measure: max |ours − reference| / max |reference| over the tensor (normwise relative error).
 
 use candle_core::{DType, Device, Tensor, Var};
-use layers::ops::{batch_norm, channel_stats, conv2d, linear, max_pool2x2, upsample_nearest2x};
+use layers::ops::{batch_norm, channel_stats, conv2d, conv2d_padded, linear, max_pool2x2, upsample_nearest2x};
 use layers::readout::{bilinear_read, ReadPoint};
 
 const TOL: f64 = 1e-4;
@@ -115,6 +115,51 @@ fn conv2d_matches_candle_and_finite_differences() {
             if inputs[i].elem_count() <= 400 {
                 check(
                     &format!("conv2d grad {name} vs finite differences (case {seed})"),
+                    &g_ours[i],
+                    &fd(&inputs, &r, i, &ours),
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn padded_conv2d_matches_candle_and_finite_differences() {
+    // (batch, channels, height, width, outputs, kernel, padding): rows narrower than a vector, wider with a tail,
+    // and a padding as wide as the kernel.
+    for (seed, (b, c, h, w, o, k, pad)) in [
+        (2, 3, 6, 5, 4, 3, 1),
+        (1, 2, 9, 21, 5, 3, 1),
+        (2, 4, 7, 11, 3, 5, 2),
+        (1, 1, 4, 4, 2, 3, 3),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let x = randn(&[b, c, h, w], seed as u64 * 5 + 1);
+        let wt = (randn(&[o, c, k, k], seed as u64 * 5 + 2) * 0.3).expect("w");
+        let bias = randn(&[o], seed as u64 * 5 + 3);
+        let ours = |t: &[Tensor]| conv2d_padded(&t[0], &t[1], &t[2], pad).expect("ours");
+        let stock = |t: &[Tensor]| {
+            t[0].conv2d(&t[1], pad, 1, 1, 1)
+                .and_then(|y| y.broadcast_add(&t[2].reshape((1, (), 1, 1))?))
+                .expect("stock")
+        };
+        let inputs = [x, wt, bias];
+        let y = ours(&inputs);
+        check(&format!("padded conv2d forward (case {seed})"), &y, &stock(&inputs));
+        let r = randn(y.dims(), 199 + seed as u64);
+        let g_ours = grads(&inputs, &r, &ours);
+        let g_stock = grads(&inputs, &r, &stock);
+        for (i, name) in ["input", "weight", "bias"].iter().enumerate() {
+            check(
+                &format!("padded conv2d grad {name} vs candle (case {seed})"),
+                &g_ours[i],
+                &g_stock[i],
+            );
+            if inputs[i].elem_count() <= 400 {
+                check(
+                    &format!("padded conv2d grad {name} vs finite differences (case {seed})"),
                     &g_ours[i],
                     &fd(&inputs, &r, i, &ours),
                 );
@@ -428,7 +473,12 @@ fn activation_dropout_matches_candle_and_finite_differences() {
     use layers::ops::{activation_dropout, dropout_multipliers, Activation, PostConvParams};
     // A tiny tensor, one with a tail off the groups of four, one above the parallel threshold.
     let cases = [(vec![3usize, 5], 0.0f32), (vec![2, 4, 37], 0.3), (vec![64, 1100], 0.14)];
-    for act in [Activation::Identity, Activation::Relu, Activation::GeluErf] {
+    for act in [
+        Activation::Identity,
+        Activation::Relu,
+        Activation::GeluErf,
+        Activation::LeakyRelu { slope: 0.01 },
+    ] {
         for (seed, (dims, p)) in cases.iter().enumerate() {
             let params = PostConvParams {
                 eps: 0.0,
@@ -443,6 +493,9 @@ fn activation_dropout_matches_candle_and_finite_differences() {
                     Activation::Identity => t[0].clone(),
                     Activation::Relu => t[0].relu().expect("relu"),
                     Activation::GeluErf => t[0].gelu_erf().expect("gelu"),
+                    Activation::LeakyRelu { slope } => {
+                        candle_nn::ops::leaky_relu(&t[0], f64::from(slope)).expect("leaky")
+                    }
                 };
                 let m = dropout_multipliers(t[0].shape(), &params)
                     .and_then(|m| m.to_dtype(t[0].dtype()))

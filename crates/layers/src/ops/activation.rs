@@ -13,7 +13,7 @@ use rayon::prelude::*;
 use super::post_conv::DropMask;
 
 /// The activation before the dropout.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Activation {
     /// `x` itself (dropout alone).
     Identity,
@@ -21,6 +21,11 @@ pub enum Activation {
     Relu,
     /// `x · Φ(x)` with the exact normal CDF, `0.5 x (1 + erf(x / √2))` (PyTorch's default GELU).
     GeluErf,
+    /// `x` where `x > 0`, else `slope · x` (derivative `slope` at 0, as PyTorch's).
+    LeakyRelu {
+        /// The negative slope.
+        slope: f32,
+    },
 }
 
 /// ReLU's derivative, 0 at 0 (as PyTorch's).
@@ -167,6 +172,9 @@ impl CustomOp1 for ActDropout {
                     Activation::Identity => forward_block(|v| v, mask, start, x, out),
                     Activation::Relu => forward_block(|v: f32| v.max(0.0), mask, start, x, out),
                     Activation::GeluErf => forward_block(gelu_erf, mask, start, x, out),
+                    Activation::LeakyRelu { slope } => {
+                        forward_block(|v: f32| if v > 0.0 { v } else { v * slope }, mask, start, x, out)
+                    }
                 }
             },
             &mut y,
@@ -216,6 +224,9 @@ impl CustomOp2 for ActDropoutGrad {
                     Activation::Identity => backward_block(|_| 1.0, mask, start, (x, g), out),
                     Activation::Relu => backward_block(relu_derivative, mask, start, (x, g), out),
                     Activation::GeluErf => backward_block(gelu_erf_derivative, mask, start, (x, g), out),
+                    Activation::LeakyRelu { slope } => {
+                        backward_block(|v: f32| if v > 0.0 { 1.0 } else { slope }, mask, start, (x, g), out)
+                    }
                 }
             },
             &mut dx,
@@ -240,6 +251,7 @@ pub fn activation_dropout(x: &Tensor, act: Activation, dropout: f32, seed: u64, 
         Activation::Identity => x.clone(),
         Activation::Relu => x.relu()?,
         Activation::GeluErf => x.gelu_erf()?,
+        Activation::LeakyRelu { slope } => candle_nn::ops::leaky_relu(x, f64::from(slope))?,
     };
     if mask.is_identity() {
         return Ok(h);

@@ -16,7 +16,7 @@ mod upsample;
 pub use activation::{activation_dropout, erf_f32, exp_f32, gelu_erf, Activation};
 pub use attention::attention;
 pub use batch_norm::{batch_norm, channel_stats};
-pub use conv2d::conv2d;
+pub use conv2d::{conv2d, conv2d_padded};
 pub use layer_norm::layer_norm;
 pub use linear::linear;
 pub use max_pool::max_pool2x2;

@@ -15,11 +15,15 @@ use rayon::prelude::*;
 mod direct;
 mod weight_grad;
 
-/// Shapes of one convolution.
+/// Shapes of one convolution. `h × w` is the input plane after the zero padding (`pad` per side), which the
+/// kernels see; the tensors hold `ih × iw` planes.
 #[derive(Clone, Copy, Debug)]
 struct Geom {
     b: usize,
     c: usize,
+    ih: usize,
+    iw: usize,
+    pad: usize,
     h: usize,
     w: usize,
     o: usize,
@@ -29,17 +33,21 @@ struct Geom {
 }
 
 impl Geom {
-    fn new(x: &Shape, w: &Shape) -> Result<Geom> {
-        let (b, c, h, wd) = x.dims4()?;
+    fn new(x: &Shape, w: &Shape, pad: usize) -> Result<Geom> {
+        let (b, c, ih, iw) = x.dims4()?;
         let (o, c2, kh, kw) = w.dims4()?;
+        let (h, wd) = (ih + 2 * pad, iw + 2 * pad);
         if c != c2 || kh != kw || kh > h || kw > wd || kh == 0 {
             candle_core::bail!(
-                "conv2d: input {x:?} and kernel {w:?} do not fit (square kernels, stride 1, no padding)"
+                "conv2d: input {x:?} (padding {pad}) and kernel {w:?} do not fit (square kernels, stride 1)"
             );
         }
         Ok(Geom {
             b,
             c,
+            ih,
+            iw,
+            pad,
             h,
             w: wd,
             o,
@@ -49,17 +57,43 @@ impl Geom {
         })
     }
 
-    /// Rows of the im2col matrix (C·K·K).
+    /// Weights per output channel (C·K·K).
     fn ckk(&self) -> usize {
         self.c * self.k * self.k
     }
 
+    /// Values of one input item as the tensor holds it (unpadded).
     fn in_item(&self) -> usize {
-        self.c * self.h * self.w
+        self.c * self.ih * self.iw
     }
 
     fn out_item(&self) -> usize {
         self.o * self.ho * self.wo
+    }
+
+    /// `planes` unpadded input planes (`ih × iw` each) into `dst` as padded `h × w` planes, zeros around.
+    fn pad_into(&self, src: &[f32], dst: &mut Vec<f32>) {
+        let planes = src.len() / (self.ih * self.iw).max(1);
+        dst.clear();
+        dst.resize(planes * self.h * self.w, 0.0);
+        for (s, d) in src
+            .chunks_exact(self.ih * self.iw)
+            .zip(dst.chunks_exact_mut(self.h * self.w))
+        {
+            for (r, row) in s.chunks_exact(self.iw).enumerate() {
+                d[(r + self.pad) * self.w + self.pad..][..self.iw].copy_from_slice(row);
+            }
+        }
+    }
+
+    /// The input planes `src` as the kernels read them: borrowed when there is no padding, else padded into `buf`.
+    fn padded<'a>(&self, src: &'a [f32], buf: &'a mut Vec<f32>) -> &'a [f32] {
+        if self.pad == 0 {
+            src
+        } else {
+            self.pad_into(src, buf);
+            buf
+        }
     }
 }
 
@@ -79,8 +113,10 @@ fn for_items(out: &mut [f32], item_len: usize, b: usize, f: impl Fn(usize, &mut 
     }
 }
 
-/// Forward: `(x [B,C,H,W], w [O,C,K,K], bias [O]) → [B,O,H−K+1,W−K+1]`.
-struct Conv2dFwd;
+/// Forward: `(x [B,C,H,W], w [O,C,K,K], bias [O]) → [B,O,H+2P−K+1,W+2P−K+1]`, `P` the zero padding per side.
+struct Conv2dFwd {
+    pad: usize,
+}
 
 impl CustomOp3 for Conv2dFwd {
     fn name(&self) -> &'static str {
@@ -96,7 +132,7 @@ impl CustomOp3 for Conv2dFwd {
         sb: &CpuStorage,
         lb: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let g = Geom::new(lx.shape(), lw.shape())?;
+        let g = Geom::new(lx.shape(), lw.shape(), self.pad)?;
         let (x, w, bias) = (
             super::f32_slice(sx, lx, "conv2d", "input")?,
             super::f32_slice(sw, lw, "conv2d", "weight")?,
@@ -107,8 +143,9 @@ impl CustomOp3 for Conv2dFwd {
         }
         let mut out = vec![0f32; g.b * g.out_item()];
         for_items(&mut out, g.out_item(), g.b, |i, out_b, inner| {
+            let mut buf = Vec::new();
             let corr = direct::Correlation {
-                inp: &x[i * g.in_item()..(i + 1) * g.in_item()],
+                inp: g.padded(&x[i * g.in_item()..(i + 1) * g.in_item()], &mut buf),
                 planes_in: g.c,
                 ih: g.h,
                 iw: g.w,
@@ -134,7 +171,7 @@ impl CustomOp3 for Conv2dFwd {
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let grad = grad.contiguous()?;
-        let g = Geom::new(x.shape(), w.shape())?;
+        let g = Geom::new(x.shape(), w.shape(), self.pad)?;
         if grad.dims() != [g.b, g.o, g.ho, g.wo] {
             candle_core::bail!(
                 "conv2d backward: gradient {:?} does not match the output of {g:?}",
@@ -249,23 +286,45 @@ impl CustomOp2 for Conv2dGradInput {
                 wt: &wt,
                 init: None,
             };
-            if inner > 1 {
-                corr.run_parallel(gx_b);
+            // With padding, the gradient of the padded planes, then their inner part.
+            let mut full = Vec::new();
+            let dst: &mut [f32] = if g.pad == 0 {
+                gx_b
             } else {
-                corr.run(0, gx_b);
+                full.resize(g.c * g.h * g.w, 0.0);
+                &mut full
+            };
+            if inner > 1 {
+                corr.run_parallel(dst);
+            } else {
+                corr.run(0, dst);
+            }
+            if g.pad > 0 {
+                for (d, s) in gx_b.chunks_exact_mut(g.ih * g.iw).zip(full.chunks_exact(g.h * g.w)) {
+                    for (r, row) in d.chunks_exact_mut(g.iw).enumerate() {
+                        row.copy_from_slice(&s[(r + g.pad) * g.w + g.pad..][..g.iw]);
+                    }
+                }
             }
         });
-        Ok((CpuStorage::F32(gx), Shape::from((g.b, g.c, g.h, g.w))))
+        Ok((CpuStorage::F32(gx), Shape::from((g.b, g.c, g.ih, g.iw))))
     }
 }
 
 /// Convolution with bias, stride 1, no padding: `x [B,C,H,W]`, `w [O,C,K,K]`, `bias [O]` → `[B,O,H−K+1,W−K+1]`.
 /// f32 on the CPU runs the custom op; any other device or dtype uses candle's own conv2d.
 pub fn conv2d(x: &Tensor, w: &Tensor, bias: &Tensor) -> Result<Tensor> {
+    conv2d_padded(x, w, bias, 0)
+}
+
+/// [`conv2d`] of `x` zero-padded by `pad` on each side of its planes: `[B,O,H+2·pad−K+1,W+2·pad−K+1]`. The op
+/// pads each item while it works on it, so neither pass builds a padded copy of the batch or leaves candle a
+/// padding node to differentiate.
+pub fn conv2d_padded(x: &Tensor, w: &Tensor, bias: &Tensor, pad: usize) -> Result<Tensor> {
     if x.device().is_cpu() && x.dtype() == candle_core::DType::F32 {
         x.contiguous()?
-            .apply_op3(&w.contiguous()?, &bias.contiguous()?, Conv2dFwd)
+            .apply_op3(&w.contiguous()?, &bias.contiguous()?, Conv2dFwd { pad })
     } else {
-        x.conv2d(w, 0, 1, 1, 1)?.broadcast_add(&bias.reshape((1, (), 1, 1))?)
+        x.conv2d(w, pad, 1, 1, 1)?.broadcast_add(&bias.reshape((1, (), 1, 1))?)
     }
 }

@@ -71,9 +71,10 @@ impl WithSimd for ChannelTask<'_> {
         let ChannelTask { g, x, gout, items, c } = self;
         let k = g.k;
         let mut acc = vec![simd.splat_f32s(0.0); k * g.o * k];
+        let mut buf = Vec::new();
         for b in items {
             let gb = &gout[b * g.out_item()..(b + 1) * g.out_item()];
-            let xc = &x[b * g.in_item() + c * g.h * g.w..][..g.h * g.w];
+            let xc = g.padded(&x[b * g.in_item() + c * g.ih * g.iw..][..g.ih * g.iw], &mut buf);
             for y0 in (0..g.ho).step_by(ROWS_PER_BLOCK) {
                 let rows = y0..(y0 + ROWS_PER_BLOCK).min(g.ho);
                 for (o0, p) in even_tiles(g.o, TILE_O) {
