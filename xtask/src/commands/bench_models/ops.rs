@@ -54,6 +54,11 @@ impl candle_core::CustomOp1 for SeedGradient {
     }
 
     fn bwd(&self, _arg: &Tensor, _res: &Tensor, grad: &Tensor) -> candle_core::Result<Option<Tensor>> {
+        // `backward()` starts from a scalar 1: then `g` goes to the op as it is, like the peer's `y.backward(g)`,
+        // without an elementwise product over the op's whole output in front of the op's own backward.
+        if grad.to_scalar::<f32>()? == 1.0 {
+            return Ok(Some(self.0.clone()));
+        }
         Ok(Some(self.0.broadcast_mul(grad)?))
     }
 }
