@@ -169,6 +169,21 @@ fn padded_conv2d_matches_candle_and_finite_differences() {
 }
 
 #[test]
+fn conv2d_rejects_shapes_that_do_not_fit() {
+    let x = randn(&[1, 2, 4, 4], 1);
+    let b = randn(&[3], 2);
+    // Channels that differ, a kernel larger than the padded input, and a padding that overflows.
+    for (w, pad) in [
+        (randn(&[3, 1, 3, 3], 3), 0),
+        (randn(&[3, 2, 7, 7], 4), 1),
+        (randn(&[3, 2, 3, 3], 5), usize::MAX),
+    ] {
+        let err = conv2d_padded(&x, &w, &b, pad).expect_err("a conv that does not fit");
+        assert!(err.to_string().contains("conv2d"), "{err}");
+    }
+}
+
+#[test]
 fn conv2d_non_contiguous_input() {
     let x = randn(&[2, 3, 11, 9], 5).transpose(2, 3).expect("t"); // [2, 3, 9, 11], strided
     assert!(!x.is_contiguous());

@@ -37,7 +37,10 @@ impl Geom {
     fn new(x: &Shape, w: &Shape, pad: usize) -> Result<Geom> {
         let (b, c, ih, iw) = x.dims4()?;
         let (o, c2, kh, kw) = w.dims4()?;
-        let (h, wd) = (ih + 2 * pad, iw + 2 * pad);
+        let padded = |n: usize| pad.checked_mul(2).and_then(|p| p.checked_add(n));
+        let (Some(h), Some(wd)) = (padded(ih), padded(iw)) else {
+            candle_core::bail!("conv2d: padding {pad} of input {x:?} overflows");
+        };
         if c != c2 || kh != kw || kh > h || kw > wd || kh == 0 {
             candle_core::bail!(
                 "conv2d: input {x:?} (padding {pad}) and kernel {w:?} do not fit (square kernels, stride 1)"
