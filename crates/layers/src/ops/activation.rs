@@ -8,6 +8,7 @@
 //! its backward.
 
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Result, Shape, Tensor};
+use pulp::{Simd, WithSimd};
 use rayon::prelude::*;
 
 use super::post_conv::DropMask;
@@ -77,23 +78,35 @@ fn backward_block(df: impl Fn(f32) -> f32, mask: DropMask, start: usize, (x, g):
 pub fn erf_f32(x: f32) -> f32 {
     let x = x.clamp(-4.0, 4.0);
     let x2 = x * x;
-    let mut p = -2.726_142_3e-10_f32;
-    for c in [
-        2.770_681_4e-8,
-        -2.101_024e-6,
-        -5.692_506_4e-5,
-        -7.349_906_3e-4,
-        -2.954_6e-3,
-        -1.609_603_3e-2,
-    ] {
+    let mut p = ERF_P[0];
+    for &c in &ERF_P[1..] {
         p = p * x2 + c;
     }
-    let mut q = -1.456_607_2e-5_f32;
-    for c in [-2.133_740_6e-4, -1.682_827e-3, -7.373_329_3e-3, -1.426_474e-2] {
+    let mut q = ERF_Q[0];
+    for &c in &ERF_Q[1..] {
         q = q * x2 + c;
     }
     x * p / q
 }
+
+/// [`erf_f32`]'s numerator in `x²`, highest degree first.
+const ERF_P: [f32; 7] = [
+    -2.726_142_3e-10,
+    2.770_681_4e-8,
+    -2.101_024e-6,
+    -5.692_506_4e-5,
+    -7.349_906_3e-4,
+    -2.954_6e-3,
+    -1.609_603_3e-2,
+];
+/// [`erf_f32`]'s denominator in `x²`, highest degree first.
+const ERF_Q: [f32; 5] = [
+    -1.456_607_2e-5,
+    -2.133_740_6e-4,
+    -1.682_827e-3,
+    -7.373_329_3e-3,
+    -1.426_474e-2,
+];
 
 /// `e^x` for f32 by range reduction `x = k ln 2 + r`, `|r| ≤ ln 2 / 2`, and a degree-7 Taylor polynomial of `e^r`
 /// (relative error below 1e-7); `x` clamped to [−87.3, 88.3], where `2^k` stays a normal f32. Branch-free, so
@@ -101,17 +114,12 @@ pub fn erf_f32(x: f32) -> f32 {
 #[inline]
 pub fn exp_f32(x: f32) -> f32 {
     const LOG2_E: f32 = std::f32::consts::LOG2_E;
-    // ln 2 in two parts: the high part has few mantissa bits, so `k · LN2_HI` is exact for |k| < 2^9.
-    const LN2_HI: f32 = 0.693_145_75;
-    const LN2_LO: f32 = 1.428_606_8e-6;
-    // 1.5 · 2^23: adding and subtracting it rounds to the nearest integer (ties to even) for |v| < 2^22.
-    const ROUND: f32 = 12_582_912.0;
     let x = x.clamp(-87.3, 88.3);
-    let t = x * LOG2_E + ROUND;
-    let k = t - ROUND;
-    let r = x - k * LN2_HI - k * LN2_LO;
-    let mut p = 1.0 / 5040.0;
-    for c in [1.0 / 720.0, 1.0 / 120.0, 1.0 / 24.0, 1.0 / 6.0, 0.5, 1.0, 1.0] {
+    let t = x * LOG2_E + EXP_ROUND;
+    let k = t - EXP_ROUND;
+    let r = x - k * EXP_LN2_HI - k * EXP_LN2_LO;
+    let mut p = EXP_TAYLOR[0];
+    for &c in &EXP_TAYLOR[1..] {
         p = p * r + c;
     }
     // `t`'s low mantissa bits hold k (two's complement): 2^k's exponent field is `k + 127` shifted into place,
@@ -119,6 +127,24 @@ pub fn exp_f32(x: f32) -> f32 {
     let scale = f32::from_bits(t.to_bits().wrapping_add(127) << 23);
     p * scale
 }
+
+/// ln 2 in two parts: the high part has few mantissa bits, so `k · EXP_LN2_HI` is exact for |k| < 2^9.
+const EXP_LN2_HI: f32 = 0.693_145_75;
+/// The low part of ln 2.
+const EXP_LN2_LO: f32 = 1.428_606_8e-6;
+/// 1.5 · 2^23: adding and subtracting it rounds to the nearest integer (ties to even) for |v| < 2^22.
+const EXP_ROUND: f32 = 12_582_912.0;
+/// `e^r`'s degree-7 Taylor polynomial, highest degree first.
+const EXP_TAYLOR: [f32; 8] = [
+    1.0 / 5040.0,
+    1.0 / 720.0,
+    1.0 / 120.0,
+    1.0 / 24.0,
+    1.0 / 6.0,
+    0.5,
+    1.0,
+    1.0,
+];
 
 /// GELU with the exact normal CDF, `0.5 x (1 + erf(x / √2))`.
 #[inline]
@@ -133,6 +159,85 @@ fn gelu_erf_derivative(x: f32) -> f32 {
     const INV_SQRT_2PI: f32 = 0.398_942_3;
     let cdf = 0.5 * (1.0 + erf_f32(x * std::f32::consts::FRAC_1_SQRT_2));
     cdf + x * INV_SQRT_2PI * exp_f32(-0.5 * x * x)
+}
+
+/// GELU's backward block by block, `out = g · m · gelu'(x)`, with the derivative evaluated on SIMD vectors (pulp:
+/// AVX2 + FMA where the CPU has them): the same polynomials as [`gelu_erf_derivative`], whose scalar loop the
+/// compiler could only vectorise four lanes wide (SSE2) and without fused multiply-adds. Results agree with the
+/// scalar derivative to a few ulps, not bit for bit (the fused products round once).
+struct GeluBackward<'a> {
+    mask: DropMask,
+    start: usize,
+    x: &'a [f32],
+    g: &'a [f32],
+    out: &'a mut [f32],
+}
+
+impl WithSimd for GeluBackward<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: Simd>(self, simd: S) {
+        let GeluBackward { mask, start, x, g, out } = self;
+        let mut m = [0f32; BLOCK];
+        for (b, ((o, x), g)) in out
+            .chunks_mut(BLOCK)
+            .zip(x.chunks(BLOCK))
+            .zip(g.chunks(BLOCK))
+            .enumerate()
+        {
+            let m = &mut m[..o.len()];
+            mask.fill((start + b * BLOCK) as u64, m);
+            let (ov, ot) = S::as_mut_simd_f32s(o);
+            let (xv, xt) = S::as_simd_f32s(x);
+            let (gv, gt) = S::as_simd_f32s(g);
+            let (mv, mt) = S::as_simd_f32s(m);
+            for (((o, &x), &g), &m) in ov.iter_mut().zip(xv).zip(gv).zip(mv) {
+                *o = simd.mul_f32s(simd.mul_f32s(g, m), gelu_derivative_simd(simd, x));
+            }
+            for (((o, &x), &g), &m) in ot.iter_mut().zip(xt).zip(gt).zip(mt) {
+                *o = g * m * gelu_erf_derivative(x);
+            }
+        }
+    }
+}
+
+/// `p(x) = (((first · x + c0) · x + c1) …)` by Horner's rule with fused multiply-adds.
+#[inline(always)]
+fn horner<S: Simd>(simd: S, x: S::f32s, first: f32, rest: &[f32]) -> S::f32s {
+    let mut p = simd.splat_f32s(first);
+    for &c in rest {
+        p = simd.mul_add_e_f32s(p, x, simd.splat_f32s(c));
+    }
+    p
+}
+
+/// [`gelu_erf_derivative`] on a vector: `Φ(x) + x φ(x)` with [`erf_f32`]'s rational fit and [`exp_f32`]'s range
+/// reduction.
+#[inline(always)]
+fn gelu_derivative_simd<S: Simd>(simd: S, x: S::f32s) -> S::f32s {
+    const INV_SQRT_2PI: f32 = 0.398_942_3;
+    // erf(x / √2), the argument clamped to ±4 as in `erf_f32`.
+    let u = simd.mul_f32s(x, simd.splat_f32s(std::f32::consts::FRAC_1_SQRT_2));
+    let u = simd.min_f32s(simd.max_f32s(u, simd.splat_f32s(-4.0)), simd.splat_f32s(4.0));
+    let u2 = simd.mul_f32s(u, u);
+    let p = horner(simd, u2, ERF_P[0], &ERF_P[1..]);
+    let q = horner(simd, u2, ERF_Q[0], &ERF_Q[1..]);
+    let erf = simd.div_f32s(simd.mul_f32s(u, p), q);
+    let half = simd.splat_f32s(0.5);
+    let cdf = simd.mul_add_e_f32s(half, erf, half);
+    // e^(−x²/2), as `exp_f32`: x = k ln 2 + r, 2^k from the exponent bits.
+    let e = simd.mul_f32s(simd.mul_f32s(x, x), simd.splat_f32s(-0.5));
+    let e = simd.max_f32s(e, simd.splat_f32s(-87.3));
+    let t = simd.mul_add_e_f32s(e, simd.splat_f32s(std::f32::consts::LOG2_E), simd.splat_f32s(EXP_ROUND));
+    let k = simd.sub_f32s(t, simd.splat_f32s(EXP_ROUND));
+    let r = simd.mul_add_e_f32s(simd.neg_f32s(k), simd.splat_f32s(EXP_LN2_HI), e);
+    let r = simd.mul_add_e_f32s(simd.neg_f32s(k), simd.splat_f32s(EXP_LN2_LO), r);
+    let poly = horner(simd, r, EXP_TAYLOR[0], &EXP_TAYLOR[1..]);
+    let bits = simd.add_u32s(simd.transmute_u32s_f32s(t), simd.splat_u32s(127));
+    let scale = simd.transmute_f32s_u32s(simd.wrapping_dyn_shl_u32s(bits, simd.splat_u32s(23)));
+    let pdf = simd.mul_f32s(simd.mul_f32s(poly, scale), simd.splat_f32s(INV_SQRT_2PI));
+    simd.mul_add_e_f32s(x, pdf, cdf)
 }
 
 /// Elements per task: tensors below two of these run on the calling thread.
@@ -223,7 +328,7 @@ impl CustomOp2 for ActDropoutGrad {
                 match act {
                     Activation::Identity => backward_block(|_| 1.0, mask, start, (x, g), out),
                     Activation::Relu => backward_block(relu_derivative, mask, start, (x, g), out),
-                    Activation::GeluErf => backward_block(gelu_erf_derivative, mask, start, (x, g), out),
+                    Activation::GeluErf => pulp::Arch::new().dispatch(GeluBackward { mask, start, x, g, out }),
                     Activation::LeakyRelu { slope } => {
                         backward_block(|v: f32| if v > 0.0 { 1.0 } else { slope }, mask, start, (x, g), out)
                     }
