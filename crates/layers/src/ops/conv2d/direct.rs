@@ -57,8 +57,11 @@ impl Correlation<'_> {
         pulp::Arch::new().dispatch(Planes { c: *self, p0, out });
     }
 
-    /// Every output plane into `out`, the register tiles' planes in parallel.
-    pub fn run_parallel(&self, out: &mut [f32]) {
+    /// Every output plane into `out`: the register tiles' planes in parallel when `parallel`, else on this thread.
+    pub fn run_all(&self, out: &mut [f32], parallel: bool) {
+        if !parallel {
+            return self.run(0, out);
+        }
         let plane = self.oh() * self.ow();
         let mut parts = Vec::new();
         let mut rest = out;

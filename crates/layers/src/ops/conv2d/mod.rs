@@ -75,28 +75,26 @@ impl Geom {
         self.o * self.ho * self.wo
     }
 
-    /// `planes` unpadded input planes (`ih × iw` each) into `dst` as padded `h × w` planes, zeros around.
-    fn pad_into(&self, src: &[f32], dst: &mut Vec<f32>) {
-        let planes = src.len() / (self.ih * self.iw).max(1);
-        dst.clear();
-        dst.resize(planes * self.h * self.w, 0.0);
-        for (s, d) in src
-            .chunks_exact(self.ih * self.iw)
-            .zip(dst.chunks_exact_mut(self.h * self.w))
-        {
-            for (r, row) in s.chunks_exact(self.iw).enumerate() {
-                d[(r + self.pad) * self.w + self.pad..][..self.iw].copy_from_slice(row);
-            }
-        }
-    }
-
     /// The input planes `src` as the kernels read them: borrowed when there is no padding, else padded into `buf`.
     fn padded<'a>(&self, src: &'a [f32], buf: &'a mut Vec<f32>) -> &'a [f32] {
         if self.pad == 0 {
             src
         } else {
-            self.pad_into(src, buf);
+            pad_planes(src, (self.ih, self.iw), self.pad, buf);
             buf
+        }
+    }
+}
+
+/// Planes of `rows × cols` in `src` into `dst` as `(rows + 2·pad) × (cols + 2·pad)` planes, zeros around.
+fn pad_planes(src: &[f32], (rows, cols): (usize, usize), pad: usize, dst: &mut Vec<f32>) {
+    let (prows, pcols) = (rows + 2 * pad, cols + 2 * pad);
+    let planes = src.len() / (rows * cols).max(1);
+    dst.clear();
+    dst.resize(planes * prows * pcols, 0.0);
+    for (s, d) in src.chunks_exact(rows * cols).zip(dst.chunks_exact_mut(prows * pcols)) {
+        for (r, row) in s.chunks_exact(cols).enumerate() {
+            d[(r + pad) * pcols + pad..][..cols].copy_from_slice(row);
         }
     }
 }
@@ -105,15 +103,15 @@ fn threads() -> usize {
     rayon::current_num_threads()
 }
 
-/// Runs `f(item, out_item)` for every batch item: in parallel over items when there are enough of them, else
-/// sequentially with `inner_threads` for gemm.
-fn for_items(out: &mut [f32], item_len: usize, b: usize, f: impl Fn(usize, &mut [f32], usize) + Sync) {
+/// Runs `f(item, out_item, parallel_inside)` for every batch item: in parallel over items when there are enough
+/// of them, else one item at a time with `parallel_inside` set, so the item's own work is split instead.
+fn for_items(out: &mut [f32], item_len: usize, b: usize, f: impl Fn(usize, &mut [f32], bool) + Sync) {
     if b >= threads() {
-        out.par_chunks_mut(item_len).enumerate().for_each(|(i, o)| f(i, o, 1));
-    } else {
-        out.chunks_mut(item_len)
+        out.par_chunks_mut(item_len)
             .enumerate()
-            .for_each(|(i, o)| f(i, o, threads()));
+            .for_each(|(i, o)| f(i, o, false));
+    } else {
+        out.chunks_mut(item_len).enumerate().for_each(|(i, o)| f(i, o, true));
     }
 }
 
@@ -146,7 +144,7 @@ impl CustomOp3 for Conv2dFwd {
             candle_core::bail!("conv2d: bias has {} values for {} output channels", bias.len(), g.o);
         }
         let mut out = vec![0f32; g.b * g.out_item()];
-        for_items(&mut out, g.out_item(), g.b, |i, out_b, inner| {
+        for_items(&mut out, g.out_item(), g.b, |i, out_b, parallel| {
             let mut buf = Vec::new();
             let corr = direct::Correlation {
                 inp: g.padded(&x[i * g.in_item()..(i + 1) * g.in_item()], &mut buf),
@@ -157,11 +155,7 @@ impl CustomOp3 for Conv2dFwd {
                 wt: w,
                 init: Some(bias),
             };
-            if inner > 1 {
-                corr.run_parallel(out_b);
-            } else {
-                corr.run(0, out_b);
-            }
+            corr.run_all(out_b, parallel);
         });
         Ok((CpuStorage::F32(out), Shape::from((g.b, g.o, g.ho, g.wo))))
     }
@@ -271,16 +265,14 @@ impl CustomOp2 for Conv2dGradInput {
         // The output gradient zero-padded by K − 1 on every side: (H + K − 1) × (W + K − 1) planes.
         let (ph, pw) = (g.h + k - 1, g.w + k - 1);
         let mut gx = vec![0f32; g.b * g.in_item()];
-        let plane = g.ho * g.wo;
-        for_items(&mut gx, g.in_item(), g.b, |i, gx_b, inner| {
-            let gb = &gout[i * g.out_item()..(i + 1) * g.out_item()];
-            let mut padded = vec![0f32; g.o * ph * pw];
-            for o in 0..g.o {
-                for y in 0..g.ho {
-                    padded[(o * ph + y + k - 1) * pw + k - 1..][..g.wo]
-                        .copy_from_slice(&gb[o * plane + y * g.wo..][..g.wo]);
-                }
-            }
+        for_items(&mut gx, g.in_item(), g.b, |i, gx_b, parallel| {
+            let mut padded = Vec::new();
+            pad_planes(
+                &gout[i * g.out_item()..(i + 1) * g.out_item()],
+                (g.ho, g.wo),
+                k - 1,
+                &mut padded,
+            );
             let corr = direct::Correlation {
                 inp: &padded,
                 planes_in: g.o,
@@ -298,11 +290,7 @@ impl CustomOp2 for Conv2dGradInput {
                 full.resize(g.c * g.h * g.w, 0.0);
                 &mut full
             };
-            if inner > 1 {
-                corr.run_parallel(dst);
-            } else {
-                corr.run(0, dst);
-            }
+            corr.run_all(dst, parallel);
             if g.pad > 0 {
                 for (d, s) in gx_b.chunks_exact_mut(g.ih * g.iw).zip(full.chunks_exact(g.h * g.w)) {
                     for (r, row) in d.chunks_exact_mut(g.iw).enumerate() {
