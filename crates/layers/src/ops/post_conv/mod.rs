@@ -10,6 +10,8 @@ use std::sync::Mutex;
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
+mod forward;
+
 /// Parameters of one fused call.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PostConvParams {
@@ -25,19 +27,14 @@ pub struct PostConvParams {
     pub seed: u64,
 }
 
-/// A 16-bit uniform draw for element `index`: one SplitMix64 hash of `(seed, index / 4)` feeds four elements.
-#[inline]
-fn draw16(seed: u64, index: u64) -> u32 {
-    ((hash64(seed, index >> 2) >> (16 * (index & 3))) & 0xFFFF) as u32
-}
-
 /// SplitMix64 of `(seed, group)` ([`seeded::mix`]).
 #[inline]
 fn hash64(seed: u64, group: u64) -> u64 {
     seeded::mix(seed, group)
 }
 
-/// The dropout threshold on 16-bit draws: element dropped iff `draw16 < threshold` (probability `p` to 1/65536).
+/// The dropout threshold on 16-bit draws: element `i` is dropped iff its draw (bits `16·(i mod 4)` of one SplitMix64
+/// hash of `(seed, i / 4)`) is below it (probability `p` to 1/65536).
 #[inline]
 fn drop_threshold(p: &PostConvParams) -> u32 {
     if !p.train || p.dropout <= 0.0 {
@@ -212,59 +209,29 @@ impl CustomOp3 for PostConvFwd {
         let (plane, oplane) = (d.h * d.w, d.ho * d.wo);
         let mut y = vec![0f32; b * d.c * oplane];
         let mut codes = vec![0u8; y.len()];
-        let (threshold, kept) = (drop_threshold(p), kept_scale(p));
+        let mask = DropMask::new(p);
         y.par_chunks_mut(oplane)
             .zip(codes.par_chunks_mut(oplane))
             .enumerate()
-            .for_each(|(pi, (yp, cp))| {
-                let (scale, shift, _, _) = coefs[pi % d.c];
-                let xp = &x[pi * plane..(pi + 1) * plane];
-                let base = (pi * plane) as u64;
-                // Pre-activations of the two input rows of a pooled row, after dropout.
-                let mut z = [vec![0f32; 2 * d.wo], vec![0f32; 2 * d.wo]];
-                for i in 0..d.ho {
-                    for (r, zr) in z.iter_mut().enumerate() {
-                        let row = 2 * i + r;
-                        for (o, &v) in zr.iter_mut().zip(&xp[row * d.w..row * d.w + 2 * d.wo]) {
-                            *o = v * scale + shift;
-                        }
-                        if threshold > 0 {
-                            let row_base = base + (row * d.w) as u64;
-                            let (mut group, mut bits) = (u64::MAX, 0u64);
-                            for (col, o) in zr.iter_mut().enumerate() {
-                                let index = row_base + col as u64;
-                                if index >> 2 != group {
-                                    group = index >> 2;
-                                    bits = hash64(p.seed, group);
-                                }
-                                if ((bits >> (16 * (index & 3))) & 0xFFFF) < u64::from(threshold) {
-                                    *o = 0.0;
-                                } else {
-                                    *o *= kept;
-                                }
-                            }
-                        }
-                    }
-                    let (yr, cr) = (&mut yp[i * d.wo..(i + 1) * d.wo], &mut cp[i * d.wo..(i + 1) * d.wo]);
-                    for j in 0..d.wo {
-                        let cand = [z[0][2 * j], z[0][2 * j + 1], z[1][2 * j], z[1][2 * j + 1]];
-                        let (mut w, mut best) = (0usize, f32::NEG_INFINITY);
-                        for (k, &zv) in cand.iter().enumerate() {
-                            let a = if zv >= 0.0 { zv } else { zv * p.slope };
-                            if a > best {
-                                (w, best) = (k, a);
-                            }
-                        }
-                        let zw = cand[w];
-                        let dropped = threshold > 0 && zw == 0.0 && {
-                            let row = 2 * i + (w >> 1);
-                            draw16(p.seed, base + (row * d.w + 2 * j + (w & 1)) as u64) < threshold
-                        };
-                        yr[j] = best;
-                        cr[j] = (w as u8) | (u8::from(zw < 0.0) << 2) | (u8::from(dropped) << 3);
-                    }
-                }
-            });
+            .for_each_init(
+                || forward::Scratch::new(d.wo),
+                |scratch, (pi, (yp, cp))| {
+                    let (scale, shift, _, _) = coefs[pi % d.c];
+                    pulp::Arch::new().dispatch(forward::PlaneForward {
+                        x: &x[pi * plane..(pi + 1) * plane],
+                        w: d.w,
+                        wo: d.wo,
+                        scale,
+                        shift,
+                        slope: p.slope,
+                        mask,
+                        base: (pi * plane) as u64,
+                        y: yp,
+                        codes: cp,
+                        scratch,
+                    });
+                },
+            );
         if let Ok(mut slot) = self.winners.lock() {
             *slot = codes;
         }

@@ -1,0 +1,309 @@
+//! The fused tail's forward on one plane, on SIMD vectors (`pulp`: AVX2 + FMA where the CPU has them, else scalar
+//! code with the same bits).
+//!
+//! Per pooled row, three passes over the two input rows:
+//! 1. batch norm and dropout, `t = x·scale + shift` (a product, then a sum: no fused multiply-add, so the bits
+//!    equal the scalar path's), zero where dropped, else times the kept scale; and its LeakyReLU `a`;
+//! 2. at every column `c`, the maximum of the window that starts there: first along each row (column `c + 1`
+//!    wins only if strictly greater), then down (row 1 wins only if strictly greater), with the winner's `t`,
+//!    multiplier and code carried along by selects. This order picks the first maximum in row-major order, as a
+//!    scan of the four with a strict `>` does. Odd columns start no window; their lanes are computed and unused;
+//! 3. the even columns' maxima and codes into the pooled row.
+//!
+//! A scalar, branchy scan of the four candidates per window (the design before) ran at the speed of its
+//! mispredicted branches: 45 ms for the first block at 200 px, more than the convolution's forward.
+
+use pulp::{Simd, WithSimd};
+
+use super::DropMask;
+
+/// The scratch rows of one plane's forward (for both input rows: multipliers, dropped-out batch-norm outputs,
+/// their LeakyReLU; per window start: the maximum and the code as a float).
+pub(super) struct Scratch {
+    m: [Vec<f32>; 2],
+    t: [Vec<f32>; 2],
+    a: [Vec<f32>; 2],
+    best: Vec<f32>,
+    code: Vec<f32>,
+}
+
+impl Scratch {
+    /// Scratch for rows of `2 · wo` columns.
+    pub(super) fn new(wo: usize) -> Scratch {
+        let row = || vec![0f32; 2 * wo];
+        Scratch {
+            m: [vec![1f32; 2 * wo], vec![1f32; 2 * wo]],
+            t: [row(), row()],
+            a: [row(), row()],
+            best: row(),
+            code: row(),
+        }
+    }
+}
+
+/// One plane: `x` (`h × w`, row-major) to the pooled `y` and the winners' `codes` (`ho × wo`, `ho = h / 2`,
+/// `wo = w / 2`), elements numbered from `base` for the dropout mask.
+pub(super) struct PlaneForward<'a> {
+    pub(super) x: &'a [f32],
+    pub(super) w: usize,
+    pub(super) wo: usize,
+    pub(super) scale: f32,
+    pub(super) shift: f32,
+    pub(super) slope: f32,
+    pub(super) mask: DropMask,
+    pub(super) base: u64,
+    pub(super) y: &'a mut [f32],
+    pub(super) codes: &'a mut [u8],
+    pub(super) scratch: &'a mut Scratch,
+}
+
+/// Batch norm and dropout of one value (multiplier `m`: 0 if dropped).
+#[inline(always)]
+fn bn_drop(x: f32, m: f32, scale: f32, shift: f32) -> f32 {
+    let t = x * scale + shift;
+    if m == 0.0 {
+        0.0
+    } else {
+        t * m
+    }
+}
+
+#[inline(always)]
+fn leaky(t: f32, slope: f32) -> f32 {
+    if t >= 0.0 {
+        t
+    } else {
+        t * slope
+    }
+}
+
+/// Pass 2 on scalars at window start `c`: `(maximum, code)`, as the vector lanes compute it.
+#[inline(always)]
+fn window(s: &Scratch, c: usize) -> (f32, f32) {
+    let row = |r: usize| {
+        let right = s.a[r][c + 1] > s.a[r][c];
+        let k = c + usize::from(right);
+        (s.a[r][k], s.t[r][k], s.m[r][k], if right { 1.0 } else { 0.0 })
+    };
+    let (r0, r1) = (row(0), row(1));
+    let down = r1.0 > r0.0;
+    let (a, t, m, right) = if down { r1 } else { r0 };
+    let code =
+        right + if down { 2.0 } else { 0.0 } + if t < 0.0 { 4.0 } else { 0.0 } + if m == 0.0 { 8.0 } else { 0.0 };
+    (a, code)
+}
+
+impl WithSimd for PlaneForward<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: Simd>(self, simd: S) {
+        let PlaneForward {
+            x,
+            w,
+            wo,
+            scale,
+            shift,
+            slope,
+            mask,
+            base,
+            y,
+            codes,
+            scratch: s,
+        } = self;
+        if wo == 0 {
+            return;
+        }
+        let n = 2 * wo;
+        let (zero, sc, sh, sl) = (
+            simd.splat_f32s(0.0),
+            simd.splat_f32s(scale),
+            simd.splat_f32s(shift),
+            simd.splat_f32s(slope),
+        );
+        let [one, two, four, eight] = [1.0, 2.0, 4.0, 8.0].map(|v| simd.splat_f32s(v));
+        for (i, (yr, cr)) in y.chunks_exact_mut(wo).zip(codes.chunks_exact_mut(wo)).enumerate() {
+            // Pass 1.
+            for r in 0..2 {
+                let row = 2 * i + r;
+                if !mask.is_identity() {
+                    mask.fill(base + (row * w) as u64, &mut s.m[r]);
+                }
+                let xr = &x[row * w..row * w + n];
+                let (xv, xt) = S::as_simd_f32s(xr);
+                let (mv, mt) = S::as_simd_f32s(&s.m[r]);
+                let (tv, tt) = S::as_mut_simd_f32s(&mut s.t[r]);
+                let (av, at) = S::as_mut_simd_f32s(&mut s.a[r]);
+                for (((t, a), &xx), &m) in tv.iter_mut().zip(av.iter_mut()).zip(xv).zip(mv) {
+                    let u = simd.mul_f32s(simd.add_f32s(simd.mul_f32s(xx, sc), sh), m);
+                    let u = simd.select_f32s(simd.equal_f32s(m, zero), zero, u);
+                    *t = u;
+                    *a = simd.select_f32s(simd.greater_than_or_equal_f32s(u, zero), u, simd.mul_f32s(u, sl));
+                }
+                for (((t, a), &xx), &m) in tt.iter_mut().zip(at.iter_mut()).zip(xt).zip(mt) {
+                    *t = bn_drop(xx, m, scale, shift);
+                    *a = leaky(*t, slope);
+                }
+            }
+            // Pass 2 over window starts 0 .. n − 1 (column c + 1 exists for each).
+            let l = n - 1;
+            let vecs = S::as_simd_f32s(&s.a[0][..l]).0.len();
+            {
+                fn cur<S: Simd>(v: &[f32], l: usize) -> &[S::f32s] {
+                    S::as_simd_f32s(&v[..l]).0
+                }
+                fn nxt<S: Simd>(v: &[f32], l: usize) -> &[S::f32s] {
+                    S::as_simd_f32s(&v[1..=l]).0
+                }
+                let (a0, a0n, a1, a1n) = (
+                    cur::<S>(&s.a[0], l),
+                    nxt::<S>(&s.a[0], l),
+                    cur::<S>(&s.a[1], l),
+                    nxt::<S>(&s.a[1], l),
+                );
+                let (t0, t0n, t1, t1n) = (
+                    cur::<S>(&s.t[0], l),
+                    nxt::<S>(&s.t[0], l),
+                    cur::<S>(&s.t[1], l),
+                    nxt::<S>(&s.t[1], l),
+                );
+                let (m0, m0n, m1, m1n) = (
+                    cur::<S>(&s.m[0], l),
+                    nxt::<S>(&s.m[0], l),
+                    cur::<S>(&s.m[1], l),
+                    nxt::<S>(&s.m[1], l),
+                );
+                let best = S::as_mut_simd_f32s(&mut s.best[..l]).0;
+                let code = S::as_mut_simd_f32s(&mut s.code[..l]).0;
+                for k in 0..vecs {
+                    let r0 = simd.greater_than_f32s(a0n[k], a0[k]);
+                    let (ha0, ht0, hm0) = (
+                        simd.select_f32s(r0, a0n[k], a0[k]),
+                        simd.select_f32s(r0, t0n[k], t0[k]),
+                        simd.select_f32s(r0, m0n[k], m0[k]),
+                    );
+                    let r1 = simd.greater_than_f32s(a1n[k], a1[k]);
+                    let (ha1, ht1, hm1) = (
+                        simd.select_f32s(r1, a1n[k], a1[k]),
+                        simd.select_f32s(r1, t1n[k], t1[k]),
+                        simd.select_f32s(r1, m1n[k], m1[k]),
+                    );
+                    let down = simd.greater_than_f32s(ha1, ha0);
+                    best[k] = simd.select_f32s(down, ha1, ha0);
+                    let t = simd.select_f32s(down, ht1, ht0);
+                    let m = simd.select_f32s(down, hm1, hm0);
+                    let right =
+                        simd.select_f32s(down, simd.select_f32s(r1, one, zero), simd.select_f32s(r0, one, zero));
+                    let c = simd.add_f32s(right, simd.select_f32s(down, two, zero));
+                    let c = simd.add_f32s(c, simd.select_f32s(simd.less_than_f32s(t, zero), four, zero));
+                    code[k] = simd.add_f32s(c, simd.select_f32s(simd.equal_f32s(m, zero), eight, zero));
+                }
+            }
+            let tail = S::as_simd_f32s(&s.a[0][..l]).1.len();
+            for c in l - tail..l {
+                (s.best[c], s.code[c]) = window(s, c);
+            }
+            // Pass 3.
+            for (j, (yo, co)) in yr.iter_mut().zip(cr.iter_mut()).enumerate() {
+                *yo = s.best[2 * j];
+                *co = s.code[2 * j] as u8;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The scan this kernel replaced: per window the four candidates in row-major order, the first strict
+    /// maximum from −∞ winning.
+    fn reference(p: &PlaneForward<'_>, ho: usize) -> (Vec<f32>, Vec<u8>) {
+        let (mut y, mut codes) = (Vec::new(), Vec::new());
+        let mut m = vec![1f32; p.x.len()];
+        p.mask.fill(p.base, &mut m);
+        for i in 0..ho {
+            for j in 0..p.wo {
+                let (mut best, mut code) = (f32::NEG_INFINITY, 0u8);
+                for k in 0..4u8 {
+                    let at = (2 * i + usize::from(k >> 1)) * p.w + 2 * j + usize::from(k & 1);
+                    let t = bn_drop(p.x[at], m[at], p.scale, p.shift);
+                    let a = leaky(t, p.slope);
+                    if a > best {
+                        best = a;
+                        code = k | (u8::from(t < 0.0) << 2) | (u8::from(m[at] == 0.0) << 3);
+                    }
+                }
+                y.push(best);
+                codes.push(code);
+            }
+        }
+        (y, codes)
+    }
+
+    #[test]
+    fn pooled_rows_match_a_scan_of_the_four_candidates_on_vectors_and_scalars() {
+        // Values from a small set, so ties and zeros are common; odd and even sizes, rows shorter and longer
+        // than a vector.
+        let mut state = 12345u64;
+        for (h, w) in [(2, 2), (3, 5), (4, 17), (6, 33), (5, 64), (2, 3)] {
+            let x: Vec<f32> = (0..h * w)
+                .map(|_| {
+                    state = seeded::mix(state, 1);
+                    [-1.0, -0.5, 0.0, 0.5, 1.0][(state % 5) as usize]
+                })
+                .collect();
+            let (ho, wo) = (h / 2, w / 2);
+            for dropout in [0.0, 0.4] {
+                let mask = DropMask::of(dropout, 9, true);
+                let run = |scalar: bool| {
+                    let (mut y, mut codes) = (vec![0f32; ho * wo], vec![0u8; ho * wo]);
+                    let mut scratch = Scratch::new(wo);
+                    let k = PlaneForward {
+                        x: &x,
+                        w,
+                        wo,
+                        scale: 1.5,
+                        shift: -0.25,
+                        slope: 0.01,
+                        mask,
+                        base: 3,
+                        y: &mut y,
+                        codes: &mut codes,
+                        scratch: &mut scratch,
+                    };
+                    if scalar {
+                        k.with_simd(pulp::Scalar::new());
+                    } else {
+                        pulp::Arch::new().dispatch(k);
+                    }
+                    (y, codes)
+                };
+                let want = {
+                    let (mut y, mut codes) = (vec![0f32; ho * wo], vec![0u8; ho * wo]);
+                    let mut scratch = Scratch::new(wo);
+                    let k = PlaneForward {
+                        x: &x,
+                        w,
+                        wo,
+                        scale: 1.5,
+                        shift: -0.25,
+                        slope: 0.01,
+                        mask,
+                        base: 3,
+                        y: &mut y,
+                        codes: &mut codes,
+                        scratch: &mut scratch,
+                    };
+                    reference(&k, ho)
+                };
+                for scalar in [false, true] {
+                    let (y, codes) = run(scalar);
+                    let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(&y), bits(&want.0), "{h}x{w} p={dropout} scalar={scalar}");
+                    assert_eq!(codes, want.1, "{h}x{w} p={dropout} scalar={scalar}");
+                }
+            }
+        }
+    }
+}
