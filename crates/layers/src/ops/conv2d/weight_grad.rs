@@ -4,7 +4,7 @@
 //! A register tile of output channels × kernel columns holds the partial sums, one SIMD lane per output column,
 //! over a block of output rows; the input row is read at each column shift straight from the input (no copy).
 //! `pulp` picks the vector width at run time (AVX2 + FMA where the CPU has it, else scalar); the columns past the
-//! last full vector are read with masked loads.
+//! last full vector are read as the vector that ends the row, the lanes summed already zeroed by a select.
 //!
 //! Work is split into tasks of (a fixed group of batch items, one input channel). A task's sums do not depend on
 //! the thread count, and the groups' sums are added in group order, so neither do the result's bits.
@@ -131,7 +131,7 @@ struct Tile<'a> {
 
 impl Tile<'_> {
     /// `acc[p·K + q] += Σ_rows Σ_x G[o0 + p][y][x] · X[y + ky][x + kx0 + q]`, the sums in registers for the
-    /// whole block; the columns past the last full vector are read with masked loads (zeros beyond the row).
+    /// whole block; the columns past the last full vector come from the vector that ends the row (see below).
     #[inline(always)]
     fn run<S: Simd, const P: usize, const Q: usize>(&self, simd: S, acc: &mut [S::f32s]) {
         let (g, k) = (self.g, self.g.k);
@@ -139,6 +139,15 @@ impl Tile<'_> {
         let full = g.wo / S::F32_LANES;
         let tail = full * S::F32_LANES;
         let mut a: [[S::f32s; Q]; P] = std::array::from_fn(|p| std::array::from_fn(|q| acc[p * k + q]));
+        // The row's last partial vector, read as the full vector that ends the row, its first `lanes − n` lanes
+        // (already summed) zeroed in the gradient: plain loads and a select, where masked loads cost a function
+        // call each (pulp's). Rows narrower than a vector use masked loads.
+        let n_tail = g.wo - tail;
+        let overlap = n_tail > 0 && g.wo >= S::F32_LANES;
+        let keep = simd
+            .mask_between_m32s((S::F32_LANES - n_tail) as u32, S::F32_LANES as u32)
+            .mask();
+        let zero = simd.splat_f32s(0.0);
         for y in self.rows.clone() {
             let grow: [&[f32]; P] = std::array::from_fn(|p| &self.gb[(self.o0 + p) * plane + y * g.wo..][..g.wo]);
             let xrow = &self.xc[(y + self.ky) * g.w + self.kx0..][..g.w - self.kx0];
@@ -153,7 +162,19 @@ impl Tile<'_> {
                     }
                 }
             }
-            if tail < g.wo {
+            if overlap {
+                let off = g.wo - S::F32_LANES;
+                let mut gv = [zero; P];
+                for (v, row) in gv.iter_mut().zip(&grow) {
+                    *v = simd.select_f32s(keep, S::as_simd_f32s(&row[off..]).0[0], zero);
+                }
+                for q in 0..Q {
+                    let xv = S::as_simd_f32s(&xrow[off + q..][..S::F32_LANES]).0[0];
+                    for (ap, &gp) in a.iter_mut().zip(&gv) {
+                        ap[q] = simd.mul_add_e_f32s(gp, xv, ap[q]);
+                    }
+                }
+            } else if tail < g.wo {
                 let n = g.wo - tail;
                 let mut gv = [simd.splat_f32s(0.0); P];
                 for (v, row) in gv.iter_mut().zip(&grow) {
