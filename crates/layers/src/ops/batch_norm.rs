@@ -42,28 +42,33 @@ impl CustomOp1 for ChannelStats {
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
         let (b, c, plane) = dims(l)?;
         let x = super::f32_slice(s, l, "batch_norm", "input")?;
-        let n = (b * plane).max(1) as f64;
-        let stats = per_channel(x, b, c, plane, |_, planes| {
-            // Two passes (mean, then squared deviations) in f64 partial sums: no cancellation for large means.
-            let planes: Vec<&[f32]> = planes.collect();
-            let sum = |f: &dyn Fn(f32) -> f32| -> f64 {
-                planes
-                    .iter()
-                    .flat_map(|p| p.chunks(1024))
-                    .map(|v| f64::from(v.iter().map(|&x| f(x)).sum::<f32>()))
-                    .sum()
-            };
-            let mean = sum(&|x| x) / n;
-            let m = mean as f32;
-            (mean, sum(&|x| (x - m) * (x - m)) / n)
-        });
-        let mut out = vec![0f32; 2 * c];
-        for (ch, (m, v)) in stats.into_iter().enumerate() {
-            out[ch] = m as f32;
-            out[c + ch] = v as f32;
-        }
-        Ok((CpuStorage::F32(out), Shape::from((2, c))))
+        Ok((CpuStorage::F32(channel_stats_of(x, b, c, plane)), Shape::from((2, c))))
     }
+}
+
+/// `[mean; biased variance]` per channel of `b` items of `c` planes of `plane` values.
+pub(super) fn channel_stats_of(x: &[f32], b: usize, c: usize, plane: usize) -> Vec<f32> {
+    let n = (b * plane).max(1) as f64;
+    let stats = per_channel(x, b, c, plane, |_, planes| {
+        // Two passes (mean, then squared deviations) in f64 partial sums: no cancellation for large means.
+        let planes: Vec<&[f32]> = planes.collect();
+        let sum = |f: &dyn Fn(f32) -> f32| -> f64 {
+            planes
+                .iter()
+                .flat_map(|p| p.chunks(1024))
+                .map(|v| f64::from(v.iter().map(|&x| f(x)).sum::<f32>()))
+                .sum()
+        };
+        let mean = sum(&|x| x) / n;
+        let m = mean as f32;
+        (mean, sum(&|x| (x - m) * (x - m)) / n)
+    });
+    let mut out = vec![0f32; 2 * c];
+    for (ch, (m, v)) in stats.into_iter().enumerate() {
+        out[ch] = m as f32;
+        out[c + ch] = v as f32;
+    }
+    out
 }
 
 /// `(x, stats [2,C] = mean/var, affine [2,C] = gamma/beta) → y`. With `train`, the backward treats the statistics as

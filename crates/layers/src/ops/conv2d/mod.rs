@@ -19,7 +19,7 @@ mod weight_grad;
 /// Shapes of one convolution. `h × w` is the input plane after the zero padding (`pad` per side), which the
 /// kernels see; the tensors hold `ih × iw` planes.
 #[derive(Clone, Copy, Debug)]
-struct Geom {
+pub(in crate::ops) struct Geom {
     b: usize,
     c: usize,
     ih: usize,
@@ -34,7 +34,8 @@ struct Geom {
 }
 
 impl Geom {
-    fn new(x: &Shape, w: &Shape, pad: usize) -> Result<Geom> {
+    /// The shapes of `x` (`[B, C, H, W]`) convolved with `w` (`[O, C, K, K]`) after a zero padding of `pad`.
+    pub(in crate::ops) fn new(x: &Shape, w: &Shape, pad: usize) -> Result<Geom> {
         let (b, c, ih, iw) = x.dims4()?;
         let (o, c2, kh, kw) = w.dims4()?;
         let padded = |n: usize| pad.checked_mul(2).and_then(|p| p.checked_add(n));
@@ -143,20 +144,7 @@ impl CustomOp3 for Conv2dFwd {
         if bias.len() != g.o {
             candle_core::bail!("conv2d: bias has {} values for {} output channels", bias.len(), g.o);
         }
-        let mut out = vec![0f32; g.b * g.out_item()];
-        for_items(&mut out, g.out_item(), g.b, |i, out_b, parallel| {
-            let mut buf = Vec::new();
-            let corr = direct::Correlation {
-                inp: g.padded(&x[i * g.in_item()..(i + 1) * g.in_item()], &mut buf),
-                planes_in: g.c,
-                ih: g.h,
-                iw: g.w,
-                k: g.k,
-                wt: w,
-                init: Some(bias),
-            };
-            corr.run_all(out_b, parallel);
-        });
+        let out = forward(&g, x, w, bias);
         Ok((CpuStorage::F32(out), Shape::from((g.b, g.o, g.ho, g.wo))))
     }
 
@@ -210,24 +198,7 @@ impl CustomOp2 for Conv2dGradWeight {
             super::f32_slice(sx, lx, "conv2d", "input")?,
             super::f32_slice(sg, lg, "conv2d", "gradient")?,
         );
-        let plane = g.ho * g.wo;
-        let mut total = weight_grad::weight_grad(&g, x, gout, GRAD_ITEMS_PER_GROUP);
-        // The bias gradient: per output channel, the sum of the output gradient.
-        let gb: Vec<f32> = (0..g.o)
-            .into_par_iter()
-            .map(|o| {
-                (0..g.b)
-                    .map(|i| {
-                        let start = i * g.out_item() + o * plane;
-                        gout[start..start + plane]
-                            .chunks(1024)
-                            .map(|c| f64::from(c.iter().sum::<f32>()))
-                            .sum::<f64>()
-                    })
-                    .sum::<f64>() as f32
-            })
-            .collect();
-        total.extend_from_slice(&gb);
+        let total = grad_weight_bias(&g, x, gout);
         Ok((CpuStorage::F32(total), Shape::from(g.o * g.ckk() + g.o)))
     }
 }
@@ -249,58 +220,108 @@ impl CustomOp2 for Conv2dGradInput {
             super::f32_slice(sw, lw, "conv2d", "weight")?,
             super::f32_slice(sg, lg, "conv2d", "gradient")?,
         );
-        let k = g.k;
-        // The kernel flipped and transposed: wt[c][o][ky][kx] = w[o][c][K−1−ky][K−1−kx].
-        let mut wt = vec![0f32; g.c * g.o * k * k];
-        for o in 0..g.o {
-            for c in 0..g.c {
-                for ky in 0..k {
-                    for kx in 0..k {
-                        wt[((c * g.o + o) * k + ky) * k + kx] =
-                            w[((o * g.c + c) * k + (k - 1 - ky)) * k + (k - 1 - kx)];
-                    }
+        let gx = grad_input(&g, w, gout);
+        Ok((CpuStorage::F32(gx), Shape::from((g.b, g.c, g.ih, g.iw))))
+    }
+}
+
+/// The forward: `x` (`[B, C, ih, iw]`) convolved with `w` plus `bias`, `[B, O, ho, wo]`.
+pub(in crate::ops) fn forward(g: &Geom, x: &[f32], w: &[f32], bias: &[f32]) -> Vec<f32> {
+    let g = *g;
+    let mut out = vec![0f32; g.b * g.out_item()];
+    for_items(&mut out, g.out_item(), g.b, |i, out_b, parallel| {
+        let mut buf = Vec::new();
+        let corr = direct::Correlation {
+            inp: g.padded(&x[i * g.in_item()..(i + 1) * g.in_item()], &mut buf),
+            planes_in: g.c,
+            ih: g.h,
+            iw: g.w,
+            k: g.k,
+            wt: w,
+            init: Some(bias),
+        };
+        corr.run_all(out_b, parallel);
+    });
+    out
+}
+
+/// The weight and bias gradients from the output gradient `gout`: `[dW (O·C·K·K) ++ dbias (O)]`.
+pub(in crate::ops) fn grad_weight_bias(g: &Geom, x: &[f32], gout: &[f32]) -> Vec<f32> {
+    let g = *g;
+    let plane = g.ho * g.wo;
+    let mut total = weight_grad::weight_grad(&g, x, gout, GRAD_ITEMS_PER_GROUP);
+    // The bias gradient: per output channel, the sum of the output gradient.
+    let gb: Vec<f32> = (0..g.o)
+        .into_par_iter()
+        .map(|o| {
+            (0..g.b)
+                .map(|i| {
+                    let start = i * g.out_item() + o * plane;
+                    gout[start..start + plane]
+                        .chunks(1024)
+                        .map(|c| f64::from(c.iter().sum::<f32>()))
+                        .sum::<f64>()
+                })
+                .sum::<f64>() as f32
+        })
+        .collect();
+    total.extend_from_slice(&gb);
+    total
+}
+
+/// The input gradient from the output gradient `gout`, `[B, C, ih, iw]`.
+pub(in crate::ops) fn grad_input(g: &Geom, w: &[f32], gout: &[f32]) -> Vec<f32> {
+    let g = *g;
+    let k = g.k;
+    // The kernel flipped and transposed: wt[c][o][ky][kx] = w[o][c][K−1−ky][K−1−kx].
+    let mut wt = vec![0f32; g.c * g.o * k * k];
+    for o in 0..g.o {
+        for c in 0..g.c {
+            for ky in 0..k {
+                for kx in 0..k {
+                    wt[((c * g.o + o) * k + ky) * k + kx] = w[((o * g.c + c) * k + (k - 1 - ky)) * k + (k - 1 - kx)];
                 }
             }
         }
-        // The output gradient zero-padded by K − 1 on every side: (H + K − 1) × (W + K − 1) planes.
-        let (ph, pw) = (g.h + k - 1, g.w + k - 1);
-        let mut gx = vec![0f32; g.b * g.in_item()];
-        for_items(&mut gx, g.in_item(), g.b, |i, gx_b, parallel| {
-            let mut padded = Vec::new();
-            pad_planes(
-                &gout[i * g.out_item()..(i + 1) * g.out_item()],
-                (g.ho, g.wo),
-                k - 1,
-                &mut padded,
-            );
-            let corr = direct::Correlation {
-                inp: &padded,
-                planes_in: g.o,
-                ih: ph,
-                iw: pw,
-                k,
-                wt: &wt,
-                init: None,
-            };
-            // With padding, the gradient of the padded planes, then their inner part.
-            let mut full = Vec::new();
-            let dst: &mut [f32] = if g.pad == 0 {
-                gx_b
-            } else {
-                full.resize(g.c * g.h * g.w, 0.0);
-                &mut full
-            };
-            corr.run_all(dst, parallel);
-            if g.pad > 0 {
-                for (d, s) in gx_b.chunks_exact_mut(g.ih * g.iw).zip(full.chunks_exact(g.h * g.w)) {
-                    for (r, row) in d.chunks_exact_mut(g.iw).enumerate() {
-                        row.copy_from_slice(&s[(r + g.pad) * g.w + g.pad..][..g.iw]);
-                    }
+    }
+    // The output gradient zero-padded by K − 1 on every side: (H + K − 1) × (W + K − 1) planes.
+    let (ph, pw) = (g.h + k - 1, g.w + k - 1);
+    let mut gx = vec![0f32; g.b * g.in_item()];
+    for_items(&mut gx, g.in_item(), g.b, |i, gx_b, parallel| {
+        let mut padded = Vec::new();
+        pad_planes(
+            &gout[i * g.out_item()..(i + 1) * g.out_item()],
+            (g.ho, g.wo),
+            k - 1,
+            &mut padded,
+        );
+        let corr = direct::Correlation {
+            inp: &padded,
+            planes_in: g.o,
+            ih: ph,
+            iw: pw,
+            k,
+            wt: &wt,
+            init: None,
+        };
+        // With padding, the gradient of the padded planes, then their inner part.
+        let mut full = Vec::new();
+        let dst: &mut [f32] = if g.pad == 0 {
+            gx_b
+        } else {
+            full.resize(g.c * g.h * g.w, 0.0);
+            &mut full
+        };
+        corr.run_all(dst, parallel);
+        if g.pad > 0 {
+            for (d, s) in gx_b.chunks_exact_mut(g.ih * g.iw).zip(full.chunks_exact(g.h * g.w)) {
+                for (r, row) in d.chunks_exact_mut(g.iw).enumerate() {
+                    row.copy_from_slice(&s[(r + g.pad) * g.w + g.pad..][..g.iw]);
                 }
             }
-        });
-        Ok((CpuStorage::F32(gx), Shape::from((g.b, g.c, g.ih, g.iw))))
-    }
+        }
+    });
+    gx
 }
 
 /// Convolution with bias, stride 1, no padding: `x [B,C,H,W]`, `w [O,C,K,K]`, `bias [O]` → `[B,O,H−K+1,W−K+1]`.

@@ -5,7 +5,7 @@
 //! Dropout is deterministic: element `i` of a call with seed `s` is kept iff `hash(s, i) ≥ p` (SplitMix64), so the
 //! backward regenerates the forward's mask, and a run is reproducible from its seed.
 
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
@@ -142,7 +142,8 @@ pub fn dropout_multipliers(shape: &Shape, params: &PostConvParams) -> Result<Ten
     DropMask::new(params).tensor(shape)
 }
 
-struct Dims {
+/// The shapes of one call: `c` planes of `h × w` pooled to `ho × wo`.
+pub(in crate::ops) struct Dims {
     c: usize,
     h: usize,
     w: usize,
@@ -150,24 +151,33 @@ struct Dims {
     wo: usize,
 }
 
-fn dims(l: &Layout) -> Result<(usize, Dims)> {
-    let (b, c, h, w) = l.shape().dims4()?;
-    if h < 2 || w < 2 {
-        candle_core::bail!(
-            "post_conv: input {:?} is smaller than the 2×2 pooling window",
-            l.shape()
-        );
+impl Dims {
+    /// The shapes of `[B, C, H, W]` input `shape`, and `B`.
+    pub(in crate::ops) fn new(shape: &Shape) -> Result<(usize, Dims)> {
+        let (b, c, h, w) = shape.dims4()?;
+        if h < 2 || w < 2 {
+            candle_core::bail!("post_conv: input {shape:?} is smaller than the 2×2 pooling window");
+        }
+        Ok((
+            b,
+            Dims {
+                c,
+                h,
+                w,
+                ho: h / 2,
+                wo: w / 2,
+            },
+        ))
     }
-    Ok((
-        b,
-        Dims {
-            c,
-            h,
-            w,
-            ho: h / 2,
-            wo: w / 2,
-        },
-    ))
+
+    /// Values of the pooled output of `b` items.
+    pub(in crate::ops) fn out_len(&self, b: usize) -> usize {
+        b * self.c * self.ho * self.wo
+    }
+}
+
+fn dims(l: &Layout) -> Result<(usize, Dims)> {
+    Dims::new(l.shape())
 }
 
 /// Per-channel `(scale, shift, mean, inv_std)` of the batch norm.
@@ -181,11 +191,51 @@ fn channel_coefs(st: &[f32], af: &[f32], c: usize, eps: f64) -> Vec<(f32, f32, f
         .collect()
 }
 
+/// The forward on slices: `x` (`b` items of `d`), `st = [mean; var]`, `af = [gamma; beta]` → the pooled output
+/// and the winners' codes.
+pub(in crate::ops) fn forward(
+    x: &[f32],
+    b: usize,
+    d: &Dims,
+    st: &[f32],
+    af: &[f32],
+    p: &PostConvParams,
+) -> (Vec<f32>, Vec<u8>) {
+    let coefs = channel_coefs(st, af, d.c, p.eps);
+    let (plane, oplane) = (d.h * d.w, d.ho * d.wo);
+    let mut y = vec![0f32; b * d.c * oplane];
+    let mut codes = vec![0u8; y.len()];
+    let mask = DropMask::new(p);
+    y.par_chunks_mut(oplane)
+        .zip(codes.par_chunks_mut(oplane))
+        .enumerate()
+        .for_each_init(
+            || forward::Scratch::new(d.wo),
+            |scratch, (pi, (yp, cp))| {
+                let (scale, shift, _, _) = coefs[pi % d.c];
+                pulp::Arch::new().dispatch(forward::PlaneForward {
+                    x: &x[pi * plane..(pi + 1) * plane],
+                    w: d.w,
+                    wo: d.wo,
+                    scale,
+                    shift,
+                    slope: p.slope,
+                    mask,
+                    base: (pi * plane) as u64,
+                    y: yp,
+                    codes: cp,
+                    scratch,
+                });
+            },
+        );
+    (y, codes)
+}
+
 /// The forward op. It keeps, per pooled output, a code of the window's winner for its backward: bits 0–1 the
 /// position in the window, bit 2 set when the winner's pre-activation is negative, bit 3 set when it was dropped.
 struct PostConvFwd {
     params: PostConvParams,
-    winners: Mutex<Vec<u8>>,
+    winners: Mutex<Arc<[u8]>>,
 }
 
 impl CustomOp3 for PostConvFwd {
@@ -205,35 +255,9 @@ impl CustomOp3 for PostConvFwd {
         let (b, d) = dims(lx)?;
         let (x, st, af) = super::norm_inputs("post_conv", (sx, lx), (ss, ls), (sa, la), d.c)?;
         let p = &self.params;
-        let coefs = channel_coefs(st, af, d.c, p.eps);
-        let (plane, oplane) = (d.h * d.w, d.ho * d.wo);
-        let mut y = vec![0f32; b * d.c * oplane];
-        let mut codes = vec![0u8; y.len()];
-        let mask = DropMask::new(p);
-        y.par_chunks_mut(oplane)
-            .zip(codes.par_chunks_mut(oplane))
-            .enumerate()
-            .for_each_init(
-                || forward::Scratch::new(d.wo),
-                |scratch, (pi, (yp, cp))| {
-                    let (scale, shift, _, _) = coefs[pi % d.c];
-                    pulp::Arch::new().dispatch(forward::PlaneForward {
-                        x: &x[pi * plane..(pi + 1) * plane],
-                        w: d.w,
-                        wo: d.wo,
-                        scale,
-                        shift,
-                        slope: p.slope,
-                        mask,
-                        base: (pi * plane) as u64,
-                        y: yp,
-                        codes: cp,
-                        scratch,
-                    });
-                },
-            );
+        let (y, codes) = forward(x, b, &d, st, af, p);
         if let Ok(mut slot) = self.winners.lock() {
-            *slot = codes;
+            *slot = codes.into();
         }
         Ok((CpuStorage::F32(y), Shape::from((b, d.c, d.ho, d.wo))))
     }
@@ -247,33 +271,38 @@ impl CustomOp3 for PostConvFwd {
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let packed = Tensor::cat(&[stats, affine], 0)?;
-        let winners = self.winners.lock().map(|w| w.clone()).unwrap_or_default();
+        let winners = self
+            .winners
+            .lock()
+            .map(|w| Arc::clone(&w))
+            .unwrap_or_else(|_| Arc::from([]));
         if winners.len() != grad.elem_count() {
             candle_core::bail!("post_conv backward: no forward record of this call");
         }
-        let out = x.apply_op3_no_bwd(
-            &grad.contiguous()?,
-            &packed,
-            &PostConvBwd {
-                params: self.params,
-                winners,
-                kept: kept_scale(&self.params),
-            },
-        )?;
+        let out = x.apply_op3_no_bwd(&grad.contiguous()?, &packed, &PostConvBwd::new(self.params, winners))?;
         let (gx, g_affine) = super::split_input_and_affine_grads(&out, x, affine.dim(1)?)?;
         Ok((Some(gx), None, Some(g_affine)))
     }
 }
 
 /// `(x, grad_y, [mean; var; gamma; beta]) → [grad_x (flattened) ++ grad_gamma ++ grad_beta]`.
-struct PostConvBwd {
+pub(in crate::ops) struct PostConvBwd {
     params: PostConvParams,
-    winners: Vec<u8>,
+    winners: Arc<[u8]>,
     /// The kept elements' dropout scale, worked out once (it was once per window, each with a libm `round`).
     kept: f32,
 }
 
 impl PostConvBwd {
+    /// The backward of a forward call with `params` whose winners' codes are `winners`.
+    pub(in crate::ops) fn new(params: PostConvParams, winners: Arc<[u8]>) -> PostConvBwd {
+        PostConvBwd {
+            params,
+            winners,
+            kept: kept_scale(&params),
+        }
+    }
+
     /// For the pooled output at (i, j) of a plane with code `c`: the winner's index in the plane and the gradient
     /// with respect to the batch-norm output there.
     #[inline]
@@ -286,36 +315,22 @@ impl PostConvBwd {
     }
 }
 
-impl CustomOp3 for PostConvBwd {
-    fn name(&self) -> &'static str {
-        "pp-post-conv-bwd"
-    }
-
-    fn cpu_fwd(
-        &self,
-        sx: &CpuStorage,
-        lx: &Layout,
-        sg: &CpuStorage,
-        lg: &Layout,
-        sp: &CpuStorage,
-        lp: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        let (b, d) = dims(lx)?;
-        let (x, g, pk) = (
-            super::f32_slice(sx, lx, "post_conv", "input")?,
-            super::f32_slice(sg, lg, "post_conv", "gradient")?,
-            super::f32_slice(sp, lp, "post_conv", "params")?,
-        );
+impl PostConvBwd {
+    /// The backward on slices: `x` (`b` items of `d`), the output gradient `g`, `pk = [mean; var; gamma; beta]`
+    /// → `[grad_x ++ grad_gamma ++ grad_beta]`.
+    pub(in crate::ops) fn backward(&self, x: &[f32], g: &[f32], b: usize, d: &Dims, pk: &[f32]) -> Result<Vec<f32>> {
         let c = d.c;
-        if g.len() != b * c * d.ho * d.wo || pk.len() != 4 * c {
+        let p = &self.params;
+        if g.len() != d.out_len(b) || pk.len() != 4 * c || x.len() != b * c * d.h * d.w {
             candle_core::bail!(
-                "post_conv backward: gradient {:?} / params {:?} do not fit {:?}",
-                lg.shape(),
-                lp.shape(),
-                lx.shape()
+                "post_conv backward: {} gradients, {} params and {} inputs do not fit {b} items of {c} planes of {} x {}",
+                g.len(),
+                pk.len(),
+                x.len(),
+                d.h,
+                d.w
             );
         }
-        let p = &self.params;
         if self.winners.len() != g.len() {
             candle_core::bail!(
                 "post_conv backward: {} winner codes for {} gradients",
@@ -386,7 +401,40 @@ impl CustomOp3 for PostConvBwd {
                 }
             }
         });
-        Ok((CpuStorage::F32(out), Shape::from(x.len() + 2 * c)))
+        Ok(out)
+    }
+}
+
+impl CustomOp3 for PostConvBwd {
+    fn name(&self) -> &'static str {
+        "pp-post-conv-bwd"
+    }
+
+    fn cpu_fwd(
+        &self,
+        sx: &CpuStorage,
+        lx: &Layout,
+        sg: &CpuStorage,
+        lg: &Layout,
+        sp: &CpuStorage,
+        lp: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (b, d) = dims(lx)?;
+        let (x, g, pk) = (
+            super::f32_slice(sx, lx, "post_conv", "input")?,
+            super::f32_slice(sg, lg, "post_conv", "gradient")?,
+            super::f32_slice(sp, lp, "post_conv", "params")?,
+        );
+        let out = self.backward(x, g, b, &d, pk).map_err(|e| {
+            e.context(format!(
+                "gradient {:?}, params {:?}, input {:?}",
+                lg.shape(),
+                lp.shape(),
+                lx.shape()
+            ))
+        })?;
+        let n = out.len();
+        Ok((CpuStorage::F32(out), Shape::from(n)))
     }
 }
 
@@ -402,7 +450,7 @@ pub fn bn_dropout_leaky_pool(x: &Tensor, stats: &Tensor, affine: &Tensor, params
             &affine.contiguous()?,
             PostConvFwd {
                 params: *params,
-                winners: Mutex::new(Vec::new()),
+                winners: Mutex::new(Arc::from([])),
             },
         )
     } else {
