@@ -17,7 +17,8 @@ pub enum Backend {
     /// This crate's fused CPU ops (falls back to candle's on other devices).
     #[default]
     Fast,
-    /// candle's own ops only (`conv2d`, `candle_nn::BatchNorm`, `max_pool2d`): the baseline of the benchmarks.
+    /// candle's own ops only (`conv2d`, `candle_nn::BatchNorm`, `max_pool2d`): the baseline of the benchmarks. Not
+    /// a training path: candle 0.11.1's `max_pool2d` backward scales the gradient by 1/4 per pool.
     Stock,
 }
 
@@ -183,20 +184,28 @@ impl BatchNorm2d {
     pub(crate) fn stats_and_affine(&self, x: &Tensor, train: bool) -> Result<(Tensor, Tensor)> {
         let affine = Tensor::stack(&[&self.weight, &self.bias], 0)?;
         if !train {
-            return Ok((
-                Tensor::stack(&[self.running_mean.as_tensor(), self.running_var.as_tensor()], 0)?,
-                affine,
-            ));
+            return Ok((self.running_stats()?, affine));
         }
         let stats = ops::channel_stats(x)?;
-        let n = (x.elem_count() / x.dim(1)?) as f64;
+        self.update_running(&stats, x.elem_count() / x.dim(1)?)?;
+        Ok((stats, affine))
+    }
+
+    /// The running statistics `[mean; var]` (`[2, C]`).
+    pub(crate) fn running_stats(&self) -> Result<Tensor> {
+        Tensor::stack(&[self.running_mean.as_tensor(), self.running_var.as_tensor()], 0)
+    }
+
+    /// Moves the running statistics towards the batch statistics `stats = [mean; biased var]` of `n` values per
+    /// channel (the variance made unbiased, as PyTorch does).
+    pub(crate) fn update_running(&self, stats: &Tensor, n: usize) -> Result<()> {
+        let n = n as f64;
         let m = self.momentum;
         let unbiased = (stats.get(1)? * (n / (n - 1.0).max(1.0)))?;
         self.running_mean
             .set(&((self.running_mean.as_tensor() * (1.0 - m))? + (stats.get(0)? * m)?)?)?;
         self.running_var
-            .set(&((self.running_var.as_tensor() * (1.0 - m))? + (unbiased * m)?)?)?;
-        Ok((stats, affine))
+            .set(&((self.running_var.as_tensor() * (1.0 - m))? + (unbiased * m)?)?)
     }
 }
 
@@ -278,8 +287,7 @@ impl ConvStack {
         for (i, block) in self.blocks.iter().enumerate() {
             h = match self.cfg.backend {
                 Backend::Fast => {
-                    let z = ops::conv2d(&h, &block.weight, &block.bias)?;
-                    let (stats, affine) = block.bn.stats_and_affine(&z, train)?;
+                    // The block as one op: candle never holds the convolution output's gradient.
                     let params = PostConvParams {
                         eps: self.cfg.bn_eps,
                         dropout: self.cfg.dropout,
@@ -287,7 +295,16 @@ impl ConvStack {
                         train,
                         seed: mix_seed(seed, call, i as u64),
                     };
-                    ops::bn_dropout_leaky_pool(&z, &stats, &affine, &params)?
+                    let p3 = Tensor::stack(&[&block.bias, &block.bn.weight, &block.bn.bias], 0)?;
+                    let running = if train { None } else { Some(block.bn.running_stats()?) };
+                    let (y, stats) =
+                        ops::conv_bn_dropout_leaky_pool(&h, &block.weight, &p3, running.as_ref(), &params)?;
+                    if train {
+                        let (_, _, hh, ww) = h.dims4()?;
+                        let k = block.weight.dim(3)?;
+                        block.bn.update_running(&stats, b * (hh + 1 - k) * (ww + 1 - k))?;
+                    }
+                    y
                 }
                 Backend::Stock => {
                     let z = h
@@ -338,5 +355,78 @@ mod tests {
         let mut c = ConvStackConfig::table_i();
         c.blocks[0].kernel = 0;
         assert_eq!(c.output_dims(100, 100), None);
+    }
+
+    /// The fast backend (one fused op per block) against candle's stock ops, without dropout: the same outputs,
+    /// gradients (candle's scaled max-pool gradient corrected) and running statistics, to rounding.
+    #[test]
+    fn the_fast_stack_matches_the_stock_stack() {
+        use candle_core::{DType, Device};
+        use candle_nn::VarMap;
+        let dev = Device::Cpu;
+        let build = |backend: Backend, vm: &VarMap| {
+            let cfg = ConvStackConfig {
+                dropout: 0.0,
+                backend,
+                ..ConvStackConfig::table_i()
+            };
+            ConvStack::new(&cfg, VarBuilder::from_varmap(vm, DType::F32, &dev)).expect("stack")
+        };
+        let (vm_fast, vm_stock) = (VarMap::new(), VarMap::new());
+        let (fast, stock) = (build(Backend::Fast, &vm_fast), build(Backend::Stock, &vm_stock));
+        // The same initial values in both.
+        let fast_vars = vm_fast.data().lock().expect("vars").clone();
+        for (name, v) in vm_stock.data().lock().expect("vars").iter() {
+            v.set(fast_vars[name].as_tensor()).expect("set");
+        }
+        let x = Tensor::rand(0f32, 1.0, (3, 3, 30, 30), &dev).expect("x");
+        let close = |a: &Tensor, b: &Tensor, what: &str| {
+            let d = (a - b)
+                .expect("d")
+                .abs()
+                .expect("abs")
+                .max_all()
+                .expect("max")
+                .to_scalar::<f32>()
+                .expect("s");
+            let m = b
+                .abs()
+                .expect("abs")
+                .max_all()
+                .expect("max")
+                .to_scalar::<f32>()
+                .expect("s");
+            assert!(d <= 1e-4 * (1.0 + m), "{what}: max difference {d}, scale {m}");
+        };
+        for train in [true, false] {
+            let (yf, ys) = (
+                fast.forward_t(&x, train).expect("fast"),
+                stock.forward_t(&x, train).expect("stock"),
+            );
+            close(&yf, &ys, &format!("output, train={train}"));
+            if train {
+                let r = Tensor::rand(-1f32, 1.0, yf.shape(), &dev).expect("r");
+                let gf = (&yf * &r).expect("m").sum_all().expect("s").backward().expect("bwd");
+                let gs = (&ys * &r).expect("m").sum_all().expect("s").backward().expect("bwd");
+                let stock_vars = vm_stock.data().lock().expect("vars").clone();
+                for (name, v) in &fast_vars {
+                    if let Some(g) = gf.get(v.as_tensor()) {
+                        // candle 0.11.1's max_pool2d backward scales the gradient by 1/4 (see
+                        // `tests/grad_check.rs`): block i's parameters sit under 3 − i of its pools.
+                        let block: i32 = name["blocks.".len()..][..1].parse().expect("block index");
+                        let want = gs.get(stock_vars[name].as_tensor()).expect("stock gradient");
+                        let want = (want * 4f64.powi(3 - block)).expect("scale");
+                        close(g, &want, &format!("gradient of {name}"));
+                    } else {
+                        assert!(name.contains("running"), "no gradient for {name}");
+                    }
+                }
+                for (name, v) in &stock_vars {
+                    if name.contains("running") {
+                        close(fast_vars[name].as_tensor(), v.as_tensor(), name);
+                    }
+                }
+            }
+        }
     }
 }

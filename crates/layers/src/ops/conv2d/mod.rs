@@ -62,6 +62,11 @@ impl Geom {
         })
     }
 
+    /// The output's `(B, O, ho, wo)`.
+    pub(in crate::ops) fn out_dims(&self) -> (usize, usize, usize, usize) {
+        (self.b, self.o, self.ho, self.wo)
+    }
+
     /// Weights per output channel (C·K·K).
     fn ckk(&self) -> usize {
         self.c * self.k * self.k

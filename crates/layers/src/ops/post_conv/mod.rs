@@ -356,7 +356,7 @@ impl PostConvBwd {
                     for i in 0..d.ho {
                         for j in 0..d.wo {
                             let o = i * d.wo + j;
-                            let (k, dbn) = self.winner(&d, i, j, cp[o], gp[o]);
+                            let (k, dbn) = self.winner(d, i, j, cp[o], gp[o]);
                             a1 += dbn;
                             a2 += dbn * (xp[k] - mean) * inv;
                         }
@@ -396,7 +396,7 @@ impl PostConvBwd {
             for i in 0..d.ho {
                 for j in 0..d.wo {
                     let o = i * d.wo + j;
-                    let (k, dbn) = self.winner(&d, i, j, cp[o], gp[o]);
+                    let (k, dbn) = self.winner(d, i, j, cp[o], gp[o]);
                     gxp[k] += k_ch * dbn;
                 }
             }
