@@ -88,7 +88,7 @@ impl OpTimer<'_> {
             sync(&op_fn()?)?;
             Ok(())
         })?;
-        let mut bwd = 0.0;
+        let mut bwd = Vec::with_capacity(self.iters.max(1));
         // The forward of each backward run is not timed: only `backward()`.
         for k in 0..=self.iters.max(1) {
             let loss = op_fn()?.apply_op1(SeedGradient(g.clone()))?;
@@ -100,10 +100,11 @@ impl OpTimer<'_> {
                 anyhow::bail!("{model} {op}: the backward reaches no gradient of input {i}");
             }
             if k > 0 {
-                bwd += dt;
+                bwd.push(dt);
             }
         }
-        let bwd = bwd / self.iters.max(1) as f64;
+        bwd.sort_by(f64::total_cmp);
+        let bwd = bwd[bwd.len() / 2];
         let flops_fwd = flops.map(|f| f.0);
         let (size, batch, threads) = (self.size, self.batch, self.threads);
         let mut line = format!(
@@ -210,6 +211,20 @@ pub(super) fn run_ops(
                 let stats = ops::channel_stats(z.as_tensor())?;
                 ops::bn_dropout_leaky_pool(z.as_tensor(), &stats, affine.as_tensor(), &params)
             },
+        )?;
+        // The whole block as the model runs it (one fused op); its rates count the convolution's FLOPs only.
+        let bias_affine = leaf(&[3, co], &dev)?;
+        let block_leaves: Vec<&Var> = if i == 0 {
+            vec![&w, &bias_affine]
+        } else {
+            vec![&x, &w, &bias_affine]
+        };
+        t.time(
+            "intent",
+            &format!("block{layer}"),
+            Some((flops, bwd_flops)),
+            &block_leaves,
+            &|| Ok(ops::conv_bn_dropout_leaky_pool(&x_t, w.as_tensor(), bias_affine.as_tensor(), None, &params)?.0),
         )?;
         s = so / 2;
     }
