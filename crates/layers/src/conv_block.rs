@@ -55,15 +55,17 @@ impl ConvBnLeaky {
     /// # Shapes
     /// `[B, c_in, H, W]` → `[B, c_out, H, W]`.
     pub fn forward_t(&self, x: &Tensor, train: bool) -> Result<Tensor> {
-        // One op: candle never holds the convolution's or the batch norm's output gradient.
-        let p3 = self.bn.with_affine(&self.bias)?;
-        let running = if train { None } else { Some(self.bn.running_stats()?) };
-        let settings = (self.pad, self.eps, self.slope as f32, train);
-        let (y, stats) = ops::conv_bn_leaky(x, &self.weight, &p3, running.as_ref(), settings)?;
-        if train {
-            let (b, _, h, w) = y.dims4()?;
-            self.bn.update_running(&stats, b * h * w)?;
-        }
-        Ok(y)
+        let z = ops::conv2d_padded(x, &self.weight, &self.bias, self.pad)?;
+        let (stats, affine) = self.bn.stats_and_affine(&z, train)?;
+        let y = ops::batch_norm(&z, &stats, &affine, self.eps, train)?;
+        ops::activation_dropout(
+            &y,
+            ops::Activation::LeakyRelu {
+                slope: self.slope as f32,
+            },
+            0.0,
+            0,
+            false,
+        )
     }
 }

@@ -179,9 +179,16 @@ impl BatchNorm2d {
         Ok(bn)
     }
 
-    /// `[bias; gamma; beta]` (`[3, C]`) for the fused block ops, `bias` the convolution's.
-    pub(crate) fn with_affine(&self, bias: &Tensor) -> Result<Tensor> {
-        Tensor::stack(&[bias, &self.weight, &self.bias], 0)
+    /// `([mean; var], [gamma; beta])` for the fast ops: batch statistics (updating the running ones) in training,
+    /// running statistics otherwise.
+    pub(crate) fn stats_and_affine(&self, x: &Tensor, train: bool) -> Result<(Tensor, Tensor)> {
+        let affine = Tensor::stack(&[&self.weight, &self.bias], 0)?;
+        if !train {
+            return Ok((self.running_stats()?, affine));
+        }
+        let stats = ops::channel_stats(x)?;
+        self.update_running(&stats, x.elem_count() / x.dim(1)?)?;
+        Ok((stats, affine))
     }
 
     /// The running statistics `[mean; var]` (`[2, C]`).
@@ -288,7 +295,7 @@ impl ConvStack {
                         train,
                         seed: mix_seed(seed, call, i as u64),
                     };
-                    let p3 = block.bn.with_affine(&block.bias)?;
+                    let p3 = Tensor::stack(&[&block.bias, &block.bn.weight, &block.bn.bias], 0)?;
                     let running = if train { None } else { Some(block.bn.running_stats()?) };
                     let (y, stats) =
                         ops::conv_bn_dropout_leaky_pool(&h, &block.weight, &p3, running.as_ref(), &params)?;

@@ -71,28 +71,6 @@ pub(super) fn channel_stats_of(x: &[f32], b: usize, c: usize, plane: usize) -> V
     out
 }
 
-/// `f(batch norm of x)` for planes of `plane` values in `c` channels, `st = [mean; var]`, `af = [gamma; beta]`.
-pub(in crate::ops) fn apply(
-    x: &[f32],
-    c: usize,
-    plane: usize,
-    st: &[f32],
-    af: &[f32],
-    eps: f64,
-    f: impl Fn(f32) -> f32 + Sync,
-) -> Vec<f32> {
-    let mut y = vec![0f32; x.len()];
-    y.par_chunks_mut(plane.max(1)).enumerate().for_each(|(p, yp)| {
-        let ch = p % c;
-        let scale = af[ch] / (st[c + ch] + eps as f32).sqrt();
-        let shift = af[c + ch] - st[ch] * scale;
-        for (o, v) in yp.iter_mut().zip(&x[p * plane..(p + 1) * plane]) {
-            *o = f(v * scale + shift);
-        }
-    });
-    y
-}
-
 /// `(x, stats [2,C] = mean/var, affine [2,C] = gamma/beta) → y`. With `train`, the backward treats the statistics as
 /// functions of `x` (batch statistics); otherwise as constants (running statistics).
 struct BatchNormApply {
@@ -114,9 +92,18 @@ impl CustomOp3 for BatchNormApply {
         sa: &CpuStorage,
         la: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let (_, c, plane) = dims(lx)?;
+        let (b, c, plane) = dims(lx)?;
         let (x, st, af) = super::norm_inputs("batch_norm", (sx, lx), (ss, ls), (sa, la), c)?;
-        let y = apply(x, c, plane, st, af, self.eps, |t| t);
+        let mut y = vec![0f32; x.len()];
+        y.par_chunks_mut(plane).enumerate().for_each(|(p, yp)| {
+            let ch = p % c;
+            let scale = af[ch] / (st[c + ch] + self.eps as f32).sqrt();
+            let shift = af[c + ch] - st[ch] * scale;
+            for (o, v) in yp.iter_mut().zip(&x[p * plane..(p + 1) * plane]) {
+                *o = v * scale + shift;
+            }
+        });
+        let _ = b;
         Ok((CpuStorage::F32(y), lx.shape().clone()))
     }
 
@@ -138,50 +125,6 @@ impl CustomOp3 for BatchNormApply {
         let (gx, g_affine) = super::split_input_and_affine_grads(&out, x, affine.dim(1)?)?;
         Ok((Some(gx), None, Some(g_affine)))
     }
-}
-
-/// The batch norm's backward on slices: `x` and its gradient `g` (`b` items of `c` planes of `plane` values),
-/// `p = [mean; var; gamma; beta]`, the statistics those of the batch when `train` → `[grad_x ++ grad_gamma ++
-/// grad_beta]`.
-pub(in crate::ops) fn backward(
-    x: &[f32],
-    g: &[f32],
-    (b, c, plane): (usize, usize, usize),
-    p: &[f32],
-    eps: f64,
-    train: bool,
-) -> Vec<f32> {
-    let (mean, var, gamma) = (&p[..c], &p[c..2 * c], &p[2 * c..3 * c]);
-    let n = (b * plane) as f64;
-    // Per channel: Σ dy and Σ dy·x̂.
-    let sums = per_channel_pairs(x, g, b, c, plane, mean, var, eps);
-    let mut out = vec![0f32; x.len() + 2 * c];
-    let (gx, gaff) = out.split_at_mut(x.len());
-    for ch in 0..c {
-        gaff[ch] = sums[ch].1 as f32;
-        gaff[c + ch] = sums[ch].0 as f32;
-    }
-    gx.par_chunks_mut(plane).enumerate().for_each(|(pi, gp)| {
-        let ch = pi % c;
-        let inv = 1.0 / (f64::from(var[ch]) + eps).sqrt();
-        let k = (f64::from(gamma[ch]) * inv) as f32;
-        let xs = &x[pi * plane..(pi + 1) * plane];
-        let gs = &g[pi * plane..(pi + 1) * plane];
-        if train {
-            let (sdy, sdyx) = sums[ch];
-            let (a, bb) = ((sdy / n) as f32, (sdyx / n) as f32);
-            let (m, invf) = (mean[ch], inv as f32);
-            for ((o, &xv), &dy) in gp.iter_mut().zip(xs).zip(gs) {
-                let xhat = (xv - m) * invf;
-                *o = k * (dy - a - xhat * bb);
-            }
-        } else {
-            for (o, &dy) in gp.iter_mut().zip(gs) {
-                *o = k * dy;
-            }
-        }
-    });
-    out
 }
 
 /// `(x, grad_y, [mean; var; gamma; beta]) → [grad_x (flattened) ++ grad_gamma ++ grad_beta]`.
@@ -210,15 +153,36 @@ impl CustomOp3 for BatchNormGrad {
             super::f32_slice(sg, lg, "batch_norm", "gradient")?,
             super::f32_slice(sp, lp, "batch_norm", "params")?,
         );
-        if g.len() != x.len() || p.len() != 4 * c {
-            candle_core::bail!(
-                "batch_norm backward: gradient {:?} / params {:?} do not fit {:?}",
-                lg.shape(),
-                lp.shape(),
-                lx.shape()
-            );
+        let (mean, var, gamma) = (&p[..c], &p[c..2 * c], &p[2 * c..3 * c]);
+        let n = (b * plane) as f64;
+        // Per channel: Σ dy and Σ dy·x̂.
+        let sums = per_channel_pairs(x, g, b, c, plane, mean, var, self.eps);
+        let mut out = vec![0f32; x.len() + 2 * c];
+        let (gx, gaff) = out.split_at_mut(x.len());
+        for ch in 0..c {
+            gaff[ch] = sums[ch].1 as f32;
+            gaff[c + ch] = sums[ch].0 as f32;
         }
-        let out = backward(x, g, (b, c, plane), p, self.eps, self.train);
+        gx.par_chunks_mut(plane).enumerate().for_each(|(pi, gp)| {
+            let ch = pi % c;
+            let inv = 1.0 / (f64::from(var[ch]) + self.eps).sqrt();
+            let k = (f64::from(gamma[ch]) * inv) as f32;
+            let xs = &x[pi * plane..(pi + 1) * plane];
+            let gs = &g[pi * plane..(pi + 1) * plane];
+            if self.train {
+                let (sdy, sdyx) = sums[ch];
+                let (a, bb) = ((sdy / n) as f32, (sdyx / n) as f32);
+                let (m, invf) = (mean[ch], inv as f32);
+                for ((o, &xv), &dy) in gp.iter_mut().zip(xs).zip(gs) {
+                    let xhat = (xv - m) * invf;
+                    *o = k * (dy - a - xhat * bb);
+                }
+            } else {
+                for (o, &dy) in gp.iter_mut().zip(gs) {
+                    *o = k * dy;
+                }
+            }
+        });
         Ok((CpuStorage::F32(out), Shape::from(x.len() + 2 * c)))
     }
 }

@@ -7,7 +7,6 @@ mod activation;
 mod attention;
 mod batch_norm;
 mod conv2d;
-mod conv_bn_leaky;
 mod conv_tail;
 mod layer_norm;
 mod linear;
@@ -19,7 +18,6 @@ pub use activation::{activation_dropout, erf_f32, exp_f32, gelu_erf, Activation}
 pub use attention::attention;
 pub use batch_norm::{batch_norm, channel_stats};
 pub use conv2d::{conv2d, conv2d_padded};
-pub use conv_bn_leaky::conv_bn_leaky;
 pub use conv_tail::conv_bn_dropout_leaky_pool;
 pub use layer_norm::layer_norm;
 pub use linear::linear;

@@ -1,7 +1,6 @@
-//! The fused block ops (`conv_bn_dropout_leaky_pool`, `conv_bn_leaky`) against the compositions of the ops they
-//! fuse (conv2d, channel statistics, the fused tail; conv2d_padded, batch_norm, activation_dropout), which
-//! `grad_check.rs` checks against finite differences: the same values, the same statistics and the same
-//! gradients, value for value.
+//! The fused block op (`conv_bn_dropout_leaky_pool`) against the composition of the ops it fuses (conv2d, channel
+//! statistics, the fused tail), which `grad_check.rs` checks against finite differences: the same values, the
+//! same statistics and the same gradients, value for value.
 
 use candle_core::{Device, Tensor, Var};
 use layers::ops::{self, PostConvParams};
@@ -162,93 +161,4 @@ fn the_fused_block_refuses_inconsistent_inputs() {
         &train
     ))
     .is_empty());
-}
-
-/// [`run`] for the fully convolutional block: `conv_bn_leaky` or conv2d_padded → batch_norm → LeakyReLU.
-fn run_bn_leaky(fused: bool, track_x: bool, train: bool, (b, c, o, s, k): (usize, usize, usize, usize, usize)) -> Run {
-    let x = randn(&[b, c, s, s], 1);
-    let w = randn(&[o, c, k, k], 2);
-    let (bias, gamma, beta) = (randn(&[o], 3), randn(&[o], 4), randn(&[o], 5));
-    let running = Tensor::stack(
-        &[
-            Tensor::new(vec![0.05f32; o], &Device::Cpu).expect("t"),
-            Tensor::new(vec![1.3f32; o], &Device::Cpu).expect("t"),
-        ],
-        0,
-    )
-    .expect("running");
-    let xt = if track_x {
-        x.as_tensor().clone()
-    } else {
-        x.as_tensor().detach()
-    };
-    let (pad, eps, slope) = (k / 2, 1e-5, 0.01f32);
-    let (y, stats) = if fused {
-        let p3 = Tensor::stack(&[bias.as_tensor(), gamma.as_tensor(), beta.as_tensor()], 0).expect("p3");
-        ops::conv_bn_leaky(
-            &xt,
-            w.as_tensor(),
-            &p3,
-            (!train).then_some(&running),
-            (pad, eps, slope, train),
-        )
-        .expect("fused")
-    } else {
-        let z = ops::conv2d_padded(&xt, w.as_tensor(), bias.as_tensor(), pad).expect("conv");
-        let stats = if train {
-            ops::channel_stats(&z).expect("stats")
-        } else {
-            running.clone()
-        };
-        let affine = Tensor::stack(&[gamma.as_tensor(), beta.as_tensor()], 0).expect("affine");
-        let y = ops::batch_norm(&z, &stats, &affine, eps, train).expect("bn");
-        let y = ops::activation_dropout(&y, ops::Activation::LeakyRelu { slope }, 0.0, 0, false).expect("leaky");
-        (y, stats)
-    };
-    let r = randn(y.dims(), 7);
-    let g = (&y * r.as_tensor())
-        .expect("mul")
-        .sum_all()
-        .expect("sum")
-        .backward()
-        .expect("backward");
-    Run {
-        y: values(&y),
-        stats: values(&stats),
-        grads: [&x, &w, &bias, &gamma, &beta]
-            .iter()
-            .map(|v| g.get(v.as_tensor()).map(values))
-            .collect(),
-    }
-}
-
-#[test]
-fn the_fused_conv_bn_leaky_equals_the_composed_ops() {
-    // 3x3 (padded by 1) and 1x1 kernels, rows wider and narrower than a vector.
-    for shape in [(2, 3, 8, 21, 3), (3, 8, 4, 6, 1), (1, 2, 5, 17, 5)] {
-        for (train, track_x) in [(true, true), (true, false), (false, true)] {
-            let (want, got) = (
-                run_bn_leaky(false, track_x, train, shape),
-                run_bn_leaky(true, track_x, train, shape),
-            );
-            let what = format!("{shape:?} train={train} input gradient={track_x}");
-            assert_eq!(got.y, want.y, "output {what}");
-            assert_eq!(got.stats, want.stats, "statistics {what}");
-            for (i, (g, w)) in got.grads.iter().zip(&want.grads).enumerate() {
-                assert_eq!(g, w, "gradient {i} {what}");
-            }
-            assert_eq!(got.grads[0].is_some(), track_x, "{what}");
-        }
-    }
-    let x = randn(&[1, 2, 5, 5], 1);
-    let w = randn(&[3, 2, 3, 3], 2);
-    let p3 = randn(&[3, 3], 3);
-    let r = ops::conv_bn_leaky(
-        x.as_tensor(),
-        w.as_tensor(),
-        p3.as_tensor(),
-        None,
-        (1, 1e-5, 0.01, false),
-    );
-    assert!(r.err().map(|e| e.to_string()).unwrap_or_default().contains("running"));
 }
