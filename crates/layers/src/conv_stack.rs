@@ -380,22 +380,12 @@ mod tests {
             v.set(fast_vars[name].as_tensor()).expect("set");
         }
         let x = Tensor::rand(0f32, 1.0, (3, 3, 30, 30), &dev).expect("x");
+        let max_abs = |t: &Tensor| -> f32 {
+            let m = t.abs().and_then(|a| a.max_all()).and_then(|m| m.to_scalar::<f32>());
+            m.expect("max |t|")
+        };
         let close = |a: &Tensor, b: &Tensor, what: &str| {
-            let d = (a - b)
-                .expect("d")
-                .abs()
-                .expect("abs")
-                .max_all()
-                .expect("max")
-                .to_scalar::<f32>()
-                .expect("s");
-            let m = b
-                .abs()
-                .expect("abs")
-                .max_all()
-                .expect("max")
-                .to_scalar::<f32>()
-                .expect("s");
+            let (d, m) = (max_abs(&(a - b).expect("difference")), max_abs(b));
             assert!(d <= 1e-4 * (1.0 + m), "{what}: max difference {d}, scale {m}");
         };
         for train in [true, false] {

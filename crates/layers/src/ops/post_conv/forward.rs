@@ -217,18 +217,19 @@ mod tests {
     use super::*;
 
     /// The scan this kernel replaced: per window the four candidates in row-major order, the first strict
-    /// maximum from −∞ winning.
-    fn reference(p: &PlaneForward<'_>, ho: usize) -> (Vec<f32>, Vec<u8>) {
+    /// maximum from −∞ winning. `(scale, shift, slope)` as the kernel's fields.
+    fn reference(x: &[f32], (w, ho, wo): (usize, usize, usize), mask: DropMask, base: u64) -> (Vec<f32>, Vec<u8>) {
+        let (scale, shift, slope) = COEFS;
         let (mut y, mut codes) = (Vec::new(), Vec::new());
-        let mut m = vec![1f32; p.x.len()];
-        p.mask.fill(p.base, &mut m);
+        let mut m = vec![1f32; x.len()];
+        mask.fill(base, &mut m);
         for i in 0..ho {
-            for j in 0..p.wo {
+            for j in 0..wo {
                 let (mut best, mut code) = (f32::NEG_INFINITY, 0u8);
                 for k in 0..4u8 {
-                    let at = (2 * i + usize::from(k >> 1)) * p.w + 2 * j + usize::from(k & 1);
-                    let t = bn_drop(p.x[at], m[at], p.scale, p.shift);
-                    let a = leaky(t, p.slope);
+                    let at = (2 * i + usize::from(k >> 1)) * w + 2 * j + usize::from(k & 1);
+                    let t = bn_drop(x[at], m[at], scale, shift);
+                    let a = leaky(t, slope);
                     if a > best {
                         best = a;
                         code = k | (u8::from(t < 0.0) << 2) | (u8::from(m[at] == 0.0) << 3);
@@ -240,6 +241,9 @@ mod tests {
         }
         (y, codes)
     }
+
+    /// `(scale, shift, slope)` of the test.
+    const COEFS: (f32, f32, f32) = (1.5, -0.25, 0.01);
 
     #[test]
     fn pooled_rows_match_a_scan_of_the_four_candidates_on_vectors_and_scalars() {
@@ -259,13 +263,14 @@ mod tests {
                 let run = |scalar: bool| {
                     let (mut y, mut codes) = (vec![0f32; ho * wo], vec![0u8; ho * wo]);
                     let mut scratch = Scratch::new(wo);
+                    let (scale, shift, slope) = COEFS;
                     let k = PlaneForward {
                         x: &x,
                         w,
                         wo,
-                        scale: 1.5,
-                        shift: -0.25,
-                        slope: 0.01,
+                        scale,
+                        shift,
+                        slope,
                         mask,
                         base: 3,
                         y: &mut y,
@@ -279,24 +284,7 @@ mod tests {
                     }
                     (y, codes)
                 };
-                let want = {
-                    let (mut y, mut codes) = (vec![0f32; ho * wo], vec![0u8; ho * wo]);
-                    let mut scratch = Scratch::new(wo);
-                    let k = PlaneForward {
-                        x: &x,
-                        w,
-                        wo,
-                        scale: 1.5,
-                        shift: -0.25,
-                        slope: 0.01,
-                        mask,
-                        base: 3,
-                        y: &mut y,
-                        codes: &mut codes,
-                        scratch: &mut scratch,
-                    };
-                    reference(&k, ho)
-                };
+                let want = reference(&x, (w, ho, wo), mask, 3);
                 for scalar in [false, true] {
                     let (y, codes) = run(scalar);
                     let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
