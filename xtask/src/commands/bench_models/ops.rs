@@ -17,6 +17,12 @@ use serde_json::json;
 
 use super::{result_line, sync};
 
+/// The median of timings `t` (seconds).
+fn median(mut t: Vec<f64>) -> f64 {
+    t.sort_by(f64::total_cmp);
+    t[t.len() / 2]
+}
+
 /// The median of `iters` timed runs of `f` after one warm-up, seconds.
 fn median_s(iters: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<f64> {
     f()?;
@@ -26,8 +32,7 @@ fn median_s(iters: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::
         f()?;
         t.push(t0.elapsed().as_secs_f64());
     }
-    t.sort_by(f64::total_cmp);
-    Ok(t[t.len() / 2])
+    Ok(median(t))
 }
 
 /// `y ↦ Σ y · g` whose backward hands `g` (times the incoming scalar) straight to `y`: the backward of
@@ -103,8 +108,7 @@ impl OpTimer<'_> {
                 bwd.push(dt);
             }
         }
-        bwd.sort_by(f64::total_cmp);
-        let bwd = bwd[bwd.len() / 2];
+        let bwd = median(bwd);
         let flops_fwd = flops.map(|f| f.0);
         let (size, batch, threads) = (self.size, self.batch, self.threads);
         let mut line = format!(

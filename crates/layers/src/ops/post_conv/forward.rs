@@ -147,7 +147,10 @@ impl WithSimd for PlaneForward<'_> {
             }
             // Pass 2 over window starts 0 .. n − 1 (column c + 1 exists for each).
             let l = n - 1;
-            let vecs = S::as_simd_f32s(&s.a[0][..l]).0.len();
+            let (vecs, tail) = {
+                let (head, tail) = S::as_simd_f32s(&s.a[0][..l]);
+                (head.len(), tail.len())
+            };
             {
                 fn cur<S: Simd>(v: &[f32], l: usize) -> &[S::f32s] {
                     S::as_simd_f32s(&v[..l]).0
@@ -199,7 +202,6 @@ impl WithSimd for PlaneForward<'_> {
                     code[k] = simd.add_f32s(c, simd.select_f32s(simd.equal_f32s(m, zero), eight, zero));
                 }
             }
-            let tail = S::as_simd_f32s(&s.a[0][..l]).1.len();
             for c in l - tail..l {
                 (s.best[c], s.code[c]) = window(s, c);
             }

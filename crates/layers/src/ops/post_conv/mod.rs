@@ -176,10 +176,6 @@ impl Dims {
     }
 }
 
-fn dims(l: &Layout) -> Result<(usize, Dims)> {
-    Dims::new(l.shape())
-}
-
 /// Per-channel `(scale, shift, mean, inv_std)` of the batch norm.
 fn channel_coefs(st: &[f32], af: &[f32], c: usize, eps: f64) -> Vec<(f32, f32, f32, f32)> {
     (0..c)
@@ -252,7 +248,7 @@ impl CustomOp3 for PostConvFwd {
         sa: &CpuStorage,
         la: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let (b, d) = dims(lx)?;
+        let (b, d) = Dims::new(lx.shape())?;
         let (x, st, af) = super::norm_inputs("post_conv", (sx, lx), (ss, ls), (sa, la), d.c)?;
         let p = &self.params;
         let (y, codes) = forward(x, b, &d, st, af, p);
@@ -313,9 +309,7 @@ impl PostConvBwd {
         let m = if c & 8 != 0 { 0.0 } else { self.kept };
         (k, gy * slope * m)
     }
-}
 
-impl PostConvBwd {
     /// The backward on slices: `x` (`b` items of `d`), the output gradient `g`, `pk = [mean; var; gamma; beta]`
     /// → `[grad_x ++ grad_gamma ++ grad_beta]`.
     pub(in crate::ops) fn backward(&self, x: &[f32], g: &[f32], b: usize, d: &Dims, pk: &[f32]) -> Result<Vec<f32>> {
@@ -419,7 +413,7 @@ impl CustomOp3 for PostConvBwd {
         sp: &CpuStorage,
         lp: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
-        let (b, d) = dims(lx)?;
+        let (b, d) = Dims::new(lx.shape())?;
         let (x, g, pk) = (
             super::f32_slice(sx, lx, "post_conv", "input")?,
             super::f32_slice(sg, lg, "post_conv", "gradient")?,
