@@ -11,7 +11,7 @@ use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Result, Shape, Tenso
 use pulp::{Simd, WithSimd};
 use rayon::prelude::*;
 
-use super::post_conv::DropMask;
+use super::drop_mask::DropMask;
 
 /// The activation before the dropout.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -440,7 +440,7 @@ mod tests {
         let got: Vec<f32> = activation_dropout(&x, Activation::Identity, 0.3, 11, true)?.to_vec1()?;
         assert_eq!(got, want);
         // Any start and length (the attention's rows of 10 start off the groups of four).
-        let mask = DropMask::new(&params);
+        let mask = params.mask();
         for (start, len) in [(0usize, 3usize), (1, 2), (3, 10), (5, 4), (6, 33), (4096, 256)] {
             let mut m = vec![0f32; len];
             mask.fill(start as u64, &mut m);

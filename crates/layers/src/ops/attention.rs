@@ -10,7 +10,7 @@
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
-use super::post_conv::DropMask;
+use super::drop_mask::DropMask;
 
 /// Sizes of one call: `q [b, tq, h·dh]`, `k, v [b, h, tk, dh]`.
 #[derive(Debug, Clone, Copy)]

@@ -8,6 +8,7 @@ mod attention;
 mod batch_norm;
 mod conv2d;
 mod conv_tail;
+mod drop_mask;
 mod layer_norm;
 mod linear;
 mod max_pool;

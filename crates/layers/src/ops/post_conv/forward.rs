@@ -15,7 +15,7 @@
 
 use pulp::{Simd, WithSimd};
 
-use super::DropMask;
+use super::super::drop_mask::DropMask;
 
 /// The scratch rows of one plane's forward (for both input rows: multipliers, dropped-out batch-norm outputs,
 /// their LeakyReLU; per window start: the maximum and the code as a float).

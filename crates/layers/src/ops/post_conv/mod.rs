@@ -10,6 +10,8 @@ use std::sync::{Arc, Mutex};
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
+use super::drop_mask::DropMask;
+
 mod forward;
 
 /// Parameters of one fused call.
@@ -27,119 +29,16 @@ pub struct PostConvParams {
     pub seed: u64,
 }
 
-/// SplitMix64 of `(seed, group)` ([`seeded::mix`]).
-#[inline]
-fn hash64(seed: u64, group: u64) -> u64 {
-    seeded::mix(seed, group)
-}
-
-/// The dropout threshold on 16-bit draws: element `i` is dropped iff its draw (bits `16·(i mod 4)` of one SplitMix64
-/// hash of `(seed, i / 4)`) is below it (probability `p` to 1/65536).
-#[inline]
-fn drop_threshold(p: &PostConvParams) -> u32 {
-    if !p.train || p.dropout <= 0.0 {
-        0
-    } else {
-        (f64::from(p.dropout.min(1.0)) * 65536.0).round() as u32
-    }
-}
-
-/// The dropout multiplier of a kept element, `1 / (1 − p)` (1 when there is no dropout).
-#[inline]
-fn kept_scale(p: &PostConvParams) -> f32 {
-    if drop_threshold(p) == 0 {
-        1.0
-    } else {
-        1.0 / (1.0 - p.dropout)
-    }
-}
-
-/// The dropout mask of one call, its threshold and scale worked out once: element `i` is multiplied by `0` if
-/// its 16-bit draw falls below the threshold, else by `1 / (1 − p)`.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct DropMask {
-    seed: u64,
-    threshold: u32,
-    kept: f32,
-}
-
-impl DropMask {
-    /// The mask of a call with `params` (no element dropped unless training with `dropout > 0`).
-    pub(crate) fn new(params: &PostConvParams) -> DropMask {
-        DropMask {
-            seed: params.seed,
-            threshold: drop_threshold(params),
-            kept: kept_scale(params),
-        }
-    }
-
-    /// The mask of a dropout call with probability `dropout` and seed `seed` (none unless `train`).
-    pub(crate) fn of(dropout: f32, seed: u64, train: bool) -> DropMask {
-        DropMask::new(&PostConvParams {
-            eps: 0.0,
-            dropout,
-            slope: 0.0,
-            train,
-            seed,
-        })
-    }
-
-    /// The multipliers of a whole tensor of `shape` (element `i` of the row-major order), on the CPU.
-    pub(crate) fn tensor(&self, shape: &Shape) -> Result<Tensor> {
-        let mut v = vec![0f32; shape.elem_count()];
-        self.fill(0, &mut v);
-        Tensor::from_vec(v, shape, &candle_core::Device::Cpu)
-    }
-
-    /// Whether every multiplier is 1.
-    pub(crate) fn is_identity(&self) -> bool {
-        self.threshold == 0
-    }
-
-    /// The multipliers of elements `start .. start + out.len()` into `out`, one hash per group of four.
-    pub(crate) fn fill(&self, start: u64, out: &mut [f32]) {
-        if self.is_identity() {
-            out.fill(1.0);
-            return;
-        }
-        if start % 4 == 0 {
-            // Whole groups: one hash, four branch-free selects.
-            let len = out.len();
-            let mut groups = out.chunks_exact_mut(4);
-            for (g, m) in (start >> 2..).zip(&mut groups) {
-                let hash = hash64(self.seed, g);
-                for (l, m) in m.iter_mut().enumerate() {
-                    let draw = ((hash >> (16 * l)) & 0xFFFF) as u32;
-                    *m = if draw < self.threshold { 0.0 } else { self.kept };
-                }
-            }
-            let done = len - groups.into_remainder().len();
-            self.fill_unaligned(start + done as u64, &mut out[done..]);
-        } else {
-            self.fill_unaligned(start, out);
-        }
-    }
-
-    /// [`DropMask::fill`] from any start, group by group.
-    fn fill_unaligned(&self, start: u64, out: &mut [f32]) {
-        let mut i = 0;
-        while i < out.len() {
-            let index = start + i as u64;
-            let hash = hash64(self.seed, index >> 2);
-            let lane = (index & 3) as usize;
-            let take = (4 - lane).min(out.len() - i);
-            for (l, m) in out[i..i + take].iter_mut().enumerate() {
-                let draw = ((hash >> (16 * (lane + l))) & 0xFFFF) as u32;
-                *m = if draw < self.threshold { 0.0 } else { self.kept };
-            }
-            i += take;
-        }
+impl PostConvParams {
+    /// This call's dropout mask (nothing dropped unless training).
+    pub(crate) fn mask(&self) -> DropMask {
+        DropMask::of(self.dropout, self.seed, self.train)
     }
 }
 
 /// The `[B, C, H, W]` dropout multipliers of a call (for the fallback path and for tests).
 pub fn dropout_multipliers(shape: &Shape, params: &PostConvParams) -> Result<Tensor> {
-    DropMask::new(params).tensor(shape)
+    params.mask().tensor(shape)
 }
 
 /// The shapes of one call: `c` planes of `h × w` pooled to `ho × wo`.
@@ -201,7 +100,7 @@ pub(in crate::ops) fn forward(
     let (plane, oplane) = (d.h * d.w, d.ho * d.wo);
     let mut y = vec![0f32; b * d.c * oplane];
     let mut codes = vec![0u8; y.len()];
-    let mask = DropMask::new(p);
+    let mask = p.mask();
     y.par_chunks_mut(oplane)
         .zip(codes.par_chunks_mut(oplane))
         .enumerate()
@@ -295,7 +194,7 @@ impl PostConvBwd {
         PostConvBwd {
             params,
             winners,
-            kept: kept_scale(&params),
+            kept: params.mask().kept(),
         }
     }
 
