@@ -52,15 +52,16 @@ def time_op(model, op, size, bs, iters, fn, flops=None, bwd_factor=2.0):
         fwd.append(time.perf_counter() - t)
     y = fn()
     g = torch.rand_like(y) * 2 - 1
-    bwd = 0.0
+    bwd = []
     for k in range(max(iters, 1) + 1):
         y = fn()
         t = time.perf_counter()
         y.backward(g)
         dt = time.perf_counter() - t
         if k > 0:
-            bwd += dt
-    bwd /= max(iters, 1)
+            bwd.append(dt)
+    # The median, as the forward's and the Rust side's (one slow run would move a mean by a whole run).
+    bwd = median(bwd)
     f = median(fwd)
     line = (f"RESULT torch ops model={model} op={op} size={size} batch={bs} threads={TH} "
             f"fwd_ms={f*1e3:.2f} bwd_ms={bwd*1e3:.2f}")

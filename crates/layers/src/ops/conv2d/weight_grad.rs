@@ -115,6 +115,12 @@ impl WithSimd for ChannelTask<'_> {
 
 /// Output rows summed per register tile before its sums go back to memory: the tile's gradient rows (a few KiB
 /// per channel) stay in L1 while every kernel row and column shift reads them.
+///
+/// Measured once, not derived from the cache sizes: at 400 px the first layer's block (8 rows of 3 channels'
+/// gradients, 394 columns, plus 14 input rows of 400 columns: about 60 KiB) outgrows a 32 KiB L1, yet 1, 2, 4, 8, 16 and 32 rows per
+/// block timed the same within the noise (its backward, 400 and 200 px, batch 32, min of 15, two interleaved
+/// rounds, AMD EPYC family 25 model 17: 197–256 ms at 400 px, 57–69 ms at 200 px, no trend). Per vector step the
+/// tile makes 3 + 4 loads for 12 fused multiply-adds, which L2 sustains as well as L1.
 const ROWS_PER_BLOCK: usize = 8;
 
 /// One register tile's work: output channels `o0..o0 + P` × kernel columns `kx0..kx0 + Q` at kernel row `ky`,
