@@ -127,6 +127,9 @@ def main():
     time_op("trajectory", "self-attention", size, bs, iters, lambda: attn(x, x, x, need_weights=False)[0],
             attn_flops)
     time_op("trajectory", "linear-ff1", size, bs, iters, lambda: ff1(x), 2.0 * rows_n * d * ff)
+    ff2 = nn.Linear(ff, d)
+    time_op("trajectory", "feed-forward", size, bs, iters, lambda: ff2(F.dropout(F.relu(ff1(x)), 0.14, True)),
+            2.0 * 2.0 * rows_n * d * ff)
     time_op("trajectory", "layer-norm", size, bs, iters, lambda: norm(x))
     scores = torch.rand(bs, 4, steps, steps, requires_grad=True)
     time_op("trajectory", "softmax", size, bs, iters, lambda: torch.softmax(scores, -1))

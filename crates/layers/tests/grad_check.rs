@@ -662,3 +662,74 @@ fn layer_norm_matches_candle_and_finite_differences() {
         }
     }
 }
+
+#[test]
+fn feed_forward_matches_the_composed_ops_and_finite_differences() {
+    use layers::ops::{activation_dropout, feed_forward, Activation};
+    // A tiny block (finite differences) and one above the gemm's and the activation's parallel thresholds.
+    let cases = [
+        ((vec![2usize, 3, 5], 7usize, 4usize), 0.3f32),
+        ((vec![16, 10, 24], 300, 24), 0.14),
+    ];
+    for act in [Activation::Relu, Activation::GeluErf] {
+        for (case, ((xd, d_ff, d_out), p)) in cases.iter().enumerate() {
+            let d = *xd.last().expect("d");
+            let seed = 70 + case as u64;
+            let ours = |t: &[Tensor]| {
+                feed_forward(&t[0], (&t[1], &t[2]), (&t[3], &t[4]), act, (*p, seed, true)).expect("ours")
+            };
+            let composed = |t: &[Tensor]| {
+                let lin = |x: &Tensor, w: &Tensor, b: &Tensor| x.broadcast_matmul(&w.t()?)?.broadcast_add(b);
+                let h = lin(&t[0], &t[1], &t[2]).expect("ff1");
+                let a = activation_dropout(&h, act, *p, seed, true).expect("act");
+                lin(&a, &t[3], &t[4]).expect("ff2")
+            };
+            let s = 200 + 10 * case as u64;
+            let inputs = [
+                randn(xd, s),
+                (randn(&[*d_ff, d], s + 1) * 0.3).expect("w1"),
+                randn(&[*d_ff], s + 2),
+                (randn(&[*d_out, *d_ff], s + 3) * 0.3).expect("w2"),
+                randn(&[*d_out], s + 4),
+            ];
+            let y = ours(&inputs);
+            check(&format!("{act:?} forward {xd:?}"), &y, &composed(&inputs));
+            let r = randn(y.dims(), s + 5);
+            let got = grads(&inputs, &r, &ours);
+            let want = grads(&inputs, &r, &composed);
+            for (i, name) in ["x", "w1", "b1", "w2", "b2"].iter().enumerate() {
+                check(&format!("{act:?} grad {name} vs composed {xd:?}"), &got[i], &want[i]);
+                if case == 0 {
+                    check(
+                        &format!("{act:?} grad {name} vs finite differences {xd:?}"),
+                        &got[i],
+                        &fd(&inputs, &r, i, &composed),
+                    );
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn feed_forward_skips_an_untracked_input_and_rejects_weights_that_do_not_chain() {
+    use layers::ops::{feed_forward, Activation};
+    let x = randn(&[3, 5], 1);
+    let w1 = Var::from_tensor(&randn(&[6, 5], 2)).expect("w1");
+    let b1 = randn(&[6], 3);
+    let w2 = randn(&[4, 6], 4);
+    let b2 = randn(&[4], 5);
+    let y = feed_forward(&x, (w1.as_tensor(), &b1), (&w2, &b2), Activation::Relu, (0.0, 0, false)).expect("y");
+    let g = y.sum_all().and_then(|l| l.backward()).expect("backward");
+    assert!(g.get(&x).is_none() && g.get(w1.as_tensor()).is_some());
+    let bad = randn(&[4, 7], 6);
+    let e = feed_forward(
+        &x,
+        (w1.as_tensor(), &b1),
+        (&bad, &b2),
+        Activation::Relu,
+        (0.0, 0, false),
+    );
+    let msg = e.err().map(|e| e.to_string()).unwrap_or_default();
+    assert!(msg.contains("feed_forward") && msg.contains("do not chain"), "{msg}");
+}

@@ -257,6 +257,42 @@ fn for_chunks(f: impl Fn(usize, &mut [f32]) + Sync, out: &mut [f32]) {
     }
 }
 
+/// `y = act(x) · m` element for element (element `i` of `x` takes the mask's multiplier `i`), on slices.
+pub(in crate::ops) fn forward(act: Activation, mask: DropMask, x: &[f32], y: &mut [f32]) {
+    for_chunks(
+        |start, out| {
+            let x = &x[start..start + out.len()];
+            match act {
+                Activation::Identity => forward_block(|v| v, mask, start, x, out),
+                Activation::Relu => forward_block(|v: f32| v.max(0.0), mask, start, x, out),
+                Activation::GeluErf => forward_block(gelu_erf, mask, start, x, out),
+                Activation::LeakyRelu { slope } => {
+                    forward_block(|v: f32| if v > 0.0 { v } else { v * slope }, mask, start, x, out)
+                }
+            }
+        },
+        y,
+    );
+}
+
+/// `dx = g · m · act'(x)` element for element, on slices of one length.
+pub(in crate::ops) fn backward(act: Activation, mask: DropMask, x: &[f32], g: &[f32], dx: &mut [f32]) {
+    for_chunks(
+        |start, out| {
+            let (x, g) = (&x[start..start + out.len()], &g[start..start + out.len()]);
+            match act {
+                Activation::Identity => backward_block(|_| 1.0, mask, start, (x, g), out),
+                Activation::Relu => backward_block(relu_derivative, mask, start, (x, g), out),
+                Activation::GeluErf => pulp::Arch::new().dispatch(GeluBackward { mask, start, x, g, out }),
+                Activation::LeakyRelu { slope } => {
+                    backward_block(|v: f32| if v > 0.0 { 1.0 } else { slope }, mask, start, (x, g), out)
+                }
+            }
+        },
+        dx,
+    );
+}
+
 /// Forward: `x → act(x) · m`.
 struct ActDropout {
     act: Activation,
@@ -271,21 +307,7 @@ impl CustomOp1 for ActDropout {
     fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
         let x = super::f32_slice(s, l, "activation_dropout", "input")?;
         let mut y = vec![0f32; x.len()];
-        let (act, mask) = (self.act, self.mask);
-        for_chunks(
-            |start, out| {
-                let x = &x[start..start + out.len()];
-                match act {
-                    Activation::Identity => forward_block(|v| v, mask, start, x, out),
-                    Activation::Relu => forward_block(|v: f32| v.max(0.0), mask, start, x, out),
-                    Activation::GeluErf => forward_block(gelu_erf, mask, start, x, out),
-                    Activation::LeakyRelu { slope } => {
-                        forward_block(|v: f32| if v > 0.0 { v } else { v * slope }, mask, start, x, out)
-                    }
-                }
-            },
-            &mut y,
-        );
+        forward(self.act, self.mask, x, &mut y);
         Ok((CpuStorage::F32(y), l.shape().clone()))
     }
 
@@ -323,21 +345,7 @@ impl CustomOp2 for ActDropoutGrad {
             );
         }
         let mut dx = vec![0f32; x.len()];
-        let (act, mask) = (self.act, self.mask);
-        for_chunks(
-            |start, out| {
-                let (x, g) = (&x[start..start + out.len()], &g[start..start + out.len()]);
-                match act {
-                    Activation::Identity => backward_block(|_| 1.0, mask, start, (x, g), out),
-                    Activation::Relu => backward_block(relu_derivative, mask, start, (x, g), out),
-                    Activation::GeluErf => pulp::Arch::new().dispatch(GeluBackward { mask, start, x, g, out }),
-                    Activation::LeakyRelu { slope } => {
-                        backward_block(|v: f32| if v > 0.0 { 1.0 } else { slope }, mask, start, (x, g), out)
-                    }
-                }
-            },
-            &mut dx,
-        );
+        backward(self.act, self.mask, x, g, &mut dx);
         Ok((CpuStorage::F32(dx), lx.shape().clone()))
     }
 }

@@ -310,6 +310,27 @@ pub(super) fn run_ops(
         &[&x],
         &|| ops::linear(&ff1, x.as_tensor()),
     )?;
+    // The encoder's feed-forward block (Linear, ReLU + dropout, Linear) as the layers run it: one fused op.
+    let ff2 = candle_nn::linear(ff, d, vb.pp("ff2"))?;
+    let (w1, w2) = (ff1.weight(), ff2.weight());
+    let (Some(b1), Some(b2)) = (ff1.bias(), ff2.bias()) else {
+        anyhow::bail!("feed-forward: candle_nn::linear built a layer without a bias");
+    };
+    t.time(
+        "trajectory",
+        "feed-forward",
+        both(2.0 * 2.0 * rows * (d * ff) as f64),
+        &[&x],
+        &|| {
+            ops::feed_forward(
+                x.as_tensor(),
+                (w1, b1),
+                (w2, b2),
+                ops::Activation::Relu,
+                (0.14, 7, true),
+            )
+        },
+    )?;
     t.time("trajectory", "layer-norm", None, &[&x], &|| {
         norm.forward_t(x.as_tensor(), true)
     })?;
@@ -353,6 +374,7 @@ mod tests {
             "softmax",
             "attention-core",
             "gelu-dropout",
+            "feed-forward",
         ] {
             assert!(ops.contains(&want), "{want} missing from {ops:?}");
         }
