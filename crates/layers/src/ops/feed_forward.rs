@@ -136,11 +136,7 @@ impl CustomOp3 for FeedForward {
             .hidden
             .lock()
             .map_err(|_| candle_core::Error::Msg("feed_forward: poisoned".into()))? = Some(Arc::new(h));
-        let mut dims = lx.shape().dims().to_vec();
-        if let Some(last) = dims.last_mut() {
-            *last = d.d_out;
-        }
-        Ok((CpuStorage::F32(y), Shape::from(dims)))
+        Ok((CpuStorage::F32(y), super::with_last_dim(lx.shape(), d.d_out)))
     }
 
     fn bwd(

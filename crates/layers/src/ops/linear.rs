@@ -67,11 +67,7 @@ impl CustomOp3 for LinearFwd {
             (w, View::row_major(0, d.n, d.k).t()),
             rayon::current_num_threads(),
         );
-        let mut dims = lx.shape().dims().to_vec();
-        if let Some(last) = dims.last_mut() {
-            *last = d.n;
-        }
-        Ok((CpuStorage::F32(y), Shape::from(dims)))
+        Ok((CpuStorage::F32(y), super::with_last_dim(lx.shape(), d.n)))
     }
 
     fn bwd(

@@ -1,7 +1,7 @@
 //! Fast CPU ops with forward and backward, as candle custom ops (f32, NCHW, multithreaded with rayon). Each public
 //! function dispatches to candle's own ops on any other device or dtype, so a CUDA build runs the same model code.
 
-use candle_core::{CpuStorage, Layout, Result, Tensor};
+use candle_core::{CpuStorage, Layout, Result, Shape, Tensor};
 
 mod activation;
 mod attention;
@@ -34,6 +34,15 @@ pub(crate) fn f32_slice<'a>(s: &'a CpuStorage, l: &Layout, op: &str, what: &str)
         Some((a, b)) => Ok(&s.as_slice::<f32>()?[a..b]),
         None => candle_core::bail!("{op}: {what} must be contiguous"),
     }
+}
+
+/// `shape` with its last dimension replaced by `n` (the output shape of a layer over the last dimension).
+pub(crate) fn with_last_dim(shape: &Shape, n: usize) -> Shape {
+    let mut dims = shape.dims().to_vec();
+    if let Some(last) = dims.last_mut() {
+        *last = n;
+    }
+    Shape::from(dims)
 }
 
 /// Splits the packed output of a normalisation backward, `[grad_x (flattened) ++ grad_gamma ++ grad_beta]`, into
