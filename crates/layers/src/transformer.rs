@@ -197,17 +197,33 @@ impl EncoderLayer {
             .dropout
             .forward_t(&self.attn.forward_t(x, x, None, train)?, train)?;
         let x = self.norm1.forward_t(&(x + a)?, train)?;
-        let f = feed_forward(&self.ff1, &self.ff2, Activation::Relu, self.dropout.draw(train), &x)?;
+        let f = feed_forward(
+            &self.ff1,
+            &self.ff2,
+            Activation::Relu,
+            self.dropout.draw(train),
+            &x,
+            train,
+        )?;
         let f = self.dropout.forward_t(&f, train)?;
         self.norm2.forward_t(&(x + f)?, train)
     }
 }
 
-/// `ff2(dropout(act(ff1(x))))` with the dropout `(p, seed, train)`: one fused op ([`crate::ops::feed_forward`])
-/// when both layers have biases (every layer here), else the composed ops; the same mask either way.
-fn feed_forward(ff1: &Linear, ff2: &Linear, act: Activation, drop: (f32, u64, bool), x: &Tensor) -> Result<Tensor> {
+/// `ff2(dropout(act(ff1(x))))` with the dropout `(p, seed, train)`: in training, one fused op
+/// ([`crate::ops::feed_forward`]) when both layers have biases (every layer here), whose gain is in the backward;
+/// else the composed ops, which skip the op's copy of the weights (it costs more than the block itself on the
+/// few rows of an inference step). The same mask either way.
+fn feed_forward(
+    ff1: &Linear,
+    ff2: &Linear,
+    act: Activation,
+    drop: (f32, u64, bool),
+    x: &Tensor,
+    train: bool,
+) -> Result<Tensor> {
     match (ff1.bias(), ff2.bias()) {
-        (Some(b1), Some(b2)) => crate::ops::feed_forward(x, (ff1.weight(), b1), (ff2.weight(), b2), act, drop),
+        (Some(b1), Some(b2)) if train => crate::ops::feed_forward(x, (ff1.weight(), b1), (ff2.weight(), b2), act, drop),
         _ => {
             let h = activation_dropout(&crate::ops::linear(ff1, x)?, act, drop.0, drop.1, drop.2)?;
             crate::ops::linear(ff2, &h)
@@ -294,7 +310,14 @@ impl DecoderLayer {
             .intent_attn
             .forward_kv(&x, &mem.intent_k, &mem.intent_v, None, train)?;
         let x = self.norms[2].forward_t(&(&x + d(intent)?)?, train)?;
-        let f = feed_forward(&self.ff1, &self.ff2, Activation::GeluErf, self.dropout.draw(train), &x)?;
+        let f = feed_forward(
+            &self.ff1,
+            &self.ff2,
+            Activation::GeluErf,
+            self.dropout.draw(train),
+            &x,
+            train,
+        )?;
         self.norms[3].forward_t(&(&x + d(f)?)?, train)
     }
 
@@ -342,7 +365,7 @@ impl DecoderLayer {
             .intent_attn
             .forward_kv(&x, &mem.intent_k, &mem.intent_v, None, false)?;
         let x = self.norms[2].forward_t(&(&x + intent)?, false)?;
-        let f = feed_forward(&self.ff1, &self.ff2, Activation::GeluErf, (0.0, 0, false), &x)?;
+        let f = feed_forward(&self.ff1, &self.ff2, Activation::GeluErf, (0.0, 0, false), &x, false)?;
         self.norms[3].forward_t(&(&x + f)?, false)
     }
 }
