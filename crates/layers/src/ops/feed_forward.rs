@@ -12,13 +12,14 @@
 //! `[W1 | b1]` (`[d_ff, d + 1]`) and `[W2 | b2]` (`[d, d_ff + 1]`), concatenated by [`feed_forward`] (two copies
 //! of the weights' size, a sixth of one hidden tensor).
 
-use std::sync::{Arc, Mutex};
+use std::sync::OnceLock;
 
 use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Storage, Tensor};
 
 use super::activation::{self, Activation};
 use super::drop_mask::DropMask;
-use crate::gemm::{matmul_split, View};
+use super::linear;
+use crate::gemm::View;
 
 /// Shapes of one call: `rows` inputs of `d_in`, `d_ff` hidden units, `d_out` outputs.
 #[derive(Clone, Copy, Debug)]
@@ -61,51 +62,31 @@ impl Dims {
     }
 }
 
-/// `dst [rows, n] = bias (every row) + a [rows, k] · W ᵀ`, `wb = [W | b]` (`[n, k + 1]`).
+/// `a [rows, k] · Wᵀ + b` (`[rows, n]`) for `wb = [W | b]` (`[n, k + 1]`).
 fn affine(a: &[f32], wb: &[f32], rows: usize, k: usize, n: usize) -> Vec<f32> {
-    let mut dst = Vec::with_capacity(rows * n);
-    for _ in 0..rows {
-        dst.extend((0..n).map(|j| wb[j * (k + 1) + k]));
-    }
-    matmul_split(
-        (&mut dst, View::row_major(0, rows, n)),
-        true,
-        (a, View::row_major(0, rows, k)),
-        (wb, Dims::weight(n, k).t()),
-        rayon::current_num_threads(),
-    );
-    dst
+    let bias: Vec<f32> = (0..n).map(|j| wb[j * (k + 1) + k]).collect();
+    linear::forward(a, rows, (wb, Dims::weight(n, k)), &bias)
 }
 
 /// The gradient of `[W | b]` (`[n, k + 1]`) from the output gradient `g [rows, n]` and the input `a [rows, k]`:
-/// `gᵀ a` beside the column sums of `g` (summed in row order: the same bits on any thread count).
+/// the linear layer's `[grad_w ++ grad_b]`, each bias beside its weight row.
 fn affine_grad(g: &[f32], a: &[f32], rows: usize, k: usize, n: usize) -> Vec<f32> {
-    let mut gw = vec![0f32; n * k];
-    matmul_split(
-        (&mut gw, View::row_major(0, n, k)),
-        false,
-        (g, View::row_major(0, rows, n).t()),
-        (a, View::row_major(0, rows, k)),
-        rayon::current_num_threads(),
-    );
-    let mut gb = vec![0f32; n];
-    for row in g.chunks_exact(n) {
-        gb.iter_mut().zip(row).for_each(|(s, v)| *s += v);
-    }
+    let packed = linear::grad_params(a, g, linear::Dims { m: rows, k, n });
+    let (gw, gb) = packed.split_at(n * k);
     let mut out = Vec::with_capacity(n * (k + 1));
-    for (w_row, b) in gw.chunks_exact(k.max(1)).zip(&gb) {
-        out.extend_from_slice(&w_row[..k]);
+    for (j, b) in gb.iter().enumerate() {
+        out.extend_from_slice(&gw[j * k..(j + 1) * k]);
         out.push(*b);
     }
     out
 }
 
-/// The op: inputs `(x, [W1 | b1], [W2 | b2])`; the hidden pre-activation of the last forward kept for the
-/// backward.
+/// The op: inputs `(x, [W1 | b1], [W2 | b2])`; the hidden pre-activation of its forward (one per call) kept for
+/// the backward.
 struct FeedForward {
     act: Activation,
     mask: DropMask,
-    hidden: Mutex<Option<Arc<Vec<f32>>>>,
+    hidden: OnceLock<Vec<f32>>,
 }
 
 impl CustomOp3 for FeedForward {
@@ -132,10 +113,9 @@ impl CustomOp3 for FeedForward {
         let mut a = vec![0f32; h.len()];
         activation::forward(self.act, self.mask, &h, &mut a);
         let y = affine(&a, w2b, d.rows, d.d_ff, d.d_out);
-        *self
-            .hidden
-            .lock()
-            .map_err(|_| candle_core::Error::Msg("feed_forward: poisoned".into()))? = Some(Arc::new(h));
+        if self.hidden.set(h).is_err() {
+            candle_core::bail!("feed_forward: one op ran its forward twice");
+        }
         Ok((CpuStorage::F32(y), super::with_last_dim(lx.shape(), d.d_out)))
     }
 
@@ -155,42 +135,20 @@ impl CustomOp3 for FeedForward {
                 grad.shape()
             );
         }
-        let hidden = self
-            .hidden
-            .lock()
-            .map_err(|_| candle_core::Error::Msg("feed_forward: poisoned".into()))?
-            .clone();
-        let Some(h) = hidden else {
+        let Some(h) = self.hidden.get() else {
             candle_core::bail!("feed_forward backward: the forward did not run on the CPU");
         };
         let want_gx = x.track_op();
         let (gx, g1, g2) = with_slices([x, w1b, w2b, &grad], |[x, w1b, w2b, g]| {
             let mut a = vec![0f32; h.len()];
-            activation::forward(self.act, self.mask, &h, &mut a);
+            activation::forward(self.act, self.mask, h, &mut a);
             let g2 = affine_grad(g, &a, d.rows, d.d_ff, d.d_out);
             // The hidden gradient: g W2, then through the dropout and the activation (into `a`'s buffer).
-            let mut ga = vec![0f32; d.rows * d.d_ff];
-            matmul_split(
-                (&mut ga, View::row_major(0, d.rows, d.d_ff)),
-                false,
-                (g, View::row_major(0, d.rows, d.d_out)),
-                (w2b, Dims::weight(d.d_out, d.d_ff)),
-                rayon::current_num_threads(),
-            );
-            activation::backward(self.act, self.mask, &h, &ga, &mut a);
+            let ga = linear::grad_input(g, d.rows, (w2b, Dims::weight(d.d_out, d.d_ff)));
+            activation::backward(self.act, self.mask, h, &ga, &mut a);
             let gh = a;
             let g1 = affine_grad(&gh, x, d.rows, d.d_in, d.d_ff);
-            let gx = want_gx.then(|| {
-                let mut gx = vec![0f32; d.rows * d.d_in];
-                matmul_split(
-                    (&mut gx, View::row_major(0, d.rows, d.d_in)),
-                    false,
-                    (&gh, View::row_major(0, d.rows, d.d_ff)),
-                    (w1b, Dims::weight(d.d_ff, d.d_in)),
-                    rayon::current_num_threads(),
-                );
-                gx
-            });
+            let gx = want_gx.then(|| linear::grad_input(&gh, d.rows, (w1b, Dims::weight(d.d_ff, d.d_in))));
             (gx, g1, g2)
         })?;
         let dev = x.device();
@@ -243,7 +201,7 @@ pub fn feed_forward(
             FeedForward {
                 act,
                 mask: DropMask::of(dropout, seed, train),
-                hidden: Mutex::new(None),
+                hidden: OnceLock::new(),
             },
         );
     }

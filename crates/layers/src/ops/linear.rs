@@ -9,10 +9,13 @@ use crate::gemm::{matmul_split, View};
 
 /// Rows and widths of one product: `x [m, k]`, `w [n, k]`, `y [m, n]`.
 #[derive(Clone, Copy, Debug)]
-struct Dims {
-    m: usize,
-    k: usize,
-    n: usize,
+pub(in crate::ops) struct Dims {
+    /// Rows.
+    pub m: usize,
+    /// Inputs per row.
+    pub k: usize,
+    /// Outputs per row.
+    pub n: usize,
 }
 
 impl Dims {
@@ -56,17 +59,7 @@ impl CustomOp3 for LinearFwd {
         if b.len() != d.n {
             candle_core::bail!("linear: bias has {} values for {} outputs", b.len(), d.n);
         }
-        let mut y: Vec<f32> = Vec::with_capacity(d.m * d.n);
-        for _ in 0..d.m {
-            y.extend_from_slice(b);
-        }
-        matmul_split(
-            (&mut y, View::row_major(0, d.m, d.n)),
-            true,
-            (x, View::row_major(0, d.m, d.k)),
-            (w, View::row_major(0, d.n, d.k).t()),
-            rayon::current_num_threads(),
-        );
+        let y = forward(x, d.m, (w, View::row_major(0, d.n, d.k)), b);
         Ok((CpuStorage::F32(y), super::with_last_dim(lx.shape(), d.n)))
     }
 
@@ -111,14 +104,7 @@ impl CustomOp2 for LinearGradInput {
             super::f32_slice(sg, lg, "linear", "gradient")?,
             super::f32_slice(sw, lw, "linear", "weight")?,
         );
-        let mut gx = vec![0f32; d.m * d.k];
-        matmul_split(
-            (&mut gx, View::row_major(0, d.m, d.k)),
-            false,
-            (g, View::row_major(0, d.m, d.n)),
-            (w, View::row_major(0, d.n, d.k)),
-            rayon::current_num_threads(),
-        );
+        let gx = grad_input(g, d.m, (w, View::row_major(0, d.n, d.k)));
         Ok((CpuStorage::F32(gx), Shape::from((d.m, d.k))))
     }
 }
@@ -139,21 +125,59 @@ impl CustomOp2 for LinearGradParams {
             super::f32_slice(sx, lx, "linear", "input")?,
             super::f32_slice(sg, lg, "linear", "gradient")?,
         );
-        let mut out = vec![0f32; d.n * d.k + d.n];
-        matmul_split(
-            (&mut out[..d.n * d.k], View::row_major(0, d.n, d.k)),
-            false,
-            (g, View::row_major(0, d.m, d.n).t()),
-            (x, View::row_major(0, d.m, d.k)),
-            rayon::current_num_threads(),
-        );
-        // Column sums in row order (the same bits on any thread count).
-        let gb = &mut out[d.n * d.k..];
-        for row in g.chunks_exact(d.n) {
-            gb.iter_mut().zip(row).for_each(|(s, v)| *s += v);
-        }
+        let out = grad_params(x, g, d);
         Ok((CpuStorage::F32(out), Shape::from(d.n * d.k + d.n)))
     }
+}
+
+/// `y [m, n] = x [m, k] · Wᵀ + b`, each row starting from the bias; `W` is the `[n, k]` view `wv` of `w` (a
+/// weight inside a larger matrix, e.g. beside its bias, reads in place).
+pub(in crate::ops) fn forward(x: &[f32], m: usize, (w, wv): (&[f32], View), b: &[f32]) -> Vec<f32> {
+    let (n, k) = (wv.rows, wv.cols);
+    let mut y: Vec<f32> = Vec::with_capacity(m * n);
+    for _ in 0..m {
+        y.extend_from_slice(b);
+    }
+    matmul_split(
+        (&mut y, View::row_major(0, m, n)),
+        true,
+        (x, View::row_major(0, m, k)),
+        (w, wv.t()),
+        rayon::current_num_threads(),
+    );
+    y
+}
+
+/// The input gradient `g [m, n] · W` (`[m, k]`), `W` the `[n, k]` view `wv` of `w`.
+pub(in crate::ops) fn grad_input(g: &[f32], m: usize, (w, wv): (&[f32], View)) -> Vec<f32> {
+    let (n, k) = (wv.rows, wv.cols);
+    let mut gx = vec![0f32; m * k];
+    matmul_split(
+        (&mut gx, View::row_major(0, m, k)),
+        false,
+        (g, View::row_major(0, m, n)),
+        (w, wv),
+        rayon::current_num_threads(),
+    );
+    gx
+}
+
+/// `[grad_w (n·k) ++ grad_b (n)]` from the input `x [m, k]` and the output gradient `g [m, n]`: `gᵀ · x` and the
+/// column sums of `g`, summed in row order (the same bits on any thread count).
+pub(in crate::ops) fn grad_params(x: &[f32], g: &[f32], Dims { m, k, n }: Dims) -> Vec<f32> {
+    let mut out = vec![0f32; n * k + n];
+    matmul_split(
+        (&mut out[..n * k], View::row_major(0, n, k)),
+        false,
+        (g, View::row_major(0, m, n).t()),
+        (x, View::row_major(0, m, k)),
+        rayon::current_num_threads(),
+    );
+    let gb = &mut out[n * k..];
+    for row in g.chunks_exact(n) {
+        gb.iter_mut().zip(row).for_each(|(s, v)| *s += v);
+    }
+    out
 }
 
 /// `layer`'s output for `x` (`[.., in] → [.., out]`): on the CPU in f32 with a bias, the custom op above; any other
