@@ -24,28 +24,38 @@ const TILE_KX: usize = 4;
 pub(super) fn weight_grad(g: &Geom, x: &[f32], gout: &[f32], items_per_group: usize) -> Vec<f32> {
     let ipg = items_per_group.max(1);
     let groups = g.b.div_ceil(ipg);
-    let sums: Vec<Vec<f32>> = (0..groups * g.c)
+    // Input channels per task: all of them when the groups alone give every thread a few tasks, so a block's
+    // widened gradient rows (below) serve every channel; fewer when they do not. A channel's sums do not depend
+    // on which task computes it, so neither do the bits.
+    let per_task =
+        g.c.div_ceil((4 * super::threads()).div_ceil(groups).clamp(1, g.c.max(1)));
+    let chunks = g.c.div_ceil(per_task);
+    let sums: Vec<Vec<f32>> = (0..groups * chunks)
         .into_par_iter()
         .map(|t| {
-            let (group, c) = (t / g.c, t % g.c);
-            pulp::Arch::new().dispatch(ChannelTask {
+            let (group, chunk) = (t / chunks, t % chunks);
+            pulp::Arch::new().dispatch(GroupTask {
                 g: *g,
                 x,
                 gout,
                 items: group * ipg..((group + 1) * ipg).min(g.b),
-                c,
+                channels: chunk * per_task..((chunk + 1) * per_task).min(g.c),
             })
         })
         .collect();
     let k = g.k;
+    let per_channel = k * g.o * k;
     let mut dw = vec![0f32; g.o * g.ckk()];
     for group in 0..groups {
-        for c in 0..g.c {
-            let s = &sums[group * g.c + c];
-            for ky in 0..k {
-                for o in 0..g.o {
-                    for kx in 0..k {
-                        dw[((o * g.c + c) * k + ky) * k + kx] += s[(ky * g.o + o) * k + kx];
+        for chunk in 0..chunks {
+            let s = &sums[group * chunks + chunk];
+            for (cl, c) in (chunk * per_task..((chunk + 1) * per_task).min(g.c)).enumerate() {
+                let s = &s[cl * per_channel..][..per_channel];
+                for ky in 0..k {
+                    for o in 0..g.o {
+                        for kx in 0..k {
+                            dw[((o * g.c + c) * k + ky) * k + kx] += s[(ky * g.o + o) * k + kx];
+                        }
                     }
                 }
             }
@@ -54,55 +64,105 @@ pub(super) fn weight_grad(g: &Geom, x: &[f32], gout: &[f32], items_per_group: us
     dw
 }
 
-/// One task: the sums of input channel `c` over `items`, laid out `[ky][o][kx]`.
-struct ChannelTask<'a> {
+/// One task: the sums of input `channels` over `items`, laid out `[channel][ky][o][kx]`.
+struct GroupTask<'a> {
     g: Geom,
     x: &'a [f32],
     gout: &'a [f32],
     items: std::ops::Range<usize>,
-    c: usize,
+    channels: std::ops::Range<usize>,
 }
 
-impl WithSimd for ChannelTask<'_> {
+impl WithSimd for GroupTask<'_> {
     type Output = Vec<f32>;
 
     #[inline(always)]
     fn with_simd<S: Simd>(self, simd: S) -> Vec<f32> {
-        let ChannelTask { g, x, gout, items, c } = self;
-        let k = g.k;
-        let mut acc = vec![simd.splat_f32s(0.0); k * g.o * k];
+        let GroupTask {
+            g,
+            x,
+            gout,
+            items,
+            channels,
+        } = self;
+        let (k, lanes) = (g.k, S::F32_LANES);
+        let per_channel = k * g.o * k;
+        let mut acc = vec![simd.splat_f32s(0.0); channels.len() * per_channel];
+        let plane = g.ho * g.wo;
+        // Widened rows compute fewer lanes than rows one at a time (each rounded up to whole vectors) only
+        // when the kernel's `k − 1` extra columns are fewer than a row's partial last vector leaves over.
+        let wide = g.w < g.wo.div_ceil(lanes) * lanes;
+        let rows_per_block = if wide {
+            (WIDE_BLOCK_FLOATS / (g.o * g.w).max(1)).clamp(1, g.ho.max(1))
+        } else {
+            ROWS_PER_BLOCK
+        };
+        let pitch = rows_per_block * g.w;
+        // The widened block's planes, `pitch` apart; the columns past `wo` are never written, so stay zero.
+        let mut widened = if wide { vec![0f32; g.o * pitch] } else { Vec::new() };
         let mut buf = Vec::new();
+        let in_plane = g.ih * g.iw;
         for b in items {
             let gb = &gout[b * g.out_item()..(b + 1) * g.out_item()];
-            let xc = g.padded(&x[b * g.in_item() + c * g.ih * g.iw..][..g.ih * g.iw], &mut buf);
-            for y0 in (0..g.ho).step_by(ROWS_PER_BLOCK) {
-                let rows = y0..(y0 + ROWS_PER_BLOCK).min(g.ho);
-                for (o0, p) in even_tiles(g.o, TILE_O) {
-                    for ky in 0..k {
-                        for (kx0, q) in even_tiles(k, TILE_KX) {
-                            let t = Tile {
-                                g: &g,
-                                gb,
-                                xc,
-                                rows: rows.clone(),
-                                o0,
-                                ky,
-                                kx0,
-                            };
-                            let acc_tile = &mut acc[(ky * g.o + o0) * k + kx0..];
-                            match (p, q) {
-                                (3, 4) => t.run::<S, 3, 4>(simd, acc_tile),
-                                (3, 3) => t.run::<S, 3, 3>(simd, acc_tile),
-                                (3, 2) => t.run::<S, 3, 2>(simd, acc_tile),
-                                (3, _) => t.run::<S, 3, 1>(simd, acc_tile),
-                                (2, 4) => t.run::<S, 2, 4>(simd, acc_tile),
-                                (2, 3) => t.run::<S, 2, 3>(simd, acc_tile),
-                                (2, 2) => t.run::<S, 2, 2>(simd, acc_tile),
-                                (2, _) => t.run::<S, 2, 1>(simd, acc_tile),
-                                (_, 4) => t.run::<S, 1, 4>(simd, acc_tile),
-                                (_, 3) => t.run::<S, 1, 3>(simd, acc_tile),
-                                (_, 2) => t.run::<S, 1, 2>(simd, acc_tile),
-                                (_, _) => t.run::<S, 1, 1>(simd, acc_tile),
+            let xs = g.padded(
+                &x[b * g.in_item() + channels.start * in_plane..][..channels.len() * in_plane],
+                &mut buf,
+            );
+            for y0 in (0..g.ho).step_by(rows_per_block) {
+                let rows = rows_per_block.min(g.ho - y0);
+                if wide {
+                    for (o, dst) in widened.chunks_exact_mut(pitch).enumerate() {
+                        for (src, d) in gb[o * plane + y0 * g.wo..][..rows * g.wo]
+                            .chunks_exact(g.wo)
+                            .zip(dst.chunks_exact_mut(g.w))
+                        {
+                            d[..g.wo].copy_from_slice(src);
+                        }
+                    }
+                }
+                for cl in 0..channels.len() {
+                    let xc = &xs[cl * g.h * g.w..][..g.h * g.w];
+                    let acc_c = &mut acc[cl * per_channel..][..per_channel];
+                    for (o0, p) in even_tiles(g.o, TILE_O) {
+                        for ky in 0..k {
+                            for (kx0, q) in even_tiles(k, TILE_KX) {
+                                let x = &xc[(y0 + ky) * g.w + kx0..];
+                                let t = if wide {
+                                    Stream {
+                                        grad: &widened[o0 * pitch..],
+                                        plane_pitch: pitch,
+                                        x,
+                                        rows: 1,
+                                        grad_pitch: 0,
+                                        x_pitch: 0,
+                                        n: (rows - 1) * g.w + g.wo,
+                                    }
+                                } else {
+                                    Stream {
+                                        grad: &gb[o0 * plane + y0 * g.wo..],
+                                        plane_pitch: plane,
+                                        x,
+                                        rows,
+                                        grad_pitch: g.wo,
+                                        x_pitch: g.w,
+                                        n: g.wo,
+                                    }
+                                };
+                                let acc_tile = &mut acc_c[(ky * g.o + o0) * k + kx0..];
+                                match (p, q) {
+                                    (3, 4) => t.run::<S, 3, 4>(simd, acc_tile, k),
+                                    (3, 3) => t.run::<S, 3, 3>(simd, acc_tile, k),
+                                    (3, 2) => t.run::<S, 3, 2>(simd, acc_tile, k),
+                                    (3, _) => t.run::<S, 3, 1>(simd, acc_tile, k),
+                                    (2, 4) => t.run::<S, 2, 4>(simd, acc_tile, k),
+                                    (2, 3) => t.run::<S, 2, 3>(simd, acc_tile, k),
+                                    (2, 2) => t.run::<S, 2, 2>(simd, acc_tile, k),
+                                    (2, _) => t.run::<S, 2, 1>(simd, acc_tile, k),
+                                    (_, 4) => t.run::<S, 1, 4>(simd, acc_tile, k),
+                                    (_, 3) => t.run::<S, 1, 3>(simd, acc_tile, k),
+                                    (_, 2) => t.run::<S, 1, 2>(simd, acc_tile, k),
+                                    (_, _) => t.run::<S, 1, 1>(simd, acc_tile, k),
+                                }
                             }
                         }
                     }
@@ -113,50 +173,65 @@ impl WithSimd for ChannelTask<'_> {
     }
 }
 
-/// Output rows summed per register tile before its sums go back to memory: the tile's gradient rows (a few KiB
-/// per channel) stay in L1 while every kernel row and column shift reads them.
+/// Output rows summed per register tile before its sums go back to memory, one row at a time: the tile's
+/// gradient rows (a few KiB per channel) stay in L1 while every kernel row and column shift reads them.
 ///
 /// Measured once, not derived from the cache sizes: at 400 px the first layer's block (8 rows of 3 channels'
-/// gradients, 394 columns, plus 14 input rows of 400 columns: about 60 KiB) outgrows a 32 KiB L1, yet 1, 2, 4, 8, 16 and 32 rows per
-/// block timed the same within the noise (its backward, 400 and 200 px, batch 32, min of 15, two interleaved
-/// rounds, AMD EPYC family 25 model 17: 197–256 ms at 400 px, 57–69 ms at 200 px, no trend). Per vector step the
-/// tile makes 3 + 4 loads for 12 fused multiply-adds, which L2 sustains as well as L1.
+/// gradients, 394 columns, plus 14 input rows of 400 columns: about 60 KiB) outgrows a 32 KiB L1, yet 1, 2, 4, 8,
+/// 16 and 32 rows per block timed the same within the noise (its backward, 400 and 200 px, batch 32, min of 15,
+/// two interleaved rounds, AMD EPYC family 25 model 17: 197–256 ms at 400 px, 57–69 ms at 200 px, no trend). Per
+/// vector step the tile makes 3 + 4 loads for 12 fused multiply-adds, which L2 sustains as well as L1.
 const ROWS_PER_BLOCK: usize = 8;
 
-/// One register tile's work: output channels `o0..o0 + P` × kernel columns `kx0..kx0 + Q` at kernel row `ky`,
-/// over output `rows` of one item (`gb`: the item's output gradient, `xc`: its input channel).
-struct Tile<'a> {
-    g: &'a Geom,
-    gb: &'a [f32],
-    xc: &'a [f32],
-    rows: std::ops::Range<usize>,
-    o0: usize,
-    ky: usize,
-    kx0: usize,
+/// Widened gradient values of a block at most (all output channels, at the input's row pitch): 16 KiB, half
+/// the smallest L1d of the x86-64 CPUs these machines come in (32 KiB). A block is at least one row.
+///
+/// With the gradient rows widened to the input's width `w` (zeros in the `k − 1` columns past `wo`),
+/// `Σ_y Σ_x G[y][x] · X[y + ky][x + kx]` over a block is one dot product of two contiguous runs,
+/// `G'[i] · X[ky·w + kx + i]`: a register tile runs once per block instead of once per row, and only the block's
+/// last vector is partial. At the trajectory model's 100 px images the rows after the first layer are 19–43
+/// columns, three to six vectors, so the per-row start and the partial last vector were a large part of the work.
+/// The copy is made once per block and item for all of a task's input channels.
+const WIDE_BLOCK_FLOATS: usize = 4096;
+
+/// One register tile's work over a block: `acc[p·K + q] += Σ_r Σ_i grad[p·plane_pitch + r·grad_pitch + i] ·
+/// x[r·x_pitch + q + i]` for `r < rows`, `i < n`.
+struct Stream<'a> {
+    /// The tile's first gradient plane at the block's first row; the next planes `plane_pitch` apart.
+    grad: &'a [f32],
+    plane_pitch: usize,
+    /// The input at the block's first row, kernel row and kernel column.
+    x: &'a [f32],
+    /// Runs summed, one per row (`grad_pitch` and `x_pitch` apart), or one for a widened block.
+    rows: usize,
+    grad_pitch: usize,
+    x_pitch: usize,
+    /// A run's length.
+    n: usize,
 }
 
-impl Tile<'_> {
-    /// `acc[p·K + q] += Σ_rows Σ_x G[o0 + p][y][x] · X[y + ky][x + kx0 + q]`, the sums in registers for the
-    /// whole block; the columns past the last full vector come from the vector that ends the row (see below).
+impl Stream<'_> {
+    /// The sums in registers for the whole block; a run's values past its last full vector come from the vector
+    /// that ends the run (see below).
     #[inline(always)]
-    fn run<S: Simd, const P: usize, const Q: usize>(&self, simd: S, acc: &mut [S::f32s]) {
-        let (g, k) = (self.g, self.g.k);
-        let plane = g.ho * g.wo;
-        let full = g.wo / S::F32_LANES;
+    fn run<S: Simd, const P: usize, const Q: usize>(&self, simd: S, acc: &mut [S::f32s], k: usize) {
+        let n = self.n;
+        let full = n / S::F32_LANES;
         let tail = full * S::F32_LANES;
+        let n_tail = n - tail;
         let mut a: [[S::f32s; Q]; P] = std::array::from_fn(|p| std::array::from_fn(|q| acc[p * k + q]));
-        // The row's last partial vector, read as the full vector that ends the row, its first `lanes − n` lanes
+        // A run's last partial vector, read as the full vector that ends the run, its first `lanes − n` lanes
         // (already summed) zeroed in the gradient: plain loads and a select, where masked loads cost a function
-        // call each (pulp's). Rows narrower than a vector use masked loads.
-        let n_tail = g.wo - tail;
-        let overlap = n_tail > 0 && g.wo >= S::F32_LANES;
+        // call each (pulp's). Runs narrower than a vector use masked loads.
+        let overlap = n_tail > 0 && n >= S::F32_LANES;
         let keep = simd
             .mask_between_m32s((S::F32_LANES - n_tail) as u32, S::F32_LANES as u32)
             .mask();
         let zero = simd.splat_f32s(0.0);
-        for y in self.rows.clone() {
-            let grow: [&[f32]; P] = std::array::from_fn(|p| &self.gb[(self.o0 + p) * plane + y * g.wo..][..g.wo]);
-            let xrow = &self.xc[(y + self.ky) * g.w + self.kx0..][..g.w - self.kx0];
+        for r in 0..self.rows {
+            let grow: [&[f32]; P] =
+                std::array::from_fn(|p| &self.grad[p * self.plane_pitch + r * self.grad_pitch..][..n]);
+            let xrow = &self.x[r * self.x_pitch..][..n + Q - 1];
             let gs: [&[S::f32s]; P] = std::array::from_fn(|p| &S::as_simd_f32s(grow[p]).0[..full]);
             let xs: [&[S::f32s]; Q] = std::array::from_fn(|q| &S::as_simd_f32s(&xrow[q..]).0[..full]);
             for j in 0..full {
@@ -169,7 +244,7 @@ impl Tile<'_> {
                 }
             }
             if overlap {
-                let off = g.wo - S::F32_LANES;
+                let off = n - S::F32_LANES;
                 let mut gv = [zero; P];
                 for (v, row) in gv.iter_mut().zip(&grow) {
                     *v = simd.select_f32s(keep, S::as_simd_f32s(&row[off..]).0[0], zero);
@@ -180,14 +255,13 @@ impl Tile<'_> {
                         ap[q] = simd.mul_add_e_f32s(gp, xv, ap[q]);
                     }
                 }
-            } else if tail < g.wo {
-                let n = g.wo - tail;
-                let mut gv = [simd.splat_f32s(0.0); P];
+            } else if n_tail > 0 {
+                let mut gv = [zero; P];
                 for (v, row) in gv.iter_mut().zip(&grow) {
                     *v = simd.partial_load_f32s(&row[tail..]);
                 }
                 for q in 0..Q {
-                    let xv = simd.partial_load_f32s(&xrow[tail + q..][..n]);
+                    let xv = simd.partial_load_f32s(&xrow[tail + q..][..n_tail]);
                     for (ap, &gp) in a.iter_mut().zip(&gv) {
                         ap[q] = simd.mul_add_e_f32s(gp, xv, ap[q]);
                     }
