@@ -103,39 +103,87 @@ impl WithSimd for Planes<'_, '_> {
                 packed.extend((0..p).map(|j| c.wt[(p0 + pl + j) * c.planes_in * kk + i]));
             }
             let o = &mut out[pl * plane..];
-            for y in 0..oh {
-                let tile = |x0| RowTile {
-                    c: &c,
-                    packed: &packed,
-                    p0: p0 + pl,
-                    y,
-                    x0,
-                };
-                let mut x0 = 0;
-                while x0 + TILE_Q * lanes <= ow {
-                    tile(x0).dispatch(simd, p, TILE_Q, o, plane);
-                    x0 += TILE_Q * lanes;
+            let tiles = Tiles {
+                c: &c,
+                packed: &packed,
+                p0: p0 + pl,
+                p,
+            };
+            if c.iw < ow.div_ceil(lanes) * lanes {
+                // Narrow rows: a block of output rows as one run at the input's pitch `iw` (outputs at flat
+                // offset `i` read the input from `i` on), so the tiles span rows instead of restarting with a
+                // partial vector on each; the `k − 1` values that straddle two rows are computed and dropped.
+                let rows_per_block = (WIDE_BLOCK_FLOATS / (p * c.iw)).clamp(1, oh);
+                let mut wide = vec![0f32; p * rows_per_block * c.iw];
+                for y0 in (0..oh).step_by(rows_per_block) {
+                    let rows = rows_per_block.min(oh - y0);
+                    let pitch = rows * c.iw;
+                    tiles.run(simd, &mut wide, pitch, (y0 * c.iw, 0), (rows - 1) * c.iw + ow);
+                    for j in 0..p {
+                        for r in 0..rows {
+                            o[j * plane + (y0 + r) * ow..][..ow].copy_from_slice(&wide[j * pitch + r * c.iw..][..ow]);
+                        }
+                    }
                 }
-                while x0 + lanes <= ow {
-                    tile(x0).dispatch(simd, p, 1, o, plane);
-                    x0 += lanes;
-                }
-                if x0 < ow {
-                    tile(ow - lanes).dispatch(simd, p, 1, o, plane);
+            } else {
+                for y in 0..oh {
+                    tiles.run(simd, o, plane, (y * c.iw, y * ow), ow);
                 }
             }
         }
     }
 }
 
-/// Output planes `p0 .. p0 + P` at output row `y`, columns `x0 .. x0 + Q · lanes`.
+/// One tile of planes' runs of outputs.
+struct Tiles<'a, 'b> {
+    c: &'b Correlation<'a>,
+    packed: &'b [f32],
+    p0: usize,
+    p: usize,
+}
+
+impl Tiles<'_, '_> {
+    /// `n` outputs of each plane, whose inputs start at offset `src` of each input plane, stored from offset `at`
+    /// of planes `dst_plane` apart in `out`: register tiles of `TILE_Q` vectors, then of one, the last one ending
+    /// at the run's end (a method, not a closure, for the SIMD target features: see [`RowTile::dispatch`]).
+    #[inline(always)]
+    fn run<S: Simd>(&self, simd: S, out: &mut [f32], dst_plane: usize, (src, at): (usize, usize), n: usize) {
+        let lanes = S::F32_LANES;
+        let tile = |x0| RowTile {
+            c: self.c,
+            packed: self.packed,
+            p0: self.p0,
+            src: src + x0,
+            at: at + x0,
+        };
+        let mut x0 = 0;
+        while x0 + TILE_Q * lanes <= n {
+            tile(x0).dispatch(simd, self.p, TILE_Q, out, dst_plane);
+            x0 += TILE_Q * lanes;
+        }
+        while x0 + lanes <= n {
+            tile(x0).dispatch(simd, self.p, 1, out, dst_plane);
+            x0 += lanes;
+        }
+        if x0 < n {
+            tile(n - lanes).dispatch(simd, self.p, 1, out, dst_plane);
+        }
+    }
+}
+
+/// Outputs a widened block of rows holds at most (a tile's planes at the input's row pitch): 16 KiB, half the
+/// smallest L1d of the x86-64 CPUs these machines come in (32 KiB). A block is at least one row.
+const WIDE_BLOCK_FLOATS: usize = 4096;
+
+/// Output planes `p0 .. p0 + P`, `Q · lanes` outputs from offset `at` of their planes, whose inputs start at
+/// offset `src` of each input plane (`y · iw + x` for output row `y`, column `x`).
 struct RowTile<'a, 'b> {
     c: &'b Correlation<'a>,
     /// The tile's weights `[r][ky][kx][p]`: the `P` weights of one input position side by side.
     packed: &'b [f32],
     p0: usize,
-    y: usize,
-    x0: usize,
+    src: usize,
+    at: usize,
 }
 
 impl RowTile<'_, '_> {
@@ -168,7 +216,7 @@ impl RowTile<'_, '_> {
         }
         for r in 0..c.planes_in {
             for ky in 0..k {
-                let row = &c.inp[(r * c.ih + self.y + ky) * c.iw + self.x0..][..Q * lanes + k - 1];
+                let row = &c.inp[(r * c.ih + ky) * c.iw + self.src..][..Q * lanes + k - 1];
                 let w_row = &self.packed[(r * kk + ky * k) * P..][..k * P];
                 // One window of the row per kernel column: slices of a constant length, so the vector loads
                 // need no bounds checks.
@@ -184,9 +232,8 @@ impl RowTile<'_, '_> {
                 }
             }
         }
-        let ow = c.ow();
         for (p, ap) in a.iter().enumerate() {
-            let dst = &mut out[p * plane + self.y * ow + self.x0..][..Q * lanes];
+            let dst = &mut out[p * plane + self.at..][..Q * lanes];
             let (dst, _) = S::as_mut_simd_f32s(dst);
             dst.copy_from_slice(ap);
         }
