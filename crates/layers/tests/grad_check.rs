@@ -87,10 +87,11 @@ fn conv2d_matches_candle_and_finite_differences() {
         // Output rows of 23 and 19 columns: full SIMD vectors plus a scalar tail in the weight gradient.
         (2, 3, 10, 29, 8, 7),
         (3, 2, 7, 21, 7, 3),
-        // The weight gradient's widened row blocks: 2 rows per block over 7 output rows (3 blocks and a single
-        // row), and rows so wide that a block is one row; then rows one at a time, 14 in a block of 8 and one of 6.
-        (1, 2, 9, 203, 8, 3),
-        (1, 1, 6, 523, 8, 3),
+        // Widened row blocks over 20 output rows of 57 columns: 8 + 8 + 4 rows in the weight gradient, 17 + 3 in
+        // the forward; rows as wide, one at a time (blocks of 8 + 8 + 4); rows one at a time in the weight
+        // gradient, 14 in a block of 8 and one of 6.
+        (1, 2, 22, 59, 8, 3),
+        (1, 2, 22, 203, 8, 3),
         (1, 2, 20, 32, 3, 7),
     ]
     .into_iter()

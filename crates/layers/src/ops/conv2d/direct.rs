@@ -8,8 +8,10 @@
 //! read straight from the input at each column shift (no im2col copy) and each weight is broadcast from memory.
 //! `pulp` picks the vector width at run time (AVX2 + FMA where the CPU has it, else scalar). A row's last,
 //! partial vector is recomputed over the row's last full vector width (same operations in the same order, so
-//! the overlap is written with the same bits); rows narrower than one vector run in scalar code. Every output
-//! is computed by one task from start to end, so the bits do not depend on the thread count.
+//! the overlap is written with the same bits); rows narrower than one vector run in scalar code. Narrow rows run
+//! a block at a time as one run at the input's pitch ([`super::WIDE_BLOCK_FLOATS`]), each output again the same
+//! operations in the same order. Every output is computed by one task from start to end, so the bits do not
+//! depend on the thread count.
 
 use pulp::{Simd, WithSimd};
 use rayon::prelude::*;
@@ -109,11 +111,11 @@ impl WithSimd for Planes<'_, '_> {
                 p0: p0 + pl,
                 p,
             };
-            if c.iw < ow.div_ceil(lanes) * lanes {
+            if super::widen_rows(c.iw, ow, lanes) {
                 // Narrow rows: a block of output rows as one run at the input's pitch `iw` (outputs at flat
                 // offset `i` read the input from `i` on), so the tiles span rows instead of restarting with a
                 // partial vector on each; the `k − 1` values that straddle two rows are computed and dropped.
-                let rows_per_block = (WIDE_BLOCK_FLOATS / (p * c.iw)).clamp(1, oh);
+                let rows_per_block = (super::WIDE_BLOCK_FLOATS / (p * c.iw)).clamp(1, oh);
                 let mut wide = vec![0f32; p * rows_per_block * c.iw];
                 for y0 in (0..oh).step_by(rows_per_block) {
                     let rows = rows_per_block.min(oh - y0);
@@ -170,10 +172,6 @@ impl Tiles<'_, '_> {
         }
     }
 }
-
-/// Outputs a widened block of rows holds at most (a tile's planes at the input's row pitch): 16 KiB, half the
-/// smallest L1d of the x86-64 CPUs these machines come in (32 KiB). A block is at least one row.
-const WIDE_BLOCK_FLOATS: usize = 4096;
 
 /// Output planes `p0 .. p0 + P`, `Q · lanes` outputs from offset `at` of their planes, whose inputs start at
 /// offset `src` of each input plane (`y · iw + x` for output row `y`, column `x`).

@@ -105,6 +105,30 @@ fn pad_planes(src: &[f32], (rows, cols): (usize, usize), pad: usize, dst: &mut V
     }
 }
 
+/// Values a widened block of rows holds at most: 16 KiB, half the smallest L1d of the x86-64 CPUs these machines
+/// come in (32 KiB), so the block stays in L1 while every kernel row and column shift reads it. A block is at
+/// least one row.
+///
+/// Widened rows: with output rows at the input's row pitch `w` (the `k − 1` columns past the output's width
+/// zeros in a gradient, or computed and dropped in an output), `Σ_ky Σ_kx` over a block of rows is one
+/// contiguous run, so a register tile runs once per block instead of once per row, and only the block's last
+/// vector is partial. At the trajectory model's 100 px images the rows after the first layer are 19–47 columns,
+/// three to six vectors, where the per-row start and the partial last vector were a large part of the work.
+const WIDE_BLOCK_FLOATS: usize = 4096;
+
+/// Whether output rows `out_w` wide, read from input rows `in_w` wide, are widened to the input's pitch: when
+/// they are at most [`WIDE_MAX_VECTORS`] vectors of `lanes` and widened rows compute fewer lanes than rows one at
+/// a time (each rounded up to whole vectors).
+fn widen_rows(in_w: usize, out_w: usize, lanes: usize) -> bool {
+    out_w <= WIDE_MAX_VECTORS * lanes && in_w < out_w.div_ceil(lanes) * lanes
+}
+
+/// The widest rows, in vectors, that are widened. On wider rows the per-row costs are small and the copy is
+/// not: conv2 at 400 px (193 columns) forward took 47–60 ms widened against 38–47 ms one row at a time (batch
+/// 32, min of 8, four interleaved rounds, AMD EPYC family 25 model 1), while at 100 px (43 columns) widening
+/// took it from 31–36 to 21–25 ms.
+const WIDE_MAX_VECTORS: usize = 8;
+
 fn threads() -> usize {
     rayon::current_num_threads()
 }

@@ -4,10 +4,12 @@
 //! A register tile of output channels × kernel columns holds the partial sums, one SIMD lane per output column,
 //! over a block of output rows; the input row is read at each column shift straight from the input (no copy).
 //! `pulp` picks the vector width at run time (AVX2 + FMA where the CPU has it, else scalar); the columns past the
-//! last full vector are read as the vector that ends the row, the lanes summed already zeroed by a select.
+//! last full vector are read as the vector that ends the row, the lanes summed already zeroed by a select. Narrow
+//! rows are summed a block at a time as one run ([`super::WIDE_BLOCK_FLOATS`]).
 //!
-//! Work is split into tasks of (a fixed group of batch items, one input channel). A task's sums do not depend on
-//! the thread count, and the groups' sums are added in group order, so neither do the result's bits.
+//! Work is split into tasks of (a fixed group of batch items, a range of input channels). A channel's sums do not
+//! depend on the task that computes them or on the thread count, and the groups' sums are added in group order,
+//! so neither do the result's bits.
 
 use pulp::{Simd, WithSimd};
 use rayon::prelude::*;
@@ -89,11 +91,9 @@ impl WithSimd for GroupTask<'_> {
         let per_channel = k * g.o * k;
         let mut acc = vec![simd.splat_f32s(0.0); channels.len() * per_channel];
         let plane = g.ho * g.wo;
-        // Widened rows compute fewer lanes than rows one at a time (each rounded up to whole vectors) only
-        // when the kernel's `k − 1` extra columns are fewer than a row's partial last vector leaves over.
-        let wide = g.w < g.wo.div_ceil(lanes) * lanes;
+        let wide = super::widen_rows(g.w, g.wo, lanes);
         let rows_per_block = if wide {
-            (WIDE_BLOCK_FLOATS / (g.o * g.w).max(1)).clamp(1, g.ho.max(1))
+            (super::WIDE_BLOCK_FLOATS / (g.o * g.w).max(1)).clamp(1, g.ho.max(1))
         } else {
             ROWS_PER_BLOCK
         };
@@ -182,17 +182,6 @@ impl WithSimd for GroupTask<'_> {
 /// two interleaved rounds, AMD EPYC family 25 model 17: 197–256 ms at 400 px, 57–69 ms at 200 px, no trend). Per
 /// vector step the tile makes 3 + 4 loads for 12 fused multiply-adds, which L2 sustains as well as L1.
 const ROWS_PER_BLOCK: usize = 8;
-
-/// Widened gradient values of a block at most (all output channels, at the input's row pitch): 16 KiB, half
-/// the smallest L1d of the x86-64 CPUs these machines come in (32 KiB). A block is at least one row.
-///
-/// With the gradient rows widened to the input's width `w` (zeros in the `k − 1` columns past `wo`),
-/// `Σ_y Σ_x G[y][x] · X[y + ky][x + kx]` over a block is one dot product of two contiguous runs,
-/// `G'[i] · X[ky·w + kx + i]`: a register tile runs once per block instead of once per row, and only the block's
-/// last vector is partial. At the trajectory model's 100 px images the rows after the first layer are 19–43
-/// columns, three to six vectors, so the per-row start and the partial last vector were a large part of the work.
-/// The copy is made once per block and item for all of a task's input channels.
-const WIDE_BLOCK_FLOATS: usize = 4096;
 
 /// One register tile's work over a block: `acc[p·K + q] += Σ_r Σ_i grad[p·plane_pitch + r·grad_pitch + i] ·
 /// x[r·x_pitch + q + i]` for `r < rows`, `i < n`.
