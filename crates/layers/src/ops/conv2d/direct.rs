@@ -146,8 +146,8 @@ struct Tiles<'a, 'b> {
 
 impl Tiles<'_, '_> {
     /// `n` outputs of each plane, whose inputs start at offset `src` of each input plane, stored from offset `at`
-    /// of planes `dst_plane` apart in `out`: register tiles of `TILE_Q` vectors, then of one, the last one ending
-    /// at the run's end (a method, not a closure, for the SIMD target features: see [`RowTile::dispatch`]).
+    /// of planes `dst_plane` apart in `out`: register tiles of `TILE_Q` vectors, then either one more that ends
+    /// at the run's end or tiles of one vector, the last one ending at the run's end (a method, not a closure, for the SIMD target features: see [`RowTile::dispatch`]).
     #[inline(always)]
     fn run<S: Simd>(&self, simd: S, out: &mut [f32], dst_plane: usize, (src, at): (usize, usize), n: usize) {
         let lanes = S::F32_LANES;
@@ -162,6 +162,13 @@ impl Tiles<'_, '_> {
         while x0 + TILE_Q * lanes <= n {
             tile(x0).dispatch(simd, self.p, TILE_Q, out, dst_plane);
             x0 += TILE_Q * lanes;
+        }
+        // More than one vector left after a full tile: one full tile that ends at the run's end, over outputs
+        // already written (the same operations in the same order, so the same bits), instead of two of one
+        // vector, which make more loads per multiply-add.
+        if x0 > 0 && n - x0 > lanes {
+            tile(n - TILE_Q * lanes).dispatch(simd, self.p, TILE_Q, out, dst_plane);
+            return;
         }
         while x0 + lanes <= n {
             tile(x0).dispatch(simd, self.p, 1, out, dst_plane);
