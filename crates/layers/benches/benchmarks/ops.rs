@@ -97,4 +97,29 @@ fn block1(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, block1);
+/// conv2 and conv3 of Table I on the trajectory model's 100 px history images, batch 64 (its batches of 32 carry
+/// 320): rows of 43 and 19 columns, which the conv kernels widen to the input's pitch.
+fn narrow_rows(c: &mut Criterion) {
+    let dev = Device::Cpu;
+    let mut g = c.benchmark_group("conv_narrow_rows_100px_b64");
+    g.sample_size(10);
+    g.throughput(Throughput::Elements(64));
+    for (name, ci, co, k, side) in [("conv2", 8usize, 8usize, 5usize, 47usize), ("conv3", 8, 3, 3, 21)] {
+        let x = Var::from_tensor(&Tensor::rand(0f32, 1.0, (64, ci, side, side), &dev).expect("x")).expect("var");
+        let w = Var::from_tensor(&(Tensor::randn(0f32, 0.1, (co, ci, k, k), &dev).expect("w"))).expect("var");
+        let b = Var::from_tensor(&Tensor::zeros(co, DType::F32, &dev).expect("b")).expect("var");
+        g.bench_function(BenchmarkId::new("fwd", name), |bn| {
+            bn.iter(|| conv2d(x.as_tensor(), w.as_tensor(), b.as_tensor()).expect("conv"))
+        });
+        g.bench_function(BenchmarkId::new("fwd_bwd", name), |bn| {
+            bn.iter(|| {
+                conv2d(x.as_tensor(), w.as_tensor(), b.as_tensor())
+                    .and_then(|y| y.sum_all()?.backward())
+                    .expect("bwd")
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, block1, narrow_rows);
