@@ -99,6 +99,7 @@ impl WithSimd for Planes<'_, '_> {
         }
         let kk = c.k * c.k;
         let mut packed = Vec::new();
+        let mut wide = Vec::new();
         for (pl, p) in even_tiles(n_planes, TILE_P) {
             packed.clear();
             for i in 0..c.planes_in * kk {
@@ -116,7 +117,7 @@ impl WithSimd for Planes<'_, '_> {
                 // offset `i` read the input from `i` on), so the tiles span rows instead of restarting with a
                 // partial vector on each; the `k − 1` values that straddle two rows are computed and dropped.
                 let rows_per_block = (super::WIDE_BLOCK_FLOATS / (p * c.iw)).clamp(1, oh);
-                let mut wide = vec![0f32; p * rows_per_block * c.iw];
+                wide.resize(p * rows_per_block * c.iw, 0.0);
                 for y0 in (0..oh).step_by(rows_per_block) {
                     let rows = rows_per_block.min(oh - y0);
                     let pitch = rows * c.iw;
@@ -147,7 +148,8 @@ struct Tiles<'a, 'b> {
 impl Tiles<'_, '_> {
     /// `n` outputs of each plane, whose inputs start at offset `src` of each input plane, stored from offset `at`
     /// of planes `dst_plane` apart in `out`: register tiles of `TILE_Q` vectors, then either one more that ends
-    /// at the run's end or tiles of one vector, the last one ending at the run's end (a method, not a closure, for the SIMD target features: see [`RowTile::dispatch`]).
+    /// at the run's end or tiles of one vector, the last one ending at the run's end (a method, not a closure,
+    /// for the SIMD target features: see [`RowTile::dispatch`]).
     #[inline(always)]
     fn run<S: Simd>(&self, simd: S, out: &mut [f32], dst_plane: usize, (src, at): (usize, usize), n: usize) {
         let lanes = S::F32_LANES;

@@ -48,16 +48,14 @@ pub(super) fn weight_grad(g: &Geom, x: &[f32], gout: &[f32], items_per_group: us
     let k = g.k;
     let per_channel = k * g.o * k;
     let mut dw = vec![0f32; g.o * g.ckk()];
-    for group in 0..groups {
-        for chunk in 0..chunks {
-            let s = &sums[group * chunks + chunk];
-            for (cl, c) in (chunk * per_task..((chunk + 1) * per_task).min(g.c)).enumerate() {
-                let s = &s[cl * per_channel..][..per_channel];
-                for ky in 0..k {
-                    for o in 0..g.o {
-                        for kx in 0..k {
-                            dw[((o * g.c + c) * k + ky) * k + kx] += s[(ky * g.o + o) * k + kx];
-                        }
+    // A group's tasks hold its channels in order, so their sums side by side are one per channel.
+    for group_sums in sums.chunks_exact(chunks) {
+        let per_c = group_sums.iter().flat_map(|s| s.chunks_exact(per_channel));
+        for (c, s) in per_c.enumerate() {
+            for ky in 0..k {
+                for o in 0..g.o {
+                    for kx in 0..k {
+                        dw[((o * g.c + c) * k + ky) * k + kx] += s[(ky * g.o + o) * k + kx];
                     }
                 }
             }
