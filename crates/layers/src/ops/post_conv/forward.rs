@@ -20,6 +20,8 @@ use super::super::drop_mask::DropMask;
 /// The scratch rows of one plane's forward (for both input rows: multipliers, dropped-out batch-norm outputs,
 /// their LeakyReLU; per window start: the maximum and the code as a float).
 pub(super) struct Scratch {
+    /// The multipliers of a block of whole input rows, [`MASK_BLOCK_FLOATS`] or more, filled by one call.
+    block: Vec<f32>,
     m: [Vec<f32>; 2],
     t: [Vec<f32>; 2],
     a: [Vec<f32>; 2],
@@ -32,6 +34,7 @@ impl Scratch {
     pub(super) fn new(wo: usize) -> Scratch {
         let row = || vec![0f32; 2 * wo];
         Scratch {
+            block: Vec::new(),
             m: [vec![1f32; 2 * wo], vec![1f32; 2 * wo]],
             t: [row(), row()],
             a: [row(), row()],
@@ -40,6 +43,12 @@ impl Scratch {
         }
     }
 }
+
+/// Multipliers filled per call of [`DropMask::fill`], at least (whole pairs of input rows, the block's first row
+/// even): the fill's hashes run as vector code only on runs of 128 values or more (the compiler's choice), and the
+/// first block at 100 px has rows of 94. Filled row by row, the mask was two thirds of that tail's forward (60–65
+/// against 20–24 ms without dropout, batch 320, AMD EPYC family 25 model 1).
+const MASK_BLOCK_FLOATS: usize = 2048;
 
 /// One plane: `x` (`h × w`, row-major) to the pooled `y` and the winners' `codes` (`ho × wo`, `ho = h / 2`,
 /// `wo = w / 2`), elements numbered from `base` for the dropout mask.
@@ -122,12 +131,20 @@ impl WithSimd for PlaneForward<'_> {
             simd.splat_f32s(slope),
         );
         let [one, two, four, eight] = [1.0, 2.0, 4.0, 8.0].map(|v| simd.splat_f32s(v));
+        let pairs_per_block = MASK_BLOCK_FLOATS.div_ceil(2 * w);
+        let rows_used = 2 * (y.len() / wo);
         for (i, (yr, cr)) in y.chunks_exact_mut(wo).zip(codes.chunks_exact_mut(wo)).enumerate() {
+            if !mask.is_identity() && i % pairs_per_block == 0 {
+                let rows = (2 * pairs_per_block).min(rows_used - 2 * i);
+                s.block.resize(rows * w, 0.0);
+                mask.fill(base + (2 * i * w) as u64, &mut s.block);
+            }
             // Pass 1.
             for r in 0..2 {
                 let row = 2 * i + r;
                 if !mask.is_identity() {
-                    mask.fill(base + (row * w) as u64, &mut s.m[r]);
+                    let at = (row - 2 * (i - i % pairs_per_block)) * w;
+                    s.m[r].copy_from_slice(&s.block[at..at + n]);
                 }
                 let xr = &x[row * w..row * w + n];
                 let (xv, xt) = S::as_simd_f32s(xr);
@@ -250,9 +267,10 @@ mod tests {
     #[test]
     fn pooled_rows_match_a_scan_of_the_four_candidates_on_vectors_and_scalars() {
         // Values from a small set, so ties and zeros are common; odd and even sizes, rows shorter and longer
-        // than a vector.
+        // than a vector; planes whose mask is filled in blocks of 4 pairs of rows then 1 (11 × 301), and of one
+        // pair each (10 × 1030).
         let mut state = 12345u64;
-        for (h, w) in [(2, 2), (3, 5), (4, 17), (6, 33), (5, 64), (2, 3)] {
+        for (h, w) in [(2, 2), (3, 5), (4, 17), (6, 33), (5, 64), (2, 3), (11, 301), (10, 1030)] {
             let x: Vec<f32> = (0..h * w)
                 .map(|_| {
                     state = seeded::mix(state, 1);
