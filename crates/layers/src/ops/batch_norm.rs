@@ -14,23 +14,6 @@ fn dims(l: &Layout) -> Result<(usize, usize, usize)> {
     Ok((d[0], d[1], d[2..].iter().product()))
 }
 
-/// Per-channel sums over all items: `f(channel, plane slices)`.
-fn per_channel<T: Send>(
-    x: &[f32],
-    b: usize,
-    c: usize,
-    plane: usize,
-    f: impl Fn(usize, &mut dyn Iterator<Item = &[f32]>) -> T + Sync,
-) -> Vec<T> {
-    (0..c)
-        .into_par_iter()
-        .map(|ch| {
-            let mut planes = (0..b).map(|i| &x[(i * c + ch) * plane..(i * c + ch + 1) * plane]);
-            f(ch, &mut planes)
-        })
-        .collect()
-}
-
 /// `x → [2, C]`: per-channel mean and biased variance (f64 accumulation).
 struct ChannelStats;
 
@@ -47,28 +30,68 @@ impl CustomOp1 for ChannelStats {
 }
 
 /// `[mean; biased variance]` per channel of `b` items of `c` planes of `plane` values.
+///
+/// One read of `x`: each plane's sum, then its squared deviations from its own mean while the plane is in cache
+/// (planes in parallel), then per channel the planes' moments combined in item order in f64 (Chan et al.'s
+/// pairwise update), so the bits do not depend on the thread count. Deviations from each plane's mean keep the
+/// variance of a large-mean channel exact, as two passes over the whole channel did; those two passes (a
+/// closure call per value, not vectorised) took 26 ms for the first block's output at 100 px, batch 320 (90 MB).
 pub(super) fn channel_stats_of(x: &[f32], b: usize, c: usize, plane: usize) -> Vec<f32> {
+    let moments: Vec<(f64, f64)> = if plane == 0 {
+        vec![(0.0, 0.0); b * c]
+    } else {
+        x.par_chunks_exact(plane).map(plane_moments).collect()
+    };
+    let n_plane = plane as f64;
     let n = (b * plane).max(1) as f64;
-    let stats = per_channel(x, b, c, plane, |_, planes| {
-        // Two passes (mean, then squared deviations) in f64 partial sums: no cancellation for large means.
-        let planes: Vec<&[f32]> = planes.collect();
-        let sum = |f: &dyn Fn(f32) -> f32| -> f64 {
-            planes
-                .iter()
-                .flat_map(|p| p.chunks(1024))
-                .map(|v| f64::from(v.iter().map(|&x| f(x)).sum::<f32>()))
-                .sum()
-        };
-        let mean = sum(&|x| x) / n;
-        let m = mean as f32;
-        (mean, sum(&|x| (x - m) * (x - m)) / n)
-    });
     let mut out = vec![0f32; 2 * c];
-    for (ch, (m, v)) in stats.into_iter().enumerate() {
-        out[ch] = m as f32;
-        out[c + ch] = v as f32;
+    for ch in 0..c {
+        let planes = || (0..b).map(|i| moments[i * c + ch]);
+        let mean = planes().map(|(m, _)| m * n_plane).sum::<f64>() / n;
+        let m2: f64 = planes().map(|(m, m2)| m2 + n_plane * (m - mean) * (m - mean)).sum();
+        out[ch] = mean as f32;
+        out[c + ch] = (m2 / n) as f32;
     }
     out
+}
+
+/// Values summed in f32 lanes before their sums join the f64 totals.
+const STATS_CHUNK: usize = 1024;
+/// f32 partial sums per chunk: two AVX2 vectors of each sum, which the compiler keeps in registers.
+const STATS_LANES: usize = 16;
+
+/// `(Σ f(v), Σ f(v)²)` over `values`, in f32 lanes per chunk of [`STATS_CHUNK`] and f64 across chunks.
+#[inline(always)]
+fn lane_sums(values: &[f32], f: impl Fn(f32) -> f32) -> (f64, f64) {
+    values.chunks(STATS_CHUNK).fold((0.0, 0.0), |(s1, s2), chunk| {
+        let (mut l1, mut l2) = ([0f32; STATS_LANES], [0f32; STATS_LANES]);
+        let whole = chunk.chunks_exact(STATS_LANES);
+        let (mut r1, mut r2) = (0f32, 0f32);
+        for &v in whole.remainder() {
+            let d = f(v);
+            r1 += d;
+            r2 += d * d;
+        }
+        for part in whole {
+            for ((a, q), &v) in l1.iter_mut().zip(l2.iter_mut()).zip(part) {
+                let d = f(v);
+                *a += d;
+                *q += d * d;
+            }
+        }
+        let sum = |l: [f32; STATS_LANES], r: f32| f64::from(l.iter().sum::<f32>() + r);
+        (s1 + sum(l1, r1), s2 + sum(l2, r2))
+    })
+}
+
+/// One plane's mean and sum of squared deviations from it (`M2`), in f64: a first pass for a rough mean `m0`,
+/// then the sums of `v − m0` and its square, small values whose f32 sums stay accurate however large the mean
+/// (the shifted-data formula `M2 = Σd² − (Σd)²/n`).
+fn plane_moments(p: &[f32]) -> (f64, f64) {
+    let n = p.len() as f64;
+    let m0 = (lane_sums(p, |v| v).0 / n) as f32;
+    let (s1, s2) = lane_sums(p, |v| v - m0);
+    (f64::from(m0) + s1 / n, (s2 - s1 * s1 / n).max(0.0))
 }
 
 /// `(x, stats [2,C] = mean/var, affine [2,C] = gamma/beta) → y`. With `train`, the backward treats the statistics as
@@ -259,5 +282,63 @@ pub fn batch_norm(x: &Tensor, stats: &Tensor, affine: &Tensor, eps: f64, train: 
         let xn = x.broadcast_sub(&mean.reshape(shape.as_slice())?)?;
         xn.broadcast_mul(&scale.reshape(shape.as_slice())?)?
             .broadcast_add(&affine.get(1)?.reshape(shape.as_slice())?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::channel_stats_of;
+
+    /// Mean and biased variance of channel `ch` in f64, two passes over its values.
+    fn reference(x: &[f32], (b, c, plane): (usize, usize, usize), ch: usize) -> (f64, f64) {
+        let vals: Vec<f64> = (0..b)
+            .flat_map(|i| x[(i * c + ch) * plane..][..plane].iter().map(|&v| f64::from(v)))
+            .collect();
+        let n = vals.len() as f64;
+        let mean = vals.iter().sum::<f64>() / n;
+        (mean, vals.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n)
+    }
+
+    #[test]
+    fn stats_match_two_f64_passes_for_large_means_and_any_thread_count() {
+        // Planes shorter than the 16 lanes, not a multiple of them, longer than a chunk of 1024; channels with a
+        // mean of 10⁴ and a spread of 10⁻² (the variance of f32 values that large is 8 orders below the mean's
+        // square), planes of different means within a channel.
+        let mut state = 99u64;
+        for (b, c, plane) in [(3usize, 2usize, 5usize), (4, 3, 37), (2, 2, 2500)] {
+            let x: Vec<f32> = (0..b * c * plane)
+                .map(|i| {
+                    state = seeded::mix(state, 1);
+                    let u = (state >> 40) as f32 / (1u64 << 24) as f32 - 0.5;
+                    let (item, ch) = (i / (c * plane), i / plane % c);
+                    match ch {
+                        0 => 1e4 + 1e-2 * u,
+                        1 => u * (1.0 + item as f32),
+                        _ => 3.0 * item as f32 + u,
+                    }
+                })
+                .collect();
+            let run = |threads: usize| {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .expect("pool");
+                pool.install(|| channel_stats_of(&x, b, c, plane))
+            };
+            let got = run(1);
+            assert_eq!(got, run(3), "{b}x{c}x{plane}: thread count changed the bits");
+            for ch in 0..c {
+                let (mean, var) = reference(&x, (b, c, plane), ch);
+                let (gm, gv) = (f64::from(got[ch]), f64::from(got[c + ch]));
+                assert!(
+                    (gm - mean).abs() <= 1e-6 * mean.abs().max(1.0),
+                    "{b}x{c}x{plane} ch {ch}: mean {gm} vs {mean}"
+                );
+                assert!(
+                    (gv - var).abs() <= 1e-4 * var,
+                    "{b}x{c}x{plane} ch {ch}: var {gv} vs {var}"
+                );
+            }
+        }
     }
 }
