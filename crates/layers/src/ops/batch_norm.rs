@@ -55,42 +55,13 @@ pub(super) fn channel_stats_of(x: &[f32], b: usize, c: usize, plane: usize) -> V
     out
 }
 
-/// Values summed in f32 lanes before their sums join the f64 totals.
-const STATS_CHUNK: usize = 1024;
-/// f32 partial sums per chunk: two AVX2 vectors of each sum, which the compiler keeps in registers.
-const STATS_LANES: usize = 16;
-
-/// `(Σ f(v), Σ f(v)²)` over `values`, in f32 lanes per chunk of [`STATS_CHUNK`] and f64 across chunks.
-#[inline(always)]
-fn lane_sums(values: &[f32], f: impl Fn(f32) -> f32) -> (f64, f64) {
-    values.chunks(STATS_CHUNK).fold((0.0, 0.0), |(s1, s2), chunk| {
-        let (mut l1, mut l2) = ([0f32; STATS_LANES], [0f32; STATS_LANES]);
-        let whole = chunk.chunks_exact(STATS_LANES);
-        let (mut r1, mut r2) = (0f32, 0f32);
-        for &v in whole.remainder() {
-            let d = f(v);
-            r1 += d;
-            r2 += d * d;
-        }
-        for part in whole {
-            for ((a, q), &v) in l1.iter_mut().zip(l2.iter_mut()).zip(part) {
-                let d = f(v);
-                *a += d;
-                *q += d * d;
-            }
-        }
-        let sum = |l: [f32; STATS_LANES], r: f32| f64::from(l.iter().sum::<f32>() + r);
-        (s1 + sum(l1, r1), s2 + sum(l2, r2))
-    })
-}
-
 /// One plane's mean and sum of squared deviations from it (`M2`), in f64: a first pass for a rough mean `m0`,
 /// then the sums of `v − m0` and its square, small values whose f32 sums stay accurate however large the mean
 /// (the shifted-data formula `M2 = Σd² − (Σd)²/n`).
 fn plane_moments(p: &[f32]) -> (f64, f64) {
     let n = p.len() as f64;
-    let m0 = (lane_sums(p, |v| v).0 / n) as f32;
-    let (s1, s2) = lane_sums(p, |v| v - m0);
+    let m0 = (super::sums::sum(p) / n) as f32;
+    let (s1, s2) = super::sums::shifted_sums(p, m0);
     (f64::from(m0) + s1 / n, (s2 - s1 * s1 / n).max(0.0))
 }
 
@@ -226,20 +197,13 @@ fn per_channel_pairs(
         .map(|ch| {
             let inv = (1.0 / (f64::from(var[ch]) + eps).sqrt()) as f32;
             let m = mean[ch];
-            let (mut sdy, mut sdyx) = (0f64, 0f64);
-            for i in 0..b {
+            (0..b).fold((0f64, 0f64), |(sdy, sdyx), i| {
                 let off = (i * c + ch) * plane;
-                for (xs, gs) in x[off..off + plane].chunks(1024).zip(g[off..off + plane].chunks(1024)) {
-                    let (mut a, mut q) = (0f32, 0f32);
-                    for (&xv, &dy) in xs.iter().zip(gs) {
-                        a += dy;
-                        q += dy * (xv - m) * inv;
-                    }
-                    sdy += f64::from(a);
-                    sdyx += f64::from(q);
-                }
-            }
-            (sdy, sdyx)
+                let (a, q) = super::sums::pair_sums(&x[off..off + plane], &g[off..off + plane], |xv, dy| {
+                    (dy, dy * (xv - m) * inv)
+                });
+                (sdy + a, sdyx + q)
+            })
         })
         .collect()
 }

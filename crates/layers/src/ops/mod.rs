@@ -14,6 +14,7 @@ mod layer_norm;
 mod linear;
 mod max_pool;
 mod post_conv;
+mod sums;
 mod upsample;
 
 pub use activation::{activation_dropout, erf_f32, exp_f32, gelu_erf, Activation};

@@ -286,10 +286,7 @@ pub(in crate::ops) fn grad_weight_bias(g: &Geom, x: &[f32], gout: &[f32]) -> Vec
             (0..g.b)
                 .map(|i| {
                     let start = i * g.out_item() + o * plane;
-                    gout[start..start + plane]
-                        .chunks(1024)
-                        .map(|c| f64::from(c.iter().sum::<f32>()))
-                        .sum::<f64>()
+                    super::sums::sum(&gout[start..start + plane])
                 })
                 .sum::<f64>() as f32
         })
