@@ -23,6 +23,7 @@ pub mod dropout;
 mod gemm;
 pub mod ops;
 pub mod readout;
+pub mod simd;
 pub mod threads;
 pub mod transformer;
 

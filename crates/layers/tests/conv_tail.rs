@@ -5,6 +5,10 @@
 use candle_core::{Device, Tensor, Var};
 use layers::ops::{self, PostConvParams};
 
+/// Run before every test: nothing here; `lanes16.rs` includes this file and forces the 16-lane kernels instead.
+#[allow(dead_code)]
+fn setup() {}
+
 fn randn(shape: &[usize], seed: u64) -> Var {
     let n: usize = shape.iter().product();
     let v: Vec<f32> = (0..n as u64)
@@ -88,6 +92,7 @@ fn run(fused: bool, track_x: bool, train: bool, shape: (usize, usize, usize, usi
 
 #[test]
 fn the_fused_block_equals_the_composed_ops() {
+    crate::setup();
     // (batch, channels in, channels out, size, kernel): vector-wide and narrow rows, odd sizes, 1 to 5 items.
     for shape in [(2, 3, 8, 21, 7), (5, 8, 3, 13, 3), (1, 2, 4, 30, 5)] {
         for (train, track_x) in [(true, true), (true, false), (false, true)] {
@@ -105,6 +110,7 @@ fn the_fused_block_equals_the_composed_ops() {
 
 #[test]
 fn the_fused_block_refuses_inconsistent_inputs() {
+    crate::setup();
     let x = randn(&[2, 3, 12, 12], 1);
     let w = randn(&[4, 3, 3, 3], 2);
     let train = PostConvParams {

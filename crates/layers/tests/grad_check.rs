@@ -6,6 +6,10 @@ use candle_core::{DType, Device, Tensor, Var};
 use layers::ops::{batch_norm, channel_stats, conv2d, conv2d_padded, linear, max_pool2x2, upsample_nearest2x};
 use layers::readout::{bilinear_read, ReadPoint};
 
+/// Run before every test: nothing here; `lanes16.rs` includes this file and forces the 16-lane kernels instead.
+#[allow(dead_code)]
+fn setup() {}
+
 const TOL: f64 = 1e-4;
 
 fn rel_err(a: &Tensor, b: &Tensor) -> f64 {
@@ -78,6 +82,7 @@ fn check(name: &str, got: &Tensor, want: &Tensor) {
 
 #[test]
 fn conv2d_matches_candle_and_finite_differences() {
+    crate::setup();
     for (seed, (b, c, h, w, o, k)) in [
         (1, 3, 9, 11, 4, 3),
         (3, 2, 8, 7, 5, 5),
@@ -131,6 +136,7 @@ fn conv2d_matches_candle_and_finite_differences() {
 
 #[test]
 fn padded_conv2d_matches_candle_and_finite_differences() {
+    crate::setup();
     // (batch, channels, height, width, outputs, kernel, padding): rows narrower than a vector, wider with a tail,
     // and a padding as wide as the kernel.
     for (seed, (b, c, h, w, o, k, pad)) in [
@@ -176,6 +182,7 @@ fn padded_conv2d_matches_candle_and_finite_differences() {
 
 #[test]
 fn conv2d_rejects_shapes_that_do_not_fit() {
+    crate::setup();
     let x = randn(&[1, 2, 4, 4], 1);
     let b = randn(&[3], 2);
     // Channels that differ, a kernel larger than the padded input, and a padding that overflows.
@@ -191,6 +198,7 @@ fn conv2d_rejects_shapes_that_do_not_fit() {
 
 #[test]
 fn conv2d_non_contiguous_input() {
+    crate::setup();
     let x = randn(&[2, 3, 11, 9], 5).transpose(2, 3).expect("t"); // [2, 3, 9, 11], strided
     assert!(!x.is_contiguous());
     let w = randn(&[4, 3, 3, 3], 6);
@@ -208,6 +216,7 @@ fn conv2d_non_contiguous_input() {
 
 #[test]
 fn conv2d_skips_the_gradient_of_an_untracked_input() {
+    crate::setup();
     let x = randn(&[2, 3, 8, 8], 8); // plain tensor: no gradient wanted
     let w = Var::from_tensor(&randn(&[4, 3, 3, 3], 9)).expect("var");
     let b = Var::from_tensor(&randn(&[4], 10)).expect("var");
@@ -220,6 +229,7 @@ fn conv2d_skips_the_gradient_of_an_untracked_input() {
 
 #[test]
 fn max_pool_matches_candle_and_finite_differences() {
+    crate::setup();
     for (seed, dims) in [[1, 1, 7, 9], [3, 2, 8, 6], [4, 3, 5, 5]].into_iter().enumerate() {
         let x = randn(&dims, 20 + seed as u64);
         let ours = |t: &[Tensor]| max_pool2x2(&t[0]).expect("ours");
@@ -248,6 +258,7 @@ fn max_pool_matches_candle_and_finite_differences() {
 
 #[test]
 fn linear_matches_candle_and_finite_differences() {
+    crate::setup();
     // 2-D and 3-D inputs; a size large enough for a multithreaded gemm too.
     for (seed, (x_dims, n_out)) in [(vec![5, 7], 3), (vec![2, 4, 6], 5), (vec![3, 40, 64], 96)]
         .into_iter()
@@ -292,6 +303,7 @@ fn linear_matches_candle_and_finite_differences() {
 
 #[test]
 fn upsampling_matches_candle_and_finite_differences() {
+    crate::setup();
     for (seed, dims) in [[1, 1, 3, 5], [3, 2, 4, 4], [5, 3, 1, 2]].into_iter().enumerate() {
         let x = randn(&dims, 40 + seed as u64);
         let ours = |t: &[Tensor]| upsample_nearest2x(&t[0]).expect("ours");
@@ -318,6 +330,7 @@ fn upsampling_matches_candle_and_finite_differences() {
 
 #[test]
 fn the_f32_bilinear_read_matches_the_f64_path_and_finite_differences() {
+    crate::setup();
     let x = randn(&[3, 4, 5, 6], 60);
     let points: Vec<ReadPoint> = [
         (0, 3.3, 5.1),
@@ -356,6 +369,7 @@ fn the_f32_bilinear_read_matches_the_f64_path_and_finite_differences() {
 
 #[test]
 fn batch_norm_train_and_eval_match_finite_differences() {
+    crate::setup();
     for (seed, dims) in [[2, 3, 5, 4], [1, 2, 3, 7], [5, 4, 2, 2]].into_iter().enumerate() {
         let x = randn(&dims, 40 + seed as u64).affine(2.0, 3.0).expect("x");
         let c = dims[1];
@@ -404,6 +418,7 @@ fn batch_norm_train_and_eval_match_finite_differences() {
 
 #[test]
 fn fused_post_conv_matches_the_composition_and_finite_differences() {
+    crate::setup();
     use layers::ops::{bn_dropout_leaky_pool, dropout_multipliers, PostConvParams};
     for (seed, dims) in [[2, 3, 6, 8], [1, 2, 7, 5], [5, 2, 4, 4]].into_iter().enumerate() {
         let x = randn(&dims, 70 + seed as u64).affine(1.5, 0.5).expect("x");
@@ -464,6 +479,7 @@ fn fused_post_conv_matches_the_composition_and_finite_differences() {
 
 #[test]
 fn dropout_mask_is_seeded_and_has_the_right_rate() {
+    crate::setup();
     use layers::ops::{dropout_multipliers, PostConvParams};
     let shape = candle_core::Shape::from((4, 8, 50, 50));
     let p = PostConvParams {
@@ -491,6 +507,7 @@ fn dropout_mask_is_seeded_and_has_the_right_rate() {
 
 #[test]
 fn activation_dropout_matches_candle_and_finite_differences() {
+    crate::setup();
     use layers::ops::{activation_dropout, dropout_multipliers, Activation, PostConvParams};
     // A tiny tensor, one with a tail off the groups of four, one above the parallel threshold.
     let cases = [(vec![3usize, 5], 0.0f32), (vec![2, 4, 37], 0.3), (vec![64, 1100], 0.14)];
@@ -573,6 +590,7 @@ fn composed_attention(
 
 #[test]
 fn attention_matches_the_composed_ops_and_finite_differences() {
+    crate::setup();
     use layers::ops::{attention, PostConvParams};
     use layers::transformer::causal_mask;
     // (batch, heads, queries, keys, head width, causal mask, dropout): one key, a causal square, the trajectory
@@ -636,6 +654,7 @@ fn attention_matches_the_composed_ops_and_finite_differences() {
 
 #[test]
 fn layer_norm_matches_candle_and_finite_differences() {
+    crate::setup();
     use layers::ops::layer_norm;
     // Rows of the trajectory model's width, a width of 1, and more rows than one parallel block.
     for (seed, dims) in [vec![3usize, 7], vec![2, 5, 1], vec![4, 10, 52], vec![600, 52]]
@@ -671,6 +690,7 @@ fn layer_norm_matches_candle_and_finite_differences() {
 
 #[test]
 fn feed_forward_matches_the_composed_ops_and_finite_differences() {
+    crate::setup();
     use layers::ops::{activation_dropout, feed_forward, Activation};
     // A tiny block (finite differences) and one above the gemm's and the activation's parallel thresholds.
     let cases = [
@@ -719,6 +739,7 @@ fn feed_forward_matches_the_composed_ops_and_finite_differences() {
 
 #[test]
 fn feed_forward_skips_an_untracked_input_and_rejects_weights_that_do_not_chain() {
+    crate::setup();
     use layers::ops::{feed_forward, Activation};
     let x = randn(&[3, 5], 1);
     let w1 = Var::from_tensor(&randn(&[6, 5], 2)).expect("w1");

@@ -283,7 +283,7 @@ pub(in crate::ops) fn backward(act: Activation, mask: DropMask, x: &[f32], g: &[
             match act {
                 Activation::Identity => backward_block(|_| 1.0, mask, start, (x, g), out),
                 Activation::Relu => backward_block(relu_derivative, mask, start, (x, g), out),
-                Activation::GeluErf => pulp::Arch::new().dispatch(GeluBackward { mask, start, x, g, out }),
+                Activation::GeluErf => crate::simd::dispatch(GeluBackward { mask, start, x, g, out }),
                 Activation::LeakyRelu { slope } => {
                     backward_block(|v: f32| if v > 0.0 { 1.0 } else { slope }, mask, start, (x, g), out)
                 }

@@ -72,7 +72,7 @@ impl DropMask {
         let start = start + head as u64;
         let steps = rest.len() / (4 * GROUPS_PER_STEP);
         let (body, tail) = rest.split_at_mut(steps * 4 * GROUPS_PER_STEP);
-        pulp::Arch::new().dispatch(VectorFill {
+        crate::simd::dispatch(VectorFill {
             mask: self,
             first_group: start / 4,
             out: body,

@@ -17,7 +17,11 @@ use peer_models::{IntentCnn, TrajTf, DM};
 /// Prints one figure as `RESULT candle <line> cpu="<model>"`: the peer's line format, with the CPU named (the
 /// machines of one kind come with different CPUs).
 fn result_line(line: &str) {
-    println!("RESULT candle {line} cpu=\"{}\"", training::machine::cpu_model());
+    println!(
+        "RESULT candle {line} simd={} cpu=\"{}\"",
+        layers::simd::name(),
+        training::machine::cpu_model()
+    );
 }
 
 /// The peak resident memory since `training::memory::reset_peak_rss`, MB (NaN where it cannot be read).

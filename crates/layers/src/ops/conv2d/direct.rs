@@ -56,7 +56,7 @@ impl Correlation<'_> {
 
     /// Output planes `p0 .. p0 + out.len() / plane` into `out`.
     pub fn run(&self, p0: usize, out: &mut [f32]) {
-        pulp::Arch::new().dispatch(Planes { c: *self, p0, out });
+        crate::simd::dispatch(Planes { c: *self, p0, out });
     }
 
     /// Every output plane into `out`: the register tiles' planes in parallel when `parallel`, else on this thread.

@@ -36,7 +36,7 @@ pub(super) fn weight_grad(g: &Geom, x: &[f32], gout: &[f32], items_per_group: us
         .into_par_iter()
         .map(|t| {
             let (group, chunk) = (t / chunks, t % chunks);
-            pulp::Arch::new().dispatch(GroupTask {
+            crate::simd::dispatch(GroupTask {
                 g: *g,
                 x,
                 gout,

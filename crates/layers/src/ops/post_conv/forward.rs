@@ -280,7 +280,8 @@ mod tests {
             let (ho, wo) = (h / 2, w / 2);
             for dropout in [0.0, 0.4] {
                 let mask = DropMask::of(dropout, 9, true);
-                let run = |scalar: bool| {
+                // 0: the CPU's best, 1: scalar, 2: AVX-512's 16 lanes emulated.
+                let run = |variant: usize| {
                     let (mut y, mut codes) = (vec![0f32; ho * wo], vec![0u8; ho * wo]);
                     let mut scratch = Scratch::new(wo);
                     let (scale, shift, slope) = COEFS;
@@ -297,19 +298,19 @@ mod tests {
                         codes: &mut codes,
                         scratch: &mut scratch,
                     };
-                    if scalar {
-                        k.with_simd(pulp::Scalar::new());
-                    } else {
-                        pulp::Arch::new().dispatch(k);
+                    match variant {
+                        0 => pulp::Arch::new().dispatch(k),
+                        1 => k.with_simd(pulp::Scalar::new()),
+                        _ => k.with_simd(pulp::Scalar512b),
                     }
                     (y, codes)
                 };
                 let want = reference(&x, (w, ho, wo), mask, 3);
-                for scalar in [false, true] {
-                    let (y, codes) = run(scalar);
+                for variant in [0, 1, 2] {
+                    let (y, codes) = run(variant);
                     let bits = |v: &[f32]| v.iter().map(|f| f.to_bits()).collect::<Vec<_>>();
-                    assert_eq!(bits(&y), bits(&want.0), "{h}x{w} p={dropout} scalar={scalar}");
-                    assert_eq!(codes, want.1, "{h}x{w} p={dropout} scalar={scalar}");
+                    assert_eq!(bits(&y), bits(&want.0), "{h}x{w} p={dropout} variant {variant}");
+                    assert_eq!(codes, want.1, "{h}x{w} p={dropout} variant {variant}");
                 }
             }
         }

@@ -108,7 +108,7 @@ pub(in crate::ops) fn forward(
             || forward::Scratch::new(d.wo),
             |scratch, (pi, (yp, cp))| {
                 let (scale, shift, _, _) = coefs[pi % d.c];
-                pulp::Arch::new().dispatch(forward::PlaneForward {
+                crate::simd::dispatch(forward::PlaneForward {
                     x: &x[pi * plane..(pi + 1) * plane],
                     w: d.w,
                     wo: d.wo,
