@@ -9,6 +9,7 @@
 //! AVX-512 takes.
 
 use std::sync::atomic::{AtomicU8, Ordering};
+use std::sync::OnceLock;
 
 use pulp::{Simd, WithSimd};
 
@@ -91,7 +92,7 @@ pub fn name() -> &'static str {
             None => "scalar",
         },
         #[cfg(target_arch = "x86_64")]
-        Choice::Native => match pulp::Arch::new() {
+        Choice::Native => match native() {
             pulp::Arch::V4(_) => "avx512",
             pulp::Arch::V3(_) => "avx2",
             _ => "scalar",
@@ -101,18 +102,25 @@ pub fn name() -> &'static str {
     }
 }
 
+/// pulp's best for this CPU, detected once (a detection is a dozen feature tests; the kernels dispatch per plane
+/// or per task, thousands of times a step).
+fn native() -> pulp::Arch {
+    static ARCH: OnceLock<pulp::Arch> = OnceLock::new();
+    *ARCH.get_or_init(pulp::Arch::new)
+}
+
 /// Runs `op` on the chosen instruction set.
 #[inline]
 pub(crate) fn dispatch<Op: WithSimd>(op: Op) -> Op::Output {
     match choice() {
-        Choice::Native => pulp::Arch::new().dispatch(op),
+        Choice::Native => native().dispatch(op),
         #[cfg(target_arch = "x86_64")]
         Choice::Avx2 => match pulp::x86::V3::try_new() {
             Some(v3) => Simd::vectorize(v3, op),
             None => Simd::vectorize(pulp::Scalar::new(), op),
         },
         #[cfg(not(target_arch = "x86_64"))]
-        Choice::Avx2 => pulp::Arch::new().dispatch(op),
+        Choice::Avx2 => native().dispatch(op),
         Choice::Scalar => Simd::vectorize(pulp::Scalar::new(), op),
         Choice::Emulated16 => Simd::vectorize(pulp::Scalar512b, op),
     }
