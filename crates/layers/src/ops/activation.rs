@@ -161,12 +161,12 @@ fn gelu_erf_derivative(x: f32) -> f32 {
     cdf + x * INV_SQRT_2PI * exp_f32(-0.5 * x * x)
 }
 
-/// GELU's backward block by block, `out = g · m · gelu'(x)`, with the derivative evaluated on SIMD vectors (pulp:
-/// AVX2 + FMA where the CPU has them): the same polynomials as [`gelu_erf_derivative`], whose scalar loop the
-/// compiler could only vectorise four lanes wide (SSE2) and without fused multiply-adds. Results agree with the
-/// scalar derivative to a few ulps, not bit for bit (the fused products round once). It walks the mask blocks
-/// itself rather than through [`backward_block`]: that takes the derivative as a closure, and a closure calling
-/// SIMD methods does not inherit pulp's target features.
+/// GELU's backward block by block, `out = g · m · gelu'(x)`, with the derivative evaluated on SIMD vectors
+/// ([`crate::simd`]: AVX-512 or AVX2 + FMA where the CPU has them): the same polynomials as
+/// [`gelu_erf_derivative`], whose scalar loop the compiler could only vectorise four lanes wide (SSE2) and without
+/// fused multiply-adds. Results agree with the scalar derivative to a few ulps, not bit for bit (the fused
+/// products round once). It walks the mask blocks itself rather than through [`backward_block`]: that takes the
+/// derivative as a closure, and a closure calling SIMD methods does not inherit pulp's target features.
 struct GeluBackward<'a> {
     mask: DropMask,
     start: usize,

@@ -4,8 +4,9 @@
 //! multiplied by `1 / (1 − p)`. A backward regenerates its forward's mask from the seed, and a run is
 //! reproducible from its seed.
 //!
-//! The fill hashes eight groups at a time in plain integer code under `pulp`'s dispatch, which the compiler turns
-//! into 64-bit vector multiplies and selects (AVX2 here); the scalar loop it replaced branched on every draw.
+//! The fill hashes eight groups at a time in plain integer code under [`crate::simd`]'s dispatch, which the
+//! compiler turns into 64-bit vector multiplies and selects (AVX2 here); the scalar loop it replaced branched on
+//! every draw.
 
 use candle_core::{Result, Shape, Tensor};
 use pulp::{Simd, WithSimd};

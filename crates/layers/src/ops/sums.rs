@@ -24,6 +24,9 @@ pub(crate) fn shifted_sums(values: &[f32], shift: f32) -> (f64, f64) {
 /// `(Σ f(a, b).0, Σ f(a, b).1)` over `a` and `b` side by side (the shorter one's length).
 #[inline(always)]
 pub(crate) fn pair_sums(a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> (f32, f32)) -> (f64, f64) {
+    // Equal lengths, so that both sides' chunks and lane groups line up.
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
     a.chunks(CHUNK)
         .zip(b.chunks(CHUNK))
         .fold((0.0, 0.0), |(s1, s2), (ca, cb)| {
@@ -66,5 +69,18 @@ mod tests {
                 "len {len}"
             );
         }
+    }
+
+    #[test]
+    fn sides_of_different_lengths_pair_over_the_shorter() {
+        // The longer side's extra values are dropped, not paired out of step with the shorter side's lane groups
+        // and remainder.
+        let a: Vec<f32> = (0..20).map(|i| i as f32).collect();
+        let b: Vec<f32> = (0..1100).map(|i| 1.0 + (i % 7) as f32).collect();
+        let got = pair_sums(&a, &b, |x, y| (x * y, y));
+        let want = pair_sums(&a, &b[..20], |x, y| (x * y, y));
+        let exact: f64 = a.iter().zip(&b).map(|(&x, &y)| f64::from(x * y)).sum();
+        assert_eq!(got, want);
+        assert_eq!(got.0, exact);
     }
 }

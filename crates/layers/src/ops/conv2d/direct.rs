@@ -6,12 +6,12 @@
 //!
 //! A register tile holds up to 4 output planes × 2 vectors of one output row; every input row the tile needs is
 //! read straight from the input at each column shift (no im2col copy) and each weight is broadcast from memory.
-//! `pulp` picks the vector width at run time (AVX2 + FMA where the CPU has it, else scalar). A row's last,
-//! partial vector is recomputed over the row's last full vector width (same operations in the same order, so
-//! the overlap is written with the same bits); rows narrower than one vector run in scalar code. Narrow rows run
-//! a block at a time as one run at the input's pitch ([`super::WIDE_BLOCK_FLOATS`]), each output again the same
-//! operations in the same order. Every output is computed by one task from start to end, so the bits do not
-//! depend on the thread count.
+//! [`crate::simd`] picks the vector width at run time (AVX-512 or AVX2 + FMA where the CPU has it, else
+//! scalar). A row's last, partial vector is recomputed over the row's last full vector width (same operations in
+//! the same order, so the overlap is written with the same bits); rows narrower than one vector run in scalar
+//! code. Narrow rows run a block at a time as one run at the input's pitch ([`super::WIDE_BLOCK_FLOATS`]), each
+//! output again the same operations in the same order. Every output is computed by one task from start to end,
+//! so the bits do not depend on the thread count.
 
 use pulp::{Simd, WithSimd};
 use rayon::prelude::*;

@@ -1,6 +1,6 @@
 //! 2-D convolution, stride 1, f32 NCHW on the CPU, without im2col: SIMD kernels that read the input in place
-//! (`pulp` picks AVX2 + FMA or scalar code at run time); zero padding, when asked for, is added per item inside the
-//! op.
+//! ([`crate::simd`] picks AVX-512, AVX2 + FMA or scalar code at run time); zero padding, when asked for, is
+//! added per item inside the op.
 //! - Forward: a direct correlation of the input with the kernel plus the bias ([`direct`]).
 //! - Input gradient: the same correlation of the zero-padded output gradient with the flipped, transposed kernel;
 //!   skipped when the input does not need a gradient (e.g. the first layer's image).

@@ -3,9 +3,10 @@
 //!
 //! A register tile of output channels × kernel columns holds the partial sums, one SIMD lane per output column,
 //! over a block of output rows; the input row is read at each column shift straight from the input (no copy).
-//! `pulp` picks the vector width at run time (AVX2 + FMA where the CPU has it, else scalar); the columns past the
-//! last full vector are read as the vector that ends the row, the lanes summed already zeroed by a select. Narrow
-//! rows are summed a block at a time as one run ([`super::WIDE_BLOCK_FLOATS`]).
+//! [`crate::simd`] picks the vector width at run time (AVX-512 or AVX2 + FMA where the CPU has it, else
+//! scalar); the columns past the last full vector are read as the vector that ends the row, the lanes summed
+//! already zeroed by a select. Narrow rows are summed a block at a time as one run
+//! ([`super::WIDE_BLOCK_FLOATS`]).
 //!
 //! Work is split into tasks of (a fixed group of batch items, a range of input channels). A channel's sums do not
 //! depend on the task that computes them or on the thread count, and the groups' sums are added in group order,

@@ -1,5 +1,5 @@
-//! The fused tail's forward on one plane, on SIMD vectors (`pulp`: AVX2 + FMA where the CPU has them, else scalar
-//! code with the same bits).
+//! The fused tail's forward on one plane, on SIMD vectors (the instruction set of [`crate::simd`]: AVX-512 or
+//! AVX2 + FMA where the CPU has them, else scalar code with the same bits).
 //!
 //! Per pooled row, three passes over the two input rows:
 //! 1. batch norm and dropout, `t = x·scale + shift` (a product, then a sum: no fused multiply-add, so the bits
