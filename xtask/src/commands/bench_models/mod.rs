@@ -18,8 +18,9 @@ use peer_models::{IntentCnn, TrajTf, DM};
 /// machines of one kind come with different CPUs).
 fn result_line(line: &str) {
     println!(
-        "RESULT candle {line} simd={} cpu=\"{}\"",
+        "RESULT candle {line} simd={} candle_threads={} cpu=\"{}\"",
         layers::simd::name(),
+        layers::threads::candle_elementwise_threads(),
         training::machine::cpu_model()
     );
 }
