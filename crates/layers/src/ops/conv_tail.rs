@@ -171,7 +171,7 @@ impl CustomOp3 for ConvTailBwd {
         let (gz, g_affine) = gz_affine.split_at(s.z.len());
         let gw_bias = conv2d::grad_weight_bias(&g, x, gz);
         let mut out = if self.input_grad {
-            conv2d::grad_input(&g, w, gz)
+            conv2d::grad_input(&g, w, gz, gw_bias.len() + g_affine.len())
         } else {
             Vec::new()
         };

@@ -249,7 +249,7 @@ impl CustomOp2 for Conv2dGradInput {
             super::f32_slice(sw, lw, "conv2d", "weight")?,
             super::f32_slice(sg, lg, "conv2d", "gradient")?,
         );
-        let gx = grad_input(&g, w, gout);
+        let gx = grad_input(&g, w, gout, 0);
         Ok((CpuStorage::F32(gx), Shape::from((g.b, g.c, g.ih, g.iw))))
     }
 }
@@ -295,8 +295,10 @@ pub(in crate::ops) fn grad_weight_bias(g: &Geom, x: &[f32], gout: &[f32]) -> Vec
     total
 }
 
-/// The input gradient from the output gradient `gout`, `[B, C, ih, iw]`.
-pub(in crate::ops) fn grad_input(g: &Geom, w: &[f32], gout: &[f32]) -> Vec<f32> {
+/// The input gradient from the output gradient `gout`, `[B, C, ih, iw]`, in a vector with room for `spare` more
+/// values, so a caller that packs other gradients after it (the fused block's backward) does not reallocate and
+/// copy it.
+pub(in crate::ops) fn grad_input(g: &Geom, w: &[f32], gout: &[f32], spare: usize) -> Vec<f32> {
     let g = *g;
     let k = g.k;
     // The kernel flipped and transposed: wt[c][o][ky][kx] = w[o][c][K−1−ky][K−1−kx].
@@ -312,7 +314,8 @@ pub(in crate::ops) fn grad_input(g: &Geom, w: &[f32], gout: &[f32]) -> Vec<f32> 
     }
     // The output gradient zero-padded by K − 1 on every side: (H + K − 1) × (W + K − 1) planes.
     let (ph, pw) = (g.h + k - 1, g.w + k - 1);
-    let mut gx = vec![0f32; g.b * g.in_item()];
+    let mut gx = Vec::with_capacity(g.b * g.in_item() + spare);
+    gx.resize(g.b * g.in_item(), 0f32);
     for_items(&mut gx, g.in_item(), g.b, |i, gx_b, parallel| {
         let mut padded = Vec::new();
         pad_planes(
@@ -365,5 +368,24 @@ pub fn conv2d_padded(x: &Tensor, w: &Tensor, bias: &Tensor, pad: usize) -> Resul
             .apply_op3(&w.contiguous()?, &bias.contiguous()?, Conv2dFwd { pad })
     } else {
         x.conv2d(w, pad, 1, 1, 1)?.broadcast_add(&bias.reshape((1, (), 1, 1))?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{grad_input, Geom};
+    use candle_core::Shape;
+
+    /// The input gradient leaves room for what the fused block packs after it, and the room changes no value.
+    #[test]
+    fn grad_input_reserves_the_spare_room_it_is_asked_for() {
+        let g = Geom::new(&Shape::from((2, 3, 9, 11)), &Shape::from((4, 3, 3, 3)), 0).unwrap();
+        let w: Vec<f32> = (0..4 * 3 * 9).map(|i| (i as f32 * 0.37).sin()).collect();
+        let gout: Vec<f32> = (0..2 * 4 * 7 * 9).map(|i| (i as f32 * 0.11).cos()).collect();
+        let plain = grad_input(&g, &w, &gout, 0);
+        let roomy = grad_input(&g, &w, &gout, 123);
+        assert_eq!(plain.len(), 2 * 3 * 9 * 11);
+        assert_eq!(roomy, plain);
+        assert!(roomy.capacity() >= roomy.len() + 123, "capacity {}", roomy.capacity());
     }
 }
