@@ -4,8 +4,9 @@
 //!
 //! `out[p][y][x] = init[p] + Σ_r Σ_ky Σ_kx wt[p][r][ky][kx] · inp[r][y + ky][x + kx]`.
 //!
-//! A register tile holds up to 4 output planes × 2 vectors of one output row; every input row the tile needs is
-//! read straight from the input at each column shift (no im2col copy) and each weight is broadcast from memory.
+//! A register tile holds up to 4 output planes × 2 vectors of one output row (3 × 3 for tiles of 3 planes or
+//! fewer); every input row the tile needs is read straight from the input at each column shift (no im2col copy)
+//! and each weight is broadcast from memory.
 //! [`crate::simd`] picks the vector width at run time (AVX-512 or AVX2 + FMA where the CPU has it, else
 //! scalar). A row's last, partial vector is recomputed over the row's last full vector width (same operations in
 //! the same order, so the overlap is written with the same bits); rows narrower than one vector run in scalar
@@ -20,9 +21,15 @@ use super::weight_grad::even_tiles;
 
 /// Output planes per register tile, at most.
 const TILE_P: usize = 4;
-/// Vectors per register tile along an output row: 4 × 2 accumulators, 2 input vectors and a broadcast weight
-/// leave AVX2's 16 registers room (4 × 3 filled all 16 and the compiler spilled an accumulator to the stack).
+/// Vectors per register tile along an output row for tiles of [`TILE_P`] planes: 4 × 2 accumulators, 2 input
+/// vectors and a broadcast weight leave AVX2's 16 registers room (4 × 3 filled all 16 and the compiler spilled an
+/// accumulator to the stack: conv1's forward at 200 px took 78-90 ms against 40-55).
 const TILE_Q: usize = 2;
+/// Vectors per register tile for tiles of at most 3 planes (conv3's three output channels): 3 × 3 accumulators,
+/// 3 input vectors and a weight fill 13 registers, and 9 independent sums cover the 8 multiply-adds in flight
+/// that two FMA units of 4 cycles' latency need, where 3 × 2 left a quarter of them idle (conv3's forward at 200
+/// px, one thread: 0.49-0.50 ms against 0.64-0.65, AMD EPYC family 25 model 1).
+const TILE_Q_FEW_PLANES: usize = 3;
 
 /// One correlation's operands and shapes.
 #[derive(Clone, Copy)]
@@ -147,7 +154,8 @@ struct Tiles<'a, 'b> {
 
 impl Tiles<'_, '_> {
     /// `n` outputs of each plane, whose inputs start at offset `src` of each input plane, stored from offset `at`
-    /// of planes `dst_plane` apart in `out`: register tiles of `TILE_Q` vectors, then either one more that ends
+    /// of planes `dst_plane` apart in `out`: register tiles of `TILE_Q` vectors (`TILE_Q_FEW_PLANES` for tiles of
+    /// at most 3 planes on runs that long), then either one more that ends
     /// at the run's end or tiles of one vector, the last one ending at the run's end (a method, not a closure,
     /// for the SIMD target features: see [`RowTile::dispatch`]).
     #[inline(always)]
@@ -160,16 +168,21 @@ impl Tiles<'_, '_> {
             src: src + x0,
             at: at + x0,
         };
+        let tq = if self.p <= 3 && n >= TILE_Q_FEW_PLANES * lanes {
+            TILE_Q_FEW_PLANES
+        } else {
+            TILE_Q
+        };
         let mut x0 = 0;
-        while x0 + TILE_Q * lanes <= n {
-            tile(x0).dispatch(simd, self.p, TILE_Q, out, dst_plane);
-            x0 += TILE_Q * lanes;
+        while x0 + tq * lanes <= n {
+            tile(x0).dispatch(simd, self.p, tq, out, dst_plane);
+            x0 += tq * lanes;
         }
         // More than one vector left after a full tile: one full tile that ends at the run's end, over outputs
         // already written (the same operations in the same order, so the same bits), instead of two of one
         // vector, which make more loads per multiply-add.
         if x0 > 0 && n - x0 > lanes {
-            tile(n - TILE_Q * lanes).dispatch(simd, self.p, TILE_Q, out, dst_plane);
+            tile(n - tq * lanes).dispatch(simd, self.p, tq, out, dst_plane);
             return;
         }
         while x0 + lanes <= n {
@@ -199,6 +212,9 @@ impl RowTile<'_, '_> {
     #[inline(always)]
     fn dispatch<S: Simd>(&self, simd: S, p: usize, q: usize, o: &mut [f32], plane: usize) {
         match (p, q) {
+            (3, 3) => self.run::<S, 3, 3>(simd, o, plane),
+            (2, 3) => self.run::<S, 2, 3>(simd, o, plane),
+            (1, 3) => self.run::<S, 1, 3>(simd, o, plane),
             (4, 2) => self.run::<S, 4, 2>(simd, o, plane),
             (3, 2) => self.run::<S, 3, 2>(simd, o, plane),
             (2, 2) => self.run::<S, 2, 2>(simd, o, plane),
