@@ -169,13 +169,7 @@ impl CustomOp3 for ConvTailBwd {
         let tail = PostConvBwd::new(self.params, Arc::clone(&s.codes));
         let gz_affine = tail.backward(&s.z, gy, b, &d, &s.packed)?;
         let (gz, g_affine) = gz_affine.split_at(s.z.len());
-        let gw_bias = conv2d::grad_weight_bias(&g, x, gz);
-        let mut out = if self.input_grad {
-            conv2d::grad_input(&g, w, gz, gw_bias.len() + g_affine.len())
-        } else {
-            Vec::new()
-        };
-        out.extend_from_slice(&gw_bias);
+        let mut out = conv2d::grads(&g, x, w, gz, self.input_grad, g_affine.len());
         out.extend_from_slice(g_affine);
         let n = out.len();
         Ok((CpuStorage::F32(out), Shape::from(n)))

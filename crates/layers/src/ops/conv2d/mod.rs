@@ -10,7 +10,7 @@
 //! the models' shapes (few channels, kernels of 3-7): its copy and gemm's packing moved more bytes than the
 //! products needed.
 
-use candle_core::{CpuStorage, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
 mod direct;
@@ -193,15 +193,16 @@ impl CustomOp3 for Conv2dFwd {
                 grad.shape()
             );
         }
-        let packed = x.apply_op2_no_bwd(&grad, &Conv2dGradWeight { g })?;
-        let n_w = w.elem_count();
-        let gw = packed.narrow(0, 0, n_w)?.reshape(w.shape())?;
-        let gb = packed.narrow(0, n_w, w.dim(0)?)?;
-        let gx = if x.track_op() {
-            Some(w.apply_op2_no_bwd(&grad, &Conv2dGradInput { g })?)
+        let input_grad = x.track_op();
+        let packed = x.apply_op3_no_bwd(w, &grad, &Conv2dGrads { g, input_grad })?;
+        let (n_x, n_w) = (if input_grad { x.elem_count() } else { 0 }, w.elem_count());
+        let gx = if input_grad {
+            Some(packed.narrow(0, 0, n_x)?.reshape(x.shape())?)
         } else {
             None
         };
+        let gw = packed.narrow(0, n_x, n_w)?.reshape(w.shape())?;
+        let gb = packed.narrow(0, n_x + n_w, w.dim(0)?)?;
         Ok((gx, Some(gw), Some(gb)))
     }
 }
@@ -210,48 +211,54 @@ impl CustomOp3 for Conv2dFwd {
 /// the bits do not depend on the thread count).
 const GRAD_ITEMS_PER_GROUP: usize = 4;
 
-/// `(x, grad_out) → [grad_w (O·C·K·K, flattened) ++ grad_bias (O)]`.
-struct Conv2dGradWeight {
+/// `(x, w, grad_out) → [grad_x (if asked) ++ grad_w (O·C·K·K, flattened) ++ grad_bias (O)]`.
+struct Conv2dGrads {
     /// The forward's shapes.
     g: Geom,
+    /// Whether the input needs its gradient (not the first layer's image).
+    input_grad: bool,
 }
 
-impl CustomOp2 for Conv2dGradWeight {
+impl CustomOp3 for Conv2dGrads {
     fn name(&self) -> &'static str {
-        "pp-conv2d-grad-weight"
+        "pp-conv2d-grads"
     }
 
-    fn cpu_fwd(&self, sx: &CpuStorage, lx: &Layout, sg: &CpuStorage, lg: &Layout) -> Result<(CpuStorage, Shape)> {
-        let g = self.g;
-        let (x, gout) = (
+    fn cpu_fwd(
+        &self,
+        sx: &CpuStorage,
+        lx: &Layout,
+        sw: &CpuStorage,
+        lw: &Layout,
+        sg: &CpuStorage,
+        lg: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (x, w, gout) = (
             super::f32_slice(sx, lx, "conv2d", "input")?,
-            super::f32_slice(sg, lg, "conv2d", "gradient")?,
-        );
-        let total = grad_weight_bias(&g, x, gout);
-        Ok((CpuStorage::F32(total), Shape::from(g.o * g.ckk() + g.o)))
-    }
-}
-
-/// `(w, grad_out) → grad_x [B, C, H, W]`.
-struct Conv2dGradInput {
-    /// The forward's shapes.
-    g: Geom,
-}
-
-impl CustomOp2 for Conv2dGradInput {
-    fn name(&self) -> &'static str {
-        "pp-conv2d-grad-input"
-    }
-
-    fn cpu_fwd(&self, sw: &CpuStorage, lw: &Layout, sg: &CpuStorage, lg: &Layout) -> Result<(CpuStorage, Shape)> {
-        let g = self.g;
-        let (w, gout) = (
             super::f32_slice(sw, lw, "conv2d", "weight")?,
             super::f32_slice(sg, lg, "conv2d", "gradient")?,
         );
-        let gx = grad_input(&g, w, gout, 0);
-        Ok((CpuStorage::F32(gx), Shape::from((g.b, g.c, g.ih, g.iw))))
+        let out = grads(&self.g, x, w, gout, self.input_grad, 0);
+        let n = out.len();
+        Ok((CpuStorage::F32(out), Shape::from(n)))
     }
+}
+
+/// Every gradient of the convolution from the output gradient `gout`: `[dx (when input_grad) ++ dW (O·C·K·K) ++
+/// dbias (O)]`, in a vector with room for `spare` more values (what the fused block packs after them). The weight
+/// and input gradients run side by side on the rayon pool (`rayon::join`), so the threads that finish one
+/// kernel's last tasks take the other's instead of waiting; neither kernel's sums change order, so the bits do
+/// not depend on the thread count.
+pub(in crate::ops) fn grads(g: &Geom, x: &[f32], w: &[f32], gout: &[f32], input_grad: bool, spare: usize) -> Vec<f32> {
+    let n_wb = g.o * g.ckk() + g.o;
+    if !input_grad {
+        let mut out = grad_weight_bias(g, x, gout);
+        out.reserve_exact(spare);
+        return out;
+    }
+    let (mut out, wb) = rayon::join(|| grad_input(g, w, gout, n_wb + spare), || grad_weight_bias(g, x, gout));
+    out.extend_from_slice(&wb);
+    out
 }
 
 /// The forward: `x` (`[B, C, ih, iw]`) convolved with `w` plus `bias`, `[B, O, ho, wo]`.
@@ -379,7 +386,7 @@ mod tests {
     /// The input gradient leaves room for what the fused block packs after it, and the room changes no value.
     #[test]
     fn grad_input_reserves_the_spare_room_it_is_asked_for() {
-        let g = Geom::new(&Shape::from((2, 3, 9, 11)), &Shape::from((4, 3, 3, 3)), 0).unwrap();
+        let g = Geom::new(&Shape::from((2, 3, 9, 11)), &Shape::from((4, 3, 3, 3)), 0).expect("shapes fit");
         let w: Vec<f32> = (0..4 * 3 * 9).map(|i| (i as f32 * 0.37).sin()).collect();
         let gout: Vec<f32> = (0..2 * 4 * 7 * 9).map(|i| (i as f32 * 0.11).cos()).collect();
         let plain = grad_input(&g, &w, &gout, 0);
