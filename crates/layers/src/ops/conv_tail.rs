@@ -169,7 +169,7 @@ impl CustomOp3 for ConvTailBwd {
         let tail = PostConvBwd::new(self.params, Arc::clone(&s.codes));
         let gz_affine = tail.backward(&s.z, gy, b, &d, &s.packed)?;
         let (gz, g_affine) = gz_affine.split_at(s.z.len());
-        let mut out = conv2d::grads(&g, x, w, gz, self.input_grad, g_affine.len());
+        let mut out = conv2d::grads(&g, x, w, gz, self.input_grad);
         out.extend_from_slice(g_affine);
         let n = out.len();
         Ok((CpuStorage::F32(out), Shape::from(n)))

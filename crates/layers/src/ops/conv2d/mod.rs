@@ -238,25 +238,30 @@ impl CustomOp3 for Conv2dGrads {
             super::f32_slice(sw, lw, "conv2d", "weight")?,
             super::f32_slice(sg, lg, "conv2d", "gradient")?,
         );
-        let out = grads(&self.g, x, w, gout, self.input_grad, 0);
+        let out = grads(&self.g, x, w, gout, self.input_grad);
         let n = out.len();
         Ok((CpuStorage::F32(out), Shape::from(n)))
     }
 }
 
 /// Every gradient of the convolution from the output gradient `gout`: `[dx (when input_grad) ++ dW (O·C·K·K) ++
-/// dbias (O)]`, in a vector with room for `spare` more values (what the fused block packs after them). The weight
+/// dbias (O)]`. The weight
 /// and input gradients run side by side on the rayon pool (`rayon::join`), so the threads that finish one
 /// kernel's last tasks take the other's instead of waiting; neither kernel's sums change order, so the bits do
 /// not depend on the thread count.
-pub(in crate::ops) fn grads(g: &Geom, x: &[f32], w: &[f32], gout: &[f32], input_grad: bool, spare: usize) -> Vec<f32> {
-    let n_wb = g.o * g.ckk() + g.o;
+pub(in crate::ops) fn grads(g: &Geom, x: &[f32], w: &[f32], gout: &[f32], input_grad: bool) -> Vec<f32> {
     if !input_grad {
-        let mut out = grad_weight_bias(g, x, gout);
-        out.reserve_exact(spare);
-        return out;
+        return grad_weight_bias(g, x, gout);
     }
-    let (mut out, wb) = rayon::join(|| grad_input(g, w, gout, n_wb + spare), || grad_weight_bias(g, x, gout));
+    // The input gradient's buffer, the one large allocation, is made on the calling thread, as before the join,
+    // and of the input's size exactly, so the allocator reuses the blocks that the step's other input-sized
+    // tensors free. (Room reserved for the values packed after it made every such block a misfit: the CNN step's
+    // peak RSS at 200 px grew from 150-153 to 179-182 MB, three rounds.)
+    let mut out = vec![0f32; g.b * g.in_item()];
+    let ((), wb) = rayon::join(
+        || grad_input_into(g, w, gout, &mut out),
+        || grad_weight_bias(g, x, gout),
+    );
     out.extend_from_slice(&wb);
     out
 }
@@ -302,10 +307,16 @@ pub(in crate::ops) fn grad_weight_bias(g: &Geom, x: &[f32], gout: &[f32]) -> Vec
     total
 }
 
-/// The input gradient from the output gradient `gout`, `[B, C, ih, iw]`, in a vector with room for `spare` more
-/// values, so a caller that packs other gradients after it (the fused block's backward) does not reallocate and
-/// copy it.
-pub(in crate::ops) fn grad_input(g: &Geom, w: &[f32], gout: &[f32], spare: usize) -> Vec<f32> {
+/// The input gradient from the output gradient `gout`, `[B, C, ih, iw]`.
+#[cfg(test)]
+fn grad_input(g: &Geom, w: &[f32], gout: &[f32]) -> Vec<f32> {
+    let mut gx = vec![0f32; g.b * g.in_item()];
+    grad_input_into(g, w, gout, &mut gx);
+    gx
+}
+
+/// The input gradient from the output gradient `gout` into `gx` (`[B, C, ih, iw]`, every value overwritten).
+fn grad_input_into(g: &Geom, w: &[f32], gout: &[f32], gx: &mut [f32]) {
     let g = *g;
     let k = g.k;
     // The kernel flipped and transposed: wt[c][o][ky][kx] = w[o][c][K−1−ky][K−1−kx].
@@ -321,9 +332,7 @@ pub(in crate::ops) fn grad_input(g: &Geom, w: &[f32], gout: &[f32], spare: usize
     }
     // The output gradient zero-padded by K − 1 on every side: (H + K − 1) × (W + K − 1) planes.
     let (ph, pw) = (g.h + k - 1, g.w + k - 1);
-    let mut gx = Vec::with_capacity(g.b * g.in_item() + spare);
-    gx.resize(g.b * g.in_item(), 0f32);
-    for_items(&mut gx, g.in_item(), g.b, |i, gx_b, parallel| {
+    for_items(gx, g.in_item(), g.b, |i, gx_b, parallel| {
         let mut padded = Vec::new();
         pad_planes(
             &gout[i * g.out_item()..(i + 1) * g.out_item()],
@@ -357,7 +366,6 @@ pub(in crate::ops) fn grad_input(g: &Geom, w: &[f32], gout: &[f32], spare: usize
             }
         }
     });
-    gx
 }
 
 /// Convolution with bias, stride 1, no padding: `x [B,C,H,W]`, `w [O,C,K,K]`, `bias [O]` → `[B,O,H−K+1,W−K+1]`.
@@ -380,19 +388,23 @@ pub fn conv2d_padded(x: &Tensor, w: &Tensor, bias: &Tensor, pad: usize) -> Resul
 
 #[cfg(test)]
 mod tests {
-    use super::{grad_input, Geom};
+    use super::{grad_input, grads, Geom};
     use candle_core::Shape;
 
-    /// The input gradient leaves room for what the fused block packs after it, and the room changes no value.
+    /// The packed gradients are the input gradient, then the weight and bias gradients, whether or not the input
+    /// gradient is asked for.
     #[test]
-    fn grad_input_reserves_the_spare_room_it_is_asked_for() {
+    fn grads_pack_the_input_gradient_before_the_weight_and_bias_gradients() {
         let g = Geom::new(&Shape::from((2, 3, 9, 11)), &Shape::from((4, 3, 3, 3)), 0).expect("shapes fit");
+        let x: Vec<f32> = (0..2 * 3 * 9 * 11).map(|i| (i as f32 * 0.23).sin()).collect();
         let w: Vec<f32> = (0..4 * 3 * 9).map(|i| (i as f32 * 0.37).sin()).collect();
         let gout: Vec<f32> = (0..2 * 4 * 7 * 9).map(|i| (i as f32 * 0.11).cos()).collect();
-        let plain = grad_input(&g, &w, &gout, 0);
-        let roomy = grad_input(&g, &w, &gout, 123);
-        assert_eq!(plain.len(), 2 * 3 * 9 * 11);
-        assert_eq!(roomy, plain);
-        assert!(roomy.capacity() >= roomy.len() + 123, "capacity {}", roomy.capacity());
+        let wb = grads(&g, &x, &w, &gout, false);
+        assert_eq!(wb.len(), 4 * 3 * 9 + 4);
+        let all = grads(&g, &x, &w, &gout, true);
+        let gx = grad_input(&g, &w, &gout);
+        assert_eq!(all.len(), gx.len() + wb.len());
+        assert_eq!(&all[..gx.len()], &gx[..]);
+        assert_eq!(&all[gx.len()..], &wb[..]);
     }
 }
