@@ -122,15 +122,9 @@ impl CustomOp3 for ConvTailFwd {
                 input_grad,
             },
         )?;
-        let (n_x, n_w) = (if input_grad { x.elem_count() } else { 0 }, w.elem_count());
-        let gx = if input_grad {
-            Some(out.narrow(0, 0, n_x)?.reshape(x.shape())?)
-        } else {
-            None
-        };
-        let gw = out.narrow(0, n_x, n_w)?.reshape(w.shape())?;
+        let (gx, gw, rest) = conv2d::unpack_grads(&out, x, w, input_grad)?;
         let o = g.out_dims().1;
-        let gp = out.narrow(0, n_x + n_w, 3 * o)?.reshape((3, o))?;
+        let gp = rest.narrow(0, 0, 3 * o)?.reshape((3, o))?;
         Ok((gx, Some(gw), Some(gp)))
     }
 }

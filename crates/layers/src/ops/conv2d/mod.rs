@@ -195,16 +195,29 @@ impl CustomOp3 for Conv2dFwd {
         }
         let input_grad = x.track_op();
         let packed = x.apply_op3_no_bwd(w, &grad, &Conv2dGrads { g, input_grad })?;
-        let (n_x, n_w) = (if input_grad { x.elem_count() } else { 0 }, w.elem_count());
-        let gx = if input_grad {
-            Some(packed.narrow(0, 0, n_x)?.reshape(x.shape())?)
-        } else {
-            None
-        };
-        let gw = packed.narrow(0, n_x, n_w)?.reshape(w.shape())?;
-        let gb = packed.narrow(0, n_x + n_w, w.dim(0)?)?;
-        Ok((gx, Some(gw), Some(gb)))
+        let (gx, gw, rest) = unpack_grads(&packed, x, w, input_grad)?;
+        Ok((gx, Some(gw), Some(rest.narrow(0, 0, w.dim(0)?)?)))
     }
+}
+
+/// The input gradient (when `input_grad`) and the weight gradient, in the shapes of `x` and `w`, from the front of
+/// the packed gradients `[dx ++ dW ++ ...]` of [`grads`], and what follows them (the bias gradient and whatever a
+/// fused op packed after it).
+pub(in crate::ops) fn unpack_grads(
+    packed: &Tensor,
+    x: &Tensor,
+    w: &Tensor,
+    input_grad: bool,
+) -> Result<(Option<Tensor>, Tensor, Tensor)> {
+    let (n_x, n_w) = (if input_grad { x.elem_count() } else { 0 }, w.elem_count());
+    let gx = if input_grad {
+        Some(packed.narrow(0, 0, n_x)?.reshape(x.shape())?)
+    } else {
+        None
+    };
+    let gw = packed.narrow(0, n_x, n_w)?.reshape(w.shape())?;
+    let rest = packed.narrow(0, n_x + n_w, packed.dim(0)? - n_x - n_w)?;
+    Ok((gx, gw, rest))
 }
 
 /// Items whose weight gradients are accumulated together before the groups' sums are added (in group order, so
