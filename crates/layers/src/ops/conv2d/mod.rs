@@ -270,7 +270,7 @@ pub(in crate::ops) fn grads(g: &Geom, x: &[f32], w: &[f32], gout: &[f32], input_
     // and of the input's size exactly, so the allocator reuses the blocks that the step's other input-sized
     // tensors free. (Room reserved for the values packed after it made every such block a misfit: the CNN step's
     // peak RSS at 200 px grew from 150-153 to 179-182 MB, three rounds.)
-    let mut out = vec![0f32; g.b * g.in_item()];
+    let mut out = zeros(g.b * g.in_item());
     let ((), wb) = rayon::join(
         || grad_input_into(g, w, gout, &mut out),
         || grad_weight_bias(g, x, gout),
@@ -279,10 +279,18 @@ pub(in crate::ops) fn grads(g: &Geom, x: &[f32], w: &[f32], gout: &[f32], input_
     out
 }
 
+/// `n` zeros, allocated on the calling thread and written by the rayon pool: the kernels overwrite every value,
+/// but a big output's serial zero-fill was a tenth of conv3's backward at 400 px.
+fn zeros(n: usize) -> Vec<f32> {
+    let mut v = Vec::with_capacity(n);
+    v.par_extend(rayon::iter::repeat_n(0f32, n));
+    v
+}
+
 /// The forward: `x` (`[B, C, ih, iw]`) convolved with `w` plus `bias`, `[B, O, ho, wo]`.
 pub(in crate::ops) fn forward(g: &Geom, x: &[f32], w: &[f32], bias: &[f32]) -> Vec<f32> {
     let g = *g;
-    let mut out = vec![0f32; g.b * g.out_item()];
+    let mut out = zeros(g.b * g.out_item());
     for_items(&mut out, g.out_item(), g.b, |i, out_b, parallel| {
         let mut buf = Vec::new();
         let corr = direct::Correlation {
