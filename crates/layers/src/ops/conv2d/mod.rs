@@ -258,10 +258,9 @@ impl CustomOp3 for Conv2dGrads {
 }
 
 /// Every gradient of the convolution from the output gradient `gout`: `[dx (when input_grad) ++ dW (O·C·K·K) ++
-/// dbias (O)]`. The weight
-/// and input gradients run side by side on the rayon pool (`rayon::join`), so the threads that finish one
-/// kernel's last tasks take the other's instead of waiting; neither kernel's sums change order, so the bits do
-/// not depend on the thread count.
+/// dbias (O)]`. The weight and input gradients run side by side on the rayon pool (`rayon::join`), so the
+/// threads that finish one kernel's last tasks take the other's instead of waiting; neither kernel's sums change
+/// order, so the bits do not depend on the thread count.
 pub(in crate::ops) fn grads(g: &Geom, x: &[f32], w: &[f32], gout: &[f32], input_grad: bool) -> Vec<f32> {
     if !input_grad {
         return grad_weight_bias(g, x, gout);
@@ -280,7 +279,7 @@ pub(in crate::ops) fn grads(g: &Geom, x: &[f32], w: &[f32], gout: &[f32], input_
 }
 
 /// `n` zeros, allocated on the calling thread and written by the rayon pool: the kernels overwrite every value,
-/// but a big output's serial zero-fill was a tenth of conv3's backward at 400 px.
+/// but the zero-fills were serial (memset was a tenth of the profile's samples for conv3's backward at 400 px).
 fn zeros(n: usize) -> Vec<f32> {
     let mut v = Vec::with_capacity(n);
     v.par_extend(rayon::iter::repeat_n(0f32, n));
