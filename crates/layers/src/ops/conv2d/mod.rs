@@ -327,14 +327,6 @@ pub(in crate::ops) fn grad_weight_bias(g: &Geom, x: &[f32], gout: &[f32]) -> Vec
     total
 }
 
-/// The input gradient from the output gradient `gout`, `[B, C, ih, iw]`.
-#[cfg(test)]
-fn grad_input(g: &Geom, w: &[f32], gout: &[f32]) -> Vec<f32> {
-    let mut gx = vec![0f32; g.b * g.in_item()];
-    grad_input_into(g, w, gout, &mut gx);
-    gx
-}
-
 /// The input gradient from the output gradient `gout` into `gx` (`[B, C, ih, iw]`, every value overwritten).
 fn grad_input_into(g: &Geom, w: &[f32], gout: &[f32], gx: &mut [f32]) {
     let g = *g;
@@ -408,7 +400,7 @@ pub fn conv2d_padded(x: &Tensor, w: &Tensor, bias: &Tensor, pad: usize) -> Resul
 
 #[cfg(test)]
 mod tests {
-    use super::{grad_input, grads, Geom};
+    use super::{grad_input_into, grads, Geom};
     use candle_core::Shape;
 
     /// The packed gradients are the input gradient, then the weight and bias gradients, whether or not the input
@@ -422,7 +414,8 @@ mod tests {
         let wb = grads(&g, &x, &w, &gout, false);
         assert_eq!(wb.len(), 4 * 3 * 9 + 4);
         let all = grads(&g, &x, &w, &gout, true);
-        let gx = grad_input(&g, &w, &gout);
+        let mut gx = vec![0f32; 2 * 3 * 9 * 11];
+        grad_input_into(&g, &w, &gout, &mut gx);
         assert_eq!(all.len(), gx.len() + wb.len());
         assert_eq!(&all[..gx.len()], &gx[..]);
         assert_eq!(&all[gx.len()..], &wb[..]);
