@@ -11,8 +11,8 @@ use std::path::PathBuf;
 use clap::{Parser, Subcommand};
 
 use commands::{
-    bench_models, bench_realtime, ci, demo, eval_intent, eval_trajectory, fuzz, inspect, render, reproduce, synth,
-    train_intent, train_trajectory,
+    bench_models, bench_peer, bench_realtime, ci, demo, eval_intent, eval_trajectory, fuzz, inspect, measure_child,
+    render, reproduce, synth, train_intent, train_trajectory,
 };
 
 /// The project's pipelines.
@@ -33,6 +33,11 @@ enum Command {
     Synth(synth::Args),
     /// Throughput of the paper architectures with candle's stock ops and with ours (`RESULT candle ...` lines).
     BenchModels(bench_models::Args),
+    /// The README's performance table: `bench-models` against the PyTorch peer, alternating, with ratios.
+    BenchPeer(bench_peer::Args),
+    /// Runs a command and prints its peak resident memory (`bench-peer`'s wrapper of each side).
+    #[command(hide = true)]
+    MeasureChild(measure_child::Args),
     /// Renders a global semantic frame or an agent's crop as PNG (north up unless --raw).
     Render(render::Args),
     /// Synth -> train intent -> train the trajectory variants -> evaluate -> docs/RESULTS.md (resumable).
@@ -113,6 +118,8 @@ fn main() -> anyhow::Result<()> {
         Command::BenchRealtime(args) => bench_realtime::run(&args),
         Command::Reproduce(args) => reproduce::run(&args),
         Command::BenchModels(args) => bench_models::run(&args),
+        Command::BenchPeer(args) => bench_peer::run(&args),
+        Command::MeasureChild(args) => measure_child::run(&args),
         Command::TrainTrajectory(args) => train_trajectory::run(&args),
         Command::TrainIntent(args) => train_intent::run(&args),
         Command::EvalIntent(args) => eval_intent::run(&args),

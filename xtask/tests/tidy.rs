@@ -41,6 +41,7 @@ const DEPENDENCY_RULES: &[(&str, &[&str], &[&str])] = &[
     ("fuzzing",    &["realtime", "dlp-synth", "report"], &[]),
     ("training",   &["dlp-data", "dlp-synth", "raster", "intent", "trajectory", "realtime"], &[]),
     ("report",     &["candle-nn", "layers", "training", "intent", "trajectory", "realtime"], &[]),
+    ("peer-bench", &["candle-core", "candle-nn", WORKSPACE], &[]),
 ];
 
 /// Dependencies of the command-line shell: no workspace crate but `xtask` may have them (plotting also belongs

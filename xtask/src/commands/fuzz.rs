@@ -158,6 +158,8 @@ const COMMAND_LINES: &[&[&str]] = &[
     &["reproduce", "--scale", "small", "--restart"],
     &["bench-realtime", "--minutes", "3", "--json"],
     &["bench-models", "--backends", "fast"],
+    &["bench-peer", "--rounds", "3", "--jobs", "tf-train,tf-infer", "--out", "p.json"],
+    &["measure-child", "--", "sh", "-c", "true"],
     &["fuzz", "--target", "all", "--iters", "20000", "--seed", "1", "--json"],
     &["ci"],
 ];

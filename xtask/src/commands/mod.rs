@@ -4,6 +4,7 @@
 //! `workspace_root`).
 
 pub(crate) mod bench_models;
+pub(crate) mod bench_peer;
 pub(crate) mod bench_realtime;
 pub(crate) mod ci;
 pub(crate) mod demo;
@@ -11,6 +12,7 @@ pub(crate) mod eval_intent;
 pub(crate) mod eval_trajectory;
 pub(crate) mod fuzz;
 pub(crate) mod inspect;
+pub(crate) mod measure_child;
 pub(crate) mod render;
 pub(crate) mod reproduce;
 pub(crate) mod synth;
