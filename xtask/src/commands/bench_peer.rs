@@ -30,14 +30,21 @@ pub(crate) struct Args {
     /// Also write the readings of every round, the commands and the table as JSON here.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Run the peer with glibc's default allocator settings instead of ours (`GLIBC_TUNABLES` of
+    /// `.cargo/config.toml`, which the peer gets by default so that both sides allocate alike). PyTorch ran
+    /// slower without them on the AMD EPYC of the README's figures.
+    #[arg(long)]
+    peer_default_malloc: bool,
 }
 
 /// The jobs, in the README table's order.
 const JOBS: [&str; 5] = ["cnn-fwd-400", "cnn-train-200", "cnn-train-400", "tf-train", "tf-infer"];
 
-/// Our allocator and candle settings (`.cargo/config.toml`): set for our side, not passed to the peer, which runs
-/// as a user would run it.
-const OUR_ENV: [&str; 2] = ["GLIBC_TUNABLES", "CANDLE_NUM_THREADS"];
+/// Our allocator and candle settings (`.cargo/config.toml`), which our side's figures are quoted with.
+const OUR_ENV: [&str; 2] = [MALLOC_ENV, "CANDLE_NUM_THREADS"];
+
+/// The allocator's settings: the peer's too unless `--peer-default-malloc`.
+const MALLOC_ENV: &str = "GLIBC_TUNABLES";
 
 pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     let peer_script = match &args.peer {
@@ -50,10 +57,23 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     let jobs = args
         .jobs
         .iter()
-        .map(|name| job(name, args.iters, &exe, &args.python, &peer_script, threads))
+        .map(|name| {
+            let peer = Peer {
+                python: &args.python,
+                script: &peer_script,
+                default_malloc: args.peer_default_malloc,
+            };
+            job(name, args.iters, &exe, &peer, threads)
+        })
         .collect::<anyhow::Result<Vec<_>>>()?;
     let wrapper = Invocation::new(&exe, ["measure-child"]);
     let cpu = training::machine::cpu_model();
+    for var in OUR_ENV.iter().filter(|v| std::env::var_os(v).is_none()) {
+        eprintln!(
+            "bench-peer: {var} is not set, so our side runs without the settings its figures are quoted with \
+             (run it as `cargo xtask bench-peer`, which sets them from .cargo/config.toml)"
+        );
+    }
     eprintln!("bench-peer on {cpu}, {threads} threads, {} rounds", args.rounds);
     let rows = compare::run(&jobs, args.rounds, Some(&wrapper), |c| eprintln!("  {c}"))?;
     let table = compare::markdown(&rows, "PyTorch");
@@ -63,6 +83,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
             "cpu": cpu,
             "threads": threads,
             "rounds": args.rounds,
+            "peer_default_malloc": args.peer_default_malloc,
             "commit": crate::git_commit(),
             "jobs": jobs,
             "rows": rows,
@@ -90,15 +111,16 @@ fn default_peer() -> anyhow::Result<PathBuf> {
     })
 }
 
+/// How the peer runs.
+struct Peer<'a> {
+    python: &'a OsString,
+    script: &'a Path,
+    /// Without our allocator settings.
+    default_malloc: bool,
+}
+
 /// Job `name`: our command, the peer's, and the figures read from them.
-fn job(
-    name: &str,
-    iters: Option<usize>,
-    exe: &Path,
-    python: &OsString,
-    peer: &Path,
-    threads: usize,
-) -> anyhow::Result<Job> {
+fn job(name: &str, iters: Option<usize>, exe: &Path, peer: &Peer<'_>, threads: usize) -> anyhow::Result<Job> {
     let (mode, size, batch, default_iters) = match name {
         "cnn-fwd-400" => ("cnn-fwd", 400, 32, 3),
         "cnn-train-200" => ("cnn-train", 200, 32, 3),
@@ -172,9 +194,9 @@ fn job(
         ],
     );
     let mut peer_inv = Invocation::new(
-        python,
+        peer.python,
         [
-            peer.as_os_str(),
+            peer.script.as_os_str(),
             mode.as_ref(),
             size.as_ref(),
             batch.as_ref(),
@@ -184,7 +206,10 @@ fn job(
     peer_inv
         .env_set
         .push(("TORCH_THREADS".into(), threads.to_string().into()));
-    peer_inv.env_remove.extend(OUR_ENV.map(OsString::from));
+    peer_inv.env_remove.push("CANDLE_NUM_THREADS".into());
+    if peer.default_malloc {
+        peer_inv.env_remove.push(MALLOC_ENV.into());
+    }
     Ok(Job {
         ours,
         peer: peer_inv,
@@ -199,9 +224,15 @@ mod tests {
     #[test]
     fn every_job_names_both_commands_and_its_figures() {
         let exe = Path::new("/bin/xtask");
+        let python3 = OsString::from("python3");
+        let peer = Peer {
+            python: &python3,
+            script: Path::new("/p/torch_bench.py"),
+            default_malloc: false,
+        };
         let all: Vec<Job> = JOBS
             .iter()
-            .map(|n| job(n, None, exe, &"python3".into(), Path::new("/p/torch_bench.py"), 2).expect("known job"))
+            .map(|n| job(n, None, exe, &peer, 2).expect("known job"))
             .collect();
         assert_eq!(all.iter().map(|j| j.figures.len()).sum::<usize>(), 6);
         let infer = &all[4];
@@ -213,14 +244,24 @@ mod tests {
             infer.peer.display(),
             "TORCH_THREADS=2 python3 /p/torch_bench.py tf-infer 100 1 5"
         );
-        assert_eq!(infer.peer.env_remove, OUR_ENV.map(OsString::from));
+        assert_eq!(infer.peer.env_remove, [OsString::from("CANDLE_NUM_THREADS")]);
         assert_eq!(infer.figures[1].ours.mode, "tf-infer-cached");
         assert_eq!(infer.figures[1].peer.mode, "tf-infer");
         assert!(infer.figures.iter().all(|f| f.better == Better::Lower));
-        let train = job("cnn-train-400", Some(7), exe, &"py".into(), Path::new("t.py"), 4).expect("known job");
+        let py = OsString::from("py");
+        let plain = Peer {
+            python: &py,
+            script: Path::new("t.py"),
+            default_malloc: true,
+        };
+        let train = job("cnn-train-400", Some(7), exe, &plain, 4).expect("known job");
         assert_eq!(train.peer.display(), "TORCH_THREADS=4 py t.py cnn-train 400 32 7");
+        assert_eq!(
+            train.peer.env_remove,
+            OUR_ENV.map(OsString::from).iter().rev().cloned().collect::<Vec<_>>()
+        );
         assert!(train.figures[0].name.contains("400 px"));
-        let err = job("cnn-train-300", None, exe, &"py".into(), Path::new("t.py"), 2).expect_err("unknown");
+        let err = job("cnn-train-300", None, exe, &plain, 2).expect_err("unknown");
         assert!(err.to_string().contains("cnn-fwd-400"), "{err}");
     }
 }
