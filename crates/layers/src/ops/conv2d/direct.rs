@@ -105,8 +105,8 @@ impl WithSimd for Planes<'_, '_> {
             return;
         }
         let kk = c.k * c.k;
-        let mut packed = Vec::new();
-        let mut wide = Vec::new();
+        let mut packed = super::scratch::take(&super::scratch::PACKED);
+        let mut wide = super::scratch::take(&super::scratch::WIDE);
         for (pl, p) in even_tiles(n_planes, TILE_P) {
             packed.clear();
             for i in 0..c.planes_in * kk {
@@ -141,6 +141,8 @@ impl WithSimd for Planes<'_, '_> {
                 }
             }
         }
+        super::scratch::give_back(&super::scratch::PACKED, packed);
+        super::scratch::give_back(&super::scratch::WIDE, wide);
     }
 }
 

@@ -14,6 +14,7 @@ use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
 use rayon::prelude::*;
 
 mod direct;
+mod scratch;
 mod weight_grad;
 
 /// Shapes of one convolution. `h × w` is the input plane after the zero padding (`pad` per side), which the
@@ -291,7 +292,7 @@ pub(in crate::ops) fn forward(g: &Geom, x: &[f32], w: &[f32], bias: &[f32]) -> V
     let g = *g;
     let mut out = zeros(g.b * g.out_item());
     for_items(&mut out, g.out_item(), g.b, |i, out_b, parallel| {
-        let mut buf = Vec::new();
+        let mut buf = scratch::take(&scratch::PADDED);
         let corr = direct::Correlation {
             inp: g.padded(&x[i * g.in_item()..(i + 1) * g.in_item()], &mut buf),
             planes_in: g.c,
@@ -302,6 +303,7 @@ pub(in crate::ops) fn forward(g: &Geom, x: &[f32], w: &[f32], bias: &[f32]) -> V
             init: Some(bias),
         };
         corr.run_all(out_b, parallel);
+        scratch::give_back(&scratch::PADDED, buf);
     });
     out
 }
@@ -345,7 +347,7 @@ fn grad_input_into(g: &Geom, w: &[f32], gout: &[f32], gx: &mut [f32]) {
     // The output gradient zero-padded by K − 1 on every side: (H + K − 1) × (W + K − 1) planes.
     let (ph, pw) = (g.h + k - 1, g.w + k - 1);
     for_items(gx, g.in_item(), g.b, |i, gx_b, parallel| {
-        let mut padded = Vec::new();
+        let mut padded = scratch::take(&scratch::PADDED);
         pad_planes(
             &gout[i * g.out_item()..(i + 1) * g.out_item()],
             (g.ho, g.wo),
@@ -377,6 +379,7 @@ fn grad_input_into(g: &Geom, w: &[f32], gout: &[f32], gx: &mut [f32]) {
                 }
             }
         }
+        scratch::give_back(&scratch::PADDED, padded);
     });
 }
 
