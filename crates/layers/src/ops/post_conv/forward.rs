@@ -1,7 +1,8 @@
 //! The fused tail's forward on one plane, on SIMD vectors (the instruction set of [`crate::simd`]: AVX-512 or
 //! AVX2 + FMA where the CPU has them, else scalar code with the same bits).
 //!
-//! Per pooled row, three passes over the two input rows:
+//! Per pooled row, three passes over the two input rows (a plane of at most [`FLAT_MAX_FLOATS`] values runs each
+//! pass once over the whole plane instead, the same operations on every value):
 //! 1. batch norm and dropout, `t = x·scale + shift` (a product, then a sum: no fused multiply-add, so the bits
 //!    equal the scalar path's), zero where dropped, else times the kept scale; and its LeakyReLU `a`;
 //! 2. at every column `c`, the maximum of the window that starts there: first along each row (column `c + 1`
@@ -27,6 +28,9 @@ pub(super) struct Scratch {
     a: [Vec<f32>; 2],
     best: Vec<f32>,
     code: Vec<f32>,
+    /// A small plane's multipliers, batch-norm outputs, LeakyReLU, window maxima and codes, whole
+    /// ([`FLAT_MAX_FLOATS`]).
+    flat: [Vec<f32>; 5],
 }
 
 impl Scratch {
@@ -40,9 +44,17 @@ impl Scratch {
             a: [row(), row()],
             best: row(),
             code: row(),
+            flat: Default::default(),
         }
     }
 }
+
+/// Planes of at most this many values (16 KiB) run each pass once over the whole plane, as one run of vectors at
+/// the plane's pitch, instead of pooled row by pooled row: the trajectory model's third block has 960 planes of
+/// 19 × 19 per batch, where rows of 18 used columns made two vectors and a scalar tail per pass and row, and the
+/// tail's forward took 0.65 ms against the convolution's 0.59. A larger plane keeps the row-pair passes, whose
+/// rows stay in L1.
+const FLAT_MAX_FLOATS: usize = 4096;
 
 /// Multipliers filled per call of [`DropMask::fill`], at least (whole pairs of input rows, the block's first row
 /// even): the fill's hashes run as vector code only on runs of 128 values or more (the compiler's choice), and the
@@ -122,6 +134,22 @@ impl WithSimd for PlaneForward<'_> {
         } = self;
         if wo == 0 {
             return;
+        }
+        if 2 * (y.len() / wo) * w <= FLAT_MAX_FLOATS {
+            let k = FlatPlane {
+                x,
+                w,
+                wo,
+                scale,
+                shift,
+                slope,
+                mask,
+                base,
+                y,
+                codes,
+                flat: &mut s.flat,
+            };
+            return k.run(simd);
         }
         let n = 2 * wo;
         let (zero, sc, sh, sl) = (
@@ -231,6 +259,140 @@ impl WithSimd for PlaneForward<'_> {
     }
 }
 
+/// [`PlaneForward`] of a plane of at most [`FLAT_MAX_FLOATS`] values: each pass once over the whole plane at its
+/// pitch `w`. Pass 2 computes a window at every position of the even rows' span (the odd rows' and the last
+/// columns' windows are computed and unused), with the same comparisons and selects as the row-pair passes, so
+/// every output and code has the same bits.
+struct FlatPlane<'a> {
+    x: &'a [f32],
+    w: usize,
+    wo: usize,
+    scale: f32,
+    shift: f32,
+    slope: f32,
+    mask: DropMask,
+    base: u64,
+    y: &'a mut [f32],
+    codes: &'a mut [u8],
+    /// Multipliers, batch-norm outputs and LeakyReLU of the plane's used rows; window maxima and codes.
+    flat: &'a mut [Vec<f32>; 5],
+}
+
+impl FlatPlane<'_> {
+    #[inline(always)]
+    fn run<S: Simd>(self, simd: S) {
+        let FlatPlane {
+            x,
+            w,
+            wo,
+            scale,
+            shift,
+            slope,
+            mask,
+            base,
+            y,
+            codes,
+            flat,
+        } = self;
+        let ho = y.len() / wo;
+        if ho == 0 {
+            return;
+        }
+        let len = 2 * ho * w;
+        let span = (2 * ho - 2) * w + 2 * wo - 1;
+        let [m, t, a, best, code] = flat;
+        for v in [&mut *m, &mut *t, &mut *a] {
+            v.resize(len, 0.0);
+        }
+        for v in [&mut *best, &mut *code] {
+            v.resize(span, 0.0);
+        }
+        mask.fill(base, m);
+        let (zero, sc, sh, sl) = (
+            simd.splat_f32s(0.0),
+            simd.splat_f32s(scale),
+            simd.splat_f32s(shift),
+            simd.splat_f32s(slope),
+        );
+        // Pass 1 over the used rows.
+        {
+            let (xv, xt) = S::as_simd_f32s(&x[..len]);
+            let (mv, mt) = S::as_simd_f32s(m);
+            let (tv, tt) = S::as_mut_simd_f32s(t);
+            let (av, at) = S::as_mut_simd_f32s(a);
+            for (((t, a), &xx), &m) in tv.iter_mut().zip(av.iter_mut()).zip(xv).zip(mv) {
+                let u = simd.mul_f32s(simd.add_f32s(simd.mul_f32s(xx, sc), sh), m);
+                let u = simd.select_f32s(simd.equal_f32s(m, zero), zero, u);
+                *t = u;
+                *a = simd.select_f32s(simd.greater_than_or_equal_f32s(u, zero), u, simd.mul_f32s(u, sl));
+            }
+            for (((t, a), &xx), &m) in tt.iter_mut().zip(at.iter_mut()).zip(xt).zip(mt) {
+                *t = bn_drop(xx, m, scale, shift);
+                *a = leaky(*t, slope);
+            }
+        }
+        // Pass 2 at every start `i` of the span from the first even row to the last one's last window: row `i`,
+        // `i + 1` and the row below, `i + w`, `i + w + 1`; a vector of starts at a time, then the rest.
+        let one = simd.splat_f32s(1.0);
+        let [two, four, eight] = [2.0, 4.0, 8.0].map(|v| simd.splat_f32s(v));
+        let lanes = S::F32_LANES;
+        let vecs = span / lanes;
+        let at = |v: &[f32], i: usize| S::as_simd_f32s(&v[i..i + lanes]).0[0];
+        {
+            let bv = S::as_mut_simd_f32s(best).0;
+            let cv = S::as_mut_simd_f32s(code).0;
+            for (k, (bk, ck)) in bv.iter_mut().zip(cv.iter_mut()).enumerate() {
+                let i = k * lanes;
+                let (a0, a0n, a1, a1n) = (at(a, i), at(a, i + 1), at(a, i + w), at(a, i + w + 1));
+                let r0 = simd.greater_than_f32s(a0n, a0);
+                let (ha0, ht0, hm0) = (
+                    simd.select_f32s(r0, a0n, a0),
+                    simd.select_f32s(r0, at(t, i + 1), at(t, i)),
+                    simd.select_f32s(r0, at(m, i + 1), at(m, i)),
+                );
+                let r1 = simd.greater_than_f32s(a1n, a1);
+                let (ha1, ht1, hm1) = (
+                    simd.select_f32s(r1, a1n, a1),
+                    simd.select_f32s(r1, at(t, i + w + 1), at(t, i + w)),
+                    simd.select_f32s(r1, at(m, i + w + 1), at(m, i + w)),
+                );
+                let down = simd.greater_than_f32s(ha1, ha0);
+                *bk = simd.select_f32s(down, ha1, ha0);
+                let tw = simd.select_f32s(down, ht1, ht0);
+                let mw = simd.select_f32s(down, hm1, hm0);
+                let right =
+                    simd.select_f32s(down, simd.select_f32s(r1, one, zero), simd.select_f32s(r0, one, zero));
+                let c = simd.add_f32s(right, simd.select_f32s(down, two, zero));
+                let c = simd.add_f32s(c, simd.select_f32s(simd.less_than_f32s(tw, zero), four, zero));
+                *ck = simd.add_f32s(c, simd.select_f32s(simd.equal_f32s(mw, zero), eight, zero));
+            }
+        }
+        for i in vecs * lanes..span {
+            let pick = |r: usize| {
+                let right = a[i + r * w + 1] > a[i + r * w];
+                let k = i + r * w + usize::from(right);
+                (a[k], t[k], m[k], if right { 1.0 } else { 0.0 })
+            };
+            let (r0, r1) = (pick(0), pick(1));
+            let down = r1.0 > r0.0;
+            let (b, tw, mw, right) = if down { r1 } else { r0 };
+            best[i] = b;
+            code[i] = right
+                + if down { 2.0 } else { 0.0 }
+                + if tw < 0.0 { 4.0 } else { 0.0 }
+                + if mw == 0.0 { 8.0 } else { 0.0 };
+        }
+        // Pass 3: the windows that start an output, at even rows and even columns.
+        for (p, (yr, cr)) in y.chunks_exact_mut(wo).zip(codes.chunks_exact_mut(wo)).enumerate() {
+            let row = 2 * p * w;
+            for (j, (yo, co)) in yr.iter_mut().zip(cr.iter_mut()).enumerate() {
+                *yo = best[row + 2 * j];
+                *co = code[row + 2 * j] as u8;
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -267,10 +429,12 @@ mod tests {
     #[test]
     fn pooled_rows_match_a_scan_of_the_four_candidates_on_vectors_and_scalars() {
         // Values from a small set, so ties and zeros are common; odd and even sizes, rows shorter and longer
-        // than a vector; planes whose mask is filled in blocks of 4 pairs of rows then 1 (11 × 301), and of one
+        // than a vector; planes of at most `FLAT_MAX_FLOATS` used values (one run per pass: up to 11 × 301) and
+        // larger ones (row pairs), whose mask is filled in blocks of 3 pairs of rows then 2 (11 × 421), and of one
         // pair each (10 × 1030).
         let mut state = 12345u64;
-        for (h, w) in [(2, 2), (3, 5), (4, 17), (6, 33), (5, 64), (2, 3), (11, 301), (10, 1030)] {
+        for (h, w) in [(2, 2), (3, 5), (4, 17), (6, 33), (5, 64), (2, 3), (11, 301), (11, 421), (10, 1030)] {
+            assert_eq!(2 * (h / 2) * w <= FLAT_MAX_FLOATS, h * w < 4000, "{h}x{w}: the path the comment says");
             let x: Vec<f32> = (0..h * w)
                 .map(|_| {
                     state = seeded::mix(state, 1);
