@@ -360,8 +360,7 @@ impl FlatPlane<'_> {
                 *bk = simd.select_f32s(down, ha1, ha0);
                 let tw = simd.select_f32s(down, ht1, ht0);
                 let mw = simd.select_f32s(down, hm1, hm0);
-                let right =
-                    simd.select_f32s(down, simd.select_f32s(r1, one, zero), simd.select_f32s(r0, one, zero));
+                let right = simd.select_f32s(down, simd.select_f32s(r1, one, zero), simd.select_f32s(r0, one, zero));
                 let c = simd.add_f32s(right, simd.select_f32s(down, two, zero));
                 let c = simd.add_f32s(c, simd.select_f32s(simd.less_than_f32s(tw, zero), four, zero));
                 *ck = simd.add_f32s(c, simd.select_f32s(simd.equal_f32s(mw, zero), eight, zero));
@@ -433,8 +432,22 @@ mod tests {
         // larger ones (row pairs), whose mask is filled in blocks of 3 pairs of rows then 2 (11 × 421), and of one
         // pair each (10 × 1030).
         let mut state = 12345u64;
-        for (h, w) in [(2, 2), (3, 5), (4, 17), (6, 33), (5, 64), (2, 3), (11, 301), (11, 421), (10, 1030)] {
-            assert_eq!(2 * (h / 2) * w <= FLAT_MAX_FLOATS, h * w < 4000, "{h}x{w}: the path the comment says");
+        for (h, w) in [
+            (2, 2),
+            (3, 5),
+            (4, 17),
+            (6, 33),
+            (5, 64),
+            (2, 3),
+            (11, 301),
+            (11, 421),
+            (10, 1030),
+        ] {
+            assert_eq!(
+                2 * (h / 2) * w <= FLAT_MAX_FLOATS,
+                h * w < 4000,
+                "{h}x{w}: the path the comment says"
+            );
             let x: Vec<f32> = (0..h * w)
                 .map(|_| {
                     state = seeded::mix(state, 1);
