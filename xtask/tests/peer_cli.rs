@@ -38,6 +38,17 @@ fn measure_child_passes_output_and_exit_code_through_and_prints_the_peak() {
     let out = xtask(&["measure-child", "--", "sh", "-c", "echo hi; exit 4"]);
     assert_eq!(out.status.code(), Some(4));
     assert!(text(&out.stdout).starts_with("hi\n"), "{}", text(&out.stdout));
+    // Output without a final newline keeps its last line, and the marker still has a line of its own (the
+    // form bench-peer uses: no `--`).
+    let out = xtask(&["measure-child", "sh", "-c", "printf no-newline"]);
+    let stdout = text(&out.stdout);
+    assert!(stdout.lines().any(|l| l == "no-newline"), "{stdout}");
+    assert!(
+        stdout
+            .lines()
+            .any(|l| l.starts_with(peer_bench::child::PEAK_RSS_MARKER)),
+        "{stdout}"
+    );
 }
 
 #[test]

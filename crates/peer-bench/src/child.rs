@@ -60,7 +60,7 @@ impl Invocation {
         }
     }
 
-    /// The command line as a user would type it (variables set first), for messages and reports.
+    /// The command line, variables set first, for messages and reports (words joined by spaces, unquoted).
     pub fn display(&self) -> String {
         let env = self
             .env_set
@@ -155,13 +155,14 @@ pub fn run_captured(inv: &Invocation, wrapper: Option<&Invocation>) -> Result<Ca
     })
 }
 
-/// The wrapper's body: runs `program args` with this process's standard streams, waits, prints
+/// The wrapper's body: runs `program args` with this process's standard streams, waits, prints a newline, then
 /// [`PEAK_RSS_MARKER`] and the child's peak resident set (KiB) on a line of its own, and returns the child's exit
 /// code (1 when a signal ended it). Call it from a process that has started no other child.
 pub fn run_as_wrapper(program: &OsString, args: &[OsString]) -> std::io::Result<i32> {
     let status = Command::new(program).args(args).status()?;
     if let Ok(usage) = nix::sys::resource::getrusage(nix::sys::resource::UsageWho::RUSAGE_CHILDREN) {
-        println!("{PEAK_RSS_MARKER}{}", usage.max_rss());
+        // A line of its own even after output that did not end its last line.
+        println!("\n{PEAK_RSS_MARKER}{}", usage.max_rss());
     }
     Ok(status.code().unwrap_or(1))
 }

@@ -217,10 +217,11 @@ fn read(lines: &[ResultLine], pick: &Pick, extras: &[String], command: &str) -> 
     })
 }
 
-/// The rows as a Markdown table: figure, CPU, the peer's best and ours, the ratio; the extras and the peak
-/// resident sets (MB) of both sides in one more column.
+/// The rows as a Markdown table: figure, CPU, the peer's best and ours, the ratio ([`Row::ratio`]); the extras
+/// of the best runs and the smallest peak resident sets (MB) of both sides in one more column.
 pub fn markdown(rows: &[Row], peer_name: &str) -> String {
-    let mut s = format!("| figure | CPU | {peer_name} | ours | ours / {peer_name} | also ({peer_name} / ours) |\n");
+    let mut s =
+        format!("| figure | CPU | {peer_name} | ours | ratio (above 1: ours better) | also ({peer_name} / ours) |\n");
     s.push_str("|---|---|---|---|---|---|\n");
     for r in rows {
         let (o, p) = (r.best_ours(), r.best_peer());

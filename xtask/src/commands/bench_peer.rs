@@ -70,8 +70,9 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     let cpu = training::machine::cpu_model();
     for var in OUR_ENV.iter().filter(|v| std::env::var_os(v).is_none()) {
         eprintln!(
-            "bench-peer: {var} is not set, so our side runs without the settings its figures are quoted with \
-             (run it as `cargo xtask bench-peer`, which sets them from .cargo/config.toml)"
+            "bench-peer: {var} is not set, so the runs lack the settings the figures are quoted with (ours, and \
+             the peer's allocator); run it through cargo, which sets them from .cargo/config.toml: \
+             `cargo run --release -p xtask -- bench-peer`"
         );
     }
     eprintln!("bench-peer on {cpu}, {threads} threads, {} rounds", args.rounds);

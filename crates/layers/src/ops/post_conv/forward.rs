@@ -429,23 +429,16 @@ mod tests {
     fn pooled_rows_match_a_scan_of_the_four_candidates_on_vectors_and_scalars() {
         // Values from a small set, so ties and zeros are common; odd and even sizes, rows shorter and longer
         // than a vector; planes of at most `FLAT_MAX_FLOATS` used values (one run per pass: up to 11 × 301) and
-        // larger ones (row pairs), whose mask is filled in blocks of 3 pairs of rows then 2 (11 × 421), and of one
+        // larger ones (row pairs): rows narrower than a vector or a few vectors wide, odd and even heights
+        // (2100 × 3, 1001 × 5, 300 × 17), a mask filled in blocks of 3 pairs of rows then 2 (11 × 421) and of one
         // pair each (10 × 1030).
         let mut state = 12345u64;
-        for (h, w) in [
-            (2, 2),
-            (3, 5),
-            (4, 17),
-            (6, 33),
-            (5, 64),
-            (2, 3),
-            (11, 301),
-            (11, 421),
-            (10, 1030),
-        ] {
+        let flat = [(2, 2), (3, 5), (4, 17), (6, 33), (5, 64), (2, 3), (11, 301)];
+        let row_pairs = [(2100, 3), (1001, 5), (300, 17), (11, 421), (10, 1030)];
+        for (h, w) in flat.into_iter().chain(row_pairs) {
             assert_eq!(
                 2 * (h / 2) * w <= FLAT_MAX_FLOATS,
-                h * w < 4000,
+                flat.contains(&(h, w)),
                 "{h}x{w}: the path the comment says"
             );
             let x: Vec<f32> = (0..h * w)
