@@ -23,12 +23,9 @@ use super::super::drop_mask::DropMask;
 pub(super) struct Scratch {
     /// The multipliers of a block of whole input rows, [`MASK_BLOCK_FLOATS`] or more, filled by one call.
     block: Vec<f32>,
-    /// Both rows' multipliers, row 1 after row 0 (`2 · 2·wo` values).
-    m2: Vec<f32>,
-    /// Both rows' batch-norm outputs after dropout.
-    t2: Vec<f32>,
-    /// Both rows' LeakyReLU outputs.
-    a2: Vec<f32>,
+    m: [Vec<f32>; 2],
+    t: [Vec<f32>; 2],
+    a: [Vec<f32>; 2],
     best: Vec<f32>,
     code: Vec<f32>,
     /// A small plane's multipliers, batch-norm outputs, LeakyReLU, window maxima and codes, whole
@@ -42,9 +39,9 @@ impl Scratch {
         let row = || vec![0f32; 2 * wo];
         Scratch {
             block: Vec::new(),
-            m2: vec![1f32; 4 * wo],
-            t2: vec![0f32; 4 * wo],
-            a2: vec![0f32; 4 * wo],
+            m: [vec![1f32; 2 * wo], vec![1f32; 2 * wo]],
+            t: [row(), row()],
+            a: [row(), row()],
             best: row(),
             code: row(),
             flat: Default::default(),
@@ -101,120 +98,13 @@ fn leaky(t: f32, slope: f32) -> f32 {
     }
 }
 
-/// The vector constants of the passes.
-#[derive(Clone, Copy)]
-struct Splats<S: Simd> {
-    zero: S::f32s,
-    one: S::f32s,
-    two: S::f32s,
-    four: S::f32s,
-    eight: S::f32s,
-    scale: S::f32s,
-    shift: S::f32s,
-    slope: S::f32s,
-}
-
-impl<S: Simd> Splats<S> {
-    #[inline(always)]
-    fn new(simd: S, scale: f32, shift: f32, slope: f32) -> Self {
-        let [zero, one, two, four, eight] = [0.0, 1.0, 2.0, 4.0, 8.0].map(|v| simd.splat_f32s(v));
-        Splats {
-            zero,
-            one,
-            two,
-            four,
-            eight,
-            scale: simd.splat_f32s(scale),
-            shift: simd.splat_f32s(shift),
-            slope: simd.splat_f32s(slope),
-        }
-    }
-}
-
-/// Pass 1 over a run: `t = bn_drop(x, m)` and `a = leaky(t)`, whole vectors, then the rest in scalar code.
+/// Pass 2 on scalars at window start `c`: `(maximum, code)`, as the vector lanes compute it.
 #[inline(always)]
-fn bn_leaky_run<S: Simd>(
-    simd: S,
-    k: Splats<S>,
-    (scale, shift, slope): (f32, f32, f32),
-    (x, m): (&[f32], &[f32]),
-    (t, a): (&mut [f32], &mut [f32]),
-) {
-    let (xv, xt) = S::as_simd_f32s(x);
-    let (mv, mt) = S::as_simd_f32s(m);
-    let (tv, tt) = S::as_mut_simd_f32s(t);
-    let (av, at) = S::as_mut_simd_f32s(a);
-    for (((t, a), &xx), &m) in tv.iter_mut().zip(av.iter_mut()).zip(xv).zip(mv) {
-        let u = simd.mul_f32s(simd.add_f32s(simd.mul_f32s(xx, k.scale), k.shift), m);
-        let u = simd.select_f32s(simd.equal_f32s(m, k.zero), k.zero, u);
-        *t = u;
-        *a = simd.select_f32s(simd.greater_than_or_equal_f32s(u, k.zero), u, simd.mul_f32s(u, k.slope));
-    }
-    for (((t, a), &xx), &m) in tt.iter_mut().zip(at.iter_mut()).zip(xt).zip(mt) {
-        *t = bn_drop(xx, m, scale, shift);
-        *a = leaky(*t, slope);
-    }
-}
-
-/// The vector at `v[i..]`.
-#[inline(always)]
-fn load<S: Simd>(v: &[f32], i: usize) -> S::f32s {
-    S::as_simd_f32s(&v[i..i + S::F32_LANES]).0[0]
-}
-
-/// Pass 2 on a vector of window starts `i` (lanes `i .. i + lanes`) of two rows of LeakyReLU outputs `a`,
-/// batch-norm outputs `t` and multipliers `m`, row 1 `below` values after row 0 in each: `(maximum, code)`.
-#[inline(always)]
-fn window_vec<S: Simd>(
-    simd: S,
-    k: Splats<S>,
-    (a, t, m): (&[f32], &[f32], &[f32]),
-    i: usize,
-    below: usize,
-) -> (S::f32s, S::f32s) {
-    let (a0, a0n, a1, a1n) = (
-        load::<S>(a, i),
-        load::<S>(a, i + 1),
-        load::<S>(a, i + below),
-        load::<S>(a, i + below + 1),
-    );
-    let r0 = simd.greater_than_f32s(a0n, a0);
-    let (ha0, ht0, hm0) = (
-        simd.select_f32s(r0, a0n, a0),
-        simd.select_f32s(r0, load::<S>(t, i + 1), load::<S>(t, i)),
-        simd.select_f32s(r0, load::<S>(m, i + 1), load::<S>(m, i)),
-    );
-    let r1 = simd.greater_than_f32s(a1n, a1);
-    let (ha1, ht1, hm1) = (
-        simd.select_f32s(r1, a1n, a1),
-        simd.select_f32s(r1, load::<S>(t, i + below + 1), load::<S>(t, i + below)),
-        simd.select_f32s(r1, load::<S>(m, i + below + 1), load::<S>(m, i + below)),
-    );
-    let down = simd.greater_than_f32s(ha1, ha0);
-    let best = simd.select_f32s(down, ha1, ha0);
-    let tw = simd.select_f32s(down, ht1, ht0);
-    let mw = simd.select_f32s(down, hm1, hm0);
-    let right = simd.select_f32s(
-        down,
-        simd.select_f32s(r1, k.one, k.zero),
-        simd.select_f32s(r0, k.one, k.zero),
-    );
-    let c = simd.add_f32s(right, simd.select_f32s(down, k.two, k.zero));
-    let c = simd.add_f32s(c, simd.select_f32s(simd.less_than_f32s(tw, k.zero), k.four, k.zero));
-    (
-        best,
-        simd.add_f32s(c, simd.select_f32s(simd.equal_f32s(mw, k.zero), k.eight, k.zero)),
-    )
-}
-
-/// Pass 2 on scalars at window start `i`, as [`window_vec`] computes each lane.
-#[inline(always)]
-fn window((a, t, m): (&[f32], &[f32], &[f32]), i: usize, below: usize) -> (f32, f32) {
+fn window(s: &Scratch, c: usize) -> (f32, f32) {
     let row = |r: usize| {
-        let at = i + r * below;
-        let right = a[at + 1] > a[at];
-        let k = at + usize::from(right);
-        (a[k], t[k], m[k], if right { 1.0 } else { 0.0 })
+        let right = s.a[r][c + 1] > s.a[r][c];
+        let k = c + usize::from(right);
+        (s.a[r][k], s.t[r][k], s.m[r][k], if right { 1.0 } else { 0.0 })
     };
     let (r0, r1) = (row(0), row(1));
     let down = r1.0 > r0.0;
@@ -229,12 +119,6 @@ impl WithSimd for PlaneForward<'_> {
 
     #[inline(always)]
     fn with_simd<S: Simd>(self, simd: S) {
-        if self.wo == 0 {
-            return;
-        }
-        if 2 * (self.y.len() / self.wo) * self.w <= FLAT_MAX_FLOATS {
-            return flat(simd, self);
-        }
         let PlaneForward {
             x,
             w,
@@ -248,14 +132,35 @@ impl WithSimd for PlaneForward<'_> {
             codes,
             scratch: s,
         } = self;
+        if wo == 0 {
+            return;
+        }
+        if 2 * (y.len() / wo) * w <= FLAT_MAX_FLOATS {
+            let k = FlatPlane {
+                x,
+                w,
+                wo,
+                scale,
+                shift,
+                slope,
+                mask,
+                base,
+                y,
+                codes,
+                flat: &mut s.flat,
+            };
+            return k.run(simd);
+        }
         let n = 2 * wo;
-        let k = Splats::new(simd, scale, shift, slope);
+        let (zero, sc, sh, sl) = (
+            simd.splat_f32s(0.0),
+            simd.splat_f32s(scale),
+            simd.splat_f32s(shift),
+            simd.splat_f32s(slope),
+        );
+        let [one, two, four, eight] = [1.0, 2.0, 4.0, 8.0].map(|v| simd.splat_f32s(v));
         let pairs_per_block = MASK_BLOCK_FLOATS.div_ceil(2 * w);
         let rows_used = 2 * (y.len() / wo);
-        // The two rows side by side in one buffer each (row 1 `n` values after row 0), as the passes read them.
-        for v in [&mut s.m2, &mut s.t2, &mut s.a2] {
-            v.resize(2 * n, 1.0);
-        }
         for (i, (yr, cr)) in y.chunks_exact_mut(wo).zip(codes.chunks_exact_mut(wo)).enumerate() {
             if !mask.is_identity() && i % pairs_per_block == 0 {
                 let rows = (2 * pairs_per_block).min(rows_used - 2 * i);
@@ -267,27 +172,83 @@ impl WithSimd for PlaneForward<'_> {
                 let row = 2 * i + r;
                 if !mask.is_identity() {
                     let at = (row - 2 * (i - i % pairs_per_block)) * w;
-                    s.m2[r * n..(r + 1) * n].copy_from_slice(&s.block[at..at + n]);
+                    s.m[r].copy_from_slice(&s.block[at..at + n]);
                 }
-                bn_leaky_run(
-                    simd,
-                    k,
-                    (scale, shift, slope),
-                    (&x[row * w..row * w + n], &s.m2[r * n..(r + 1) * n]),
-                    (&mut s.t2[r * n..(r + 1) * n], &mut s.a2[r * n..(r + 1) * n]),
-                );
+                let xr = &x[row * w..row * w + n];
+                let (xv, xt) = S::as_simd_f32s(xr);
+                let (mv, mt) = S::as_simd_f32s(&s.m[r]);
+                let (tv, tt) = S::as_mut_simd_f32s(&mut s.t[r]);
+                let (av, at) = S::as_mut_simd_f32s(&mut s.a[r]);
+                for (((t, a), &xx), &m) in tv.iter_mut().zip(av.iter_mut()).zip(xv).zip(mv) {
+                    let u = simd.mul_f32s(simd.add_f32s(simd.mul_f32s(xx, sc), sh), m);
+                    let u = simd.select_f32s(simd.equal_f32s(m, zero), zero, u);
+                    *t = u;
+                    *a = simd.select_f32s(simd.greater_than_or_equal_f32s(u, zero), u, simd.mul_f32s(u, sl));
+                }
+                for (((t, a), &xx), &m) in tt.iter_mut().zip(at.iter_mut()).zip(xt).zip(mt) {
+                    *t = bn_drop(xx, m, scale, shift);
+                    *a = leaky(*t, slope);
+                }
             }
             // Pass 2 over window starts 0 .. n − 1 (column c + 1 exists for each).
             let l = n - 1;
-            let rows = (&s.a2[..], &s.t2[..], &s.m2[..]);
-            let vecs = l / S::F32_LANES;
-            for v in 0..vecs {
-                let (b, c) = window_vec(simd, k, rows, v * S::F32_LANES, n);
-                S::as_mut_simd_f32s(&mut s.best[v * S::F32_LANES..][..S::F32_LANES]).0[0] = b;
-                S::as_mut_simd_f32s(&mut s.code[v * S::F32_LANES..][..S::F32_LANES]).0[0] = c;
+            let (vecs, tail) = {
+                let (head, tail) = S::as_simd_f32s(&s.a[0][..l]);
+                (head.len(), tail.len())
+            };
+            {
+                fn cur<S: Simd>(v: &[f32], l: usize) -> &[S::f32s] {
+                    S::as_simd_f32s(&v[..l]).0
+                }
+                fn nxt<S: Simd>(v: &[f32], l: usize) -> &[S::f32s] {
+                    S::as_simd_f32s(&v[1..=l]).0
+                }
+                let (a0, a0n, a1, a1n) = (
+                    cur::<S>(&s.a[0], l),
+                    nxt::<S>(&s.a[0], l),
+                    cur::<S>(&s.a[1], l),
+                    nxt::<S>(&s.a[1], l),
+                );
+                let (t0, t0n, t1, t1n) = (
+                    cur::<S>(&s.t[0], l),
+                    nxt::<S>(&s.t[0], l),
+                    cur::<S>(&s.t[1], l),
+                    nxt::<S>(&s.t[1], l),
+                );
+                let (m0, m0n, m1, m1n) = (
+                    cur::<S>(&s.m[0], l),
+                    nxt::<S>(&s.m[0], l),
+                    cur::<S>(&s.m[1], l),
+                    nxt::<S>(&s.m[1], l),
+                );
+                let best = S::as_mut_simd_f32s(&mut s.best[..l]).0;
+                let code = S::as_mut_simd_f32s(&mut s.code[..l]).0;
+                for k in 0..vecs {
+                    let r0 = simd.greater_than_f32s(a0n[k], a0[k]);
+                    let (ha0, ht0, hm0) = (
+                        simd.select_f32s(r0, a0n[k], a0[k]),
+                        simd.select_f32s(r0, t0n[k], t0[k]),
+                        simd.select_f32s(r0, m0n[k], m0[k]),
+                    );
+                    let r1 = simd.greater_than_f32s(a1n[k], a1[k]);
+                    let (ha1, ht1, hm1) = (
+                        simd.select_f32s(r1, a1n[k], a1[k]),
+                        simd.select_f32s(r1, t1n[k], t1[k]),
+                        simd.select_f32s(r1, m1n[k], m1[k]),
+                    );
+                    let down = simd.greater_than_f32s(ha1, ha0);
+                    best[k] = simd.select_f32s(down, ha1, ha0);
+                    let t = simd.select_f32s(down, ht1, ht0);
+                    let m = simd.select_f32s(down, hm1, hm0);
+                    let right =
+                        simd.select_f32s(down, simd.select_f32s(r1, one, zero), simd.select_f32s(r0, one, zero));
+                    let c = simd.add_f32s(right, simd.select_f32s(down, two, zero));
+                    let c = simd.add_f32s(c, simd.select_f32s(simd.less_than_f32s(t, zero), four, zero));
+                    code[k] = simd.add_f32s(c, simd.select_f32s(simd.equal_f32s(m, zero), eight, zero));
+                }
             }
-            for c in vecs * S::F32_LANES..l {
-                (s.best[c], s.code[c]) = window(rows, c, n);
+            for c in l - tail..l {
+                (s.best[c], s.code[c]) = window(s, c);
             }
             // Pass 3.
             for (j, (yo, co)) in yr.iter_mut().zip(cr.iter_mut()).enumerate() {
@@ -298,47 +259,135 @@ impl WithSimd for PlaneForward<'_> {
     }
 }
 
-/// [`PlaneForward`] of a plane of at most [`FLAT_MAX_FLOATS`] used values: each pass once over the whole plane at
-/// its pitch `w`. Pass 2 computes a window at every position of the even rows' span (the odd rows' and the last
+/// [`PlaneForward`] of a plane of at most [`FLAT_MAX_FLOATS`] values: each pass once over the whole plane at its
+/// pitch `w`. Pass 2 computes a window at every position of the even rows' span (the odd rows' and the last
 /// columns' windows are computed and unused), with the same comparisons and selects as the row-pair passes, so
 /// every output and code has the same bits.
-#[inline(always)]
-fn flat<S: Simd>(simd: S, p: PlaneForward<'_>) {
-    let (w, wo) = (p.w, p.wo);
-    let ho = p.y.len() / wo;
-    if ho == 0 {
-        return;
-    }
-    let len = 2 * ho * w;
-    let span = (2 * ho - 2) * w + 2 * wo - 1;
-    let [m, t, a, best, code] = &mut p.scratch.flat;
-    for v in [&mut *m, &mut *t, &mut *a] {
-        v.resize(len, 0.0);
-    }
-    for v in [&mut *best, &mut *code] {
-        v.resize(span, 0.0);
-    }
-    p.mask.fill(p.base, m);
-    let k = Splats::new(simd, p.scale, p.shift, p.slope);
-    bn_leaky_run(simd, k, (p.scale, p.shift, p.slope), (&p.x[..len], m), (t, a));
-    let rows = (&a[..], &t[..], &m[..]);
-    let vecs = span / S::F32_LANES;
-    {
-        let bv = S::as_mut_simd_f32s(best).0;
-        let cv = S::as_mut_simd_f32s(code).0;
-        for (v, (bk, ck)) in bv.iter_mut().zip(cv.iter_mut()).enumerate() {
-            (*bk, *ck) = window_vec(simd, k, rows, v * S::F32_LANES, w);
+struct FlatPlane<'a> {
+    x: &'a [f32],
+    w: usize,
+    wo: usize,
+    scale: f32,
+    shift: f32,
+    slope: f32,
+    mask: DropMask,
+    base: u64,
+    y: &'a mut [f32],
+    codes: &'a mut [u8],
+    /// Multipliers, batch-norm outputs and LeakyReLU of the plane's used rows; window maxima and codes.
+    flat: &'a mut [Vec<f32>; 5],
+}
+
+impl FlatPlane<'_> {
+    #[inline(always)]
+    fn run<S: Simd>(self, simd: S) {
+        let FlatPlane {
+            x,
+            w,
+            wo,
+            scale,
+            shift,
+            slope,
+            mask,
+            base,
+            y,
+            codes,
+            flat,
+        } = self;
+        let ho = y.len() / wo;
+        if ho == 0 {
+            return;
         }
-    }
-    for i in vecs * S::F32_LANES..span {
-        (best[i], code[i]) = window(rows, i, w);
-    }
-    // Pass 3: the windows that start an output, at even rows and even columns.
-    for (r, (yr, cr)) in p.y.chunks_exact_mut(wo).zip(p.codes.chunks_exact_mut(wo)).enumerate() {
-        let row = 2 * r * w;
-        for (j, (yo, co)) in yr.iter_mut().zip(cr.iter_mut()).enumerate() {
-            *yo = best[row + 2 * j];
-            *co = code[row + 2 * j] as u8;
+        let len = 2 * ho * w;
+        let span = (2 * ho - 2) * w + 2 * wo - 1;
+        let [m, t, a, best, code] = flat;
+        for v in [&mut *m, &mut *t, &mut *a] {
+            v.resize(len, 0.0);
+        }
+        for v in [&mut *best, &mut *code] {
+            v.resize(span, 0.0);
+        }
+        mask.fill(base, m);
+        let (zero, sc, sh, sl) = (
+            simd.splat_f32s(0.0),
+            simd.splat_f32s(scale),
+            simd.splat_f32s(shift),
+            simd.splat_f32s(slope),
+        );
+        // Pass 1 over the used rows.
+        {
+            let (xv, xt) = S::as_simd_f32s(&x[..len]);
+            let (mv, mt) = S::as_simd_f32s(m);
+            let (tv, tt) = S::as_mut_simd_f32s(t);
+            let (av, at) = S::as_mut_simd_f32s(a);
+            for (((t, a), &xx), &m) in tv.iter_mut().zip(av.iter_mut()).zip(xv).zip(mv) {
+                let u = simd.mul_f32s(simd.add_f32s(simd.mul_f32s(xx, sc), sh), m);
+                let u = simd.select_f32s(simd.equal_f32s(m, zero), zero, u);
+                *t = u;
+                *a = simd.select_f32s(simd.greater_than_or_equal_f32s(u, zero), u, simd.mul_f32s(u, sl));
+            }
+            for (((t, a), &xx), &m) in tt.iter_mut().zip(at.iter_mut()).zip(xt).zip(mt) {
+                *t = bn_drop(xx, m, scale, shift);
+                *a = leaky(*t, slope);
+            }
+        }
+        // Pass 2 at every start `i` of the span from the first even row to the last one's last window: row `i`,
+        // `i + 1` and the row below, `i + w`, `i + w + 1`; a vector of starts at a time, then the rest.
+        let one = simd.splat_f32s(1.0);
+        let [two, four, eight] = [2.0, 4.0, 8.0].map(|v| simd.splat_f32s(v));
+        let lanes = S::F32_LANES;
+        let vecs = span / lanes;
+        let at = |v: &[f32], i: usize| S::as_simd_f32s(&v[i..i + lanes]).0[0];
+        {
+            let bv = S::as_mut_simd_f32s(best).0;
+            let cv = S::as_mut_simd_f32s(code).0;
+            for (k, (bk, ck)) in bv.iter_mut().zip(cv.iter_mut()).enumerate() {
+                let i = k * lanes;
+                let (a0, a0n, a1, a1n) = (at(a, i), at(a, i + 1), at(a, i + w), at(a, i + w + 1));
+                let r0 = simd.greater_than_f32s(a0n, a0);
+                let (ha0, ht0, hm0) = (
+                    simd.select_f32s(r0, a0n, a0),
+                    simd.select_f32s(r0, at(t, i + 1), at(t, i)),
+                    simd.select_f32s(r0, at(m, i + 1), at(m, i)),
+                );
+                let r1 = simd.greater_than_f32s(a1n, a1);
+                let (ha1, ht1, hm1) = (
+                    simd.select_f32s(r1, a1n, a1),
+                    simd.select_f32s(r1, at(t, i + w + 1), at(t, i + w)),
+                    simd.select_f32s(r1, at(m, i + w + 1), at(m, i + w)),
+                );
+                let down = simd.greater_than_f32s(ha1, ha0);
+                *bk = simd.select_f32s(down, ha1, ha0);
+                let tw = simd.select_f32s(down, ht1, ht0);
+                let mw = simd.select_f32s(down, hm1, hm0);
+                let right = simd.select_f32s(down, simd.select_f32s(r1, one, zero), simd.select_f32s(r0, one, zero));
+                let c = simd.add_f32s(right, simd.select_f32s(down, two, zero));
+                let c = simd.add_f32s(c, simd.select_f32s(simd.less_than_f32s(tw, zero), four, zero));
+                *ck = simd.add_f32s(c, simd.select_f32s(simd.equal_f32s(mw, zero), eight, zero));
+            }
+        }
+        for i in vecs * lanes..span {
+            let pick = |r: usize| {
+                let right = a[i + r * w + 1] > a[i + r * w];
+                let k = i + r * w + usize::from(right);
+                (a[k], t[k], m[k], if right { 1.0 } else { 0.0 })
+            };
+            let (r0, r1) = (pick(0), pick(1));
+            let down = r1.0 > r0.0;
+            let (b, tw, mw, right) = if down { r1 } else { r0 };
+            best[i] = b;
+            code[i] = right
+                + if down { 2.0 } else { 0.0 }
+                + if tw < 0.0 { 4.0 } else { 0.0 }
+                + if mw == 0.0 { 8.0 } else { 0.0 };
+        }
+        // Pass 3: the windows that start an output, at even rows and even columns.
+        for (p, (yr, cr)) in y.chunks_exact_mut(wo).zip(codes.chunks_exact_mut(wo)).enumerate() {
+            let row = 2 * p * w;
+            for (j, (yo, co)) in yr.iter_mut().zip(cr.iter_mut()).enumerate() {
+                *yo = best[row + 2 * j];
+                *co = code[row + 2 * j] as u8;
+            }
         }
     }
 }
