@@ -98,13 +98,14 @@ fn leaky(t: f32, slope: f32) -> f32 {
     }
 }
 
-/// Pass 2 on scalars at window start `c`: `(maximum, code)`, as the vector lanes compute it.
+/// Pass 2 on scalars at window start `c` of the two rows `a`, `t`, `m` (LeakyReLU, batch norm, multipliers):
+/// `(maximum, code)`, as the vector lanes compute it.
 #[inline(always)]
-fn window(s: &Scratch, c: usize) -> (f32, f32) {
+fn window(a: [&[f32]; 2], t: [&[f32]; 2], m: [&[f32]; 2], c: usize) -> (f32, f32) {
     let row = |r: usize| {
-        let right = s.a[r][c + 1] > s.a[r][c];
+        let right = a[r][c + 1] > a[r][c];
         let k = c + usize::from(right);
-        (s.a[r][k], s.t[r][k], s.m[r][k], if right { 1.0 } else { 0.0 })
+        (a[r][k], t[r][k], m[r][k], if right { 1.0 } else { 0.0 })
     };
     let (r0, r1) = (row(0), row(1));
     let down = r1.0 > r0.0;
@@ -114,11 +115,106 @@ fn window(s: &Scratch, c: usize) -> (f32, f32) {
     (a, code)
 }
 
+/// The vector constants of the passes: the batch norm's scale and shift, the LeakyReLU slope, and 0, 1, 2, 4, 8.
+#[derive(Clone, Copy)]
+struct Splats<S: Simd> {
+    sc: S::f32s,
+    sh: S::f32s,
+    sl: S::f32s,
+    zero: S::f32s,
+    one: S::f32s,
+    two: S::f32s,
+    four: S::f32s,
+    eight: S::f32s,
+}
+
+impl<S: Simd> Splats<S> {
+    #[inline(always)]
+    fn new(simd: S, scale: f32, shift: f32, slope: f32) -> Self {
+        let [sc, sh, sl, zero, one, two, four, eight] =
+            [scale, shift, slope, 0.0, 1.0, 2.0, 4.0, 8.0].map(|v| simd.splat_f32s(v));
+        Splats {
+            sc,
+            sh,
+            sl,
+            zero,
+            one,
+            two,
+            four,
+            eight,
+        }
+    }
+}
+
+/// Pass 1 over a run: `t = bn_drop(x, m)` and `a = leaky(t)`, whole vectors, then the rest in scalar code.
+#[inline(always)]
+fn bn_leaky<S: Simd>(
+    simd: S,
+    k: Splats<S>,
+    (scale, shift, slope): (f32, f32, f32),
+    (x, m): (&[f32], &[f32]),
+    (t, a): (&mut [f32], &mut [f32]),
+) {
+    let (xv, xt) = S::as_simd_f32s(x);
+    let (mv, mt) = S::as_simd_f32s(m);
+    let (tv, tt) = S::as_mut_simd_f32s(t);
+    let (av, at) = S::as_mut_simd_f32s(a);
+    for (((t, a), &xx), &m) in tv.iter_mut().zip(av.iter_mut()).zip(xv).zip(mv) {
+        let u = simd.mul_f32s(simd.add_f32s(simd.mul_f32s(xx, k.sc), k.sh), m);
+        let u = simd.select_f32s(simd.equal_f32s(m, k.zero), k.zero, u);
+        *t = u;
+        *a = simd.select_f32s(simd.greater_than_or_equal_f32s(u, k.zero), u, simd.mul_f32s(u, k.sl));
+    }
+    for (((t, a), &xx), &m) in tt.iter_mut().zip(at.iter_mut()).zip(xt).zip(mt) {
+        *t = bn_drop(xx, m, scale, shift);
+        *a = leaky(*t, slope);
+    }
+}
+
+/// Pass 2 on one vector of window starts, from the LeakyReLU outputs `a`, batch-norm outputs `t` and multipliers
+/// `m` at the starts, one column on, the row below and one column on there: `(maximum, code)`.
+#[inline(always)]
+fn window_vec<S: Simd>(simd: S, k: Splats<S>, a: [S::f32s; 4], t: [S::f32s; 4], m: [S::f32s; 4]) -> (S::f32s, S::f32s) {
+    let r0 = simd.greater_than_f32s(a[1], a[0]);
+    let (ha0, ht0, hm0) = (
+        simd.select_f32s(r0, a[1], a[0]),
+        simd.select_f32s(r0, t[1], t[0]),
+        simd.select_f32s(r0, m[1], m[0]),
+    );
+    let r1 = simd.greater_than_f32s(a[3], a[2]);
+    let (ha1, ht1, hm1) = (
+        simd.select_f32s(r1, a[3], a[2]),
+        simd.select_f32s(r1, t[3], t[2]),
+        simd.select_f32s(r1, m[3], m[2]),
+    );
+    let down = simd.greater_than_f32s(ha1, ha0);
+    let best = simd.select_f32s(down, ha1, ha0);
+    let tw = simd.select_f32s(down, ht1, ht0);
+    let mw = simd.select_f32s(down, hm1, hm0);
+    let right = simd.select_f32s(
+        down,
+        simd.select_f32s(r1, k.one, k.zero),
+        simd.select_f32s(r0, k.one, k.zero),
+    );
+    let c = simd.add_f32s(right, simd.select_f32s(down, k.two, k.zero));
+    let c = simd.add_f32s(c, simd.select_f32s(simd.less_than_f32s(tw, k.zero), k.four, k.zero));
+    (
+        best,
+        simd.add_f32s(c, simd.select_f32s(simd.equal_f32s(mw, k.zero), k.eight, k.zero)),
+    )
+}
+
 impl WithSimd for PlaneForward<'_> {
     type Output = ();
 
     #[inline(always)]
     fn with_simd<S: Simd>(self, simd: S) {
+        if self.wo == 0 {
+            return;
+        }
+        if 2 * (self.y.len() / self.wo) * self.w <= FLAT_MAX_FLOATS {
+            return flat(simd, self);
+        }
         let PlaneForward {
             x,
             w,
@@ -132,33 +228,8 @@ impl WithSimd for PlaneForward<'_> {
             codes,
             scratch: s,
         } = self;
-        if wo == 0 {
-            return;
-        }
-        if 2 * (y.len() / wo) * w <= FLAT_MAX_FLOATS {
-            let k = FlatPlane {
-                x,
-                w,
-                wo,
-                scale,
-                shift,
-                slope,
-                mask,
-                base,
-                y,
-                codes,
-                flat: &mut s.flat,
-            };
-            return k.run(simd);
-        }
         let n = 2 * wo;
-        let (zero, sc, sh, sl) = (
-            simd.splat_f32s(0.0),
-            simd.splat_f32s(scale),
-            simd.splat_f32s(shift),
-            simd.splat_f32s(slope),
-        );
-        let [one, two, four, eight] = [1.0, 2.0, 4.0, 8.0].map(|v| simd.splat_f32s(v));
+        let k = Splats::new(simd, scale, shift, slope);
         let pairs_per_block = MASK_BLOCK_FLOATS.div_ceil(2 * w);
         let rows_used = 2 * (y.len() / wo);
         for (i, (yr, cr)) in y.chunks_exact_mut(wo).zip(codes.chunks_exact_mut(wo)).enumerate() {
@@ -174,21 +245,13 @@ impl WithSimd for PlaneForward<'_> {
                     let at = (row - 2 * (i - i % pairs_per_block)) * w;
                     s.m[r].copy_from_slice(&s.block[at..at + n]);
                 }
-                let xr = &x[row * w..row * w + n];
-                let (xv, xt) = S::as_simd_f32s(xr);
-                let (mv, mt) = S::as_simd_f32s(&s.m[r]);
-                let (tv, tt) = S::as_mut_simd_f32s(&mut s.t[r]);
-                let (av, at) = S::as_mut_simd_f32s(&mut s.a[r]);
-                for (((t, a), &xx), &m) in tv.iter_mut().zip(av.iter_mut()).zip(xv).zip(mv) {
-                    let u = simd.mul_f32s(simd.add_f32s(simd.mul_f32s(xx, sc), sh), m);
-                    let u = simd.select_f32s(simd.equal_f32s(m, zero), zero, u);
-                    *t = u;
-                    *a = simd.select_f32s(simd.greater_than_or_equal_f32s(u, zero), u, simd.mul_f32s(u, sl));
-                }
-                for (((t, a), &xx), &m) in tt.iter_mut().zip(at.iter_mut()).zip(xt).zip(mt) {
-                    *t = bn_drop(xx, m, scale, shift);
-                    *a = leaky(*t, slope);
-                }
+                bn_leaky(
+                    simd,
+                    k,
+                    (scale, shift, slope),
+                    (&x[row * w..row * w + n], &s.m[r]),
+                    (&mut s.t[r], &mut s.a[r]),
+                );
             }
             // Pass 2 over window starts 0 .. n − 1 (column c + 1 exists for each).
             let l = n - 1;
@@ -223,32 +286,18 @@ impl WithSimd for PlaneForward<'_> {
                 );
                 let best = S::as_mut_simd_f32s(&mut s.best[..l]).0;
                 let code = S::as_mut_simd_f32s(&mut s.code[..l]).0;
-                for k in 0..vecs {
-                    let r0 = simd.greater_than_f32s(a0n[k], a0[k]);
-                    let (ha0, ht0, hm0) = (
-                        simd.select_f32s(r0, a0n[k], a0[k]),
-                        simd.select_f32s(r0, t0n[k], t0[k]),
-                        simd.select_f32s(r0, m0n[k], m0[k]),
+                for j in 0..vecs {
+                    (best[j], code[j]) = window_vec(
+                        simd,
+                        k,
+                        [a0[j], a0n[j], a1[j], a1n[j]],
+                        [t0[j], t0n[j], t1[j], t1n[j]],
+                        [m0[j], m0n[j], m1[j], m1n[j]],
                     );
-                    let r1 = simd.greater_than_f32s(a1n[k], a1[k]);
-                    let (ha1, ht1, hm1) = (
-                        simd.select_f32s(r1, a1n[k], a1[k]),
-                        simd.select_f32s(r1, t1n[k], t1[k]),
-                        simd.select_f32s(r1, m1n[k], m1[k]),
-                    );
-                    let down = simd.greater_than_f32s(ha1, ha0);
-                    best[k] = simd.select_f32s(down, ha1, ha0);
-                    let t = simd.select_f32s(down, ht1, ht0);
-                    let m = simd.select_f32s(down, hm1, hm0);
-                    let right =
-                        simd.select_f32s(down, simd.select_f32s(r1, one, zero), simd.select_f32s(r0, one, zero));
-                    let c = simd.add_f32s(right, simd.select_f32s(down, two, zero));
-                    let c = simd.add_f32s(c, simd.select_f32s(simd.less_than_f32s(t, zero), four, zero));
-                    code[k] = simd.add_f32s(c, simd.select_f32s(simd.equal_f32s(m, zero), eight, zero));
                 }
             }
             for c in l - tail..l {
-                (s.best[c], s.code[c]) = window(s, c);
+                (s.best[c], s.code[c]) = window([&s.a[0], &s.a[1]], [&s.t[0], &s.t[1]], [&s.m[0], &s.m[1]], c);
             }
             // Pass 3.
             for (j, (yo, co)) in yr.iter_mut().zip(cr.iter_mut()).enumerate() {
@@ -259,137 +308,76 @@ impl WithSimd for PlaneForward<'_> {
     }
 }
 
-/// [`PlaneForward`] of a plane of at most [`FLAT_MAX_FLOATS`] values: each pass once over the whole plane at its
-/// pitch `w`. Pass 2 computes a window at every position of the even rows' span (the odd rows' and the last
+/// [`PlaneForward`] of a plane of at most [`FLAT_MAX_FLOATS`] used values: each pass once over the whole plane at
+/// its pitch `w`. Pass 2 computes a window at every position of the even rows' span (the odd rows' and the last
 /// columns' windows are computed and unused), with the same comparisons and selects as the row-pair passes, so
 /// every output and code has the same bits.
-struct FlatPlane<'a> {
-    x: &'a [f32],
-    w: usize,
-    wo: usize,
-    scale: f32,
-    shift: f32,
-    slope: f32,
-    mask: DropMask,
-    base: u64,
-    y: &'a mut [f32],
-    codes: &'a mut [u8],
-    /// Multipliers, batch-norm outputs and LeakyReLU of the plane's used rows; window maxima and codes.
-    flat: &'a mut [Vec<f32>; 5],
-}
-
-impl FlatPlane<'_> {
-    #[inline(always)]
-    fn run<S: Simd>(self, simd: S) {
-        let FlatPlane {
-            x,
-            w,
-            wo,
-            scale,
-            shift,
-            slope,
-            mask,
-            base,
-            y,
-            codes,
-            flat,
-        } = self;
-        let ho = y.len() / wo;
-        if ho == 0 {
-            return;
-        }
-        let len = 2 * ho * w;
-        let span = (2 * ho - 2) * w + 2 * wo - 1;
-        let [m, t, a, best, code] = flat;
-        for v in [&mut *m, &mut *t, &mut *a] {
-            v.resize(len, 0.0);
-        }
-        for v in [&mut *best, &mut *code] {
-            v.resize(span, 0.0);
-        }
-        mask.fill(base, m);
-        let (zero, sc, sh, sl) = (
-            simd.splat_f32s(0.0),
-            simd.splat_f32s(scale),
-            simd.splat_f32s(shift),
-            simd.splat_f32s(slope),
-        );
-        // Pass 1 over the used rows.
-        {
-            let (xv, xt) = S::as_simd_f32s(&x[..len]);
-            let (mv, mt) = S::as_simd_f32s(m);
-            let (tv, tt) = S::as_mut_simd_f32s(t);
-            let (av, at) = S::as_mut_simd_f32s(a);
-            for (((t, a), &xx), &m) in tv.iter_mut().zip(av.iter_mut()).zip(xv).zip(mv) {
-                let u = simd.mul_f32s(simd.add_f32s(simd.mul_f32s(xx, sc), sh), m);
-                let u = simd.select_f32s(simd.equal_f32s(m, zero), zero, u);
-                *t = u;
-                *a = simd.select_f32s(simd.greater_than_or_equal_f32s(u, zero), u, simd.mul_f32s(u, sl));
-            }
-            for (((t, a), &xx), &m) in tt.iter_mut().zip(at.iter_mut()).zip(xt).zip(mt) {
-                *t = bn_drop(xx, m, scale, shift);
-                *a = leaky(*t, slope);
-            }
-        }
-        // Pass 2 at every start `i` of the span from the first even row to the last one's last window: row `i`,
-        // `i + 1` and the row below, `i + w`, `i + w + 1`; a vector of starts at a time, then the rest.
-        let one = simd.splat_f32s(1.0);
-        let [two, four, eight] = [2.0, 4.0, 8.0].map(|v| simd.splat_f32s(v));
-        let lanes = S::F32_LANES;
-        let vecs = span / lanes;
-        let at = |v: &[f32], i: usize| S::as_simd_f32s(&v[i..i + lanes]).0[0];
-        {
-            let bv = S::as_mut_simd_f32s(best).0;
-            let cv = S::as_mut_simd_f32s(code).0;
-            for (k, (bk, ck)) in bv.iter_mut().zip(cv.iter_mut()).enumerate() {
-                let i = k * lanes;
-                let (a0, a0n, a1, a1n) = (at(a, i), at(a, i + 1), at(a, i + w), at(a, i + w + 1));
-                let r0 = simd.greater_than_f32s(a0n, a0);
-                let (ha0, ht0, hm0) = (
-                    simd.select_f32s(r0, a0n, a0),
-                    simd.select_f32s(r0, at(t, i + 1), at(t, i)),
-                    simd.select_f32s(r0, at(m, i + 1), at(m, i)),
-                );
-                let r1 = simd.greater_than_f32s(a1n, a1);
-                let (ha1, ht1, hm1) = (
-                    simd.select_f32s(r1, a1n, a1),
-                    simd.select_f32s(r1, at(t, i + w + 1), at(t, i + w)),
-                    simd.select_f32s(r1, at(m, i + w + 1), at(m, i + w)),
-                );
-                let down = simd.greater_than_f32s(ha1, ha0);
-                *bk = simd.select_f32s(down, ha1, ha0);
-                let tw = simd.select_f32s(down, ht1, ht0);
-                let mw = simd.select_f32s(down, hm1, hm0);
-                let right = simd.select_f32s(down, simd.select_f32s(r1, one, zero), simd.select_f32s(r0, one, zero));
-                let c = simd.add_f32s(right, simd.select_f32s(down, two, zero));
-                let c = simd.add_f32s(c, simd.select_f32s(simd.less_than_f32s(tw, zero), four, zero));
-                *ck = simd.add_f32s(c, simd.select_f32s(simd.equal_f32s(mw, zero), eight, zero));
-            }
-        }
-        for i in vecs * lanes..span {
-            let pick = |r: usize| {
-                let right = a[i + r * w + 1] > a[i + r * w];
-                let k = i + r * w + usize::from(right);
-                (a[k], t[k], m[k], if right { 1.0 } else { 0.0 })
-            };
-            let (r0, r1) = (pick(0), pick(1));
-            let down = r1.0 > r0.0;
-            let (b, tw, mw, right) = if down { r1 } else { r0 };
-            best[i] = b;
-            code[i] = right
-                + if down { 2.0 } else { 0.0 }
-                + if tw < 0.0 { 4.0 } else { 0.0 }
-                + if mw == 0.0 { 8.0 } else { 0.0 };
-        }
-        // Pass 3: the windows that start an output, at even rows and even columns.
-        for (p, (yr, cr)) in y.chunks_exact_mut(wo).zip(codes.chunks_exact_mut(wo)).enumerate() {
-            let row = 2 * p * w;
-            for (j, (yo, co)) in yr.iter_mut().zip(cr.iter_mut()).enumerate() {
-                *yo = best[row + 2 * j];
-                *co = code[row + 2 * j] as u8;
-            }
+#[inline(always)]
+fn flat<S: Simd>(simd: S, p: PlaneForward<'_>) {
+    let (w, wo) = (p.w, p.wo);
+    let ho = p.y.len() / wo;
+    if ho == 0 {
+        return;
+    }
+    let len = 2 * ho * w;
+    let span = (2 * ho - 2) * w + 2 * wo - 1;
+    let [m, t, a, best, code] = &mut p.scratch.flat;
+    for v in [&mut *m, &mut *t, &mut *a] {
+        v.resize(len, 0.0);
+    }
+    for v in [&mut *best, &mut *code] {
+        v.resize(span, 0.0);
+    }
+    p.mask.fill(p.base, m);
+    let k = Splats::new(simd, p.scale, p.shift, p.slope);
+    // Pass 1 over the used rows.
+    bn_leaky(simd, k, (p.scale, p.shift, p.slope), (&p.x[..len], m), (t, a));
+    // Pass 2 at every start `i` of the span from the first even row to the last one's last window: row `i`,
+    // `i + 1` and the row below, `i + w`, `i + w + 1`; a vector of starts at a time, then the rest.
+    let lanes = S::F32_LANES;
+    let vecs = span / lanes;
+    {
+        let bv = S::as_mut_simd_f32s(best).0;
+        let cv = S::as_mut_simd_f32s(code).0;
+        for (j, (bj, cj)) in bv.iter_mut().zip(cv.iter_mut()).enumerate() {
+            let i = j * lanes;
+            (*bj, *cj) = window_vec(
+                simd,
+                k,
+                around::<S>(a, i, w),
+                around::<S>(t, i, w),
+                around::<S>(m, i, w),
+            );
         }
     }
+    for i in vecs * lanes..span {
+        (best[i], code[i]) = window([a, &a[w..]], [t, &t[w..]], [m, &m[w..]], i);
+    }
+    // Pass 3: the windows that start an output, at even rows and even columns.
+    for (r, (yr, cr)) in p.y.chunks_exact_mut(wo).zip(p.codes.chunks_exact_mut(wo)).enumerate() {
+        let row = 2 * r * w;
+        for (j, (yo, co)) in yr.iter_mut().zip(cr.iter_mut()).enumerate() {
+            *yo = best[row + 2 * j];
+            *co = code[row + 2 * j] as u8;
+        }
+    }
+}
+
+/// The vectors at `v[i..]`, one column on, the row `w` below and one column on there.
+#[inline(always)]
+fn around<S: Simd>(v: &[f32], i: usize, w: usize) -> [S::f32s; 4] {
+    [
+        load::<S>(v, i),
+        load::<S>(v, i + 1),
+        load::<S>(v, i + w),
+        load::<S>(v, i + w + 1),
+    ]
+}
+
+/// The vector at `v[i..]`.
+#[inline(always)]
+fn load<S: Simd>(v: &[f32], i: usize) -> S::f32s {
+    S::as_simd_f32s(&v[i..i + S::F32_LANES]).0[0]
 }
 
 #[cfg(test)]
