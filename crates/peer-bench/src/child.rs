@@ -10,7 +10,6 @@
 use std::ffi::OsString;
 use std::io::Read;
 use std::process::{Command, Stdio};
-use std::time::Instant;
 
 use crate::PeerBenchError;
 
@@ -101,15 +100,12 @@ pub struct Captured {
     pub stdout: String,
     /// The child's peak resident set, bytes (`None` without a wrapper, or where the wrapper could not read it).
     pub peak_rss_bytes: Option<u64>,
-    /// Wall-clock seconds from start to exit.
-    pub wall_s: f64,
 }
 
 /// Runs `inv` (through `wrapper` when given: `wrapper.program wrapper.args inv.program inv.args`), waits for it,
 /// and returns its output; an exit other than success is an error holding the last lines of its stderr.
 pub fn run_captured(inv: &Invocation, wrapper: Option<&Invocation>) -> Result<Captured, PeerBenchError> {
     let command = inv.display();
-    let start = Instant::now();
     let mut child = inv
         .command(wrapper)
         .stdin(Stdio::null())
@@ -139,7 +135,6 @@ pub fn run_captured(inv: &Invocation, wrapper: Option<&Invocation>) -> Result<Ca
     };
     read.map_err(io)?;
     let status = status.map_err(io)?;
-    let wall_s = start.elapsed().as_secs_f64();
     if !status.success() {
         return Err(PeerBenchError::Failed {
             command,
@@ -151,7 +146,6 @@ pub fn run_captured(inv: &Invocation, wrapper: Option<&Invocation>) -> Result<Ca
     Ok(Captured {
         stdout,
         peak_rss_bytes: peak_kib.map(|k| k * 1024),
-        wall_s,
     })
 }
 

@@ -116,6 +116,14 @@ impl Row {
         })
     }
 
+    /// One side's pick, the extras, and that side's readings.
+    fn side_mut(&mut self, side: Side) -> (&Pick, &[String], &mut Vec<Reading>) {
+        match side {
+            Side::Ours => (&self.spec.ours, &self.spec.extras, &mut self.ours),
+            Side::Peer => (&self.spec.peer, &self.spec.extras, &mut self.peer),
+        }
+    }
+
     /// The smallest peak resident set each side reached over its rounds, bytes: `(ours, peer)`.
     pub fn peak_rss(&self) -> (Option<u64>, Option<u64>) {
         let min = |r: &[Reading]| r.iter().filter_map(|x| x.peak_rss_bytes).min();
@@ -147,20 +155,15 @@ pub fn run(
         for job in jobs {
             let n = job.figures.len();
             for (side, inv) in [(Side::Ours, &job.ours), (Side::Peer, &job.peer)] {
-                progress(&inv.display());
+                let command = inv.display();
+                progress(&command);
                 let got = run_captured(inv, wrapper)?;
-                let lines = parse_all(&got.stdout, &inv.display())?;
+                let lines = parse_all(&got.stdout, &command)?;
                 for r in &mut rows[row..row + n] {
-                    let pick = match side {
-                        Side::Ours => &r.spec.ours,
-                        Side::Peer => &r.spec.peer,
-                    };
-                    let mut reading = read(&lines, pick, &r.spec.extras, &inv.display())?;
+                    let (pick, extras, readings) = r.side_mut(side);
+                    let mut reading = read(&lines, pick, extras, &command)?;
                     reading.peak_rss_bytes = got.peak_rss_bytes;
-                    match side {
-                        Side::Ours => r.ours.push(reading),
-                        Side::Peer => r.peer.push(reading),
-                    }
+                    readings.push(reading);
                 }
             }
             row += n;
