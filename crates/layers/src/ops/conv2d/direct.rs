@@ -210,29 +210,36 @@ struct RowTile<'a, 'b> {
 
 impl RowTile<'_, '_> {
     /// [`RowTile::run`] for `p` planes and `q` vectors (a match, not a closure: a closure would not inherit the
-    /// SIMD target features and would make every intrinsic a call).
+    /// SIMD target features and would make every intrinsic a call). The two full tiles of 3 × 3 kernels run
+    /// with the side a constant, so their kernel loops unroll: the dense model's 3 × 3 layer (16 → 16
+    /// channels, 200 px, batch 32) took its forward from 47.8-48.1 to 39.5-39.7 ms (min of 20, two interleaved
+    /// rounds, AMD EPYC family 25 model 1). Every other tile reads the side from the correlation, which keeps
+    /// the kernels' code (and compile time) from doubling.
     #[inline(always)]
     fn dispatch<S: Simd>(&self, simd: S, p: usize, q: usize, o: &mut [f32], plane: usize) {
-        match (p, q) {
-            (3, 3) => self.run::<S, 3, 3>(simd, o, plane),
-            (2, 3) => self.run::<S, 2, 3>(simd, o, plane),
-            (1, 3) => self.run::<S, 1, 3>(simd, o, plane),
-            (4, 2) => self.run::<S, 4, 2>(simd, o, plane),
-            (3, 2) => self.run::<S, 3, 2>(simd, o, plane),
-            (2, 2) => self.run::<S, 2, 2>(simd, o, plane),
-            (_, 2) => self.run::<S, 1, 2>(simd, o, plane),
-            (4, _) => self.run::<S, 4, 1>(simd, o, plane),
-            (3, _) => self.run::<S, 3, 1>(simd, o, plane),
-            (2, _) => self.run::<S, 2, 1>(simd, o, plane),
-            (_, _) => self.run::<S, 1, 1>(simd, o, plane),
+        match (p, q, self.c.k) {
+            (3, 3, 3) => self.run::<S, 3, 3, 3>(simd, o, plane),
+            (4, 2, 3) => self.run::<S, 4, 2, 3>(simd, o, plane),
+            (3, 3, _) => self.run::<S, 3, 3, 0>(simd, o, plane),
+            (2, 3, _) => self.run::<S, 2, 3, 0>(simd, o, plane),
+            (1, 3, _) => self.run::<S, 1, 3, 0>(simd, o, plane),
+            (4, 2, _) => self.run::<S, 4, 2, 0>(simd, o, plane),
+            (3, 2, _) => self.run::<S, 3, 2, 0>(simd, o, plane),
+            (2, 2, _) => self.run::<S, 2, 2, 0>(simd, o, plane),
+            (_, 2, _) => self.run::<S, 1, 2, 0>(simd, o, plane),
+            (4, _, _) => self.run::<S, 4, 1, 0>(simd, o, plane),
+            (3, _, _) => self.run::<S, 3, 1, 0>(simd, o, plane),
+            (2, _, _) => self.run::<S, 2, 1, 0>(simd, o, plane),
+            (_, _, _) => self.run::<S, 1, 1, 0>(simd, o, plane),
         }
     }
 
-    /// Sums the tile in registers and stores it into `out` (planes from `p0`, `plane` values apart).
+    /// Sums the tile in registers and stores it into `out` (planes from `p0`, `plane` values apart). With `K`
+    /// nonzero (the correlation's side), the kernel loops have constant trip counts and unroll.
     #[inline(always)]
-    fn run<S: Simd, const P: usize, const Q: usize>(&self, simd: S, out: &mut [f32], plane: usize) {
+    fn run<S: Simd, const P: usize, const Q: usize, const K: usize>(&self, simd: S, out: &mut [f32], plane: usize) {
         let c = self.c;
-        let (k, lanes) = (c.k, S::F32_LANES);
+        let (k, lanes) = (if K == 0 { c.k } else { K }, S::F32_LANES);
         let kk = k * k;
         let init: [f32; P] = std::array::from_fn(|p| c.init.map_or(0.0, |v| v[self.p0 + p]));
         let mut a = [[simd.splat_f32s(0.0); Q]; P];
