@@ -138,11 +138,13 @@ fn conv2d_matches_candle_and_finite_differences() {
 fn padded_conv2d_matches_candle_and_finite_differences() {
     crate::setup();
     // (batch, channels, height, width, outputs, kernel, padding): rows narrower than a vector, wider with a tail,
-    // and a padding as wide as the kernel.
+    // a padding of K − 1 (the input gradient reads the output gradient unpadded), and a padding as wide as the
+    // kernel (wider than K − 1: the input gradient is cropped from the padded input's).
     for (seed, (b, c, h, w, o, k, pad)) in [
         (2, 3, 6, 5, 4, 3, 1),
         (1, 2, 9, 21, 5, 3, 1),
         (2, 4, 7, 11, 3, 5, 2),
+        (2, 2, 5, 9, 3, 3, 2),
         (1, 1, 4, 4, 2, 3, 3),
     ]
     .into_iter()
