@@ -112,24 +112,61 @@ impl CustomOp3 for ConvTailFwd {
         };
         let g = Geom::new(x.shape(), w.shape(), 0)?;
         let input_grad = x.track_op();
+        let out = x.apply_op3_no_bwd(
+            w,
+            &grad.contiguous()?,
+            &ConvTailBwd {
+                g,
+                params: self.params,
+                saved,
+                input_grad,
+            },
+        )?;
+        let (gx, gw, rest) = conv2d::unpack_grads(&out, x, w, input_grad)?;
+        let o = g.out_dims().1;
+        let gp = rest.narrow(0, 0, 3 * o)?.reshape((3, o))?;
+        Ok((gx, Some(gw), Some(gp)))
+    }
+}
+
+/// `(x, w, grad_y) → [grad_x (if asked) ++ grad_w ++ grad_bias ++ grad_gamma ++ grad_beta]`.
+struct ConvTailBwd {
+    g: Geom,
+    params: PostConvParams,
+    saved: Arc<Saved>,
+    /// Whether the block's input needs its gradient (not the first block's image).
+    input_grad: bool,
+}
+
+impl CustomOp3 for ConvTailBwd {
+    fn name(&self) -> &'static str {
+        "pp-conv-tail-bwd"
+    }
+
+    fn cpu_fwd(
+        &self,
+        sx: &CpuStorage,
+        lx: &Layout,
+        sw: &CpuStorage,
+        lw: &Layout,
+        sg: &CpuStorage,
+        lg: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let g = self.g;
+        let (x, w, gy) = (
+            super::f32_slice(sx, lx, "conv_tail", "input")?,
+            super::f32_slice(sw, lw, "conv_tail", "weight")?,
+            super::f32_slice(sg, lg, "conv_tail", "gradient")?,
+        );
+        let s = &self.saved;
         let (b, d) = Dims::new(&Shape::from(g.out_dims()))?;
-        let tail = PostConvBwd::new(self.params, Arc::clone(&saved.codes));
-        let names = ["input", "weight", "gradient"];
-        let grads = super::with_cpu_slices([x, w, &grad.contiguous()?], "conv_tail", names, |[x, w, gy]| {
-            // The tail's backward gives the convolution output's gradient and the affine one; the first goes
-            // straight into the convolution's gradients, the second after them.
-            let gz_affine = tail.backward(&saved.z, gy, b, &d, &saved.packed)?;
-            let (gz, g_affine) = gz_affine.split_at(saved.z.len());
-            let mut grads = conv2d::grads(&g, x, w, gz, input_grad);
-            grads.weight_bias.extend_from_slice(g_affine);
-            Ok::<_, candle_core::Error>(grads)
-        })??;
-        let (gx, gw, rest) = grads.into_tensors(x, w)?;
-        Ok((
-            gx,
-            Some(gw),
-            Some(Tensor::from_vec(rest, (3, g.out_dims().1), x.device())?),
-        ))
+        let tail = PostConvBwd::new(self.params, Arc::clone(&s.codes));
+        let gz_affine = tail.backward(&s.z, gy, b, &d, &s.packed)?;
+        let (gz, g_affine) = gz_affine.split_at(s.z.len());
+        let mut out = conv2d::grads(&g, x, w, gz, self.input_grad);
+        out.extend_from_slice(g_affine);
+        let n = out.len();
+        Ok((CpuStorage::F32(out), Shape::from(n)))
     }
 }
 

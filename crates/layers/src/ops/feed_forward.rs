@@ -14,7 +14,7 @@
 
 use std::sync::OnceLock;
 
-use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Storage, Tensor};
 
 use super::activation::{self, Activation};
 use super::drop_mask::DropMask;
@@ -139,8 +139,7 @@ impl CustomOp3 for FeedForward {
             candle_core::bail!("feed_forward backward: the forward did not run on the CPU");
         };
         let want_gx = x.track_op();
-        let names = ["input", "[W1 | b1]", "[W2 | b2]", "gradient"];
-        let (gx, g1, g2) = super::with_cpu_slices([x, w1b, w2b, &grad], "feed_forward", names, |[x, w1b, w2b, g]| {
+        let (gx, g1, g2) = with_slices([x, w1b, w2b, &grad], |[x, w1b, w2b, g]| {
             let mut a = vec![0f32; h.len()];
             activation::forward(self.act, self.mask, h, &mut a);
             let g2 = affine_grad(g, &a, d.rows, d.d_ff, d.d_out);
@@ -160,6 +159,20 @@ impl CustomOp3 for FeedForward {
             Some(Tensor::from_vec(g2, w2b.shape(), dev)?),
         ))
     }
+}
+
+/// `f` on the f32 data of four contiguous CPU tensors.
+fn with_slices<R>(ts: [&Tensor; 4], f: impl FnOnce([&[f32]; 4]) -> R) -> Result<R> {
+    let guards: Vec<_> = ts.iter().map(|t| t.storage_and_layout()).collect();
+    let mut slices: Vec<&[f32]> = Vec::with_capacity(4);
+    for (g, what) in guards.iter().zip(["input", "[W1 | b1]", "[W2 | b2]", "gradient"]) {
+        let (storage, layout) = (&*g.0, g.1);
+        match storage {
+            Storage::Cpu(s) => slices.push(super::f32_slice(s, layout, "feed_forward", what)?),
+            _ => candle_core::bail!("feed_forward backward: {what} is not on the CPU"),
+        }
+    }
+    Ok(f([slices[0], slices[1], slices[2], slices[3]]))
 }
 
 /// `(act(x W1ᵀ + b1) · m) W2ᵀ + b2` over the last dimension of `x`, with `m` the dropout multipliers of

@@ -37,26 +37,6 @@ pub(crate) fn f32_slice<'a>(s: &'a CpuStorage, l: &Layout, op: &str, what: &str)
     }
 }
 
-/// `f` on the f32 data of `N` contiguous CPU tensors `ts` (named `what` in errors): for a backward that computes
-/// its gradients straight from its operands' data and returns them as tensors of their own
-/// ([`Tensor::from_vec`] keeps the vector), where a `*_no_bwd` op would return them packed in one output.
-pub(crate) fn with_cpu_slices<const N: usize, R>(
-    ts: [&Tensor; N],
-    op: &str,
-    what: [&str; N],
-    f: impl FnOnce([&[f32]; N]) -> R,
-) -> Result<R> {
-    let guards = ts.map(|t| t.storage_and_layout());
-    let mut slices: [&[f32]; N] = [&[]; N];
-    for ((slot, g), what) in slices.iter_mut().zip(&guards).zip(what) {
-        match &*g.0 {
-            candle_core::Storage::Cpu(s) => *slot = f32_slice(s, g.1, op, what)?,
-            _ => candle_core::bail!("{op} backward: {what} is not on the CPU"),
-        }
-    }
-    Ok(f(slices))
-}
-
 /// `shape` with its last dimension replaced by `n` (the output shape of a layer over the last dimension).
 pub(crate) fn with_last_dim(shape: &Shape, n: usize) -> Shape {
     let mut dims = shape.dims().to_vec();

@@ -195,70 +195,88 @@ impl CustomOp3 for Conv2dFwd {
             );
         }
         let input_grad = x.track_op();
-        let names = ["input", "weight", "gradient"];
-        let grads = super::with_cpu_slices([x, w, &grad], "conv2d", names, |[x, w, gout]| {
-            grads(&g, x, w, gout, input_grad)
-        })?;
-        let (gx, gw, bias) = grads.into_tensors(x, w)?;
-        Ok((gx, Some(gw), Some(Tensor::from_vec(bias, g.o, x.device())?)))
+        let packed = x.apply_op3_no_bwd(w, &grad, &Conv2dGrads { g, input_grad })?;
+        let (gx, gw, rest) = unpack_grads(&packed, x, w, input_grad)?;
+        Ok((gx, Some(gw), Some(rest.narrow(0, 0, w.dim(0)?)?)))
     }
+}
+
+/// The input gradient (when `input_grad`) and the weight gradient, in the shapes of `x` and `w`, from the front of
+/// the packed gradients `[dx ++ dW ++ ...]` of [`grads`], and what follows them (the bias gradient and whatever a
+/// fused op packed after it).
+pub(in crate::ops) fn unpack_grads(
+    packed: &Tensor,
+    x: &Tensor,
+    w: &Tensor,
+    input_grad: bool,
+) -> Result<(Option<Tensor>, Tensor, Tensor)> {
+    let (n_x, n_w) = (if input_grad { x.elem_count() } else { 0 }, w.elem_count());
+    let gx = if input_grad {
+        Some(packed.narrow(0, 0, n_x)?.reshape(x.shape())?)
+    } else {
+        None
+    };
+    let gw = packed.narrow(0, n_x, n_w)?.reshape(w.shape())?;
+    let rest = packed.narrow(0, n_x + n_w, packed.dim(0)? - n_x - n_w)?;
+    Ok((gx, gw, rest))
 }
 
 /// Items whose weight gradients are accumulated together before the groups' sums are added (in group order, so
 /// the bits do not depend on the thread count).
 const GRAD_ITEMS_PER_GROUP: usize = 4;
 
-/// A convolution's gradients, each in a vector of its own, handed to candle as tensors of their own
-/// ([`Tensor::from_vec`] keeps the vector): no gradient is copied after the kernels write it.
-///
-/// They were packed into one op output, `[dx ++ dW ++ dbias]`, and the appends grew the input gradient's buffer
-/// past its size: `realloc` copied the whole gradient, serially, whenever the memory after it was taken (the
-/// dense model's 3 × 3 layer at 100 px, batch 320: 51 MB, 6% of its backward's samples in `perf`).
-pub(in crate::ops) struct Grads {
-    /// The input gradient, `[B, C, ih, iw]` flattened; `None` when the input needs none.
-    pub input: Option<Vec<f32>>,
-    /// `dW` (O·C·K·K, flattened), then `dbias` (O), then whatever a fused op appends.
-    pub weight_bias: Vec<f32>,
+/// `(x, w, grad_out) → [grad_x (if asked) ++ grad_w (O·C·K·K, flattened) ++ grad_bias (O)]`.
+struct Conv2dGrads {
+    /// The forward's shapes.
+    g: Geom,
+    /// Whether the input needs its gradient (not the first layer's image).
+    input_grad: bool,
 }
 
-impl Grads {
-    /// The input gradient shaped like `x`, the weight gradient shaped like `w`, and the values after `dW` (the
-    /// bias gradient and what a fused op appended).
-    pub(in crate::ops) fn into_tensors(self, x: &Tensor, w: &Tensor) -> Result<(Option<Tensor>, Tensor, Vec<f32>)> {
-        let Grads { input, mut weight_bias } = self;
-        let n_w = w.elem_count();
-        if weight_bias.len() < n_w {
-            candle_core::bail!(
-                "conv2d backward: {} weight gradients for {n_w} weights",
-                weight_bias.len()
-            );
-        }
-        let rest = weight_bias.split_off(n_w);
-        let gx = input.map(|v| Tensor::from_vec(v, x.shape(), x.device())).transpose()?;
-        Ok((gx, Tensor::from_vec(weight_bias, w.shape(), w.device())?, rest))
+impl CustomOp3 for Conv2dGrads {
+    fn name(&self) -> &'static str {
+        "pp-conv2d-grads"
+    }
+
+    fn cpu_fwd(
+        &self,
+        sx: &CpuStorage,
+        lx: &Layout,
+        sw: &CpuStorage,
+        lw: &Layout,
+        sg: &CpuStorage,
+        lg: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (x, w, gout) = (
+            super::f32_slice(sx, lx, "conv2d", "input")?,
+            super::f32_slice(sw, lw, "conv2d", "weight")?,
+            super::f32_slice(sg, lg, "conv2d", "gradient")?,
+        );
+        let out = grads(&self.g, x, w, gout, self.input_grad);
+        let n = out.len();
+        Ok((CpuStorage::F32(out), Shape::from(n)))
     }
 }
 
-/// Every gradient of the convolution from the output gradient `gout`. The weight and input gradients run side by
-/// side on the rayon pool (`rayon::join`), so the threads that finish one kernel's last tasks take the other's
-/// instead of waiting; neither kernel's sums change order, so the bits do not depend on the thread count.
-pub(in crate::ops) fn grads(g: &Geom, x: &[f32], w: &[f32], gout: &[f32], input_grad: bool) -> Grads {
+/// Every gradient of the convolution from the output gradient `gout`: `[dx (when input_grad) ++ dW (O·C·K·K) ++
+/// dbias (O)]`. The weight and input gradients run side by side on the rayon pool (`rayon::join`), so the
+/// threads that finish one kernel's last tasks take the other's instead of waiting; neither kernel's sums change
+/// order, so the bits do not depend on the thread count.
+pub(in crate::ops) fn grads(g: &Geom, x: &[f32], w: &[f32], gout: &[f32], input_grad: bool) -> Vec<f32> {
     if !input_grad {
-        return Grads {
-            input: None,
-            weight_bias: grad_weight_bias(g, x, gout),
-        };
+        return grad_weight_bias(g, x, gout);
     }
     // The input gradient's buffer, the one large allocation, is made on the calling thread, as before the join,
     // and of the input's size exactly, so the allocator reuses the blocks that the step's other input-sized
-    // tensors free. (Room reserved for the values once packed after it made every such block a misfit: the CNN
-    // step's peak RSS at 200 px grew from 150-153 to 179-182 MB, three rounds.)
-    let mut dx = zeros(g.b * g.in_item());
-    let ((), weight_bias) = rayon::join(|| grad_input_into(g, w, gout, &mut dx), || grad_weight_bias(g, x, gout));
-    Grads {
-        input: Some(dx),
-        weight_bias,
-    }
+    // tensors free. (Room reserved for the values packed after it made every such block a misfit: the CNN step's
+    // peak RSS at 200 px grew from 150-153 to 179-182 MB, three rounds.)
+    let mut out = zeros(g.b * g.in_item());
+    let ((), wb) = rayon::join(
+        || grad_input_into(g, w, gout, &mut out),
+        || grad_weight_bias(g, x, gout),
+    );
+    out.extend_from_slice(&wb);
+    out
 }
 
 /// `n` zeros, allocated on the calling thread and written by the rayon pool: the kernels overwrite every value,
@@ -390,21 +408,21 @@ mod tests {
     use super::{grad_input_into, grads, Geom};
     use candle_core::Shape;
 
-    /// The input gradient is the one `grad_input_into` writes, and the weight and bias gradients do not depend
-    /// on whether it is asked for.
+    /// The packed gradients are the input gradient, then the weight and bias gradients, whether or not the input
+    /// gradient is asked for.
     #[test]
-    fn grads_hold_the_input_gradient_when_asked_and_the_same_weight_and_bias_gradients() {
+    fn grads_pack_the_input_gradient_before_the_weight_and_bias_gradients() {
         let g = Geom::new(&Shape::from((2, 3, 9, 11)), &Shape::from((4, 3, 3, 3)), 0).expect("shapes fit");
         let x: Vec<f32> = (0..2 * 3 * 9 * 11).map(|i| (i as f32 * 0.23).sin()).collect();
         let w: Vec<f32> = (0..4 * 3 * 9).map(|i| (i as f32 * 0.37).sin()).collect();
         let gout: Vec<f32> = (0..2 * 4 * 7 * 9).map(|i| (i as f32 * 0.11).cos()).collect();
-        let without = grads(&g, &x, &w, &gout, false);
-        assert!(without.input.is_none());
-        assert_eq!(without.weight_bias.len(), 4 * 3 * 9 + 4);
-        let with = grads(&g, &x, &w, &gout, true);
+        let wb = grads(&g, &x, &w, &gout, false);
+        assert_eq!(wb.len(), 4 * 3 * 9 + 4);
+        let all = grads(&g, &x, &w, &gout, true);
         let mut gx = vec![0f32; 2 * 3 * 9 * 11];
         grad_input_into(&g, &w, &gout, &mut gx);
-        assert_eq!(with.input.as_deref(), Some(&gx[..]));
-        assert_eq!(with.weight_bias, without.weight_bias);
+        assert_eq!(all.len(), gx.len() + wb.len());
+        assert_eq!(&all[..gx.len()], &gx[..]);
+        assert_eq!(&all[gx.len()..], &wb[..]);
     }
 }
