@@ -269,7 +269,11 @@ pub(in crate::ops) fn grads(g: &Geom, x: &[f32], w: &[f32], gout: &[f32], input_
     // The input gradient's buffer, the one large allocation, is made on the calling thread, as before the join,
     // and of the input's size exactly, so the allocator reuses the blocks that the step's other input-sized
     // tensors free. (Room reserved for the values packed after it made every such block a misfit: the CNN step's
-    // peak RSS at 200 px grew from 150-153 to 179-182 MB, three rounds.)
+    // peak RSS at 200 px grew from 150-153 to 179-182 MB, three rounds.) The append below may copy the gradient
+    // into a larger block, and that frees a block of the input's size just before candle's gradient store
+    // allocates its zero-filled tensor of that size. Returning the gradients as tensors of their own instead,
+    // without the copy, gave that tensor and the sum after it new memory: peak RSS 152 → 179 MB (CNN step, 200
+    // px), 491 → 556 MB (trajectory step), 600 → 710 MB (CNN step, 400 px), no step faster (2cd05f2, reverted).
     let mut out = zeros(g.b * g.in_item());
     let ((), wb) = rayon::join(
         || grad_input_into(g, w, gout, &mut out),
