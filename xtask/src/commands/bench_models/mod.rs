@@ -33,7 +33,8 @@ fn peak_rss_mb() -> f64 {
 /// Arguments of `bench-models`.
 #[derive(clap::Args)]
 pub(crate) struct Args {
-    /// Timed iterations per figure (after one warm-up).
+    /// Timed iterations per figure (after one warm-up); each op figure of `--ops` gets at least this many and
+    /// at least 0.3 s of them.
     #[arg(long, default_value_t = 3)]
     iters: usize,
     /// Batch size.
@@ -75,7 +76,7 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     for mode in modes {
         if mode == "ops" {
             for &size in &args.sizes {
-                ops::run_ops(size, args.batch, args.iters, threads, &mut all)?;
+                ops::run_ops(size, args.batch, (args.iters, ops::MIN_TIMED_S), threads, &mut all)?;
             }
             continue;
         }

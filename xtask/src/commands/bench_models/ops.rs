@@ -23,16 +23,33 @@ fn median(mut t: Vec<f64>) -> f64 {
     t[t.len() / 2]
 }
 
-/// The median of `iters` timed runs of `f` after one warm-up, seconds.
-fn median_s(iters: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<f64> {
+/// Timed runs of an op figure in `bench-models --ops`: at least `--iters`, and more until they add up to this
+/// many seconds (at most [`MAX_RUNS`]), so the figure of an op of a few milliseconds is the median of many runs, not of three draws
+/// from the machine's noise (conv3's backward at 100 px, batch 320, took 2.0 ms in most runs and 2.6–3.6 ms as
+/// the median of three in some).
+pub(super) const MIN_TIMED_S: f64 = 0.3;
+
+/// The most timed runs of one op figure.
+const MAX_RUNS: usize = 400;
+
+/// Whether a figure with `runs` timed runs of `total_s` seconds in all needs another: fewer than `iters`, or
+/// fewer than `min_s` seconds and [`MAX_RUNS`] runs.
+fn wants_more(runs: usize, total_s: f64, iters: usize, min_s: f64) -> bool {
+    runs < iters.max(1) || (total_s < min_s && runs < MAX_RUNS)
+}
+
+/// The median of the timed runs of `f` after one warm-up ([`wants_more`] decides how many), seconds, and their
+/// count.
+fn median_s(iters: usize, min_s: f64, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<(f64, usize)> {
     f()?;
     let mut t = Vec::with_capacity(iters.max(1));
-    for _ in 0..iters.max(1) {
+    while wants_more(t.len(), t.iter().sum(), iters, min_s) {
         let t0 = Instant::now();
         f()?;
         t.push(t0.elapsed().as_secs_f64());
     }
-    Ok(median(t))
+    let n = t.len();
+    Ok((median(t), n))
 }
 
 /// `y ↦ Σ y · g` whose backward hands `g` (times the incoming scalar) straight to `y`: the backward of
@@ -72,6 +89,8 @@ impl candle_core::CustomOp1 for SeedGradient {
 /// with `flops = (forward, backward)` their rates.
 struct OpTimer<'a> {
     iters: usize,
+    /// Seconds of timed runs a figure gets at least ([`MIN_TIMED_S`]; 0 in tests).
+    min_s: f64,
     size: usize,
     batch: usize,
     threads: usize,
@@ -89,13 +108,14 @@ impl OpTimer<'_> {
     ) -> anyhow::Result<()> {
         let y = op_fn()?;
         let g = Tensor::rand(-1f32, 1.0, y.shape(), y.device())?;
-        let fwd = median_s(self.iters, || {
+        let (fwd, fwd_runs) = median_s(self.iters, self.min_s, || {
             sync(&op_fn()?)?;
             Ok(())
         })?;
         let mut bwd = Vec::with_capacity(self.iters.max(1));
-        // The forward of each backward run is not timed: only `backward()`.
-        for k in 0..=self.iters.max(1) {
+        // The forward of each backward run is not timed: only `backward()`. The first run is a warm-up.
+        let mut k = 0;
+        while k == 0 || wants_more(bwd.len(), bwd.iter().sum(), self.iters, self.min_s) {
             let loss = op_fn()?.apply_op1(SeedGradient(g.clone()))?;
             let t0 = Instant::now();
             let grads = loss.backward()?;
@@ -107,12 +127,15 @@ impl OpTimer<'_> {
             if k > 0 {
                 bwd.push(dt);
             }
+            k += 1;
         }
+        let bwd_runs = bwd.len();
         let bwd = median(bwd);
         let flops_fwd = flops.map(|f| f.0);
         let (size, batch, threads) = (self.size, self.batch, self.threads);
         let mut line = format!(
-            "ops model={model} op={op} size={size} batch={batch} threads={threads} fwd_ms={:.2} bwd_ms={:.2}",
+            "ops model={model} op={op} size={size} batch={batch} threads={threads} fwd_ms={:.2} bwd_ms={:.2} \
+             fwd_runs={fwd_runs} bwd_runs={bwd_runs}",
             fwd * 1e3,
             bwd * 1e3
         );
@@ -126,7 +149,8 @@ impl OpTimer<'_> {
         result_line(&line);
         self.out.push(
             json!({"mode": "ops", "model": model, "op": op, "size": size, "batch": batch,
-            "threads": threads, "fwd_ms": fwd * 1e3, "bwd_ms": bwd * 1e3, "fwd_flops": flops_fwd}),
+            "threads": threads, "fwd_ms": fwd * 1e3, "bwd_ms": bwd * 1e3, "fwd_runs": fwd_runs,
+            "bwd_runs": bwd_runs, "fwd_flops": flops_fwd}),
         );
         Ok(())
     }
@@ -142,17 +166,19 @@ fn leaf(shape: &[usize], dev: &Device) -> anyhow::Result<Var> {
     Ok(Var::from_tensor(&Tensor::rand(0f32, 1.0, shape, dev)?)?)
 }
 
-/// Every op figure at image size `size` and batch `batch`.
+/// Every op figure at image size `size` and batch `batch`, each of at least `iters` timed runs and `min_s`
+/// seconds of them.
 pub(super) fn run_ops(
     size: usize,
     batch: usize,
-    iters: usize,
+    (iters, min_s): (usize, f64),
     threads: usize,
     out: &mut Vec<serde_json::Value>,
 ) -> anyhow::Result<()> {
     let dev = Device::Cpu;
     let mut t = OpTimer {
         iters,
+        min_s,
         size,
         batch,
         threads,
@@ -356,10 +382,26 @@ pub(super) fn run_ops(
 
 #[cfg(test)]
 mod tests {
+    use super::{wants_more, MAX_RUNS};
+
+    #[test]
+    fn a_figure_runs_at_least_iters_times_and_until_its_time_is_spent() {
+        // Three runs asked, 0.3 s wanted: a slow op stops at three, a fast one goes on, up to MAX_RUNS.
+        assert!(wants_more(2, 5.0, 3, 0.3));
+        assert!(!wants_more(3, 5.0, 3, 0.3));
+        assert!(wants_more(3, 0.01, 3, 0.3));
+        assert!(wants_more(150, 0.29, 3, 0.3));
+        assert!(!wants_more(150, 0.31, 3, 0.3));
+        assert!(!wants_more(MAX_RUNS, 0.01, 3, 0.3));
+        // Without a time wanted (tests), exactly iters runs; at least one.
+        assert!(!wants_more(1, 0.0, 1, 0.0));
+        assert!(wants_more(0, 0.0, 0, 0.0));
+    }
+
     #[test]
     fn every_op_times_a_forward_and_a_backward_that_reaches_its_inputs() {
         let mut out = Vec::new();
-        super::run_ops(32, 2, 1, 1, &mut out).expect("ops");
+        super::run_ops(32, 2, (1, 0.0), 1, &mut out).expect("ops");
         let ops: Vec<&str> = out.iter().map(|v| v["op"].as_str().expect("op")).collect();
         for want in [
             "conv1",
