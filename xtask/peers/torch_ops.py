@@ -41,11 +41,21 @@ def median(xs):
     return xs[len(xs) // 2]
 
 
+# Timed runs of a figure: at least `iters`, and more until they add up to MIN_TIMED_S seconds (at most MAX_RUNS),
+# as the Rust side's `bench-models --ops` (xtask/src/commands/bench_models/ops.rs).
+MIN_TIMED_S = 0.3
+MAX_RUNS = 400
+
+
+def wants_more(ts, iters):
+    return len(ts) < max(iters, 1) or (sum(ts) < MIN_TIMED_S and len(ts) < MAX_RUNS)
+
+
 def time_op(model, op, size, bs, iters, fn, flops=None, bwd_factor=2.0):
     with torch.no_grad():
         fn()
     fwd = []
-    for _ in range(max(iters, 1)):
+    while wants_more(fwd, iters):
         t = time.perf_counter()
         with torch.no_grad():
             fn()
@@ -53,18 +63,21 @@ def time_op(model, op, size, bs, iters, fn, flops=None, bwd_factor=2.0):
     y = fn()
     g = torch.rand_like(y) * 2 - 1
     bwd = []
-    for k in range(max(iters, 1) + 1):
+    k = 0
+    while k == 0 or wants_more(bwd, iters):
         y = fn()
         t = time.perf_counter()
         y.backward(g)
         dt = time.perf_counter() - t
         if k > 0:
             bwd.append(dt)
+        k += 1
     # The median, as the forward's and the Rust side's (one slow run would move a mean by a whole run).
+    fwd_runs, bwd_runs = len(fwd), len(bwd)
     bwd = median(bwd)
     f = median(fwd)
     line = (f"RESULT torch ops model={model} op={op} size={size} batch={bs} threads={TH} "
-            f"fwd_ms={f*1e3:.2f} bwd_ms={bwd*1e3:.2f}")
+            f"fwd_ms={f*1e3:.2f} bwd_ms={bwd*1e3:.2f} fwd_runs={fwd_runs} bwd_runs={bwd_runs}")
     if flops is not None:
         line += f" fwd_gflops={flops/f/1e9:.1f} bwd_gflops={bwd_factor*flops/bwd/1e9:.1f}"
     print(line + f' cpu="{CPU}"', flush=True)

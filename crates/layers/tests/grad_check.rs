@@ -139,12 +139,17 @@ fn padded_conv2d_matches_candle_and_finite_differences() {
     crate::setup();
     // (batch, channels, height, width, outputs, kernel, padding): rows narrower than a vector, wider with a tail,
     // a padding of K − 1 (the input gradient reads the output gradient unpadded), and a padding as wide as the
-    // kernel (wider than K − 1: the input gradient is cropped from the padded input's).
+    // kernel (wider than K − 1: the input gradient is cropped from the padded input's). The input gradient's
+    // correlation has one output plane per input channel: 4 and 3 channels on rows of 40 and 30 columns run its
+    // 3 × 3 tiles of a constant side (4 planes × 2 vectors; 3 × 3 on AVX2); a 1 × 1 kernel with a padding crops.
     for (seed, (b, c, h, w, o, k, pad)) in [
         (2, 3, 6, 5, 4, 3, 1),
         (1, 2, 9, 21, 5, 3, 1),
         (2, 4, 7, 11, 3, 5, 2),
         (2, 2, 5, 9, 3, 3, 2),
+        (1, 4, 6, 40, 4, 3, 2),
+        (1, 3, 8, 30, 4, 3, 1),
+        (1, 2, 5, 9, 3, 1, 1),
         (1, 1, 4, 4, 2, 3, 3),
     ]
     .into_iter()

@@ -34,7 +34,7 @@ fn peak_rss_mb() -> f64 {
 #[derive(clap::Args)]
 pub(crate) struct Args {
     /// Timed iterations per figure (after one warm-up); each op figure of `--ops` gets at least this many and
-    /// at least 0.3 s of them.
+    /// at least 0.3 s of them, up to 400 runs.
     #[arg(long, default_value_t = 3)]
     iters: usize,
     /// Batch size.

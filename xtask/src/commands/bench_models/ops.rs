@@ -24,9 +24,9 @@ fn median(mut t: Vec<f64>) -> f64 {
 }
 
 /// Timed runs of an op figure in `bench-models --ops`: at least `--iters`, and more until they add up to this
-/// many seconds (at most [`MAX_RUNS`]), so the figure of an op of a few milliseconds is the median of many runs, not of three draws
-/// from the machine's noise (conv3's backward at 100 px, batch 320, took 2.0 ms in most runs and 2.6–3.6 ms as
-/// the median of three in some).
+/// many seconds (at most [`MAX_RUNS`]), so the figure of an op of a few milliseconds is the median of many runs,
+/// not of three draws from the machine's noise (conv3's backward at 100 px, batch 320, took 2.0 ms in most runs
+/// and 2.6–3.6 ms as the median of three in some). The peer's `xtask/peers/torch_ops.py` uses the same rule.
 pub(super) const MIN_TIMED_S: f64 = 0.3;
 
 /// The most timed runs of one op figure.

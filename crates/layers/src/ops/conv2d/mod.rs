@@ -2,8 +2,9 @@
 //! ([`crate::simd`] picks AVX-512, AVX2 + FMA or scalar code at run time); zero padding, when asked for, is
 //! added per item inside the op.
 //! - Forward: a direct correlation of the input with the kernel plus the bias ([`direct`]).
-//! - Input gradient: the same correlation of the zero-padded output gradient with the flipped, transposed kernel;
-//!   skipped when the input does not need a gradient (e.g. the first layer's image).
+//! - Input gradient: the same correlation of the output gradient, zero-padded by K − 1 − pad, with the flipped,
+//!   transposed kernel, straight into the input's planes (a padding wider than K − 1 is cropped from the padded
+//!   input's); skipped when the input does not need a gradient (e.g. the first layer's image).
 //! - Weight gradient: its own kernel ([`weight_grad`]), summed over fixed groups of items in a fixed order.
 //!
 //! im2col + gemm, the design before these kernels, measured 1.3-3.3x slower forwards and slower gradients at
