@@ -51,31 +51,34 @@ def wants_more(ts, iters):
     return len(ts) < max(iters, 1) or (sum(ts) < MIN_TIMED_S and len(ts) < MAX_RUNS)
 
 
+def timed_runs(iters, run):
+    """The median of the runs of `run` after one warm-up (`wants_more` decides how many) and their count; each
+    run returns the seconds it timed."""
+    run()
+    ts = []
+    while wants_more(ts, iters):
+        ts.append(run())
+    return median(ts), len(ts)
+
+
 def time_op(model, op, size, bs, iters, fn, flops=None, bwd_factor=2.0):
-    with torch.no_grad():
-        fn()
-    fwd = []
-    while wants_more(fwd, iters):
+    def forward():
         t = time.perf_counter()
         with torch.no_grad():
             fn()
-        fwd.append(time.perf_counter() - t)
-    y = fn()
-    g = torch.rand_like(y) * 2 - 1
-    bwd = []
-    k = 0
-    while k == 0 or wants_more(bwd, iters):
+        return time.perf_counter() - t
+
+    g = torch.rand_like(fn()) * 2 - 1
+
+    def backward():
         y = fn()
         t = time.perf_counter()
         y.backward(g)
-        dt = time.perf_counter() - t
-        if k > 0:
-            bwd.append(dt)
-        k += 1
-    # The median, as the forward's and the Rust side's (one slow run would move a mean by a whole run).
-    fwd_runs, bwd_runs = len(fwd), len(bwd)
-    bwd = median(bwd)
-    f = median(fwd)
+        return time.perf_counter() - t
+
+    # Medians, as the Rust side's (one slow run would move a mean by a whole run).
+    f, fwd_runs = timed_runs(iters, forward)
+    bwd, bwd_runs = timed_runs(iters, backward)
     line = (f"RESULT torch ops model={model} op={op} size={size} batch={bs} threads={TH} "
             f"fwd_ms={f*1e3:.2f} bwd_ms={bwd*1e3:.2f} fwd_runs={fwd_runs} bwd_runs={bwd_runs}")
     if flops is not None:

@@ -54,17 +54,15 @@ pub(crate) fn run(args: &Args) -> anyhow::Result<()> {
     anyhow::ensure!(peer_script.is_file(), "peer script {} not found", peer_script.display());
     let exe = std::env::current_exe().context("locating this binary")?;
     let threads = rayon::current_num_threads();
+    let peer = Peer {
+        python: &args.python,
+        script: &peer_script,
+        default_malloc: args.peer_default_malloc,
+    };
     let jobs = args
         .jobs
         .iter()
-        .map(|name| {
-            let peer = Peer {
-                python: &args.python,
-                script: &peer_script,
-                default_malloc: args.peer_default_malloc,
-            };
-            job(name, args.iters, &exe, &peer, threads)
-        })
+        .map(|name| job(name, args.iters, &exe, &peer, threads))
         .collect::<anyhow::Result<Vec<_>>>()?;
     let wrapper = Invocation::new(&exe, ["measure-child"]);
     let cpu = training::machine::cpu_model();

@@ -38,15 +38,13 @@ fn wants_more(runs: usize, total_s: f64, iters: usize, min_s: f64) -> bool {
     runs < iters.max(1) || (total_s < min_s && runs < MAX_RUNS)
 }
 
-/// The median of the timed runs of `f` after one warm-up ([`wants_more`] decides how many), seconds, and their
-/// count.
-fn median_s(iters: usize, min_s: f64, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<(f64, usize)> {
-    f()?;
+/// The median of the runs of `run` after one warm-up ([`wants_more`] decides how many) and their count; each run
+/// returns the seconds it timed.
+fn median_s(iters: usize, min_s: f64, mut run: impl FnMut() -> anyhow::Result<f64>) -> anyhow::Result<(f64, usize)> {
+    run()?;
     let mut t = Vec::with_capacity(iters.max(1));
     while wants_more(t.len(), t.iter().sum(), iters, min_s) {
-        let t0 = Instant::now();
-        f()?;
-        t.push(t0.elapsed().as_secs_f64());
+        t.push(run()?);
     }
     let n = t.len();
     Ok((median(t), n))
@@ -109,13 +107,12 @@ impl OpTimer<'_> {
         let y = op_fn()?;
         let g = Tensor::rand(-1f32, 1.0, y.shape(), y.device())?;
         let (fwd, fwd_runs) = median_s(self.iters, self.min_s, || {
+            let t0 = Instant::now();
             sync(&op_fn()?)?;
-            Ok(())
+            Ok(t0.elapsed().as_secs_f64())
         })?;
-        let mut bwd = Vec::with_capacity(self.iters.max(1));
-        // The forward of each backward run is not timed: only `backward()`. The first run is a warm-up.
-        let mut k = 0;
-        while k == 0 || wants_more(bwd.len(), bwd.iter().sum(), self.iters, self.min_s) {
+        // The forward of each backward run is not timed: only `backward()`.
+        let (bwd, bwd_runs) = median_s(self.iters, self.min_s, || {
             let loss = op_fn()?.apply_op1(SeedGradient(g.clone()))?;
             let t0 = Instant::now();
             let grads = loss.backward()?;
@@ -124,13 +121,8 @@ impl OpTimer<'_> {
             if let Some(i) = leaves.iter().position(|v| grads.get(v.as_tensor()).is_none()) {
                 anyhow::bail!("{model} {op}: the backward reaches no gradient of input {i}");
             }
-            if k > 0 {
-                bwd.push(dt);
-            }
-            k += 1;
-        }
-        let bwd_runs = bwd.len();
-        let bwd = median(bwd);
+            Ok(dt)
+        })?;
         let flops_fwd = flops.map(|f| f.0);
         let (size, batch, threads) = (self.size, self.batch, self.threads);
         let mut line = format!(

@@ -213,8 +213,8 @@ impl RowTile<'_, '_> {
     /// SIMD target features and would make every intrinsic a call). The two full tiles of 3 × 3 kernels run
     /// with the side a constant, so their kernel loops unroll: the dense model's 3 × 3 layer (16 → 16
     /// channels, 200 px, batch 32) took its forward from 48.8-49.4 to 40.6-40.9 ms (min of 20, two interleaved
-    /// rounds, AMD EPYC family 25 model 1; docs/RESULTS.md). Every other tile reads the side from the correlation, which keeps
-    /// the kernels' code (and compile time) from doubling.
+    /// rounds, AMD EPYC family 25 model 1; docs/RESULTS.md). Every other tile reads the side from the
+    /// correlation, which keeps the kernels' code (and compile time) from doubling.
     #[inline(always)]
     fn dispatch<S: Simd>(&self, simd: S, p: usize, q: usize, o: &mut [f32], plane: usize) {
         match (p, q, self.c.k) {
